@@ -1,0 +1,29 @@
+VENV := .venv
+PY := $(VENV)/bin/python
+LINT_PATHS := hdb_collab test bench
+
+.PHONY: test demo bench-core lint clean
+
+# One stamp for the whole environment: rebuilt when the pins or the build definition change.
+$(VENV)/.installed: requirements.txt setup.py
+	python3 -m venv $(VENV)
+	$(PY) -m pip install -r requirements.txt
+	$(PY) -m pip install --no-deps -e .
+	touch $@
+
+test: $(VENV)/.installed
+	$(PY) -m pytest
+
+demo: $(VENV)/.installed
+	$(PY) -m hdb_collab.demo
+
+bench-core: $(VENV)/.installed
+	$(PY) bench/core.py
+
+lint: $(VENV)/.installed
+	$(VENV)/bin/ruff check $(LINT_PATHS)
+	$(VENV)/bin/ruff format --check $(LINT_PATHS)
+
+clean:
+	rm -rf $(VENV) build install log *.egg-info .pytest_cache .hypothesis .ruff_cache
+	find . -name __pycache__ -type d -prune -exec rm -rf {} +

@@ -1,0 +1,149 @@
+"""Demonstrations: time-aligned human and robot state series sampled at one period.
+
+A state vector interleaves positions and velocities, ``[p_1, v_1, ..., p_k, v_k]``, for the
+human (Cartesian axes) and for the robot (joints) alike.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+
+class DemonstrationError(ValueError):
+    """A demonstration, or a set of them, is not usable; the message names the demo and field."""
+
+
+def state_vectors(positions: np.ndarray, period: float) -> np.ndarray:
+    """Interleave positions ``(T, k)`` with their central-difference velocities: ``(T, 2k)``."""
+    positions = np.asarray(positions, dtype=float)
+    velocities = np.gradient(positions, period, axis=0)
+    states = np.empty((positions.shape[0], 2 * positions.shape[1]))
+    states[:, 0::2] = positions
+    states[:, 1::2] = velocities
+    return states
+
+
+def positions_of(states: np.ndarray) -> np.ndarray:
+    """The position columns ``(..., k)`` of state vectors ``(..., 2k)``."""
+    return np.asarray(states)[..., 0::2]
+
+
+def _check_states(name: str, field: str, states: object, names: Sequence[str]) -> np.ndarray:
+    array = np.asarray(states, dtype=float)
+    if array.ndim != 2:
+        raise DemonstrationError(f"demonstration {name!r}: {field} must be 2-D (T, d), got shape {array.shape}")
+    if array.shape[1] != 2 * len(names):
+        raise DemonstrationError(
+            f"demonstration {name!r}: {field} has {array.shape[1]} columns, expected {2 * len(names)} "
+            f"(position and velocity of {list(names)})"
+        )
+    if array.shape[0] < 2:
+        raise DemonstrationError(f"demonstration {name!r}: {field} has {array.shape[0]} sample(s), needs at least 2")
+    bad = ~np.isfinite(array)
+    if bad.any():
+        row, col = np.argwhere(bad)[0]
+        raise DemonstrationError(
+            f"demonstration {name!r}: {field} has {int(bad.sum())} non-finite value(s), "
+            f"first at sample {row}, column {col}"
+        )
+    array.setflags(write=False)
+    return array
+
+
+@dataclass(frozen=True)
+class Demonstration:
+    """One human-robot demonstration: states ``(T, 2 * len(axes))`` and ``(T, 2 * len(joints))``."""
+
+    name: str
+    human: np.ndarray
+    robot: np.ndarray
+    period: float
+    human_axes: tuple[str, ...]
+    joint_names: tuple[str, ...]
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "human_axes", tuple(self.human_axes))
+        object.__setattr__(self, "joint_names", tuple(self.joint_names))
+        if not self.human_axes or not self.joint_names:
+            raise DemonstrationError(f"demonstration {self.name!r}: human_axes and joint_names must not be empty")
+        if not (np.isfinite(self.period) and self.period > 0):
+            raise DemonstrationError(
+                f"demonstration {self.name!r}: period must be positive and finite, got {self.period}"
+            )
+        human = _check_states(self.name, "human states", self.human, self.human_axes)
+        robot = _check_states(self.name, "robot states", self.robot, self.joint_names)
+        if human.shape[0] != robot.shape[0]:
+            raise DemonstrationError(
+                f"demonstration {self.name!r}: human states have {human.shape[0]} samples but robot states "
+                f"{robot.shape[0]}; they must be time-aligned"
+            )
+        object.__setattr__(self, "human", human)
+        object.__setattr__(self, "robot", robot)
+
+    @classmethod
+    def from_positions(
+        cls,
+        name: str,
+        human_positions: np.ndarray,
+        robot_positions: np.ndarray,
+        period: float,
+        human_axes: Sequence[str],
+        joint_names: Sequence[str],
+    ) -> Demonstration:
+        """Build from positions only; velocities come from central differences at ``period``."""
+        for field, positions in (("human positions", human_positions), ("robot positions", robot_positions)):
+            array = np.asarray(positions, dtype=float)
+            if array.ndim != 2 or array.shape[0] < 2:
+                raise DemonstrationError(
+                    f"demonstration {name!r}: {field} must be (T >= 2, k), got shape {array.shape}"
+                )
+        return cls(
+            name=name,
+            human=state_vectors(human_positions, period),
+            robot=state_vectors(robot_positions, period),
+            period=float(period),
+            human_axes=tuple(human_axes),
+            joint_names=tuple(joint_names),
+        )
+
+    def __len__(self) -> int:
+        return self.human.shape[0]
+
+    @property
+    def duration(self) -> float:
+        """Time from the first to the last sample, in seconds."""
+        return (len(self) - 1) * self.period
+
+    @property
+    def human_positions(self) -> np.ndarray:
+        return positions_of(self.human)
+
+    @property
+    def robot_positions(self) -> np.ndarray:
+        return positions_of(self.robot)
+
+
+def check_consistent(demos: Sequence[Demonstration], *, period_rtol: float = 1e-6) -> None:
+    """Raise DemonstrationError unless all demos share axes, joints and sample period."""
+    if len(demos) == 0:
+        raise DemonstrationError("no demonstrations given")
+    first = demos[0]
+    for demo in demos[1:]:
+        if demo.human_axes != first.human_axes:
+            raise DemonstrationError(
+                f"demonstration {demo.name!r}: human axes {list(demo.human_axes)} differ from "
+                f"{list(first.human_axes)} of demonstration {first.name!r}"
+            )
+        if demo.joint_names != first.joint_names:
+            raise DemonstrationError(
+                f"demonstration {demo.name!r}: joint names {list(demo.joint_names)} differ from "
+                f"{list(first.joint_names)} of demonstration {first.name!r}"
+            )
+        if not np.isclose(demo.period, first.period, rtol=period_rtol, atol=0.0):
+            raise DemonstrationError(
+                f"demonstration {demo.name!r}: period {demo.period} differs from {first.period} of "
+                f"demonstration {first.name!r}; resample all demonstrations to one period"
+            )

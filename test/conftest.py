@@ -1,0 +1,34 @@
+"""Shared fixtures: small synthetic demonstrations that build in milliseconds."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from hdb_collab.core import DatabaseConfig, Demonstration, HierarchicalDatabase
+
+
+def synthetic_demos(n_demos: int = 5, seed: int = 0, period: float = 0.01) -> list[Demonstration]:
+    """Curved 2-D reaches of different durations and end points; the robot mirrors them in joints."""
+    rng = np.random.default_rng(seed)
+    demos = []
+    for i in range(n_demos):
+        n = int(rng.integers(120, 180))
+        s = np.linspace(0.0, 1.0, n)
+        smooth = 10 * s**3 - 15 * s**4 + 6 * s**5
+        end = np.array([10.0, 5.0]) + rng.normal(scale=0.8, size=2)
+        bend = rng.normal(scale=0.5) + 2.0
+        human = np.stack([end[0] * smooth, end[1] * smooth + bend * np.sin(np.pi * smooth)], axis=1)
+        robot = np.stack([0.5 * np.cos(2.0 * smooth) + 0.1 * i, -1.2 * smooth**2], axis=1)
+        demos.append(Demonstration.from_positions(f"demo{i}", human, robot, period, ("x", "y"), ("j1", "j2")))
+    return demos
+
+
+@pytest.fixture(scope="session")
+def demos() -> list[Demonstration]:
+    return synthetic_demos()
+
+
+@pytest.fixture(scope="session")
+def database(demos) -> HierarchicalDatabase:
+    return HierarchicalDatabase(DatabaseConfig(min_node_size=10, max_levels=6)).fit(demos)

@@ -1,0 +1,111 @@
+from collections import Counter
+
+import numpy as np
+
+from hdb_collab.core import DatabaseConfig, HierarchicalDatabase
+from hdb_collab.core.database import _variability
+
+
+def members(level, node):
+    return np.flatnonzero(level.labels == node)
+
+
+def test_every_level_partitions_all_samples(database):
+    n = database.n_samples
+    for level in database.levels:
+        assert level.labels.shape == (n,)
+        assert set(np.unique(level.labels)) == set(range(level.size))
+        assert level.count.sum() == n
+
+
+def test_levels_nest_and_leaves_are_copied_down(database):
+    levels = database.levels
+    assert database.depth > 3
+    for upper, lower in zip(levels[:-1], levels[1:], strict=True):
+        np.testing.assert_array_equal(lower.parent[lower.labels], upper.labels)
+        for node in range(upper.size):
+            children = np.flatnonzero(lower.parent == node)
+            if upper.is_leaf[node]:
+                assert children.size == 1
+                np.testing.assert_array_equal(members(lower, children[0]), members(upper, node))
+                assert lower.is_leaf[children[0]]
+            else:
+                assert children.size == 2
+    assert levels[-1].is_leaf.all()
+
+
+def test_stop_criterion_is_respected(database, demos):
+    cfg = database.config
+    z = database.scaler.transform(database.human)
+    root = _variability(z)
+    for number, level in enumerate(database.levels, start=1):
+        for node in range(level.size):
+            idx = members(level, node)
+            stops = (
+                idx.size < cfg.min_node_size
+                or _variability(z[idx]) < cfg.variability_threshold * root
+                or number == cfg.max_levels
+            )
+            if not level.is_leaf[node]:
+                assert not stops
+
+
+def test_node_means_are_the_means_of_their_members(database):
+    z = database.scaler.transform(database.human)
+    for level in database.levels:
+        for node in range(level.size):
+            idx = members(level, node)
+            np.testing.assert_allclose(level.human_mean[node], database.human[idx].mean(axis=0), atol=1e-12)
+            np.testing.assert_allclose(level.human_mean_std[node], z[idx].mean(axis=0), atol=1e-12)
+            np.testing.assert_allclose(level.robot_mean[node], database.robot[idx].mean(axis=0), atol=1e-12)
+
+
+def test_counts_passes_and_transitions_match_a_brute_force_count(database):
+    offsets = database.offsets
+    for level in database.levels:
+        counts, passes, starts, ends = Counter(), Counter(), Counter(), Counter()
+        pairs = np.zeros((level.size, level.size), dtype=int)
+        for d in range(database.n_demos):
+            seq = level.labels[offsets[d] : offsets[d + 1]].tolist()
+            starts[seq[0]] += 1
+            ends[seq[-1]] += 1
+            for i, node in enumerate(seq):
+                counts[node] += 1
+                if i == 0 or seq[i - 1] != node:
+                    passes[node] += 1
+                if i + 1 < len(seq):
+                    pairs[node, seq[i + 1]] += 1
+        for node in range(level.size):
+            assert level.count[node] == counts[node]
+            assert level.passes[node] == passes[node]
+            assert level.start_count[node] == starts[node]
+            assert level.end_count[node] == ends[node]
+        np.testing.assert_array_equal(level.transition_counts, pairs)
+        np.testing.assert_allclose(level.transitions.sum(axis=1), 1.0)
+        seen = pairs.sum(axis=1) > 0
+        np.testing.assert_allclose(level.transitions[seen], pairs[seen] / pairs[seen].sum(axis=1, keepdims=True))
+
+
+def test_building_twice_gives_identical_models(demos):
+    config = DatabaseConfig(min_node_size=10, max_levels=6, seed=3)
+    a = HierarchicalDatabase(config).fit(demos)
+    b = HierarchicalDatabase(config).fit(demos)
+    assert a.depth == b.depth
+    for la, lb in zip(a.levels, b.levels, strict=True):
+        for field, value in vars(la).items():
+            if isinstance(value, np.ndarray):
+                np.testing.assert_array_equal(value, getattr(lb, field), err_msg=field)
+
+
+def test_max_levels_one_is_just_the_root(demos):
+    db = HierarchicalDatabase(DatabaseConfig(max_levels=1)).fit(demos)
+    assert db.depth == 1
+    assert db.levels[0].size == 1
+    np.testing.assert_allclose(db.levels[0].transitions, [[1.0]])
+
+
+def test_children_index_the_next_level(database):
+    for l_index, children in enumerate(database.children):
+        lower = database.levels[l_index + 1]
+        for node, kids in enumerate(children):
+            np.testing.assert_array_equal(kids, np.flatnonzero(lower.parent == node))

@@ -1,0 +1,279 @@
+"""Recognition: match a sliding window of human states against the tree, level by level.
+
+The cost of a node sequence ``s = (v_1 .. v_n)`` at one level, lower is better, is
+``C(s) = sum_i ||o_i - mu(v_i)|| - lambda * sum_i log P(v_i -> v_i+1)`` in standardised space;
+sequences through a transition never seen are not allowed. Two solvers give identical answers:
+``exhaustive`` enumerates all ``K^n`` sequences (the paper's permutation matrix), ``dp`` runs
+min-sum forward and backward passes in ``O(n K^2)``.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from hdb_collab.core.database import HierarchicalDatabase
+from hdb_collab.core.demonstrations import positions_of
+from hdb_collab.core.trajectory import TimedPath
+
+SOLVERS = ("dp", "exhaustive")
+
+
+class RecognitionError(RuntimeError):
+    """Recognition cannot answer (no observation yet, or no allowed sequence at the first level)."""
+
+
+@dataclass(frozen=True)
+class RecognitionConfig:
+    """Sliding window, search and scoring; ``transition_weight`` is the paper's lambda."""
+
+    window: int = 4
+    start_level: int = 3
+    cut_off: float = 2.0
+    transition_weight: float = 1.0
+    solver: str = "dp"
+    max_sequences: int = 4_000_000
+
+    def __post_init__(self) -> None:
+        if self.window < 1:
+            raise ValueError(f"window must be at least 1, got {self.window}")
+        if self.start_level < 1:
+            raise ValueError(f"start_level must be at least 1, got {self.start_level}")
+        if not (np.isfinite(self.cut_off) and self.cut_off >= 0):
+            raise ValueError(f"cut_off must be finite and non-negative, got {self.cut_off}")
+        if not (np.isfinite(self.transition_weight) and self.transition_weight >= 0):
+            raise ValueError(f"transition_weight must be finite and non-negative, got {self.transition_weight}")
+        if self.solver not in SOLVERS:
+            raise ValueError(f"unknown solver {self.solver!r}; choose one of {list(SOLVERS)}")
+
+
+@dataclass(frozen=True, eq=False)
+class LevelSolution:
+    """Best sequence (indices into the considered nodes), its cost, and the nodes within the cut-off."""
+
+    sequence: np.ndarray
+    cost: float
+    kept: np.ndarray  # (K,) bool
+
+
+def _threshold(best: float, cut_off: float) -> float:
+    """``C_best + cut_off`` with a rounding margin, so both solvers keep the same nodes."""
+    return best + cut_off + 1e-9 * max(1.0, abs(best) + cut_off)
+
+
+def solve_dp(distances: np.ndarray, weights: np.ndarray, cut_off: float) -> LevelSolution | None:
+    """Min-sum forward/backward passes: ``distances (n, K)``, ``weights (K, K)`` (inf = forbidden)."""
+    n, k = distances.shape
+    alpha = np.empty((n, k))
+    back = np.empty((n, k), dtype=np.int64)
+    alpha[0] = distances[0]
+    columns = np.arange(k)
+    for i in range(1, n):
+        candidates = alpha[i - 1][:, None] + weights
+        back[i] = np.argmin(candidates, axis=0)
+        alpha[i] = candidates[back[i], columns] + distances[i]
+    last = int(np.argmin(alpha[-1]))
+    best = float(alpha[-1, last])
+    if not np.isfinite(best):
+        return None
+    sequence = np.empty(n, dtype=np.int64)
+    sequence[-1] = last
+    for i in range(n - 1, 0, -1):
+        sequence[i - 1] = back[i, sequence[i]]
+    beta = np.zeros((n, k))
+    for i in range(n - 2, -1, -1):
+        beta[i] = np.min(weights + (distances[i + 1] + beta[i + 1])[None, :], axis=1)
+    through = (alpha + beta).min(axis=0)
+    return LevelSolution(sequence=sequence, cost=best, kept=through <= _threshold(best, cut_off))
+
+
+def solve_exhaustive(
+    distances: np.ndarray, weights: np.ndarray, cut_off: float, max_sequences: int = 4_000_000
+) -> LevelSolution | None:
+    """Score every one of the ``K^n`` sequences (the reference solver)."""
+    n, k = distances.shape
+    if k**n > max_sequences:
+        raise ValueError(f"exhaustive search over {k}^{n} = {k**n} sequences exceeds max_sequences={max_sequences}")
+    cost = distances[0].copy()
+    for i in range(1, n):
+        cost = cost[..., None] + weights
+        cost = cost + distances[i]
+    flat = int(np.argmin(cost))
+    best = float(cost.flat[flat])
+    if not np.isfinite(best):
+        return None
+    within = cost <= _threshold(best, cut_off)
+    kept = np.zeros(k, dtype=bool)
+    for axis in range(n):
+        kept |= within.any(axis=tuple(a for a in range(n) if a != axis))
+    sequence = np.array(np.unravel_index(flat, cost.shape), dtype=np.int64)
+    return LevelSolution(sequence=sequence, cost=best, kept=kept)
+
+
+@dataclass(frozen=True, eq=False)
+class SearchStep:
+    """What the search found at one level (1-based ``level``); node ids are that level's."""
+
+    level: int
+    considered: np.ndarray
+    sequence: np.ndarray
+    cost: float
+    kept: np.ndarray
+
+
+def transition_weights(log_p: np.ndarray, weight: float) -> np.ndarray:
+    """``-lambda log P``, ``inf`` where a transition was never seen (``log P = -inf``)."""
+    seen = np.isfinite(log_p)
+    return np.where(seen, -weight * np.where(seen, log_p, 0.0), np.inf)
+
+
+def hierarchical_search(db: HierarchicalDatabase, window: np.ndarray, config: RecognitionConfig) -> list[SearchStep]:
+    """Search from ``start_level`` down to the deepest level; ``window`` is standardised ``(n, d_h)``.
+
+    Returns one step per level searched; the last is the recognised sequence. The search stops
+    early, keeping the deepest answer, if a level allows no sequence among the kept nodes' children.
+    """
+    solver: Callable[..., LevelSolution | None]
+    if config.solver == "dp":
+        solver = solve_dp
+    else:
+
+        def solver(d: np.ndarray, w: np.ndarray, c: float) -> LevelSolution | None:
+            return solve_exhaustive(d, w, c, config.max_sequences)
+
+    level = min(config.start_level, db.depth) - 1
+    considered = np.arange(db.levels[level].size)
+    steps: list[SearchStep] = []
+    while True:
+        means = db.levels[level].human_mean_std[considered]
+        distances = np.linalg.norm(window[:, None, :] - means[None, :, :], axis=2)
+        log_p = db.levels[level].log_transitions[np.ix_(considered, considered)]
+        weights = transition_weights(log_p, config.transition_weight)
+        solution = solver(distances, weights, config.cut_off)
+        if solution is None:
+            break
+        steps.append(
+            SearchStep(
+                level=level + 1,
+                considered=considered,
+                sequence=considered[solution.sequence],
+                cost=solution.cost,
+                kept=considered[solution.kept],
+            )
+        )
+        if level == db.depth - 1:
+            break
+        considered = np.concatenate([db.children[level][node] for node in steps[-1].kept])
+        level += 1
+    return steps
+
+
+def future_path(db: HierarchicalDatabase, level: int, node: int) -> np.ndarray:
+    """Nodes (0-based ``level``) from ``node`` along the most probable non-self transitions.
+
+    Never revisits a node; stops at a node where demonstrations end (its end count is at least
+    its largest outgoing count) or where no unvisited successor is left.
+    """
+    lv = db.levels[level]
+    path = [node]
+    visited = np.zeros(lv.size, dtype=bool)
+    visited[node] = True
+    while True:
+        outgoing = lv.transition_counts[node].copy()
+        outgoing[node] = 0
+        if lv.end_count[node] >= outgoing.max():
+            break
+        outgoing[visited] = 0
+        if outgoing.max() == 0:
+            break
+        node = int(np.argmax(outgoing))
+        visited[node] = True
+        path.append(node)
+    return np.array(path, dtype=np.int64)
+
+
+def robot_path(db: HierarchicalDatabase, level: int, nodes: np.ndarray) -> TimedPath:
+    """Robot means of ``nodes`` timed by node durations ``t_v = (n_v / m_v) t_D``.
+
+    ``T_1 = 0``, ``T_i = T_{i-1} + (t_{v_{i-1}} + t_{v_i}) / 2``; the path is held at its last mean
+    for half of that node's duration *(ours: the last node is occupied until then, and the hold
+    lets the DMP come to rest on the goal)*.
+    """
+    durations = db.node_duration(level, nodes)
+    times = np.concatenate([[0.0], np.cumsum((durations[:-1] + durations[1:]) / 2)])
+    points = positions_of(db.levels[level].robot_mean[nodes])
+    return TimedPath(times=times, points=points, duration=float(times[-1] + durations[-1] / 2))
+
+
+@dataclass(frozen=True, eq=False)
+class RecognitionResult:
+    """The recognised sequence at ``level`` (1-based), the predicted human path and the robot path."""
+
+    level: int
+    sequence: np.ndarray
+    cost: float
+    steps: tuple[SearchStep, ...]
+    human_path: np.ndarray  # node ids at ``level``
+    human_path_states: np.ndarray  # (P, d_h) raw human means
+    robot_path: TimedPath
+
+
+class Recogniser:
+    """Keeps the sliding window of the last ``window`` human states and recognises on demand."""
+
+    def __init__(self, db: HierarchicalDatabase, config: RecognitionConfig | None = None) -> None:
+        self.db = db
+        self.config = config or RecognitionConfig()
+        self._window: deque[np.ndarray] = deque(maxlen=self.config.window)
+        self._paths: dict[tuple[int, int], tuple[np.ndarray, TimedPath]] = {}
+
+    def reset(self) -> None:
+        """Forget the window (the person was lost, or a new movement starts)."""
+        self._window.clear()
+
+    def observe(self, state: np.ndarray) -> None:
+        """Append one raw human state ``(d_h,)`` sampled on the database period."""
+        state = np.asarray(state, dtype=float)
+        expected = (self.db.human.shape[1],)
+        if state.shape != expected:
+            raise ValueError(f"human state has shape {state.shape}, the model expects {expected}")
+        if not np.all(np.isfinite(state)):
+            raise ValueError("human state contains NaN or infinite values")
+        self._window.append(self.db.scaler.transform(state))
+
+    @property
+    def window(self) -> np.ndarray:
+        """The standardised window ``(n, d_h)``, oldest first."""
+        return np.array(self._window)
+
+    def recognise(self) -> RecognitionResult:
+        """Search the tree with the current window and predict the human and robot paths."""
+        if not self._window:
+            raise RecognitionError("no human state observed yet")
+        steps = hierarchical_search(self.db, self.window, self.config)
+        if not steps:
+            raise RecognitionError(f"no allowed node sequence at level {self.config.start_level} for this window")
+        last = steps[-1]
+        level = last.level - 1
+        path, timed = self._paths_from(level, int(last.sequence[-1]))
+        return RecognitionResult(
+            level=last.level,
+            sequence=last.sequence,
+            cost=last.cost,
+            steps=tuple(steps),
+            human_path=path,
+            human_path_states=self.db.levels[level].human_mean[path],
+            robot_path=timed,
+        )
+
+    def _paths_from(self, level: int, node: int) -> tuple[np.ndarray, TimedPath]:
+        """Future human path and robot path from a node: fixed by the model, so computed once."""
+        key = (level, node)
+        if key not in self._paths:
+            path = future_path(self.db, level, node)
+            path.setflags(write=False)
+            self._paths[key] = (path, robot_path(self.db, level, path))
+        return self._paths[key]

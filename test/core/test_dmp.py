@@ -1,0 +1,93 @@
+import numpy as np
+import pytest
+
+from hdb_collab.core import DMP, DMPConfig, TimedPath, synthesise
+
+
+def smooth_curve(period=0.005, duration=2.0):
+    t = np.arange(0.0, duration + 1e-9, period)
+    s = t / duration
+    minimum_jerk = 10 * s**3 - 15 * s**4 + 6 * s**5
+    return np.stack(
+        [12.0 * minimum_jerk + 2.0 * np.sin(np.pi * s) ** 2, -5.0 * np.sin(np.pi * minimum_jerk / 2)], axis=1
+    )
+
+
+def test_rollout_from_the_same_start_reproduces_the_curve():
+    y = smooth_curve()
+    dmp = DMP.fit(y, 0.005)
+    out = dmp.rollout(y[0], 0.005)
+    assert out.positions.shape == y.shape
+    error = np.abs(out.positions - y).max(axis=0) / np.ptp(y, axis=0)
+    assert error.max() < 0.01
+    np.testing.assert_allclose(out.times, np.arange(len(y)) * 0.005)
+
+
+def test_rollout_matches_a_fine_euler_integration_of_the_same_equations():
+    y = smooth_curve(period=0.02)
+    dmp = DMP.fit(y, 0.02)
+    start = y[0] + np.array([1.0, -2.0])
+    exact = dmp.rollout(start, 0.02)
+    cfg, tau, sub = dmp.config, dmp.tau, 200
+    h = 0.02 / sub
+    pos, z, out = start.copy(), np.zeros(2), [start.copy()]
+    for step in range((len(y) - 1) * sub):
+        f = dmp.forcing(np.array([(step // sub + 0.5) * 0.02 / tau]))[0]
+        dz = (cfg.alpha_z * (cfg.beta_z * (dmp.goal - pos) - z) + f) / tau
+        pos, z = pos + z / tau * h, z + dz * h
+        if (step + 1) % sub == 0:
+            out.append(pos.copy())
+    np.testing.assert_allclose(exact.positions, np.array(out), atol=2e-3 * np.ptp(y))
+
+
+def test_from_a_shifted_start_it_ends_at_the_goal_at_rest():
+    y = smooth_curve()
+    dmp = DMP.fit(y, 0.005)
+    out = dmp.rollout(y[0] + np.array([3.0, -4.0]), 0.005)
+    scale = np.ptp(y, axis=0)
+    assert np.all(np.abs(out.positions[-1] - dmp.goal) / scale < 0.01)
+    speed_scale = scale / dmp.tau
+    assert np.all(np.abs(out.velocities[-1]) / speed_scale < 0.05)
+
+
+def test_rollout_from_a_phase_continues_the_movement():
+    y = smooth_curve()
+    dmp = DMP.fit(y, 0.005)
+    full = dmp.rollout(y[0], 0.005)
+    k = 150
+    rest = dmp.rollout(full.positions[k], 0.005, start_velocity=full.velocities[k], start_time=k * 0.005)
+    np.testing.assert_allclose(rest.positions, full.positions[k:], atol=1e-3 * np.ptp(y))
+
+
+def test_synthesis_starts_at_the_current_joints_and_ends_on_the_goal_at_rest():
+    path = TimedPath(times=[0.0, 0.4, 1.0], points=[[0.0, 0.0], [1.0, 0.5], [2.0, -1.0]], duration=1.2)
+    current = np.array([0.3, -0.2])
+    trajectory = synthesise(path, current, 0.01)
+    np.testing.assert_allclose(trajectory.positions[0], current)
+    np.testing.assert_allclose(trajectory.positions[-1], path.goal)
+    np.testing.assert_array_equal(trajectory.velocities[-1], 0.0)
+    assert np.all(np.diff(trajectory.times) > 0)
+    assert np.all(np.isfinite(trajectory.positions))
+    # The snap onto the goal is tiny: the rollout had already settled there.
+    assert np.linalg.norm(trajectory.positions[-2] - path.goal) < 0.02
+
+
+def test_a_single_point_path_is_a_smooth_move_to_it():
+    path = TimedPath(times=[0.0], points=[[1.0, 2.0]], duration=0.5)
+    trajectory = synthesise(path, np.zeros(2), 0.01)
+    assert trajectory.duration == pytest.approx(0.5)
+    np.testing.assert_allclose(trajectory.positions[-1], [1.0, 2.0])
+    distance = np.linalg.norm(trajectory.positions - [1.0, 2.0], axis=1)
+    assert np.all(np.diff(distance) <= 1e-9)
+
+
+def test_synthesis_refuses_bad_input():
+    path = TimedPath(times=[0.0, 1.0], points=[[0.0, 0.0], [1.0, 1.0]], duration=1.0)
+    with pytest.raises(ValueError, match="current joints have shape"):
+        synthesise(path, np.zeros(3), 0.01)
+    with pytest.raises(ValueError, match="finite"):
+        synthesise(path, np.array([np.nan, 0.0]), 0.01)
+    with pytest.raises(ValueError):
+        TimedPath(times=[0.0, 0.0], points=[[0.0], [1.0]], duration=1.0)
+    with pytest.raises(ValueError):
+        DMPConfig(n_basis=0)

@@ -1,0 +1,267 @@
+"""The ``.hdb`` model file: numpy arrays in an ``.npz`` plus a JSON header, never a pickle.
+
+The file is written to a temporary file in the same folder, flushed, synced and renamed, so a crash
+never leaves a half-written model. Loading checks format, version, every array's presence, dtype,
+shape and finiteness and a SHA-256 checksum of the arrays, and says exactly what is wrong.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import tempfile
+import zipfile
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from hdb_collab.core.database import HierarchicalDatabase
+
+FORMAT = "hdb_collab.model"
+VERSION = 1
+HEADER = "header"
+
+
+class ModelFileError(ValueError):
+    """A model file cannot be written or read; the message names the file and the problem."""
+
+
+def file_sha256(path: str | Path) -> str:
+    """SHA-256 of a file's bytes (for the sources listed in the header)."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def arrays_checksum(arrays: dict[str, np.ndarray]) -> str:
+    """SHA-256 over every array's name, dtype, shape and bytes, in name order."""
+    digest = hashlib.sha256()
+    for name in sorted(arrays):
+        array = np.ascontiguousarray(arrays[name])
+        digest.update(f"{name}|{array.dtype.str}|{array.shape}|".encode())
+        digest.update(array.tobytes())
+    return digest.hexdigest()
+
+
+def _arrays_of(db: HierarchicalDatabase) -> dict[str, np.ndarray]:
+    arrays = {
+        "human": db.human,
+        "robot": db.robot,
+        "offsets": db.offsets.astype(np.int64),
+        "scaler_mean": db.scaler.mean,
+        "scaler_scale": db.scaler.scale,
+    }
+    for number, level in enumerate(db.levels, start=1):
+        arrays[f"level{number}_labels"] = level.labels.astype(np.int64)
+        arrays[f"level{number}_parent"] = level.parent.astype(np.int64)
+        arrays[f"level{number}_is_leaf"] = level.is_leaf.astype(bool)
+    return arrays
+
+
+def save(db: HierarchicalDatabase, path: str | Path) -> Path:
+    """Write ``db`` to ``path`` atomically; the previous file stays intact if anything fails."""
+    path = Path(path)
+    arrays = _arrays_of(db)
+    header = {
+        "format": FORMAT,
+        "version": VERSION,
+        "parameters": db.parameters(),
+        "human_axes": list(db.human_axes),
+        "joint_names": list(db.joint_names),
+        "demo_names": list(db.demo_names),
+        "t_D": db.period,
+        "levels": db.depth,
+        "sources": db.sources,
+        "checksum": arrays_checksum(arrays),
+    }
+    header_bytes = np.frombuffer(json.dumps(header, sort_keys=True).encode(), dtype=np.uint8)
+    if not path.parent.is_dir():
+        raise ModelFileError(f"cannot write model {path}: folder {path.parent} does not exist")
+    handle = tempfile.NamedTemporaryFile(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp", delete=False)
+    try:
+        with handle:
+            np.savez(handle, **{HEADER: header_bytes}, **arrays)
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(handle.name, path)
+    except BaseException:
+        Path(handle.name).unlink(missing_ok=True)
+        raise
+    _sync_folder(path.parent)
+    return path
+
+
+def _sync_folder(folder: Path) -> None:
+    """Make the rename durable (POSIX); harmless where folders cannot be opened."""
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def read_header(path: str | Path) -> dict:
+    """The JSON header of a model file, checked for format and version."""
+    return _read(Path(path))[0]
+
+
+def _read(path: Path) -> tuple[dict, dict[str, np.ndarray]]:
+    if not path.exists():
+        raise ModelFileError(f"model file {path} does not exist")
+    if not path.is_file():
+        raise ModelFileError(f"model file {path} is not a regular file")
+    arrays: dict[str, np.ndarray] = {}
+    try:
+        with np.load(path, allow_pickle=False) as npz:
+            if not isinstance(npz, np.lib.npyio.NpzFile):
+                raise ModelFileError(f"model file {path} is a bare .npy array, not an .npz model")
+            for name in npz.files:
+                try:
+                    arrays[name] = npz[name]
+                except ValueError as error:
+                    if "allow_pickle" in str(error):
+                        raise ModelFileError(
+                            f"model file {path}: array {name!r} holds pickled Python objects; "
+                            "model files never contain pickles, refusing to load it"
+                        ) from None
+                    raise
+    except ModelFileError:
+        raise
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError, RuntimeError, MemoryError) as error:
+        if "pickle" in str(error):
+            raise ModelFileError(
+                f"model file {path} holds pickled data; model files never contain pickles, refusing to load it"
+            ) from None
+        raise ModelFileError(f"model file {path} is truncated or corrupt ({type(error).__name__}: {error})") from None
+    if HEADER not in arrays:
+        raise ModelFileError(f"model file {path} has no {HEADER!r} entry: not an hdb_collab model")
+    try:
+        header = json.loads(arrays.pop(HEADER).astype(np.uint8).tobytes().decode())
+    except (ValueError, UnicodeDecodeError) as error:
+        raise ModelFileError(f"model file {path}: header is not valid JSON ({error})") from None
+    if not isinstance(header, dict) or header.get("format") != FORMAT:
+        raise ModelFileError(f"model file {path}: header format is not {FORMAT!r}")
+    version = header.get("version")
+    if not isinstance(version, int) or version < 1:
+        raise ModelFileError(f"model file {path}: header version {version!r} is not a positive integer")
+    if version > VERSION:
+        raise ModelFileError(
+            f"model file {path} has format version {version}, newer than this hdb_collab reads "
+            f"(up to {VERSION}); upgrade hdb_collab or rebuild the model"
+        )
+    return header, arrays
+
+
+def load(path: str | Path) -> HierarchicalDatabase:
+    """Read and fully check a model file; any defect raises ModelFileError naming it."""
+    from hdb_collab.core.database import DatabaseConfig, HierarchicalDatabase, Scaler
+
+    path = Path(path)
+    header, arrays = _read(path)
+    fields = ("parameters", "human_axes", "joint_names", "demo_names", "t_D", "levels", "sources", "checksum")
+    missing = [field for field in fields if field not in header]
+    if missing:
+        raise ModelFileError(f"model file {path}: header lacks {missing}")
+    n_levels = header["levels"]
+    if not isinstance(n_levels, int) or n_levels < 1:
+        raise ModelFileError(f"model file {path}: header 'levels' must be a positive integer, got {n_levels!r}")
+    expected = {"human", "robot", "offsets", "scaler_mean", "scaler_scale"}
+    for number in range(1, n_levels + 1):
+        expected |= {f"level{number}_labels", f"level{number}_parent", f"level{number}_is_leaf"}
+    if absent := sorted(expected - arrays.keys()):
+        raise ModelFileError(f"model file {path}: missing array(s) {absent}")
+    if extra := sorted(arrays.keys() - expected):
+        raise ModelFileError(f"model file {path}: unexpected array(s) {extra}")
+    if arrays_checksum(arrays) != header["checksum"]:
+        raise ModelFileError(
+            f"model file {path}: checksum mismatch, the arrays are not the ones saved (corrupted or tampered)"
+        )
+    check = _Checker(path, arrays)
+    axes, joints = list(header["human_axes"]), list(header["joint_names"])
+    human = check.floats("human", (None, 2 * len(axes)))
+    n = human.shape[0]
+    robot = check.floats("robot", (n, 2 * len(joints)))
+    offsets = check.ints("offsets", (len(header["demo_names"]) + 1,), 0, n)
+    if offsets[0] != 0 or offsets[-1] != n or np.any(np.diff(offsets) < 2):
+        raise ModelFileError(f"model file {path}: 'offsets' must rise from 0 to {n} by at least 2 per demonstration")
+    scale = check.floats("scaler_scale", (human.shape[1],))
+    if np.any(scale <= 0):
+        raise ModelFileError(f"model file {path}: 'scaler_scale' must be positive")
+    t_d = header["t_D"]
+    if not isinstance(t_d, (int, float)) or not np.isfinite(t_d) or t_d <= 0:
+        raise ModelFileError(f"model file {path}: header 't_D' must be a positive number, got {t_d!r}")
+    labels, parents, leaves = [], [], []
+    previous_size = 1
+    for number in range(1, n_levels + 1):
+        parent = check.ints(f"level{number}_parent", (None,), -1 if number == 1 else 0, previous_size - 1)
+        if number == 1 and parent.tolist() != [-1]:
+            raise ModelFileError(f"model file {path}: level 1 must be one root node with parent -1")
+        if np.any(np.diff(parent) < 0):
+            raise ModelFileError(f"model file {path}: 'level{number}_parent' must be sorted by parent")
+        labels.append(check.ints(f"level{number}_labels", (n,), 0, parent.shape[0] - 1))
+        leaf = arrays[f"level{number}_is_leaf"]
+        if leaf.dtype != bool or leaf.shape != parent.shape:
+            raise ModelFileError(f"model file {path}: 'level{number}_is_leaf' must be bool of shape {parent.shape}")
+        parents.append(parent)
+        leaves.append(leaf)
+        previous_size = parent.shape[0]
+    try:
+        config = DatabaseConfig(**header["parameters"])
+        db = HierarchicalDatabase(config)
+        db._set_state(
+            human=human,
+            robot=robot,
+            offsets=offsets,
+            demo_names=tuple(header["demo_names"]),
+            period=float(t_d),
+            human_axes=tuple(axes),
+            joint_names=tuple(joints),
+            scaler=Scaler(check.floats("scaler_mean", (human.shape[1],)), scale),
+            labels_per_level=labels,
+            parents=parents,
+            leaves=leaves,
+            sources=dict(header["sources"]),
+        )
+    except (TypeError, ValueError) as error:
+        raise ModelFileError(f"model file {path}: inconsistent contents ({error})") from None
+    return db
+
+
+class _Checker:
+    """Dtype, shape, range and finiteness checks with messages naming the file and array."""
+
+    def __init__(self, path: Path, arrays: dict[str, np.ndarray]) -> None:
+        self.path, self.arrays = path, arrays
+
+    def _shaped(self, name: str, shape: tuple[int | None, ...]) -> np.ndarray:
+        array = self.arrays[name]
+        if array.ndim != len(shape) or any(e is not None and e != a for e, a in zip(shape, array.shape, strict=True)):
+            want = "(" + ", ".join("N" if e is None else str(e) for e in shape) + ")"
+            raise ModelFileError(f"model file {self.path}: array {name!r} has shape {array.shape}, expected {want}")
+        return array
+
+    def floats(self, name: str, shape: tuple[int | None, ...]) -> np.ndarray:
+        array = self._shaped(name, shape)
+        if array.dtype.kind != "f":
+            raise ModelFileError(f"model file {self.path}: array {name!r} has dtype {array.dtype}, expected float")
+        if not np.all(np.isfinite(array)):
+            raise ModelFileError(f"model file {self.path}: array {name!r} contains NaN or infinite values")
+        return array.astype(float, copy=False)
+
+    def ints(self, name: str, shape: tuple[int | None, ...], low: int, high: int) -> np.ndarray:
+        array = self._shaped(name, shape)
+        if array.dtype.kind not in "iu":
+            raise ModelFileError(f"model file {self.path}: array {name!r} has dtype {array.dtype}, expected integer")
+        if array.size and (array.min() < low or array.max() > high):
+            raise ModelFileError(f"model file {self.path}: array {name!r} has values outside [{low}, {high}]")
+        return array.astype(np.int64, copy=False)

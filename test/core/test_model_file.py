@@ -1,0 +1,178 @@
+import io
+import json
+import os
+import zipfile
+
+import numpy as np
+import pytest
+
+from hdb_collab.core import HierarchicalDatabase, ModelFileError, Recogniser, RecognitionConfig, model_file
+
+
+@pytest.fixture
+def saved(database, tmp_path):
+    return database.save(tmp_path / "model.hdb")
+
+
+def rewrite(path, change):
+    """Re-pack a model's npz members after ``change(members: dict[str, bytes])``."""
+    with zipfile.ZipFile(path) as archive:
+        members = {name: archive.read(name) for name in archive.namelist()}
+    change(members)
+    with zipfile.ZipFile(path, "w") as archive:
+        for name, data in members.items():
+            archive.writestr(name, data)
+
+
+def npy_bytes(array, allow_pickle=False):
+    buffer = io.BytesIO()
+    np.lib.format.write_array(buffer, array, allow_pickle=allow_pickle)
+    return buffer.getvalue()
+
+
+def header_of(members):
+    return json.loads(np.load(io.BytesIO(members["header.npy"])).tobytes().decode())
+
+
+def set_header(members, header):
+    members["header.npy"] = npy_bytes(np.frombuffer(json.dumps(header).encode(), dtype=np.uint8))
+
+
+def test_round_trip_is_exact(database, saved, demos):
+    loaded = HierarchicalDatabase.load(saved)
+    assert loaded.depth == database.depth
+    assert loaded.config == database.config
+    assert (loaded.t_D, loaded.human_axes, loaded.joint_names, loaded.demo_names) == (
+        database.t_D,
+        database.human_axes,
+        database.joint_names,
+        database.demo_names,
+    )
+    np.testing.assert_array_equal(loaded.scaler.mean, database.scaler.mean)
+    for a, b in zip(loaded.levels, database.levels, strict=True):
+        for field, value in vars(b).items():
+            if isinstance(value, np.ndarray):
+                np.testing.assert_array_equal(getattr(a, field), value, err_msg=field)
+    results = []
+    for db in (database, loaded):
+        rec = Recogniser(db, RecognitionConfig())
+        for state in demos[1].human[40:44]:
+            rec.observe(state)
+        results.append(rec.recognise())
+    np.testing.assert_array_equal(results[0].human_path, results[1].human_path)
+    np.testing.assert_array_equal(results[0].robot_path.points, results[1].robot_path.points)
+
+
+def test_saving_twice_writes_identical_bytes(database, tmp_path):
+    a = database.save(tmp_path / "a.hdb").read_bytes()
+    b = database.save(tmp_path / "b.hdb").read_bytes()
+    assert a == b
+
+
+def test_missing_file(tmp_path):
+    with pytest.raises(ModelFileError, match="does not exist"):
+        HierarchicalDatabase.load(tmp_path / "nothing.hdb")
+
+
+def test_truncated_file(saved):
+    data = saved.read_bytes()
+    saved.write_bytes(data[: len(data) // 2])
+    with pytest.raises(ModelFileError, match="truncated or corrupt"):
+        HierarchicalDatabase.load(saved)
+
+
+def test_flipped_byte_in_the_arrays(saved):
+    data = bytearray(saved.read_bytes())
+    with zipfile.ZipFile(saved) as archive:
+        info = archive.getinfo("human.npy")
+    position = info.header_offset + 30 + len(info.filename) + len(info.extra) + 200
+    data[position] ^= 0x40
+    saved.write_bytes(bytes(data))
+    with pytest.raises(ModelFileError, match="corrupt"):
+        HierarchicalDatabase.load(saved)
+
+
+def test_tampered_array_with_a_valid_zip_fails_the_checksum(saved):
+    def change(members):
+        human = np.load(io.BytesIO(members["human.npy"]))
+        human[3, 1] += 1.0
+        members["human.npy"] = npy_bytes(human)
+
+    rewrite(saved, change)
+    with pytest.raises(ModelFileError, match="checksum mismatch"):
+        HierarchicalDatabase.load(saved)
+
+
+def test_newer_version_is_refused(saved):
+    def change(members):
+        header = header_of(members)
+        header["version"] = model_file.VERSION + 1
+        set_header(members, header)
+
+    rewrite(saved, change)
+    with pytest.raises(ModelFileError, match=f"format version {model_file.VERSION + 1}, newer"):
+        HierarchicalDatabase.load(saved)
+
+
+def test_missing_array_is_named(saved):
+    rewrite(saved, lambda members: members.pop("level2_labels.npy"))
+    with pytest.raises(ModelFileError, match=r"missing array\(s\) \['level2_labels'\]"):
+        HierarchicalDatabase.load(saved)
+
+
+def test_a_pickle_inside_is_refused_not_unpickled(saved):
+    class Boom:
+        def __reduce__(self):
+            return (os.system, ("touch /tmp/hdb_collab_pickle_ran",))
+
+    def change(members):
+        members["evil.npy"] = npy_bytes(np.array([Boom()], dtype=object), allow_pickle=True)
+
+    rewrite(saved, change)
+    with pytest.raises(ModelFileError, match="pickled"):
+        HierarchicalDatabase.load(saved)
+    assert not os.path.exists("/tmp/hdb_collab_pickle_ran")
+
+
+def test_a_plain_pickle_file_is_refused(tmp_path):
+    import pickle
+
+    path = tmp_path / "model.hdb"
+    path.write_bytes(pickle.dumps({"levels": 3}))
+    with pytest.raises(ModelFileError, match="pickled"):
+        HierarchicalDatabase.load(path)
+
+
+def test_inconsistent_shapes_are_named(saved):
+    def change(members):
+        labels = np.load(io.BytesIO(members["level3_labels.npy"]))
+        members["level3_labels.npy"] = npy_bytes(labels[:-1])
+        header = header_of(members)
+        arrays = {n[:-4]: np.load(io.BytesIO(d)) for n, d in members.items() if n != "header.npy"}
+        header["checksum"] = model_file.arrays_checksum(arrays)
+        set_header(members, header)
+
+    rewrite(saved, change)
+    with pytest.raises(ModelFileError, match="'level3_labels' has shape"):
+        HierarchicalDatabase.load(saved)
+
+
+def test_a_crash_during_save_leaves_the_previous_file_intact(database, saved, monkeypatch, tmp_path):
+    before = saved.read_bytes()
+
+    def crash(handle, **arrays):
+        handle.write(b"PK\x03\x04 half a model")
+        raise OSError("disk full (simulated)")
+
+    monkeypatch.setattr(model_file.np, "savez", crash)
+    with pytest.raises(OSError, match="simulated"):
+        database.save(saved)
+    assert saved.read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["model.hdb"]
+    monkeypatch.undo()
+    HierarchicalDatabase.load(saved)
+
+
+def test_saving_into_a_missing_folder_is_a_clear_error(database, tmp_path):
+    with pytest.raises(ModelFileError, match="does not exist"):
+        database.save(tmp_path / "no" / "model.hdb")

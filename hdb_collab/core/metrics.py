@@ -1,0 +1,40 @@
+"""Errors between trajectories: arc-length reparametrisation and point-wise mean squared error."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def arc_length_resample(points: np.ndarray, n: int = 100) -> np.ndarray:
+    """``n`` points ``(n, d)`` evenly spaced along the polyline ``points (M, d)``.
+
+    Arc length ignores timing, so a slow and a fast execution of one shape compare equal.
+    """
+    points = np.asarray(points, dtype=float)
+    if points.ndim != 2 or points.shape[0] < 1:
+        raise ValueError(f"points must be (M >= 1, d), got shape {points.shape}")
+    steps = np.linalg.norm(np.diff(points, axis=0), axis=1)
+    moving = np.concatenate([[True], steps > 0])
+    points, s = points[moving], np.concatenate([[0.0], np.cumsum(steps[steps > 0])])
+    if s[-1] == 0.0:
+        return np.repeat(points[:1], n, axis=0)
+    targets = np.linspace(0.0, s[-1], n)
+    return np.stack([np.interp(targets, s, column) for column in points.T], axis=1)
+
+
+def arc_length_mse(a: np.ndarray, b: np.ndarray, n: int = 100) -> float:
+    """Mean over ``n`` arc-length points of the squared distance between two trajectories."""
+    difference = arc_length_resample(a, n) - arc_length_resample(b, n)
+    return float(np.mean(np.sum(difference**2, axis=1)))
+
+
+def time_aligned_mse(a: np.ndarray, b: np.ndarray) -> float:
+    """Mean squared distance at equal time steps; the shorter series is held at its end."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    n = max(a.shape[0], b.shape[0])
+    return float(np.mean(np.sum((_held(a, n) - _held(b, n)) ** 2, axis=1)))
+
+
+def _held(x: np.ndarray, n: int) -> np.ndarray:
+    """``x`` extended to ``n`` rows by repeating its last row."""
+    return np.concatenate([x, np.repeat(x[-1:], n - x.shape[0], axis=0)])

@@ -1,0 +1,38 @@
+import numpy as np
+import pytest
+
+from hdb_collab.core.metrics import arc_length_mse, arc_length_resample, time_aligned_mse
+
+
+def test_a_line_against_itself_is_zero():
+    line = np.stack([np.linspace(0, 10, 37), np.linspace(0, -3, 37)], axis=1)
+    assert arc_length_mse(line, line) == 0.0
+
+
+def test_a_shifted_copy_gives_the_square_of_the_shift():
+    t = np.linspace(0, 2 * np.pi, 400)
+    curve = np.stack([np.cos(t) * 5, np.sin(2 * t)], axis=1)
+    shift = np.array([0.3, -0.4])
+    assert arc_length_mse(curve, curve + shift) == pytest.approx(0.25, rel=1e-9)
+
+
+def test_uneven_sampling_becomes_even_spacing():
+    u = np.linspace(0, 1, 200) ** 3  # dense at the start
+    curve = np.stack([np.cos(np.pi * u), np.sin(np.pi * u)], axis=1)
+    resampled = arc_length_resample(curve, 50)
+    spacing = np.linalg.norm(np.diff(resampled, axis=0), axis=1)
+    np.testing.assert_allclose(spacing, spacing.mean(), rtol=1e-3)
+    np.testing.assert_allclose(resampled[[0, -1]], curve[[0, -1]])
+
+
+def test_repeated_points_and_a_standing_robot():
+    still = np.repeat([[1.0, 2.0]], 10, axis=0)
+    np.testing.assert_allclose(arc_length_resample(still, 5), np.repeat([[1.0, 2.0]], 5, axis=0))
+    line = np.array([[0.0, 0.0], [0.0, 0.0], [1.0, 0.0], [1.0, 0.0], [2.0, 0.0]])
+    np.testing.assert_allclose(arc_length_resample(line, 3), [[0, 0], [1, 0], [2, 0]])
+
+
+def test_time_aligned_mse_holds_the_shorter_series_at_its_end():
+    a = np.array([[0.0], [1.0], [2.0]])
+    b = np.array([[0.0], [1.0]])
+    assert time_aligned_mse(a, b) == pytest.approx(1.0 / 3.0)

@@ -316,6 +316,20 @@ class HierarchicalDatabase:
             result.append(tuple(_freeze(np.arange(bounds[k], bounds[k + 1])) for k in range(upper.size)))
         return tuple(result)
 
+    def demonstrations(self) -> list[Demonstration]:
+        """The training demonstrations, as stored in the model (any method can be fitted on them)."""
+        return [
+            Demonstration(
+                name=name,
+                human=self.human[start:stop],
+                robot=self.robot[start:stop],
+                period=self.period,
+                human_axes=self.human_axes,
+                joint_names=self.joint_names,
+            )
+            for name, start, stop in zip(self.demo_names, self.offsets[:-1], self.offsets[1:], strict=True)
+        ]
+
     def demo_of_sample(self) -> np.ndarray:
         """``(N,)`` index of the demonstration each stacked sample came from."""
         return np.repeat(np.arange(self.n_demos), np.diff(self.offsets))

@@ -1,0 +1,144 @@
+"""One method interface, offline and live: fit on demonstrations, observe, predict.
+
+A method is fitted on demonstrations, then ``observe(human_state)`` is called once per database
+period and ``predict(robot_state)`` returns a timed robot path on demand. ``synthesise`` turns
+any such path into the trajectory sent to the robot. The evaluation runner and the ROS nodes
+drive the very same objects, so what is measured offline is what runs live.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from hdb_collab.core.database import DatabaseConfig, HierarchicalDatabase
+from hdb_collab.core.demonstrations import Demonstration, check_consistent, positions_of
+from hdb_collab.core.recognition import Recogniser, RecognitionConfig
+from hdb_collab.core.trajectory import TimedPath
+
+
+@dataclass(frozen=True, eq=False)
+class Prediction:
+    """A method's answer: the timed robot path, and the predicted human positions if it has them."""
+
+    robot_path: TimedPath
+    human_path: np.ndarray | None = None  # (P, len(human_axes)) positions
+    cost: float | None = None  # recognition cost where the method has one (lower is better)
+    info: dict = field(default_factory=dict)
+
+
+class Method(Protocol):
+    """What every method (HDB, IP, the mean baseline, later variants) implements."""
+
+    name: str
+
+    def fit(self, demos: Sequence[Demonstration]) -> Method: ...
+
+    def reset(self) -> None:
+        """Forget what was observed: a new movement starts."""
+
+    def observe(self, human_state: np.ndarray) -> None:
+        """One raw human state ``(d_h,)``, sampled on the demonstrations' period."""
+
+    def predict(self, robot_state: np.ndarray) -> Prediction:
+        """Answer from the robot's current state ``(d_r,)`` (positions and velocities interleaved)."""
+        ...
+
+
+class HDBMethod:
+    """The paper's method: hierarchical database search over a sliding window (DESIGN.md 2-4)."""
+
+    name = "hdb"
+
+    def __init__(self, database: DatabaseConfig | None = None, recognition: RecognitionConfig | None = None) -> None:
+        self.database_config = database or DatabaseConfig()
+        self.recognition_config = recognition or RecognitionConfig()
+        self.db: HierarchicalDatabase | None = None
+        self._recogniser: Recogniser | None = None
+
+    def fit(self, demos: Sequence[Demonstration]) -> HDBMethod:
+        return self.use(HierarchicalDatabase(self.database_config).fit(demos))
+
+    def use(self, db: HierarchicalDatabase) -> HDBMethod:
+        """Adopt an already built database (a loaded model file)."""
+        self.db = db
+        self._recogniser = Recogniser(db, self.recognition_config)
+        return self
+
+    @property
+    def recogniser(self) -> Recogniser:
+        if self._recogniser is None:
+            raise RuntimeError("the method is not fitted: call fit(demos) or use(database)")
+        return self._recogniser
+
+    def reset(self) -> None:
+        self.recogniser.reset()
+
+    def observe(self, human_state: np.ndarray) -> None:
+        self.recogniser.observe(human_state)
+
+    def predict(self, robot_state: np.ndarray) -> Prediction:
+        result = self.recogniser.recognise()
+        return Prediction(
+            robot_path=result.robot_path,
+            human_path=positions_of(result.human_path_states),
+            cost=result.cost,
+            info={"level": result.level, "sequence": result.sequence.tolist()},
+        )
+
+
+class MeanDemonstrationMethod:
+    """The trivial baseline: the training robot demos averaged over phase, read at elapsed time.
+
+    Phase is the elapsed time over the mean training duration, clipped at 1 (DESIGN.md 6).
+    """
+
+    name = "mean"
+
+    def __init__(self, phase_samples: int = 200) -> None:
+        self.phase_samples = phase_samples
+        self._observed = 0
+
+    def fit(self, demos: Sequence[Demonstration]) -> MeanDemonstrationMethod:
+        check_consistent(demos)
+        phase = np.linspace(0.0, 1.0, self.phase_samples)
+        curves = []
+        for demo in demos:
+            own = np.linspace(0.0, 1.0, len(demo))
+            curves.append(np.stack([np.interp(phase, own, c) for c in demo.robot_positions.T], axis=1))
+        self.period = demos[0].period
+        self.duration = float(np.mean([demo.duration for demo in demos]))
+        self.phase = phase
+        self.mean_robot = np.mean(curves, axis=0)
+        return self
+
+    def reset(self) -> None:
+        self._observed = 0
+
+    def observe(self, human_state: np.ndarray) -> None:
+        self._observed += 1
+
+    def predict(self, robot_state: np.ndarray) -> Prediction:
+        elapsed = max(self._observed - 1, 0) * self.period
+        now = min(elapsed / self.duration, 1.0)
+        ahead = self.phase > now
+        phases = np.concatenate([[now], self.phase[ahead]])
+        points = np.stack([np.interp(phases, self.phase, c) for c in self.mean_robot.T], axis=1)
+        times = (phases - now) * self.duration
+        return Prediction(robot_path=TimedPath(times, points, duration=float(times[-1])))
+
+
+METHODS: dict[str, Callable[[], Method]] = {
+    "hdb": HDBMethod,
+    "mean": MeanDemonstrationMethod,
+}
+
+
+def make_method(name: str, **parameters) -> Method:
+    """A new, unfitted method registered under ``name``."""
+    if name not in METHODS:
+        raise ValueError(f"unknown method {name!r}; registered methods: {', '.join(sorted(METHODS))}")
+    return METHODS[name](**parameters)

@@ -1,0 +1,57 @@
+import numpy as np
+import pytest
+
+from hdb_collab.core import DatabaseConfig, HierarchicalDatabase
+from hdb_collab.core.methods import HDBMethod, MeanDemonstrationMethod, make_method
+
+
+def test_hdb_method_answers_with_the_recognised_robot_path(database, demos):
+    method = HDBMethod().use(database)
+    for state in demos[2].human[:60]:
+        method.observe(state)
+    prediction = method.predict(demos[2].robot[59])
+    result = method.recogniser.recognise()
+    np.testing.assert_array_equal(prediction.robot_path.points, result.robot_path.points)
+    np.testing.assert_array_equal(prediction.human_path, result.human_path_states[:, 0::2])
+    method.reset()
+    with pytest.raises(RuntimeError):
+        method.predict(demos[2].robot[0])
+
+
+def test_a_fitted_hdb_method_equals_one_using_the_same_database(demos):
+    config = DatabaseConfig(min_node_size=10, max_levels=6)
+    fitted = HDBMethod(database=config).fit(demos)
+    db = HierarchicalDatabase(config).fit(demos)
+    for level_a, level_b in zip(fitted.db.levels, db.levels, strict=True):
+        np.testing.assert_array_equal(level_a.labels, level_b.labels)
+
+
+def test_model_demonstrations_round_trip(database, demos):
+    restored = database.demonstrations()
+    assert [d.name for d in restored] == [d.name for d in demos]
+    for a, b in zip(restored, demos, strict=True):
+        np.testing.assert_array_equal(a.human, b.human)
+        np.testing.assert_array_equal(a.robot, b.robot)
+
+
+def test_mean_method_reads_the_mean_demo_at_the_elapsed_time(demos):
+    method = MeanDemonstrationMethod().fit(demos)
+    start = np.mean([d.robot_positions[0] for d in demos], axis=0)
+    end = np.mean([d.robot_positions[-1] for d in demos], axis=0)
+    method.observe(demos[0].human[0])
+    path = method.predict(demos[0].robot[0]).robot_path
+    np.testing.assert_allclose(path.points[0], start, atol=1e-9)
+    np.testing.assert_allclose(path.goal, end, atol=1e-9)
+    assert path.duration == pytest.approx(np.mean([d.duration for d in demos]))
+    for state in demos[0].human[1:]:
+        method.observe(state)
+    for _ in range(1000):
+        method.observe(demos[0].human[-1])
+    late = method.predict(demos[0].robot[-1]).robot_path
+    assert late.duration == 0.0
+    np.testing.assert_allclose(late.goal, end, atol=1e-9)
+
+
+def test_unknown_methods_are_named():
+    with pytest.raises(ValueError, match="unknown method 'magic'; registered methods: hdb, mean"):
+        make_method("magic")

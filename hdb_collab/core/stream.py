@@ -1,0 +1,94 @@
+"""The live front end: timestamped human positions resampled onto the database period.
+
+A tracker does not deliver poses at ``t_D``; the window must be spaced ``t_D`` apart
+(DESIGN.md 3). Positions are interpolated linearly at grid instants ``t_0 + j t_D`` and turned
+into state vectors with backward-difference velocities (no look-ahead, so no added latency; the
+first state takes the forward difference, as ``np.gradient`` does at the start of a
+demonstration). A gap longer than ``max_gap`` periods restarts the stream instead of bridging it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+class StreamError(ValueError):
+    """A sample the stream cannot take (wrong shape, not finite, stamp going backwards)."""
+
+
+@dataclass
+class StreamUpdate:
+    """States on the grid produced by one sample; ``restarted`` when a gap reset the stream first."""
+
+    states: list[np.ndarray] = field(default_factory=list)
+    restarted: bool = False
+    times: list[float] = field(default_factory=list)
+
+
+class HumanStream:
+    """Resamples ``(stamp, position)`` samples to state vectors ``[p_1, v_1, ...]`` every ``period``."""
+
+    def __init__(self, period: float, n_axes: int, max_gap: float = 5.0) -> None:
+        if not (np.isfinite(period) and period > 0):
+            raise ValueError(f"period must be positive, got {period}")
+        if max_gap < 1:
+            raise ValueError(f"max_gap must be at least one period, got {max_gap}")
+        self.period, self.n_axes, self.max_gap = float(period), int(n_axes), float(max_gap)
+        self.reset()
+
+    def reset(self) -> None:
+        self._start: float | None = None  # stamp of grid instant 0
+        self._last_stamp: float | None = None
+        self._last_position: np.ndarray | None = None
+        self._emitted = 0  # grid instants turned into states
+        self._grid_position: np.ndarray | None = None  # position at the newest grid instant
+
+    @property
+    def started(self) -> bool:
+        return self._start is not None
+
+    def push(self, stamp: float, position: np.ndarray) -> StreamUpdate:
+        """Take one sample; returns the grid states it completes (oldest first)."""
+        position = np.asarray(position, dtype=float)
+        if position.shape != (self.n_axes,):
+            raise StreamError(f"position has shape {position.shape}, expected ({self.n_axes},)")
+        if not (np.isfinite(stamp) and np.all(np.isfinite(position))):
+            raise StreamError("sample contains NaN or infinite values")
+        update = StreamUpdate()
+        if self._last_stamp is not None:
+            if stamp < self._last_stamp:
+                raise StreamError(f"stamp {stamp:.6f} is earlier than the previous one {self._last_stamp:.6f}")
+            if stamp == self._last_stamp:
+                return update  # a repeated stamp carries no new instant
+            if stamp - self._last_stamp > self.max_gap * self.period:
+                self.reset()
+                update.restarted = True
+        if self._start is None:
+            self._start, self._last_stamp, self._last_position = stamp, stamp, position
+            self._grid_position = position
+            return update
+        t0, p0 = self._last_stamp, self._last_position
+        # Grid instants in (t0, stamp]: index j has time start + j * period.
+        first = self._emitted + 1
+        last = int(np.floor((stamp - self._start) / self.period + 1e-9))
+        for j in range(first, last + 1):
+            t = self._start + j * self.period
+            p = p0 + (position - p0) * ((t - t0) / (stamp - t0))
+            velocity = (p - self._grid_position) / self.period
+            if self._emitted == 0:
+                update.states.append(_state(self._grid_position, velocity))
+                update.times.append(self._start)
+            update.states.append(_state(p, velocity))
+            update.times.append(t)
+            self._grid_position = p
+            self._emitted = j
+        self._last_stamp, self._last_position = stamp, position
+        return update
+
+
+def _state(position: np.ndarray, velocity: np.ndarray) -> np.ndarray:
+    state = np.empty(2 * position.shape[0])
+    state[0::2], state[1::2] = position, velocity
+    return state

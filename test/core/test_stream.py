@@ -1,0 +1,59 @@
+import numpy as np
+import pytest
+
+from hdb_collab.core.stream import HumanStream, StreamError
+
+
+def stream_all(stream, stamps, positions):
+    states, times = [], []
+    for t, p in zip(stamps, positions, strict=True):
+        update = stream.push(t, p)
+        states += update.states
+        times += update.times
+    return np.array(states), np.array(times)
+
+
+def test_samples_on_the_grid_give_positions_and_backward_velocities():
+    period = 0.01
+    positions = np.stack([np.linspace(0, 1, 50) ** 2, np.sin(np.linspace(0, 3, 50))], axis=1)
+    states, times = stream_all(HumanStream(period, 2), np.arange(50) * period, positions)
+    assert states.shape == (50, 4)
+    np.testing.assert_allclose(states[:, 0::2], positions)
+    np.testing.assert_allclose(states[1:, 1::2], np.diff(positions, axis=0) / period)
+    np.testing.assert_allclose(states[0, 1::2], (positions[1] - positions[0]) / period)
+    np.testing.assert_allclose(times, np.arange(50) * period, atol=1e-12)
+
+
+def test_irregular_stamps_are_resampled_on_the_period():
+    period = 0.01
+    rng = np.random.default_rng(1)
+    stamps = np.cumsum(rng.uniform(0.002, 0.018, size=400))
+    line = lambda t: np.stack([3 * t, -2 * t + 1], axis=-1)  # noqa: E731
+    states, times = stream_all(HumanStream(period, 2, max_gap=10), stamps, line(stamps))
+    np.testing.assert_allclose(np.diff(times), period, atol=1e-9)
+    np.testing.assert_allclose(states[:, 0::2], line(times), atol=1e-9)
+    np.testing.assert_allclose(states[:, 1::2], [[3.0, -2.0]] * len(times), atol=1e-6)
+
+
+def test_a_fast_tracker_yields_one_state_per_period():
+    stream = HumanStream(0.01, 1)
+    stamps = np.arange(0, 1.0, 0.002)
+    states, _ = stream_all(stream, stamps, stamps[:, None])
+    assert len(states) == int(np.floor(stamps[-1] / 0.01)) + 1
+
+
+def test_gaps_restart_repeats_are_ignored_and_backwards_stamps_refused():
+    stream = HumanStream(0.01, 1, max_gap=3)
+    for k in range(5):
+        stream.push(k * 0.01, np.array([float(k)]))
+    assert stream.push(0.04, np.array([9.0])).states == []
+    with pytest.raises(StreamError, match="earlier"):
+        stream.push(0.03, np.array([1.0]))
+    update = stream.push(0.2, np.array([5.0]))
+    assert update.restarted and update.states == []
+    update = stream.push(0.21, np.array([6.0]))
+    np.testing.assert_allclose(np.array(update.states)[:, 0], [5.0, 6.0])
+    with pytest.raises(StreamError, match="NaN"):
+        stream.push(0.22, np.array([np.nan]))
+    with pytest.raises(StreamError, match="shape"):
+        stream.push(0.22, np.zeros(2))

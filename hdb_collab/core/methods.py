@@ -131,8 +131,27 @@ class MeanDemonstrationMethod:
         return Prediction(robot_path=TimedPath(times, points, duration=float(times[-1])))
 
 
+def _hdb_track(**parameters) -> Method:
+    """Imported on use: the tracking module builds on ``Prediction`` defined here."""
+    from hdb_collab.core.tracking import HDBTrackMethod
+
+    return HDBTrackMethod(**parameters)
+
+
+def _hdb_track_no_human(**parameters) -> Method:
+    """The ablation of ``hdb_track``: the same method with the human input replaced by elapsed time."""
+    from dataclasses import replace
+
+    from hdb_collab.core.tracking import HDBTrackMethod, TrackingConfig
+
+    tracking = replace(parameters.pop("tracking", None) or TrackingConfig(), use_human=False)
+    return HDBTrackMethod(tracking=tracking, **parameters)
+
+
 METHODS: dict[str, Callable[[], Method]] = {
     "hdb": HDBMethod,
+    "hdb_track": _hdb_track,
+    "hdb_track_no_human": _hdb_track_no_human,
     "mean": MeanDemonstrationMethod,
 }
 

@@ -10,7 +10,7 @@ min-sum forward and backward passes in ``O(n K^2)``.
 from __future__ import annotations
 
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -130,12 +130,21 @@ def transition_weights(log_p: np.ndarray, weight: float) -> np.ndarray:
     return np.where(seen, -weight * np.where(seen, log_p, 0.0), np.inf)
 
 
-def hierarchical_search(db: HierarchicalDatabase, window: np.ndarray, config: RecognitionConfig) -> list[SearchStep]:
+def hierarchical_search(
+    db: HierarchicalDatabase,
+    window: np.ndarray,
+    config: RecognitionConfig,
+    weights: Sequence[np.ndarray] | None = None,
+) -> list[SearchStep]:
     """Search from ``start_level`` down to the deepest level; ``window`` is standardised ``(n, d_h)``.
 
-    Returns one step per level searched; the last is the recognised sequence. The search stops
-    early, keeping the deepest answer, if a level allows no sequence among the kept nodes' children.
+    ``weights[l]`` are level ``l``'s transition costs for ``config.transition_weight`` (computed
+    here when not given; a ``Recogniser`` computes them once). Returns one step per level
+    searched; the last is the recognised sequence. The search stops early, keeping the deepest
+    answer, if a level allows no sequence among the kept nodes' children.
     """
+    if weights is None:
+        weights = [transition_weights(level.log_transitions, config.transition_weight) for level in db.levels]
     solver: Callable[..., LevelSolution | None]
     if config.solver == "dp":
         solver = solve_dp
@@ -148,11 +157,9 @@ def hierarchical_search(db: HierarchicalDatabase, window: np.ndarray, config: Re
     considered = np.arange(db.levels[level].size)
     steps: list[SearchStep] = []
     while True:
-        means = db.levels[level].human_mean_std[considered]
-        distances = np.linalg.norm(window[:, None, :] - means[None, :, :], axis=2)
-        log_p = db.levels[level].log_transitions[np.ix_(considered, considered)]
-        weights = transition_weights(log_p, config.transition_weight)
-        solution = solver(distances, weights, config.cut_off)
+        difference = window[:, None, :] - db.levels[level].human_mean_std[considered][None, :, :]
+        distances = np.sqrt(np.einsum("nkd,nkd->nk", difference, difference))
+        solution = solver(distances, weights[level][np.ix_(considered, considered)], config.cut_off)
         if solution is None:
             break
         steps.append(
@@ -166,7 +173,7 @@ def hierarchical_search(db: HierarchicalDatabase, window: np.ndarray, config: Re
         )
         if level == db.depth - 1:
             break
-        considered = np.concatenate([db.children[level][node] for node in steps[-1].kept])
+        considered = db.children_of(level, steps[-1].kept)
         level += 1
     return steps
 
@@ -229,6 +236,9 @@ class Recogniser:
         self.config = config or RecognitionConfig()
         self._window: deque[np.ndarray] = deque(maxlen=self.config.window)
         self._paths: dict[tuple[int, int], tuple[np.ndarray, TimedPath]] = {}
+        self._weights = [
+            transition_weights(level.log_transitions, self.config.transition_weight) for level in db.levels
+        ]
 
     def reset(self) -> None:
         """Forget the window (the person was lost, or a new movement starts)."""
@@ -253,7 +263,7 @@ class Recogniser:
         """Search the tree with the current window and predict the human and robot paths."""
         if not self._window:
             raise RecognitionError("no human state observed yet")
-        steps = hierarchical_search(self.db, self.window, self.config)
+        steps = hierarchical_search(self.db, self.window, self.config, self._weights)
         if not steps:
             raise RecognitionError(f"no allowed node sequence at level {self.config.start_level} for this window")
         last = steps[-1]

@@ -8,7 +8,8 @@ shape or breaks when the start is close to the goal.
 
 The rollout is exact for a forcing term held constant over each output step (evaluated at the
 step's midpoint): the transformation system is linear, so its response is a closed-form
-homogeneous part plus a discrete convolution. No Python loop runs over time steps.
+homogeneous part plus a second-order recursive filter of the input. No Python loop runs over
+time steps.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
+from scipy.signal import lfilter
 
 from hdb_collab.core.trajectory import Trajectory
 
@@ -46,14 +48,35 @@ class DMPConfig:
         return -float(np.log(self.final_phase))
 
 
+_BAND = 8.0  # Gaussians are evaluated within this many standard deviations (exp(-32) beyond)
+
+
+def _banded_basis(config: DMPConfig, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+    """Basis values ``(len(s), 2 r + 1)`` of the Gaussians near each time, their columns in a
+    basis padded by ``r`` on either side, and ``r``.
+
+    Only the Gaussians within ``_BAND`` standard deviations of each time are evaluated: the
+    others are below ``exp(-32)`` of the peak, and skipping them makes the basis cheap.
+    """
+    s = np.asarray(s, dtype=float)
+    n = config.n_basis
+    spacing = 1.0 / max(n - 1, 1)
+    sigma = config.width * spacing
+    reach = min(n, int(np.ceil(_BAND * sigma / spacing)))
+    nearest = np.clip(np.rint(s / spacing).astype(np.int64), 0, n - 1)
+    columns = nearest[:, None] + np.arange(-reach, reach + 1)[None, :]  # distinct within a row
+    inside = (columns >= 0) & (columns < n)
+    psi = np.where(inside, np.exp(-0.5 * ((s[:, None] - columns * spacing) / sigma) ** 2), 0.0)
+    x = np.exp(-config.alpha_x * s)
+    return psi * (x / np.maximum(psi.sum(axis=1), 1e-300))[:, None], columns + reach, reach
+
+
 def basis(config: DMPConfig, s: np.ndarray) -> np.ndarray:
     """Normalised, phase-scaled basis ``(len(s), n_basis)`` at normalised times ``s = t / tau``."""
-    s = np.asarray(s, dtype=float)
-    centres = np.linspace(0.0, 1.0, config.n_basis)
-    sigma = config.width * (1.0 / max(config.n_basis - 1, 1))
-    psi = np.exp(-0.5 * ((s[:, None] - centres[None, :]) / sigma) ** 2)
-    x = np.exp(-config.alpha_x * s)
-    return psi * (x / np.maximum(psi.sum(axis=1), 1e-300))[:, None]
+    values, columns, reach = _banded_basis(config, s)
+    padded = np.zeros((values.shape[0], config.n_basis + 2 * reach))
+    np.put_along_axis(padded, columns, values, axis=1)
+    return padded[:, reach : reach + config.n_basis]
 
 
 @lru_cache(maxsize=256)
@@ -90,9 +113,11 @@ class DMP:
         weights = _regression(config, y.shape[0]) @ target
         return cls(config=config, weights=weights, goal=goal.copy(), tau=float(tau))
 
-    def forcing(self, s: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
+    def forcing(self, s: np.ndarray) -> np.ndarray:
         """Forcing term ``(len(s), d)`` at normalised times ``s``."""
-        return basis(self.config, s) @ (self.weights if weights is None else weights)
+        values, columns, reach = _banded_basis(self.config, s)
+        padded = np.pad(self.weights, ((reach, reach), (0, 0)))
+        return np.einsum("nb,nbd->nd", values, padded[columns])
 
     def rollout(
         self,
@@ -133,17 +158,17 @@ class DMP:
         y_hom = decay * (y0 + t * (omega * y0 + z0 / tau))
         z_hom = decay * (z0 + t * (-(omega**2) * tau * y0 - omega * z0))
 
-        mid = (start_time + (k[:-1] + 0.5) * h) / tau
-        u = cfg.alpha_z * cfg.beta_z * goal + self.forcing(mid)  # (steps, d)
-        m = times[:-1]
-        impulse_y = np.exp(-omega * m) * (gamma_y + m * n_gamma_y)
-        impulse_z = np.exp(-omega * m) * (gamma_z + m * n_gamma_z)
+        # Forcing at each step's midpoint (the held input) and at the samples (for accelerations).
+        forcing = self.forcing(np.concatenate([(start_time + (k[:-1] + 0.5) * h) / tau, (start_time + times) / tau]))
+        u = cfg.alpha_z * cfg.beta_z * goal + forcing[:steps]  # (steps, d)
+        # Forced response: the impulse response p^m (a + b m) of the double pole p is a
+        # second-order recursive filter, run in O(steps) by lfilter (one step of delay).
+        p = np.exp(-omega * h)
+        denominator = [1.0, -2.0 * p, p * p]
         y, z = y_hom.copy(), z_hom.copy()
-        for dim in range(u.shape[1]):
-            y[1:, dim] += np.convolve(u[:, dim], impulse_y)[:steps]
-            z[1:, dim] += np.convolve(u[:, dim], impulse_z)[:steps]
+        for out, (a, b) in ((y, (gamma_y, h * n_gamma_y)), (z, (gamma_z, h * n_gamma_z))):
+            out[1:] += lfilter([a, p * (b - a)], denominator, u, axis=0)
 
-        f_at = self.forcing((start_time + times) / tau)
         velocities = z / tau
-        accelerations = (cfg.alpha_z * (cfg.beta_z * (goal - y) - z) + f_at) / tau**2
+        accelerations = (cfg.alpha_z * (cfg.beta_z * (goal - y) - z) + forcing[steps:]) / tau**2
         return Trajectory(times=times, positions=y, velocities=velocities, accelerations=accelerations)

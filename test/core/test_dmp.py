@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 
 from hdb_collab.core import DMP, DMPConfig, TimedPath, synthesise
+from hdb_collab.core.dmp import basis
 
 
 def smooth_curve(period=0.005, duration=2.0):
@@ -91,3 +92,17 @@ def test_synthesis_refuses_bad_input():
         TimedPath(times=[0.0, 0.0], points=[[0.0], [1.0]], duration=1.0)
     with pytest.raises(ValueError):
         DMPConfig(n_basis=0)
+
+
+@pytest.mark.parametrize("n_basis", [1, 2, 5, 30, 60])
+def test_the_banded_basis_equals_the_dense_formula(n_basis):
+    config = DMPConfig(n_basis=n_basis)
+    s = np.linspace(-0.1, 1.2, 901)
+    centres = np.linspace(0.0, 1.0, n_basis)
+    sigma = config.width / max(n_basis - 1, 1)
+    psi = np.exp(-0.5 * ((s[:, None] - centres[None, :]) / sigma) ** 2)
+    dense = psi * (np.exp(-config.alpha_x * s) / psi.sum(axis=1))[:, None]
+    np.testing.assert_allclose(basis(config, s), dense, atol=1e-13)
+    weights = np.random.default_rng(n_basis).normal(size=(n_basis, 3))
+    dmp = DMP(config, weights=weights, goal=np.zeros(3), tau=1.0)
+    np.testing.assert_allclose(dmp.forcing(s), dense @ weights, atol=1e-12)

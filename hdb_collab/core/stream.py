@@ -72,7 +72,9 @@ class HumanStream:
         t0, p0 = self._last_stamp, self._last_position
         # Grid instants in (t0, stamp]: index j has time start + j * period.
         first = self._emitted + 1
-        last = int(np.floor((stamp - self._start) / self.period + 1e-9))
+        # Tolerance in periods: ROS stamps are whole nanoseconds, so a sample meant for grid instant j
+        # can land up to half a nanosecond (1e-7 periods at 5 ms) before it.
+        last = int(np.floor((stamp - self._start) / self.period + 1e-6))
         for j in range(first, last + 1):
             t = self._start + j * self.period
             p = p0 + (position - p0) * ((t - t0) / (stamp - t0))

@@ -57,3 +57,13 @@ def test_gaps_restart_repeats_are_ignored_and_backwards_stamps_refused():
         stream.push(0.22, np.array([np.nan]))
     with pytest.raises(StreamError, match="shape"):
         stream.push(0.22, np.zeros(2))
+
+
+def test_nanosecond_stamps_on_the_period_give_one_state_each():
+    """ROS stamps are whole nanoseconds: a sample rounded to just before its grid instant still lands on it."""
+    period = 0.00591251759479233
+    stamps = np.round(np.arange(500) * period * 1e9) * 1e-9
+    stream = HumanStream(period, 2)
+    counts = [len(stream.push(t, np.zeros(2)).states) for t in stamps]
+    assert counts[0] == 0  # the first sample only starts the stream
+    assert counts[1] == 2 and set(counts[2:]) == {1}

@@ -1,0 +1,138 @@
+"""What ros2_control's joint_trajectory_controller accepts, and joint limits that make a trajectory fit.
+
+The checks mirror the controller's ``validate_trajectory_msg`` (default parameters): joint names
+set, known and distinct; at least one point; ``time_from_start`` strictly increasing; one position
+per joint; velocities and accelerations empty or one per joint; no effort; zero velocity at the
+last point; with a non-zero header stamp, the trajectory must not end in the past. NaN is checked
+too (the controller would pass it on to the hardware).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from hdb_collab.core.trajectory import Trajectory
+
+FLOAT_EPSILON = float(np.finfo(np.float32).eps)  # the controller's zero for the final velocity
+ANY_JOINT = "*"
+
+
+def check_joint_trajectory(
+    joint_names: Sequence[str],
+    times: np.ndarray,
+    positions: np.ndarray,
+    velocities: np.ndarray | None = None,
+    accelerations: np.ndarray | None = None,
+    *,
+    controller_joints: Sequence[str] | None = None,
+    stamp: float = 0.0,
+    now: float | None = None,
+    effort: bool = False,
+) -> list[str]:
+    """Every reason the controller would reject this trajectory (empty when it is accepted).
+
+    ``times`` ``(K,)`` are the points' ``time_from_start`` in seconds, ``positions`` ``(K, J)``;
+    ``stamp`` and ``now`` are seconds on one clock (``stamp`` 0 means "start now").
+    """
+    problems: list[str] = []
+    names = list(joint_names)
+    if not names:
+        problems.append("empty joint names")
+    if len(set(names)) != len(names):
+        problems.append(f"repeated joint names {names}")
+    if controller_joints is not None:
+        unknown = [name for name in names if name not in controller_joints]
+        if unknown:
+            problems.append(f"joints {unknown} are not the controller's joints {list(controller_joints)}")
+    times = np.asarray(times, dtype=float)
+    if times.ndim != 1 or times.shape[0] == 0:
+        return problems + ["no points"]
+    if np.any(np.diff(times) <= 0):
+        bad = int(np.flatnonzero(np.diff(times) <= 0)[0])
+        problems.append(f"time_from_start not strictly increasing between points {bad} and {bad + 1}")
+    if np.any(times < 0):
+        problems.append("negative time_from_start")
+    for field, values, required in (
+        ("positions", positions, True),
+        ("velocities", velocities, False),
+        ("accelerations", accelerations, False),
+    ):
+        if values is None:
+            if required:
+                problems.append(f"no {field}")
+            continue
+        values = np.asarray(values, dtype=float)
+        if values.shape != (times.shape[0], len(names)):
+            problems.append(f"{field} have shape {values.shape}, expected ({times.shape[0]}, {len(names)})")
+        elif not np.all(np.isfinite(values)):
+            problems.append(f"{field} contain NaN or infinite values")
+    if effort:
+        problems.append("effort is not supported")
+    if velocities is not None and np.asarray(velocities).shape[:1] == times.shape:
+        last = np.abs(np.asarray(velocities, dtype=float)[-1])
+        if np.any(~(last <= FLOAT_EPSILON)):
+            problems.append(f"velocity of the last point is not zero: {last.tolist()}")
+    if stamp != 0.0 and now is not None and stamp + times[-1] < now:
+        problems.append(f"the trajectory ends in the past ({stamp + times[-1]:.6f} < {now:.6f})")
+    return problems
+
+
+@dataclass(frozen=True)
+class JointLimits:
+    """Position bounds and speed limit per joint name; ``*`` gives the values for joints not named."""
+
+    joint_names: tuple[str, ...] = (ANY_JOINT,)
+    position_min: tuple[float, ...] = (-np.inf,)
+    position_max: tuple[float, ...] = (np.inf,)
+    max_velocity: tuple[float, ...] = (np.inf,)
+
+    def __post_init__(self) -> None:
+        n = len(self.joint_names)
+        for field in ("position_min", "position_max", "max_velocity"):
+            values = tuple(float(v) for v in getattr(self, field))
+            if len(values) != n:
+                raise ValueError(f"{field} has {len(values)} values for {n} limit joint names {list(self.joint_names)}")
+            object.__setattr__(self, field, values)
+        object.__setattr__(self, "joint_names", tuple(self.joint_names))
+        if len(set(self.joint_names)) != n:
+            raise ValueError(f"limit joint names repeat: {list(self.joint_names)}")
+        low, high, speed = (np.array(getattr(self, f)) for f in ("position_min", "position_max", "max_velocity"))
+        if np.any(np.isnan(low)) or np.any(np.isnan(high)) or np.any(low > high):
+            raise ValueError("position_min must not exceed position_max")
+        if np.any(~(speed > 0)):
+            raise ValueError("max_velocity must be positive (inf for no limit)")
+
+    def for_joints(self, joints: Sequence[str]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(low, high, max_velocity)`` arrays ``(J,)`` for ``joints`` (unlimited where nothing applies)."""
+        index = {name: i for i, name in enumerate(self.joint_names)}
+        default = index.get(ANY_JOINT)
+        rows = [index.get(name, default) for name in joints]
+
+        def pick(values: tuple[float, ...], fallback: float) -> np.ndarray:
+            return np.array([fallback if row is None else values[row] for row in rows])
+
+        return pick(self.position_min, -np.inf), pick(self.position_max, np.inf), pick(self.max_velocity, np.inf)
+
+
+def limit_trajectory(trajectory: Trajectory, joints: Sequence[str], limits: JointLimits) -> Trajectory:
+    """Slow the trajectory down until no speed limit is exceeded, then clip positions to their bounds.
+
+    Time scaling keeps the path and divides velocities by the factor (accelerations by its square);
+    a clipped sample is held at the bound with zero velocity.
+    """
+    low, high, speed = limits.for_joints(joints)
+    times = trajectory.times
+    velocities, accelerations = trajectory.velocities, trajectory.accelerations
+    peak = np.max(np.abs(velocities), axis=0) if velocities.size else np.zeros(len(joints))
+    factor = float(np.max(np.where(np.isfinite(speed), peak / speed, 0.0), initial=1.0))
+    if factor > 1.0:
+        times, velocities, accelerations = times * factor, velocities / factor, accelerations / factor**2
+    positions = np.clip(trajectory.positions, low, high)
+    clipped = positions != trajectory.positions
+    if clipped.any():
+        velocities = np.where(clipped, 0.0, velocities)
+        accelerations = np.where(clipped, 0.0, accelerations)
+    return Trajectory(times, positions, velocities, accelerations)

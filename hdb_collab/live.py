@@ -1,0 +1,159 @@
+"""Live recognition: timestamped human positions in, one prediction per window update out.
+
+A *window update* is a sample that moves the window on by at least one database period once the
+window is full (a sample between two grid instants adds no state and so no update). The method
+can be swapped between updates (a new model): the recent samples are kept and replayed into the
+new method's stream, so its window is full at once and no update is lost, even when the new model
+has another period.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from hdb_collab.core.database import HierarchicalDatabase
+from hdb_collab.core.methods import METHODS, HDBMethod, Method, Prediction, make_method
+from hdb_collab.core.recognition import RecognitionConfig
+from hdb_collab.core.stream import HumanStream, StreamError
+
+NS = 1_000_000_000
+
+
+def method_for(db: HierarchicalDatabase, name: str, recognition: RecognitionConfig) -> Method:
+    """The method ``name`` ready to observe: HDB uses the model's tree, any other is fitted on its demos."""
+    if name not in METHODS:
+        raise ValueError(f"unknown method {name!r}; registered methods: {', '.join(sorted(METHODS))}")
+    if name == "hdb":
+        return HDBMethod(recognition=recognition).use(db)
+    return make_method(name).fit(db.demonstrations())
+
+
+@dataclass(frozen=True)
+class LiveModel:
+    """What the live loop needs of a model: the fitted method, its period, axes, joints and window."""
+
+    method: Method
+    period: float
+    human_axes: tuple[str, ...]
+    joint_names: tuple[str, ...]
+    window: int
+    start_robot_state: np.ndarray  # (2 J,) mean first robot state of the training demos
+    label: str = ""
+
+    @classmethod
+    def of(cls, db: HierarchicalDatabase, method: str, recognition: RecognitionConfig, label: str = "") -> LiveModel:
+        starts = db.robot[db.offsets[:-1]]
+        return cls(
+            method=method_for(db, method, recognition),
+            period=db.t_D,
+            human_axes=tuple(db.human_axes),
+            joint_names=tuple(db.joint_names),
+            window=recognition.window,
+            start_robot_state=starts.mean(axis=0),
+            label=label,
+        )
+
+
+@dataclass(frozen=True, eq=False)
+class LiveUpdate:
+    """The prediction made after one sample, with how many states that sample added."""
+
+    stamp_ns: int
+    prediction: Prediction
+    states: int
+    restarted: bool
+
+
+class LiveRecognition:
+    """Feeds samples through ``HumanStream`` into the model's method; answers once per window update."""
+
+    def __init__(self, model: LiveModel, max_gap: float = 5.0, history: float = 1.0) -> None:
+        self.max_gap, self.history = float(max_gap), float(history)
+        self._samples: deque[tuple[int, np.ndarray]] = deque()
+        self._origin: int | None = None  # stamps go to the stream in seconds from here (float precision)
+        self.updates = 0
+        self._install(model)
+
+    @property
+    def model(self) -> LiveModel:
+        return self._model
+
+    @property
+    def ready(self) -> bool:
+        """The window is full: the next state gives an update."""
+        return self._filled >= self._model.window
+
+    def _install(self, model: LiveModel) -> None:
+        self._model = model
+        self._stream = HumanStream(model.period, len(model.human_axes), self.max_gap)
+        self._filled = 0
+        model.method.reset()
+
+    def _seconds(self, stamp_ns: int) -> float:
+        if self._origin is None:
+            self._origin = stamp_ns
+        return (stamp_ns - self._origin) / NS
+
+    def _feed(self, stamp_ns: int, position: np.ndarray) -> tuple[int, bool]:
+        update = self._stream.push(self._seconds(stamp_ns), position)
+        if update.restarted:
+            self._filled = 0
+            self._model.method.reset()
+        for state in update.states:
+            self._model.method.observe(state)
+        self._filled += len(update.states)
+        return len(update.states), update.restarted
+
+    def push(self, stamp_ns: int, position: np.ndarray, robot_state: np.ndarray | None = None) -> LiveUpdate | None:
+        """Take one sample (integer nanoseconds, ``(len(axes),)``); the prediction if it was a window update.
+
+        Raises ``StreamError`` for a sample the stream cannot take (the stream is left as it was).
+        """
+        position = np.asarray(position, dtype=float)
+        if position.shape != (len(self._model.human_axes),):
+            raise StreamError(f"position has shape {position.shape}, expected ({len(self._model.human_axes)},)")
+        added, restarted = self._feed(int(stamp_ns), position)
+        self._remember(int(stamp_ns), position)
+        if added == 0 or not self.ready:
+            return None
+        state = self._model.start_robot_state if robot_state is None else robot_state
+        prediction = self._model.method.predict(state)
+        self.updates += 1
+        return LiveUpdate(stamp_ns=int(stamp_ns), prediction=prediction, states=added, restarted=restarted)
+
+    def _remember(self, stamp_ns: int, position: np.ndarray) -> None:
+        self._samples.append((stamp_ns, position))
+        horizon = max(self.history, (self._model.window + 3) * self._model.period)
+        while self._samples and stamp_ns - self._samples[0][0] > horizon * NS:
+            self._samples.popleft()
+
+    def swap(self, model: LiveModel) -> int:
+        """Switch to ``model`` between updates, replaying the recent samples; returns the states replayed."""
+        samples = list(self._samples)
+        self._install(model)
+        self._samples.clear()
+        replayed = 0
+        for stamp_ns, position in samples:
+            if position.shape != (len(model.human_axes),):
+                continue  # the new model reads other axes: its window fills from the next samples
+            added, _ = self._feed(stamp_ns, position)
+            self._remember(stamp_ns, position)
+            replayed += added
+        return replayed
+
+
+def expected_updates(stamps_ns: np.ndarray, period: float, window: int, max_gap: float = 5.0) -> np.ndarray:
+    """Which samples (by stamp) are window updates, as ``LiveRecognition`` counts them ``(N,)`` bool."""
+    stream = HumanStream(period, 1, max_gap)
+    origin = int(stamps_ns[0]) if len(stamps_ns) else 0
+    filled, result = 0, np.zeros(len(stamps_ns), dtype=bool)
+    for i, stamp in enumerate(np.asarray(stamps_ns, dtype=np.int64).tolist()):
+        update = stream.push((stamp - origin) / NS, np.zeros(1))
+        if update.restarted:
+            filled = 0
+        filled += len(update.states)
+        result[i] = len(update.states) > 0 and filled >= window
+    return result

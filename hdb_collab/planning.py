@@ -1,0 +1,41 @@
+"""From a timed robot path to the trajectory sent to the robot: DMP synthesis, then joint limits."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from hdb_collab.core.synthesis import synthesise
+from hdb_collab.core.trajectory import TimedPath, Trajectory
+from hdb_collab.jtc import JointLimits, limit_trajectory
+
+
+class PlanningError(ValueError):
+    """No valid trajectory could be made (the message says why)."""
+
+
+def plan_trajectory(
+    path: TimedPath,
+    joint_names: Sequence[str],
+    current: np.ndarray,
+    velocity: np.ndarray | None,
+    period: float,
+    limits: JointLimits | None = None,
+) -> Trajectory:
+    """The DMP trajectory from the robot's joints along ``path``, within ``limits``, every ``period``.
+
+    Ends on the path's goal at rest; raises ``PlanningError`` if the result is not finite.
+    """
+    if velocity is not None and not np.all(np.isfinite(velocity)):
+        velocity = None
+    try:
+        trajectory = synthesise(path, current, period, current_velocity=velocity)
+    except ValueError as error:
+        raise PlanningError(str(error)) from error
+    if limits is not None:
+        trajectory = limit_trajectory(trajectory, joint_names, limits)
+    for field in ("times", "positions", "velocities"):
+        if not np.all(np.isfinite(getattr(trajectory, field))):
+            raise PlanningError(f"the synthesised trajectory has non-finite {field}")
+    return trajectory

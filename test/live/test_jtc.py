@@ -1,0 +1,62 @@
+import numpy as np
+import pytest
+
+from hdb_collab.core.trajectory import Trajectory
+from hdb_collab.jtc import JointLimits, check_joint_trajectory, limit_trajectory
+
+
+def valid():
+    times = np.array([0.0, 0.1, 0.2])
+    positions = np.array([[0.0, 0.0], [0.1, 0.2], [0.2, 0.4]])
+    velocities = np.array([[1.0, 2.0], [1.0, 2.0], [0.0, 0.0]])
+    return ["a", "b"], times, positions, velocities
+
+
+def test_a_valid_trajectory_has_no_problems():
+    assert check_joint_trajectory(*valid(), controller_joints=["a", "b", "c"], stamp=10.0, now=10.1) == []
+
+
+@pytest.mark.parametrize(
+    ("change", "problem"),
+    [
+        (lambda n, t, p, v: ([], t, p, v), "empty joint names"),
+        (lambda n, t, p, v: (["a", "a"], t, p, v), "repeated"),
+        (lambda n, t, p, v: (n, np.array([0.0, 0.1, 0.1]), p, v), "strictly increasing between points 1 and 2"),
+        (lambda n, t, p, v: (n, t, p[:, :1], v), "positions have shape"),
+        (lambda n, t, p, v: (n, t, np.where(p == 0.2, np.nan, p), v), "positions contain NaN"),
+        (lambda n, t, p, v: (n, t, p, v + 1.0), "last point is not zero"),
+        (lambda n, t, p, v: (["a", "x"], t, p, v), "not the controller's joints"),
+    ],
+)
+def test_each_rejection_reason_is_named(change, problem):
+    problems = check_joint_trajectory(*change(*valid()), controller_joints=["a", "b"])
+    assert any(problem in p for p in problems), problems
+
+
+def test_a_trajectory_ending_in_the_past_is_rejected_unless_stamped_zero():
+    assert any("ends in the past" in p for p in check_joint_trajectory(*valid(), stamp=10.0, now=10.5))
+    assert check_joint_trajectory(*valid(), stamp=0.0, now=10.5) == []
+
+
+def test_limits_slow_down_and_clip():
+    times = np.linspace(0.0, 1.0, 11)
+    positions = np.stack([2 * times, -times], axis=1)
+    velocities = np.tile([2.0, -1.0], (11, 1))
+    trajectory = Trajectory(times, positions, velocities, np.zeros_like(positions))
+    limits = JointLimits(("*", "b"), (-np.inf, -0.5), (1.5, np.inf), (1.0, np.inf))
+    limited = limit_trajectory(trajectory, ["a", "b"], limits)
+    assert limited.times[-1] == pytest.approx(2.0)  # a's speed 2 over its limit 1
+    assert np.max(np.abs(limited.velocities[:, 0])) <= 1.0 + 1e-12
+    assert limited.positions[:, 0].max() == 1.5 and limited.positions[:, 1].min() == -0.5
+    assert limited.velocities[-1, 0] == 0.0  # held at the bound
+    unlimited = limit_trajectory(trajectory, ["a", "b"], JointLimits())
+    np.testing.assert_array_equal(unlimited.positions, positions)
+
+
+def test_bad_limits_are_refused():
+    with pytest.raises(ValueError, match="position_min has 1 values for 2"):
+        JointLimits(("a", "b"), (0.0,), (1.0, 1.0), (1.0, 1.0))
+    with pytest.raises(ValueError, match="must not exceed"):
+        JointLimits(("a",), (2.0,), (1.0,), (1.0,))
+    with pytest.raises(ValueError, match="positive"):
+        JointLimits(("a",), (0.0,), (1.0,), (0.0,))

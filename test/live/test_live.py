@@ -1,0 +1,103 @@
+import numpy as np
+import pytest
+
+from hdb_collab.closed_loop import run_closed_loop
+from hdb_collab.core import DatabaseConfig, HierarchicalDatabase, RecognitionConfig
+from hdb_collab.core.metrics import arc_length_mse
+from hdb_collab.core.stream import HumanStream, StreamError
+from hdb_collab.jtc import check_joint_trajectory
+from hdb_collab.live import NS, LiveModel, LiveRecognition, expected_updates, method_for
+from hdb_collab.planning import plan_trajectory
+from test.conftest import synthetic_demos
+
+START = 1_700_000_000 * NS
+
+
+def stamps_of(demo, start=START):
+    return start + np.round(np.arange(len(demo)) * demo.period * NS).astype(np.int64)
+
+
+def stream(live, demo, stamps=None):
+    stamps = stamps_of(demo) if stamps is None else stamps
+    return [live.push(s, p) for s, p in zip(stamps.tolist(), demo.human_positions, strict=True)]
+
+
+def test_one_prediction_per_window_update_once_the_window_is_full(database, demos):
+    model = LiveModel.of(database, "hdb", RecognitionConfig(window=4))
+    updates = stream(LiveRecognition(model), demos[1])
+    answered = np.array([u is not None for u in updates])
+    # The first sample starts the stream and the second gives two states: the window of 4 fills at sample 3.
+    assert not answered[:3].any() and answered[3:].all()
+    np.testing.assert_array_equal(answered, expected_updates(stamps_of(demos[1]), database.t_D, 4))
+
+
+def test_live_answers_equal_the_core_method_fed_by_the_stream(database, demos):
+    model = LiveModel.of(database, "hdb", RecognitionConfig())
+    updates = stream(LiveRecognition(model), demos[0])
+    reference = method_for(database, "hdb", RecognitionConfig())
+    human_stream = HumanStream(database.t_D, 2)
+    for i, (t, position) in enumerate(
+        zip(np.arange(len(demos[0])) * demos[0].period, demos[0].human_positions, strict=True)
+    ):
+        for state in human_stream.push(t, position).states:
+            reference.observe(state)
+        if updates[i] is not None:
+            expected = reference.predict(demos[0].robot[i]).robot_path
+            np.testing.assert_array_equal(updates[i].prediction.robot_path.points, expected.points)
+
+
+def test_bad_samples_raise_and_leave_the_stream_as_it_was(database, demos):
+    live = LiveRecognition(LiveModel.of(database, "hdb", RecognitionConfig()))
+    stream(live, demos[0])
+    last = int(stamps_of(demos[0])[-1])
+    with pytest.raises(StreamError, match="NaN"):
+        live.push(last + 10**7, np.array([np.nan, 0.0]))
+    with pytest.raises(StreamError, match="shape"):
+        live.push(last + 10**7, np.zeros(3))
+    with pytest.raises(StreamError, match="earlier"):
+        live.push(last - 10**7, np.zeros(2))
+    assert live.push(last + 10**7, demos[0].human_positions[-1]) is not None
+
+
+def test_a_swapped_model_answers_at_the_next_sample_even_with_another_period(database, demos):
+    model = LiveModel.of(database, "hdb", RecognitionConfig())
+    live = LiveRecognition(model)
+    stamps = stamps_of(demos[0])
+    updates = [live.push(s, p) for s, p in zip(stamps[:60].tolist(), demos[0].human_positions[:60], strict=True)]
+    assert updates[-1] is not None
+    other = synthetic_demos(n_demos=4, seed=3, period=0.013)
+    db2 = HierarchicalDatabase(DatabaseConfig(min_node_size=10, max_levels=5)).fit(other)
+    replayed = live.swap(LiveModel.of(db2, "hdb", RecognitionConfig(), label="b"))
+    assert replayed >= 4 and live.ready and live.model.label == "b"
+    after = live.push(int(stamps[60]) + 2 * 10**7, demos[0].human_positions[61])
+    assert after is not None
+    means = db2.levels[-1].robot_mean[:, 0::2]
+    assert all(np.min(np.linalg.norm(means - p, axis=1)) < 1e-9 for p in after.prediction.robot_path.points)
+
+
+def test_other_methods_are_fitted_on_the_model_demonstrations(database, demos):
+    model = LiveModel.of(database, "mean", RecognitionConfig(window=2))
+    updates = [u for u in stream(LiveRecognition(model), demos[0]) if u is not None]
+    assert len(updates) == len(demos[0]) - 1
+    with pytest.raises(ValueError, match="unknown method 'magic'"):
+        method_for(database, "magic", RecognitionConfig())
+
+
+def test_planned_trajectories_suit_the_controller(database, demos):
+    live = LiveRecognition(LiveModel.of(database, "hdb", RecognitionConfig()))
+    update = [u for u in stream(live, demos[2]) if u is not None][30]
+    trajectory = plan_trajectory(
+        update.prediction.robot_path, database.joint_names, demos[2].robot_positions[34], np.zeros(2), 0.02
+    )
+    names = database.joint_names
+    assert check_joint_trajectory(names, trajectory.times, trajectory.positions, trajectory.velocities) == []
+    np.testing.assert_allclose(trajectory.positions[0], demos[2].robot_positions[34])
+
+
+def test_the_closed_loop_moves_the_robot_along_the_demonstration(database, demos):
+    model = LiveModel.of(database, "hdb", RecognitionConfig())
+    demo = demos[3]
+    run = run_closed_loop(model, stamps_of(demo), demo.human_positions, demo.robot_positions[0], 0.02)
+    assert run.updates == len(demo) - 3
+    still = arc_length_mse(np.repeat(demo.robot_positions[:1], 10, axis=0), demo.robot_positions)
+    assert arc_length_mse(run.positions, demo.robot_positions) < 0.2 * still

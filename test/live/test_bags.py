@@ -1,0 +1,103 @@
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+
+from hdb_collab import bags
+from hdb_collab.bags import BagError, BagWriter, Topic, make_qos
+from hdb_collab.core.model_file import file_sha256
+from test.conftest import synthetic_demos
+
+START = 1_700_000_000 * 10**9
+
+
+@pytest.fixture(scope="module")
+def demo_bags(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("bags")
+    demos = synthetic_demos(n_demos=3)
+    for i, demo in enumerate(demos):
+        bags.write_demonstration_bag(folder / f"demo_{i}", demo, START + i * 100 * 10**9)
+    return folder, demos
+
+
+def test_demonstration_bags_read_back_as_the_demonstrations(demo_bags):
+    folder, demos = demo_bags
+    read, sources = bags.demonstrations_from_bags([folder])
+    assert [d.name for d in read] == ["demo_0", "demo_1", "demo_2"]
+    for got, want in zip(read, demos, strict=True):
+        assert got.period == pytest.approx(want.period, rel=1e-6)
+        assert got.joint_names == want.joint_names and got.human_axes == want.human_axes
+        np.testing.assert_allclose(got.human, want.human, atol=1e-4)
+        np.testing.assert_allclose(got.robot, want.robot, atol=1e-9)  # velocities come from the bag
+    assert sources == {str(p): file_sha256(p) for p in sorted(folder.glob("*/*.mcap"))}
+
+
+def test_robot_joints_are_matched_by_name_and_interpolated_at_the_human_stamps(tmp_path):
+    store = bags.typestore().types
+    Time, Header = store["builtin_interfaces/msg/Time"], store["std_msgs/msg/Header"]  # noqa: N806
+    JointState = store[bags.JOINT_STATE]  # noqa: N806
+    demo = synthetic_demos(n_demos=1)[0]
+    path = bags.write_demonstration_bag(tmp_path / "human", demo, START)
+    poses = bags.read_messages(path, ["/human/pose"])
+    with BagWriter(tmp_path / "mixed") as writer:
+        writer.add_topic(Topic("/human/pose", bags.POSE, (make_qos(reliable=False),)))
+        writer.add_topic(Topic("/joint_states", bags.JOINT_STATE, (make_qos(),)))
+        for message in poses:
+            writer.write(message.topic, message.timestamp, message.data)
+        # The robot at 3x the period, joints in the other order, one extra joint, no velocities.
+        for k in range(0, len(demo) + 3, 3):
+            t = START + round(k * demo.period * 1e9)
+            j1, j2 = 0.5 * k, -k
+            header = Header(stamp=Time(sec=t // 10**9, nanosec=t % 10**9), frame_id="")
+            state = JointState(header, ["extra", "j2", "j1"], np.array([9.0, j2, j1]), np.zeros(0), np.zeros(0))
+            writer.write_message("/joint_states", t, state)
+    (read,), _ = bags.demonstrations_from_bags([tmp_path / "mixed"], joint_names=["j1", "j2"])
+    k = np.arange(len(demo))
+    np.testing.assert_allclose(read.robot_positions, np.stack([0.5 * k, -k], axis=1), atol=1e-6)
+    np.testing.assert_allclose(read.human_positions, demo.human_positions, atol=1e-9)
+    assert [t.offered_qos[0].reliability.name for t in bags.read_topics(tmp_path / "mixed")] == [
+        "BEST_EFFORT",
+        "RELIABLE",
+    ]
+
+
+def test_a_given_sample_period_resamples_every_demonstration(demo_bags):
+    folder, demos = demo_bags
+    read, _ = bags.demonstrations_from_bags([folder / "demo_1"], sample_period=0.02)
+    assert read[0].period == 0.02
+    assert read[0].duration == pytest.approx(demos[1].duration, abs=0.02)
+    np.testing.assert_allclose(read[0].human_positions, demos[1].human_positions[::2], atol=1e-9)
+
+
+def test_bad_bags_are_named(demo_bags, tmp_path):
+    folder, _ = demo_bags
+    with pytest.raises(BagError, match="neither a bag folder"):
+        bags.demonstrations_from_bags([tmp_path / "nothing"])
+    with pytest.raises(BagError, match=r"no topic \['/person'\]"):
+        bags.demonstrations_from_bags([folder / "demo_0"], human_topic="/person")
+    with pytest.raises(BagError, match=r"\['j9'\] missing"):
+        bags.demonstrations_from_bags([folder / "demo_0"], joint_names=["j9"])
+    with pytest.raises(BagError, match="holds geometry_msgs/msg/PoseStamped"):
+        bags.demonstrations_from_bags([folder / "demo_0"], robot_topic="/human/pose")
+
+
+def test_bags_are_version_9_mcap_that_the_mcap_library_reads(demo_bags):
+    folder, demos = demo_bags
+    metadata = (folder / "demo_0" / "metadata.yaml").read_text()
+    assert "version: 9" in metadata and "storage_identifier: mcap" in metadata
+    with open(folder / "demo_0" / "demo_0.mcap", "rb") as handle:
+        reader = make_reader(handle)
+        summary = reader.get_summary()
+        topics = sorted(channel.topic for channel in summary.channels.values())
+        count = sum(1 for _ in reader.iter_messages())
+    assert topics == ["/human/pose", "/joint_states"]
+    assert count == 2 * len(demos[0])
+
+
+def test_restamping_moves_header_stamps_only(demo_bags):
+    folder, _ = demo_bags
+    message = bags.read_messages(folder / "demo_0", ["/human/pose"])[3]
+    moved = bags.BagMessage(message.topic, message.msgtype, message.timestamp, bags.restamp(message, 2_500_000_001))
+    before, after = message.decode(), moved.decode()
+    assert bags.stamp_ns(after.header.stamp) - bags.stamp_ns(before.header.stamp) == 2_500_000_001
+    assert after.pose == before.pose
+    assert bags.restamp(message, 0) is message.data

@@ -21,6 +21,17 @@ setup(
     license="Apache-2.0",
     tests_require=["pytest"],
     entry_points={
-        "console_scripts": [],
+        "console_scripts": [
+            f"{name} = hdb_collab.nodes.{module}:main"
+            for name, module in (
+                ("hdb_builder", "builder"),
+                ("hdb_recogniser", "recogniser"),
+                ("hdb_synthesiser", "synthesiser"),
+                ("hdb_replay", "replay"),
+                ("hdb_record", "record"),
+                ("hdb_sim_robot", "sim_robot"),
+                ("hdb_make_bags", "make_bags"),
+            )
+        ],
     },
 )

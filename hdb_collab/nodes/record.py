@@ -1,0 +1,97 @@
+"""hdb_record OUT --topics ...: records topics to an MCAP bag that ``ros2 bag play`` can play.
+
+A topic is subscribed when its first publisher appears, with the QoS its publishers offer
+(reliable / transient local only if all are), and the offered profiles go into the bag
+(metadata version 9). Messages are stored as received (serialised CDR), stamped with the
+receive time. Stops after ``--duration`` seconds or on Ctrl-C / SIGTERM, closing the bag.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.utilities import remove_ros_args
+
+from hdb_collab.bags import BagError, BagWriter, Topic
+from hdb_collab.nodes.common import THROTTLE, now_ns
+from hdb_collab.nodes.qos_convert import adapted_profile, recorded_offer
+from hdb_collab.nodes.replay import message_class
+
+
+class RecordNode(Node):
+    def __init__(self, out: Path, topics: list[str], duration: float | None) -> None:
+        super().__init__("hdb_record")
+        self.writer = BagWriter(out)
+        self.wanted = [self.resolve_topic_name(t) for t in topics]
+        self.subscriptions_ = {}
+        self.count = 0
+        self.deadline = None if duration is None else time.monotonic() + duration
+        self.create_timer(0.05, self.discover)
+        self.discover()
+
+    def discover(self) -> None:
+        """Subscribe to every wanted topic that now has publishers; stop at the deadline."""
+        if self.deadline is not None and time.monotonic() >= self.deadline:
+            raise SystemExit(0)
+        for name in self.wanted:
+            if name in self.subscriptions_:
+                continue
+            infos = self.get_publishers_info_by_topic(name)
+            if not infos:
+                continue
+            msgtype = infos[0].topic_type
+            offers = [recorded_offer(info.qos_profile) for info in infos]
+            try:
+                self.writer.add_topic(Topic(name, msgtype, tuple(offers)))
+                cls = message_class(msgtype)
+            except (BagError, ImportError, AttributeError, ValueError) as error:
+                self.get_logger().error(f"not recording {name}: {error}", throttle_duration_sec=THROTTLE)
+                continue
+            qos = adapted_profile(offers, depth=100)  # deeper than ros2 bag: a busy recorder loses nothing
+            self.subscriptions_[name] = self.create_subscription(
+                cls, name, lambda data, topic=name: self.on_message(topic, data), qos, raw=True
+            )
+            self.get_logger().info(f"recording {name} ({msgtype})")
+
+    def on_message(self, topic: str, data: bytes) -> None:
+        self.writer.write(topic, now_ns(self), data)
+        self.count += 1
+
+    def subscribed(self) -> list[str]:
+        return list(self.subscriptions_)
+
+
+def main(args: list[str] | None = None) -> int:
+    argv = sys.argv if args is None else args
+    parser = argparse.ArgumentParser(prog="hdb_record", description=__doc__.splitlines()[0])
+    parser.add_argument("out", type=Path, help="bag folder to create")
+    parser.add_argument("--topics", nargs="+", required=True)
+    parser.add_argument("--duration", type=float, help="seconds to record (default: until stopped)")
+    options = parser.parse_args(remove_ros_args(argv)[1:])
+    rclpy.init(args=argv)
+    node = None
+    try:
+        node = RecordNode(options.out, options.topics, options.duration)
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException, SystemExit):
+        pass
+    except BagError as error:
+        rclpy.logging.get_logger("hdb_record").fatal(str(error))
+        return 1
+    finally:
+        if node is not None:
+            node.writer.close()
+            node.get_logger().info(f"wrote {node.count} messages on {node.subscribed()} to {options.out}")
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

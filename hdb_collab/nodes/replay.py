@@ -1,0 +1,117 @@
+"""hdb_replay BAG: plays a bag into the graph at its recorded timing (there is no ``ros2 bag play``).
+
+Each topic is published with the QoS recorded in the bag (adapted as ``ros2 bag play`` does),
+after waiting up to ``--wait`` seconds until it has ``--subscribers`` subscribers. ``--restamp``
+moves every header stamp by (playback start - bag start), so stamps read as "now" and a
+trajectory stamped from them is not in the past for a controller.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+import time
+from pathlib import Path
+
+import rclpy
+from rclpy.duration import Duration
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.utilities import remove_ros_args
+
+from hdb_collab.bags import BagError, BagMessage, read_messages, read_topics, restamp
+from hdb_collab.nodes.common import now_ns
+from hdb_collab.nodes.qos_convert import adapted_profile
+
+
+def message_class(msgtype: str) -> type:
+    """``pkg/msg/Name`` -> the rclpy message class."""
+    package, kind, name = msgtype.split("/")
+    return getattr(importlib.import_module(f"{package}.{kind}"), name)
+
+
+class ReplayNode(Node):
+    def __init__(self, bag: Path, topics: list[str] | None) -> None:
+        super().__init__("hdb_replay")
+        recorded = [t for t in read_topics(bag) if topics is None or t.name in topics]
+        missing = sorted(set(topics or []) - {t.name for t in recorded})
+        if missing:
+            raise BagError(f"bag {bag} has no topic {missing}")
+        self.messages: list[BagMessage] = read_messages(bag, [t.name for t in recorded])
+        self.publishers_ = {
+            t.name: self.create_publisher(message_class(t.msgtype), t.name, adapted_profile(t.offered_qos))
+            for t in recorded
+        }
+
+    def wait_for_subscribers(self, count: int, timeout: float) -> bool:
+        """Wait until every topic has ``count`` subscribers (graph events only: no spinning needed)."""
+        deadline = time.monotonic() + timeout
+        while True:
+            waiting = [n for n, p in self.publishers_.items() if p.get_subscription_count() < count]
+            if not waiting:
+                return True
+            if time.monotonic() > deadline:
+                self.get_logger().warning(f"playing although {waiting} have fewer than {count} subscriber(s)")
+                return False
+            time.sleep(0.01)
+
+    def play(self, rate: float, stamps: bool) -> int:
+        """Publish every message at its recorded time (divided by ``rate``); returns the count."""
+        if not self.messages:
+            return 0
+        bag_start = self.messages[0].timestamp
+        wall_start = time.monotonic()
+        offset = now_ns(self) - bag_start if stamps else 0
+        for message in self.messages:
+            due = wall_start + (message.timestamp - bag_start) / 1e9 / rate
+            delay = due - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            self.publishers_[message.topic].publish(restamp(message, offset))
+        return len(self.messages)
+
+    def drain(self, timeout: float = 5.0) -> None:
+        """Give reliable subscribers the last messages before the publishers go away."""
+        for publisher in self.publishers_.values():
+            publisher.wait_for_all_acked(Duration(seconds=timeout))
+
+
+def main(args: list[str] | None = None) -> int:
+    argv = sys.argv if args is None else args
+    parser = argparse.ArgumentParser(prog="hdb_replay", description=__doc__.splitlines()[0])
+    parser.add_argument("bag", type=Path)
+    parser.add_argument("--rate", type=float, default=1.0, help="playback speed factor")
+    parser.add_argument("--topics", nargs="+", help="topics to play (default: all)")
+    parser.add_argument("--loop", action="store_true", help="play again and again")
+    parser.add_argument("--restamp", action="store_true", help="move header stamps to the playback time")
+    parser.add_argument("--wait", type=float, default=10.0, help="seconds to wait for subscribers")
+    parser.add_argument("--subscribers", type=int, default=1, help="subscribers to wait for on each topic")
+    options = parser.parse_args(remove_ros_args(argv)[1:])
+    if not options.rate > 0:
+        parser.error("--rate must be positive")
+    rclpy.init(args=argv)
+    node = None
+    try:
+        node = ReplayNode(options.bag, options.topics)
+        node.wait_for_subscribers(options.subscribers, options.wait)
+        while True:
+            count = node.play(options.rate, options.restamp)
+            node.get_logger().info(f"played {count} messages from {options.bag}")
+            if not options.loop:
+                break
+        node.drain()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except BagError as error:
+        rclpy.logging.get_logger("hdb_replay").fatal(str(error))
+        return 1
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

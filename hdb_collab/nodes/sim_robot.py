@@ -1,0 +1,66 @@
+"""hdb_sim_robot: a minimal joint-trajectory follower standing in for a controller.
+
+Publishes ``joint_states`` at ``rate`` and follows the newest ``joint_trajectory`` (replacing
+the previous one, as joint_trajectory_controller does) by interpolation; see ``follower``.
+"""
+
+from __future__ import annotations
+
+import sys
+
+import numpy as np
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory
+
+from hdb_collab.conversions import NS, ConversionError, joint_trajectory_arrays, stamp_ns
+from hdb_collab.follower import FollowerError, TrajectoryFollower
+from hdb_collab.nodes.common import COMMAND_QOS, STATE_QOS, THROTTLE, declare, now_ns, spin
+
+
+class SimRobotNode(Node):
+    def __init__(self) -> None:
+        super().__init__("hdb_sim_robot")
+        names = list(declare(self, "joint_names", ["joint_1", "joint_2"], "the robot's joints"))
+        initial = list(declare(self, "initial_positions", [0.0], "start positions; one value: for every joint"))
+        rate = declare(self, "rate", 100.0, "joint_states per second")
+        if len(initial) == 1:
+            initial = initial * len(names)
+        if not (np.isfinite(rate) and rate > 0):
+            raise ValueError(f"rate must be positive, got {rate}")
+        self.follower = TrajectoryFollower(names, initial)
+        self.publisher = self.create_publisher(JointState, "joint_states", STATE_QOS)
+        self.create_subscription(JointTrajectory, "joint_trajectory", self.on_trajectory, COMMAND_QOS)
+        self.create_timer(1.0 / rate, self.tick)
+        self.rejected = 0
+
+    def on_trajectory(self, msg: JointTrajectory) -> None:
+        now = now_ns(self) / NS
+        try:
+            names, times, positions, velocities = joint_trajectory_arrays(msg)
+            self.follower.accept(names, times, positions, velocities, stamp=stamp_ns(msg.header.stamp) / NS, now=now)
+        except (ConversionError, FollowerError) as error:
+            self.rejected += 1
+            self.get_logger().error(f"joint_trajectory rejected: {error}", throttle_duration_sec=THROTTLE)
+
+    def tick(self) -> None:
+        stamp = self.get_clock().now()
+        positions, velocities = self.follower.state(stamp.nanoseconds / NS)
+        msg = JointState()
+        msg.header.stamp = stamp.to_msg()
+        msg.name = list(self.follower.joint_names)
+        msg.position = positions.tolist()
+        msg.velocity = velocities.tolist()
+        self.publisher.publish(msg)
+
+    def destroy_node(self) -> None:
+        self.get_logger().info(f"{self.follower.accepted} trajectories followed, {self.rejected} rejected")
+        super().destroy_node()
+
+
+def main(args: list[str] | None = None) -> int:
+    return spin(SimRobotNode, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -23,8 +23,8 @@ from hdb_collab.nodes.common import MODEL_QOS, declare
 
 
 class BuilderNode(Node):
-    def __init__(self) -> None:
-        super().__init__("hdb_builder")
+    def __init__(self, **node_options: object) -> None:
+        super().__init__("hdb_builder", **node_options)
         self.demonstrations = [
             d for d in declare(self, "demonstrations", [""], "bag folders, or one folder of bag folders") if d
         ]

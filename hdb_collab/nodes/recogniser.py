@@ -42,8 +42,8 @@ def load_model(path: str, method: str, config: RecognitionConfig) -> tuple[LiveM
 
 
 class RecogniserNode(Node):
-    def __init__(self) -> None:
-        super().__init__("hdb_recogniser")
+    def __init__(self, **node_options: object) -> None:
+        super().__init__("hdb_recogniser", **node_options)
         self.model_path = declare(self, "model_path", "", "model file (.hdb) to load; empty: wait for hdb/model")
         self.method = declare(self, "method", "hdb", "registered method: hdb, or any other fitted on the model's demos")
         self.config = RecognitionConfig(

@@ -19,8 +19,8 @@ from hdb_collab.nodes.common import COMMAND_QOS, STATE_QOS, THROTTLE, declare, n
 
 
 class SimRobotNode(Node):
-    def __init__(self) -> None:
-        super().__init__("hdb_sim_robot")
+    def __init__(self, **node_options: object) -> None:
+        super().__init__("hdb_sim_robot", **node_options)
         names = list(declare(self, "joint_names", ["joint_1", "joint_2"], "the robot's joints"))
         initial = list(declare(self, "initial_positions", [0.0], "start positions; one value: for every joint"))
         rate = declare(self, "rate", 100.0, "joint_states per second")

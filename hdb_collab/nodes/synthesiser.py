@@ -29,8 +29,8 @@ from hdb_collab.planning import PlanningError, plan_trajectory
 
 
 class SynthesiserNode(Node):
-    def __init__(self) -> None:
-        super().__init__("hdb_synthesiser")
+    def __init__(self, **node_options: object) -> None:
+        super().__init__("hdb_synthesiser", **node_options)
         self.period = declare(self, "output_period", 0.02, "seconds between trajectory points")
         self.min_period = declare(
             self, "min_publish_period", 0.0, "at most one trajectory per this many seconds (0: one per path)"

@@ -1,0 +1,31 @@
+# Every parameter of hdb_builder with its default (ros2 run hdb_collab hdb_builder --ros-args --params-file ...).
+hdb_builder:
+  ros__parameters:
+    # seconds to wait for subscribers to get it
+    announce_timeout: 5.0
+    # bag folders, or one folder of bag folders
+    demonstrations: [""]
+    # pose position axes used, among x, y, z
+    human_axes: ["x", "y"]
+    # geometry_msgs/PoseStamped of the human
+    human_topic: "/human/pose"
+    # joints (empty: the bag's)
+    joint_names: [""]
+    # stay up after announcing (for late joiners)
+    keep_alive: false
+    # k-means initialisations per split
+    kmeans_restarts: 3
+    # deepest level of the tree
+    max_levels: 8
+    # a node with fewer samples is a leaf
+    min_node_size: 20
+    # model file to write
+    output: "model.hdb"
+    # sensor_msgs/JointState of the robot
+    robot_topic: "/joint_states"
+    # seconds (0: median human interval)
+    sample_period: 0.0
+    # k-means seed (builds are deterministic)
+    seed: 0
+    # leaf below this x root variability
+    variability_threshold: 0.05

@@ -1,0 +1,9 @@
+# Every parameter of hdb_sim_robot with its default (ros2 run hdb_collab hdb_sim_robot --ros-args --params-file ...).
+hdb_sim_robot:
+  ros__parameters:
+    # start positions; one value: for every joint
+    initial_positions: [0.0]
+    # the robot's joints
+    joint_names: ["joint_1", "joint_2"]
+    # joint_states per second
+    rate: 100.0

@@ -1,0 +1,19 @@
+# Every parameter of hdb_synthesiser with its default (ros2 run hdb_collab hdb_synthesiser --ros-args --params-file ...).
+hdb_synthesiser:
+  ros__parameters:
+    # joints the limits apply to; * = any other
+    limit_joint_names: ["*"]
+    # longest time (s) the joint state is moved on to the path stamp
+    max_extrapolation: 0.1
+    # speed limit per limit joint
+    max_velocity: [.inf]
+    # at most one trajectory per this many seconds (0: one per path)
+    min_publish_period: 0.0
+    # seconds between trajectory points
+    output_period: 0.02
+    # upper position bound per limit joint
+    position_max: [.inf]
+    # lower position bound per limit joint
+    position_min: [-.inf]
+    # start the DMP at the robot's velocity
+    use_joint_velocities: true

@@ -1,0 +1,47 @@
+"""config/<node>.yaml lists every parameter each node declares, with the node's own default."""
+
+import math
+from pathlib import Path
+
+import pytest
+import rclpy
+import yaml
+
+from hdb_collab.nodes.builder import BuilderNode
+from hdb_collab.nodes.recogniser import RecogniserNode
+from hdb_collab.nodes.sim_robot import SimRobotNode
+from hdb_collab.nodes.synthesiser import SynthesiserNode
+
+CONFIG = Path(__file__).parents[2] / "config"
+BUILT_IN = {"use_sim_time", "start_type_description_service"}
+
+
+def same(a, b):
+    if isinstance(a, float) and isinstance(b, float) and math.isinf(a):
+        return a == b
+    if isinstance(a, (list, tuple)) or hasattr(a, "tolist"):
+        return len(list(a)) == len(list(b)) and all(same(x, y) for x, y in zip(list(a), list(b), strict=True))
+    return a == b
+
+
+@pytest.fixture(scope="module")
+def context():
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=0)  # no entity is used: nothing goes on the wire
+    yield context
+    rclpy.try_shutdown(context=context)
+
+
+@pytest.mark.parametrize("node_class", [BuilderNode, RecogniserNode, SynthesiserNode, SimRobotNode])
+def test_every_parameter_and_default_is_in_the_yaml(node_class, context):
+    node = node_class(context=context)
+    try:
+        name = node.get_name()
+        parameters = yaml.safe_load((CONFIG / f"{name}.yaml").read_text())[name]["ros__parameters"]
+        declared = {p: node.get_parameter(p).value for p in node._parameters if p not in BUILT_IN}
+        assert set(parameters) == set(declared)
+        for parameter, value in declared.items():
+            assert same(value, parameters[parameter]), parameter
+            assert node.describe_parameter(parameter).description, f"{parameter} has no description"
+    finally:
+        node.destroy_node()

@@ -10,7 +10,7 @@ hdb_synthesiser:
     # at most one trajectory per this many seconds (0: one per path)
     min_publish_period: 0.0
     # seconds between trajectory points
-    output_period: 0.02
+    output_period: 0.05
     # upper position bound per limit joint
     position_max: [.inf]
     # lower position bound per limit joint

@@ -1,71 +1,193 @@
-"""``make demo``: build an HDB from 6 GShape:JShape demos, stream the 7th, answer at 10/25/50 %.
+"""``make demo``: the live pipeline on LASA demonstration bags, as real processes on one ROS domain.
 
-At each checkpoint the robot is at the left-out demo's true state (the paper's protocol); the
-synthesised robot trajectory is plotted next to the true remainder and its arc-length MSE printed.
+hdb_builder builds the model from 6 of a pair's 7 bags; hdb_recogniser, hdb_synthesiser and
+hdb_sim_robot start; hdb_replay plays the 7th demonstration's human poses (restamped to now) while
+hdb_record records what the graph did. The robot starts at the true robot's first position and
+moves only as the trajectories make it. Writes ``demo.png`` (human input, predicted human paths,
+executed and true robot paths), ``demo.json`` (MSE, latency) and the run bag under ``--out``.
+The same run without ROS (``closed_loop``) gives the offline MSE it is compared with.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import shutil
+import sys
+import time
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from hdb_collab.core import DatabaseConfig, HierarchicalDatabase, Recogniser, RecognitionConfig, synthesise
+import numpy as np
+
+from hdb_collab.bags import bag_folders, read_demonstration
+from hdb_collab.closed_loop import run_closed_loop
+from hdb_collab.conversions import NS
+from hdb_collab.core import HierarchicalDatabase, RecognitionConfig
 from hdb_collab.core.metrics import arc_length_mse
-from hdb_collab.datasets import load_pair
+from hdb_collab.live import LiveModel, expected_updates
+from hdb_collab.planning import DEFAULT_OUTPUT_PERIOD
+from hdb_collab.processes import ProcessGroup, node_command, ros_domain
+from hdb_collab.recorded_run import TOPICS, RecordedRun
+
+SETTLE = 2.0  # seconds the robot is given after the last pose to finish its last trajectory
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--pair", default="GShape:JShape")
-    parser.add_argument("--left-out", type=int, default=6, help="index of the demonstration to stream")
-    parser.add_argument("--out", type=Path, default=Path("results/demo"))
-    args = parser.parse_args(argv)
+@dataclass
+class PipelineResult:
+    pair: str
+    left_out: int
+    poses: int
+    window_updates: int
+    paths: int
+    trajectories: int
+    missing_paths: int  # window updates (after the first answer) with no robot path
+    missing_trajectories: int  # robot paths with no joint trajectory
+    invalid: list[str] = field(default_factory=list)
+    live_mse: float = float("nan")
+    offline_mse: float = float("nan")
+    latency_median_ms: float = float("nan")
+    latency_p99_ms: float = float("nan")
+    latency_max_ms: float = float("nan")
+    seconds: float = 0.0
 
+
+def run_pipeline(
+    pair_bags: Path, left_out: int, out: Path, domain: int, timeout: float = 120.0
+) -> tuple[PipelineResult, RecordedRun]:
+    """Build from all bags but ``left_out``, run the graph on the left-out human, analyse the recording."""
+    started = time.monotonic()
+    bags = bag_folders([pair_bags])
+    test_bag = bags[left_out]
+    training = [str(b) for i, b in enumerate(bags) if i != left_out]
+    if out.exists():
+        shutil.rmtree(out / "run", ignore_errors=True)
+    out.mkdir(parents=True, exist_ok=True)
+    model_path = (out / "model.hdb").absolute()
+    truth = read_demonstration(test_bag)
+    with ProcessGroup(domain, out / "logs") as group:
+        group.run(
+            "hdb_builder",
+            node_command("builder", "--ros-args", "-p", f"demonstrations:={training}", "-p", f"output:={model_path}"),
+            timeout,
+        )
+        db = HierarchicalDatabase.load(model_path)
+        start = ", ".join(repr(float(p)) for p in truth.robot[0])
+        group.start("hdb_recogniser", node_command("recogniser", "--ros-args", "-p", f"model_path:={model_path}"))
+        group.start("hdb_synthesiser", node_command("synthesiser"))
+        group.start("hdb_sim_robot", node_command("sim_robot", "--ros-args", "-p", f"initial_positions:=[{start}]"))
+        group.start("hdb_record", node_command("record", str(out / "run"), "--topics", *TOPICS))
+        _wait_for_graph(domain, timeout)
+        group.run(
+            "hdb_replay",
+            node_command("replay", str(test_bag), "--topics", "/human/pose", "--restamp", "--subscribers", "2"),
+            timeout,
+        )
+        time.sleep(SETTLE)  # the robot finishes its last trajectory; nothing is discovered here
+        group.stop("hdb_record")
+        for name in ("hdb_recogniser", "hdb_synthesiser", "hdb_sim_robot"):
+            if not group.alive(name):
+                raise RuntimeError(f"{name} died during the run:\n{group.log(name)}")
+    run = RecordedRun.read(out / "run", tuple(db.human_axes), tuple(db.joint_names))
+    window = RecognitionConfig().window
+    no_path, no_trajectory = run.missing_updates(db.t_D, window)
+    latencies = run.latencies() * 1e3
+    executed = run.executed(int(run.pose_stamps[0]), int(run.pose_stamps[-1] + SETTLE * NS))
+    offline = run_closed_loop(
+        LiveModel.of(db, "hdb", RecognitionConfig()), truth.stamps, truth.human, truth.robot[0], DEFAULT_OUTPUT_PERIOD
+    )
+    result = PipelineResult(
+        pair=pair_bags.name,
+        left_out=left_out,
+        poses=len(run.pose_stamps),
+        window_updates=int(np.sum(expected_updates(run.pose_stamps, db.t_D, window))),
+        paths=len(run.path_stamps),
+        trajectories=len(run.trajectory_stamps),
+        missing_paths=len(no_path),
+        missing_trajectories=len(no_trajectory),
+        invalid=run.invalid_trajectories(tuple(db.joint_names))[:20],
+        live_mse=arc_length_mse(executed, truth.robot) if len(executed) else float("nan"),
+        offline_mse=arc_length_mse(offline.positions, truth.robot),
+        latency_median_ms=float(np.median(latencies)) if latencies.size else float("nan"),
+        latency_p99_ms=float(np.percentile(latencies, 99)) if latencies.size else float("nan"),
+        latency_max_ms=float(np.max(latencies)) if latencies.size else float("nan"),
+        seconds=time.monotonic() - started,
+    )
+    _figure(run, truth, executed, offline.positions, result, out / "demo.png")
+    (out / "demo.json").write_text(json.dumps(asdict(result), indent=2) + "\n")
+    return result, run
+
+
+def _wait_for_graph(domain: int, timeout: float) -> None:
+    """Every subscriber of the pipeline is discovered before the first pose is played."""
+    from hdb_collab.nodes.probe import GraphProbe
+
+    with GraphProbe(domain) as probe:
+        for topic, count in (
+            ("/human/pose", 1),  # recogniser (the recorder subscribes once the replay publishes)
+            ("/hdb/robot_path", 2),  # synthesiser, recorder
+            ("/hdb/human_path", 1),  # recorder
+            ("/joint_trajectory", 2),  # sim robot, recorder
+            ("/joint_states", 3),  # synthesiser, recogniser, recorder
+        ):
+            probe.wait_for_subscribers(topic, count, timeout)
+
+
+def _figure(run, truth, executed, offline, result: PipelineResult, png: Path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    demos = load_pair(args.pair)
-    test = demos[args.left_out]
-    training = [d for i, d in enumerate(demos) if i != args.left_out]
-    db = HierarchicalDatabase(DatabaseConfig()).fit(training)
-    args.out.mkdir(parents=True, exist_ok=True)
-    path = db.save(args.out / "model.hdb")
-    print(f"built {args.pair} from {len(training)} demos: {db.depth} levels, {db.levels[-1].size} leaves -> {path}")
-
-    recogniser = Recogniser(db, RecognitionConfig())
-    checkpoints = {int(round(f * (len(test) - 1))): f for f in (0.10, 0.25, 0.50)}
-    figure, axes = plt.subplots(1, len(checkpoints), figsize=(5 * len(checkpoints), 4.5), squeeze=False)
-    for sample, state in enumerate(test.human):
-        recogniser.observe(state)
-        if sample not in checkpoints:
-            continue
-        result = recogniser.recognise()
-        trajectory = synthesise(result.robot_path, test.robot_positions[sample], db.t_D)
-        truth = test.robot_positions[sample:]
-        mse = arc_length_mse(trajectory.positions, truth)
-        print(
-            f"{checkpoints[sample]:4.0%} observed: level {result.level}, path of {len(result.human_path)} nodes, "
-            f"MSE {mse:.3f}"
-        )
-        ax = axes[0, list(checkpoints).index(sample)]
-        ax.plot(*test.robot_positions.T, color="0.8", lw=4, label="true robot (whole)")
-        ax.plot(*truth.T, color="k", lw=1.5, label="true remainder")
-        ax.plot(*trajectory.positions.T, color="tab:red", lw=1.5, label="synthesised (DMP)")
-        ax.plot(*result.robot_path.points.T, "o", color="tab:red", ms=3, alpha=0.5, label="robot path nodes")
-        ax.set_title(f"{checkpoints[sample]:.0%} observed, MSE {mse:.2f}")
-        ax.set_xlabel("joint_1")
-        ax.set_ylabel("joint_2")
+    figure, (human_ax, robot_ax) = plt.subplots(1, 2, figsize=(11, 4.8))
+    human_ax.plot(*truth.human.T, color="0.8", lw=4, label="human demonstration")
+    human_ax.plot(*run.poses.T, color="k", lw=1.2, label="human input (replayed poses)")
+    for k, fraction in enumerate((0.2, 0.45, 0.7)):
+        if run.human_paths:
+            path = run.human_paths[int(fraction * (len(run.human_paths) - 1))]
+            human_ax.plot(*path.T, "o-", ms=3, lw=1, color=f"C{k}", label=f"predicted human path at {fraction:.0%}")
+    human_ax.set_title("human (x, y)")
+    robot_ax.plot(*truth.robot.T, color="k", lw=2, label="true robot path")
+    robot_ax.plot(
+        *offline.T, color="tab:green", lw=1, ls="--", label=f"offline closed loop (MSE {result.offline_mse:.2f})"
+    )
+    if len(executed):
+        robot_ax.plot(*executed.T, color="tab:red", lw=1.5, label=f"executed robot path (MSE {result.live_mse:.2f})")
+    robot_ax.set_title("robot (joint_1, joint_2)")
+    for ax in (human_ax, robot_ax):
         ax.set_aspect("equal", adjustable="datalim")
-    axes[0, 0].legend(fontsize=7, loc="best")
-    figure.suptitle(f"HDB on LASA {args.pair}, demo {args.left_out} left out")
+        ax.legend(fontsize=7, loc="best")
+    figure.suptitle(
+        f"live HDB pipeline, {result.pair} demo {result.left_out} left out: pose-to-trajectory latency "
+        f"median {result.latency_median_ms:.1f} ms, p99 {result.latency_p99_ms:.1f} ms"
+    )
     figure.tight_layout()
-    png = args.out / "demo.png"
     figure.savefig(png, dpi=110)
-    print(f"wrote {png}")
+    plt.close(figure)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--bags", type=Path, default=Path("bags/GShape_JShape"), help="a pair's bag folder")
+    parser.add_argument("--left-out", type=int, default=6, help="index of the demonstration to replay")
+    parser.add_argument("--out", type=Path, default=Path("results/demo"))
+    args = parser.parse_args(argv)
+    with ros_domain() as domain:
+        result, _ = run_pipeline(args.bags, args.left_out, args.out, domain)
+    print(f"{result.pair}, demonstration {result.left_out} replayed as {result.poses} poses")
+    print(
+        f"  {result.window_updates} window updates -> {result.paths} robot paths -> {result.trajectories} trajectories"
+        f" ({result.missing_paths} updates without a path, {result.missing_trajectories} paths without a trajectory,"
+        f" {len(result.invalid)} invalid)"
+    )
+    print(f"  executed robot path MSE {result.live_mse:.3f} (offline closed loop {result.offline_mse:.3f})")
+    print(
+        f"  pose-to-trajectory latency median {result.latency_median_ms:.1f} ms, p99 {result.latency_p99_ms:.1f} ms,"
+        f" max {result.latency_max_ms:.1f} ms"
+    )
+    print(f"wrote {args.out / 'demo.png'}, {args.out / 'demo.json'} and the run bag {args.out / 'run'}")
     return 0
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    sys.exit(main())

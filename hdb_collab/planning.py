@@ -10,6 +10,10 @@ from hdb_collab.core.synthesis import synthesise
 from hdb_collab.core.trajectory import TimedPath, Trajectory
 from hdb_collab.jtc import JointLimits, limit_trajectory
 
+# Seconds between trajectory points: joint_trajectory_controller splines between them, and rclpy
+# builds a message point by point, so fewer points keep the synthesiser ahead of the stream.
+DEFAULT_OUTPUT_PERIOD = 0.05
+
 
 class PlanningError(ValueError):
     """No valid trajectory could be made (the message says why)."""

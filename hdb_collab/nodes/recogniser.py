@@ -16,12 +16,12 @@ from nav_msgs.msg import Path
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
-from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+from trajectory_msgs.msg import JointTrajectory
 
 from hdb_collab.conversions import (
     ConversionError,
-    fill_joint_trajectory,
-    fill_path,
+    encode_joint_trajectory,
+    encode_path,
     joint_state_arrays,
     path_points,
     pose_position,
@@ -147,17 +147,14 @@ class RecogniserNode(Node):
             self.publish(msg, update)
 
     def publish(self, pose: PoseStamped, update: LiveUpdate) -> None:
+        """Both paths, serialised directly (no Python object per point), stamped with the pose's stamp."""
         model, prediction = self.live.model, update.prediction
         path = prediction.robot_path
         times, points = path_points(path.times, path.points, path.duration)
-        trajectory = JointTrajectory()
-        trajectory.header.stamp = pose.header.stamp
-        fill_joint_trajectory(trajectory, JointTrajectoryPoint, model.joint_names, times, points)
-        self.path_pub.publish(trajectory)
+        self.path_pub.publish(encode_joint_trajectory(update.stamp_ns, "", model.joint_names, times, points))
         if prediction.human_path is not None:
-            human = Path()
-            human.header = pose.header
-            self.human_pub.publish(fill_path(human, PoseStamped, model.human_axes, prediction.human_path))
+            frame = pose.header.frame_id
+            self.human_pub.publish(encode_path(update.stamp_ns, frame, model.human_axes, prediction.human_path))
         self.published += 1
 
     def destroy_node(self) -> None:

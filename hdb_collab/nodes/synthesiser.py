@@ -12,12 +12,12 @@ import sys
 import numpy as np
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
-from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+from trajectory_msgs.msg import JointTrajectory
 
 from hdb_collab.conversions import (
     NS,
     ConversionError,
-    fill_joint_trajectory,
+    encode_joint_trajectory,
     joint_state_arrays,
     joint_trajectory_arrays,
     stamp_ns,
@@ -25,13 +25,13 @@ from hdb_collab.conversions import (
 from hdb_collab.core.trajectory import TimedPath
 from hdb_collab.jtc import JointLimits, check_joint_trajectory
 from hdb_collab.nodes.common import STREAM_QOS, THROTTLE, declare, now_ns, sensor_qos, spin
-from hdb_collab.planning import PlanningError, plan_trajectory
+from hdb_collab.planning import DEFAULT_OUTPUT_PERIOD, PlanningError, plan_trajectory
 
 
 class SynthesiserNode(Node):
     def __init__(self, **node_options: object) -> None:
         super().__init__("hdb_synthesiser", **node_options)
-        self.period = declare(self, "output_period", 0.02, "seconds between trajectory points")
+        self.period = declare(self, "output_period", DEFAULT_OUTPUT_PERIOD, "seconds between trajectory points")
         self.min_period = declare(
             self, "min_publish_period", 0.0, "at most one trajectory per this many seconds (0: one per path)"
         )
@@ -99,12 +99,12 @@ class SynthesiserNode(Node):
             self.rejected += 1
             log.error(f"trajectory not sent, a controller would reject it: {problems}", throttle_duration_sec=THROTTLE)
             return
-        out = JointTrajectory()
-        out.header = msg.header
-        fill_joint_trajectory(
-            out, JointTrajectoryPoint, names, trajectory.times, trajectory.positions, trajectory.velocities
+        stamp = stamp_ns(msg.header.stamp)
+        self.publisher.publish(  # serialised directly: no Python object per point
+            encode_joint_trajectory(
+                stamp, msg.header.frame_id, names, trajectory.times, trajectory.positions, trajectory.velocities
+            )
         )
-        self.publisher.publish(out)
         self.last_publish = now_ns(self) / NS
         self.published += 1
 

@@ -3,7 +3,6 @@
 import numpy as np
 import pytest
 
-from hdb_collab import demo
 from hdb_collab.core import DatabaseConfig, HierarchicalDatabase, Recogniser, synthesise
 from hdb_collab.core.metrics import arc_length_mse
 from hdb_collab.datasets import load_pair
@@ -29,11 +28,3 @@ def test_answers_beat_standing_still_and_end_near_the_true_goal(pair, fraction):
     assert arc_length_mse(trajectory.positions, truth) < 0.5 * arc_length_mse(stay, truth)
     span = np.ptp(test.robot_positions, axis=0).max()
     assert np.linalg.norm(trajectory.positions[-1] - truth[-1]) < 0.15 * span
-
-
-def test_the_demo_writes_its_figure_and_model(tmp_path, capsys):
-    assert demo.main(["--out", str(tmp_path)]) == 0
-    assert (tmp_path / "demo.png").stat().st_size > 10_000
-    HierarchicalDatabase.load(tmp_path / "model.hdb")
-    printed = capsys.readouterr().out
-    assert printed.count("MSE") == 3

@@ -6,8 +6,6 @@ import pytest
 from hdb_collab.conversions import (
     ConversionError,
     check_axes,
-    fill_joint_trajectory,
-    fill_path,
     joint_state_arrays,
     joint_trajectory_arrays,
     path_points,
@@ -49,25 +47,19 @@ def test_joint_states_are_matched_by_name():
         joint_state_arrays(NS(name=["a", "b", "c"], position=[1.0, 2.0], velocity=[]), ["a"])
 
 
-class Point:
-    def __init__(self):
-        self.positions, self.velocities = [], []
-        self.time_from_start = stamp()
+def test_joint_trajectories_read_back_from_the_encoding():
+    from hdb_collab.bags import typestore
+    from hdb_collab.conversions import encode_joint_trajectory
 
-
-def test_joint_trajectories_round_trip():
     times = np.array([0.0, 0.02, 1.5])
     positions = np.array([[0.0, 1.0], [0.1, 1.1], [0.2, 1.2]])
-    velocities = np.array([[1.0, 1.0], [0.5, 0.5], [0.0, 0.0]])
-    message = fill_joint_trajectory(NS(), Point, ["j1", "j2"], times, positions, velocities)
+    data = encode_joint_trajectory(0, "", ["j1", "j2"], times, positions)
+    message = typestore().deserialize_cdr(data, "trajectory_msgs/msg/JointTrajectory")
     assert message.points[2].time_from_start.sec == 1 and message.points[2].time_from_start.nanosec == 500_000_000
     names, t, p, v = joint_trajectory_arrays(message)
-    assert names == ["j1", "j2"]
+    assert names == ["j1", "j2"] and v is None
     np.testing.assert_allclose(t, times)
     np.testing.assert_array_equal(p, positions)
-    np.testing.assert_array_equal(v, velocities)
-    without = fill_joint_trajectory(NS(), Point, ["j1", "j2"], times, positions)
-    assert joint_trajectory_arrays(without)[3] is None
     with pytest.raises(ConversionError, match="no points"):
         joint_trajectory_arrays(NS(joint_names=["j1"], points=[]))
 
@@ -80,13 +72,38 @@ def test_a_path_hold_becomes_a_repeated_last_point():
     assert times.tolist() == [0.0, 1.0]
 
 
-def test_paths_fill_poses_with_the_header():
-    class Pose:
-        def __init__(self):
-            self.header = None
-            self.pose = NS(position=NS(x=0.0, y=0.0, z=0.0), orientation=NS(x=0.0, y=0.0, z=0.0, w=0.0))
+@pytest.mark.parametrize("frame", ["", "world", "map1"])
+def test_paths_encode_one_pose_per_row_with_the_header(frame):
+    from hdb_collab.bags import typestore
+    from hdb_collab.conversions import encode_path
 
-    message = fill_path(NS(header="h"), Pose, ("x", "z"), np.array([[1.0, 2.0], [3.0, 4.0]]))
-    assert [p.header for p in message.poses] == ["h", "h"]
-    assert (message.poses[1].pose.position.x, message.poses[1].pose.position.z) == (3.0, 4.0)
-    assert message.poses[0].pose.orientation.w == 1.0
+    data = encode_path(5_000_000_007, frame, ("x", "z"), np.array([[1.0, 2.0], [3.0, 4.0], [5.0, 6.0]]))
+    message = typestore().deserialize_cdr(data, "nav_msgs/msg/Path")
+    assert message.header.frame_id == frame and stamp_ns(message.header.stamp) == 5_000_000_007
+    assert [stamp_ns(p.header.stamp) for p in message.poses] == [5_000_000_007] * 3
+    assert [p.header.frame_id for p in message.poses] == [frame] * 3
+    assert (message.poses[1].pose.position.x, message.poses[1].pose.position.y) == (3.0, 0.0)
+    assert message.poses[1].pose.position.z == 4.0 and message.poses[0].pose.orientation.w == 1.0
+
+
+@pytest.mark.parametrize("joints", [["j"], ["joint_1", "joint_2"], ["a", "bb", "ccc"]])
+@pytest.mark.parametrize("with_velocities", [True, False])
+def test_encoded_trajectories_decode_as_jazzy_messages(joints, with_velocities):
+    from hdb_collab.bags import typestore
+    from hdb_collab.conversions import encode_joint_trajectory
+
+    rng = np.random.default_rng(len(joints))
+    times = np.arange(7) * 0.05
+    positions = rng.normal(size=(7, len(joints)))
+    velocities = rng.normal(size=(7, len(joints))) if with_velocities else None
+    data = encode_joint_trajectory(1_700_000_000_123_456_789, "world", joints, times, positions, velocities)
+    message = typestore().deserialize_cdr(data, "trajectory_msgs/msg/JointTrajectory")
+    assert (message.header.stamp.sec, message.header.stamp.nanosec) == (1_700_000_000, 123_456_789)
+    assert message.header.frame_id == "world" and list(message.joint_names) == joints
+    names, t, p, v = joint_trajectory_arrays(message)
+    np.testing.assert_allclose(t, times)
+    np.testing.assert_array_equal(p, positions)
+    if with_velocities:
+        np.testing.assert_array_equal(v, velocities)
+    else:
+        assert all(len(point.velocities) == 0 for point in message.points)

@@ -1,0 +1,133 @@
+"""Nodes as real processes on one ROS domain, for the demo, the live benchmark and the node tests.
+
+Every child gets the same environment (domain, localhost discovery, UDP transport, Fast DDS),
+writes its output to ``<logs>/<name>.log``, and is stopped with SIGINT, then SIGTERM, then SIGKILL.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+ROS_ENVIRONMENT = {
+    "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
+    "FASTDDS_BUILTIN_TRANSPORTS": "UDPv4",
+    "RMW_IMPLEMENTATION": "rmw_fastrtps_cpp",
+    "PYTHONUNBUFFERED": "1",
+}
+
+
+class ProcessError(RuntimeError):
+    """A child failed; the message ends with the tail of its log."""
+
+
+@contextmanager
+def ros_domain() -> Iterator[int]:
+    """A ROS_DOMAIN_ID no other user of ``domain_coordinator`` on this machine holds meanwhile.
+
+    ``domain_coordinator.domain_id`` catches an ``OSError`` raised in its body and retries; the
+    body's errors are carried past it here instead.
+    """
+    from domain_coordinator import domain_id
+
+    error: BaseException | None = None
+    with domain_id() as domain:
+        try:
+            yield domain
+        except BaseException as raised:  # noqa: BLE001 - re-raised below, unchanged
+            error = raised
+    if error is not None:
+        raise error
+
+
+def ros_environment(domain: int) -> dict[str, str]:
+    """This process's environment on ROS domain ``domain``, discovery limited to this machine."""
+    return {**os.environ, **ROS_ENVIRONMENT, "ROS_DOMAIN_ID": str(domain)}
+
+
+def node_command(module: str, *arguments: str) -> list[str]:
+    """``python -m hdb_collab.nodes.<module> ...`` with this interpreter."""
+    return [sys.executable, "-m", f"hdb_collab.nodes.{module}", *arguments]
+
+
+class ProcessGroup:
+    """Children started together and always stopped together (a context manager)."""
+
+    def __init__(self, domain: int, logs: Path) -> None:
+        self.environment = ros_environment(domain)
+        self.logs = Path(logs)
+        self.logs.mkdir(parents=True, exist_ok=True)
+        self.children: dict[str, subprocess.Popen] = {}
+
+    def __enter__(self) -> ProcessGroup:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def log_path(self, name: str) -> Path:
+        return self.logs / f"{name}.log"
+
+    def log(self, name: str, lines: int = 30) -> str:
+        path = self.log_path(name)
+        return "\n".join(path.read_text(errors="replace").splitlines()[-lines:]) if path.exists() else ""
+
+    def start(self, name: str, command: list[str], environment: dict[str, str] | None = None) -> subprocess.Popen:
+        if name in self.children and self.children[name].poll() is None:
+            raise ProcessError(f"{name} is already running")
+        with open(self.log_path(name), "w") as log:
+            child = subprocess.Popen(
+                command,
+                stdout=log,
+                stderr=subprocess.STDOUT,
+                stdin=subprocess.DEVNULL,
+                env={**self.environment, **(environment or {})},
+                start_new_session=True,
+            )
+        self.children[name] = child
+        return child
+
+    def wait(self, name: str, timeout: float) -> int:
+        """Wait for a child to exit; raises ``ProcessError`` if it fails or overruns."""
+        child = self.children[name]
+        try:
+            code = child.wait(timeout)
+        except subprocess.TimeoutExpired:
+            self.stop(name)
+            raise ProcessError(f"{name} did not finish within {timeout} s:\n{self.log(name)}") from None
+        if code != 0:
+            raise ProcessError(f"{name} exited with {code}:\n{self.log(name)}")
+        return code
+
+    def run(self, name: str, command: list[str], timeout: float) -> int:
+        self.start(name, command)
+        return self.wait(name, timeout)
+
+    def alive(self, name: str) -> bool:
+        return self.children[name].poll() is None
+
+    def stop(self, name: str, timeout: float = 15.0) -> int | None:
+        """SIGINT (a clean shutdown), then SIGTERM, then SIGKILL; returns the exit code."""
+        child = self.children.get(name)
+        if child is None:
+            return None
+        for sig, grace in ((signal.SIGINT, timeout), (signal.SIGTERM, 5.0), (signal.SIGKILL, 5.0)):
+            if child.poll() is not None:
+                break
+            try:
+                child.send_signal(sig)
+                child.wait(grace)
+            except subprocess.TimeoutExpired:
+                continue
+            except ProcessLookupError:
+                break
+        return child.poll()
+
+    def close(self) -> None:
+        for name in reversed(list(self.children)):
+            self.stop(name)

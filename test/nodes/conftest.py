@@ -1,0 +1,46 @@
+"""Node tests: real processes on a ROS domain of their own, discovery limited to this machine."""
+
+from __future__ import annotations
+
+import re
+import time
+from pathlib import Path
+
+import pytest
+
+from hdb_collab.processes import ProcessGroup, ros_domain
+
+REPO = Path(__file__).parents[2]
+BAGS = REPO / "bags"
+
+
+@pytest.fixture
+def domain():
+    with ros_domain() as reserved:
+        yield reserved
+
+
+@pytest.fixture
+def group(domain, tmp_path):
+    with ProcessGroup(domain, tmp_path / "logs") as processes:
+        yield processes
+
+
+def wait_for_log(group: ProcessGroup, name: str, pattern: str, timeout: float = 60.0) -> re.Match:
+    """Wait until a child's log has a line matching ``pattern`` (an event, not a fixed delay)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        found = re.search(pattern, group.log_path(name).read_text(errors="replace"))
+        if found:
+            return found
+        if not group.alive(name):
+            break
+        time.sleep(0.05)
+    raise AssertionError(f"{name} logged no {pattern!r}:\n{group.log(name)}")
+
+
+def counts_of(group: ProcessGroup, name: str) -> tuple[int, int]:
+    """The recogniser's closing line: window updates, paths published."""
+    found = re.search(r"(\d+) window updates, (\d+) paths published", group.log_path(name).read_text())
+    assert found, group.log(name)
+    return int(found.group(1)), int(found.group(2))

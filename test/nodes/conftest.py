@@ -26,17 +26,20 @@ def group(domain, tmp_path):
         yield processes
 
 
-def wait_for_log(group: ProcessGroup, name: str, pattern: str, timeout: float = 60.0) -> re.Match:
-    """Wait until a child's log has a line matching ``pattern`` (an event, not a fixed delay)."""
+def wait_for_log(group: ProcessGroup, name: str, pattern: str, timeout: float = 60.0, count: int = 1) -> None:
+    """Wait until a child's log has ``count`` lines matching ``pattern`` (an event, not a fixed delay)."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
-        found = re.search(pattern, group.log_path(name).read_text(errors="replace"))
-        if found:
-            return found
+        if len(re.findall(pattern, group.log_path(name).read_text(errors="replace"))) >= count:
+            return
         if not group.alive(name):
             break
         time.sleep(0.05)
     raise AssertionError(f"{name} logged no {pattern!r}:\n{group.log(name)}")
+
+
+def log_count(group: ProcessGroup, name: str, pattern: str) -> int:
+    return len(re.findall(pattern, group.log_path(name).read_text(errors="replace")))
 
 
 def counts_of(group: ProcessGroup, name: str) -> tuple[int, int]:

@@ -1,0 +1,72 @@
+"""``colcon build`` installs the executables where ``ros2 run`` looks, and the installed recogniser works."""
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+from hdb_collab.bags import bag_folders, demonstrations_from_bags, read_messages
+from hdb_collab.core import DatabaseConfig, HierarchicalDatabase
+from hdb_collab.processes import node_command
+from test.nodes.conftest import BAGS, REPO, counts_of, wait_for_log
+
+EXECUTABLES = (
+    "hdb_builder",
+    "hdb_recogniser",
+    "hdb_synthesiser",
+    "hdb_replay",
+    "hdb_record",
+    "hdb_sim_robot",
+    "hdb_make_bags",
+)
+NOT_SOURCES = (".venv", ".git", "build", "install", "log", "results", "bags", "test", "bench", "*.egg-info")
+
+
+def test_colcon_build_installs_the_nodes_and_the_installed_recogniser_publishes(group, tmp_path):
+    workspace = tmp_path / "ws"
+    shutil.copytree(REPO, workspace / "src" / "hdb_collab", ignore=shutil.ignore_patterns(*NOT_SOURCES, "__pycache__"))
+    colcon = Path(sys.executable).parent / "colcon"
+    built = subprocess.run(
+        [str(colcon), "build", "--base-paths", "src"],
+        cwd=workspace,
+        capture_output=True,
+        text=True,
+        timeout=600,
+        env={**os.environ, "PATH": f"{Path(sys.executable).parent}:{os.environ['PATH']}"},
+    )
+    assert built.returncode == 0, built.stdout[-3000:] + built.stderr[-3000:]
+    lib = workspace / "install" / "hdb_collab" / "lib" / "hdb_collab"
+    for name in EXECUTABLES:
+        assert os.access(lib / name, os.X_OK), f"{name} not installed in {lib}"
+    assert (workspace / "install" / "hdb_collab" / "share" / "hdb_collab" / "config" / "hdb_recogniser.yaml").is_file()
+
+    # The installed package, not this checkout, is what runs once the workspace is sourced.
+    setup = workspace / "install" / "setup.sh"
+    where = subprocess.run(
+        ["sh", "-c", f'. "{setup}" && "{sys.executable}" -c "import hdb_collab; print(hdb_collab.__file__)"'],
+        capture_output=True,
+        text=True,
+        check=True,
+        cwd=workspace,  # not this checkout's folder, which python -c would put first on sys.path
+    )
+    assert where.stdout.strip().startswith(str(workspace / "install")), where.stdout
+
+    bags = bag_folders([BAGS / "GShape_JShape"])
+    demos, _ = demonstrations_from_bags(bags[:6])
+    HierarchicalDatabase(DatabaseConfig(max_levels=4, kmeans_restarts=1)).fit(demos).save(tmp_path / "m.hdb")
+    recogniser = f'. "{setup}" && exec "{lib / "hdb_recogniser"}" --ros-args -p model_path:={tmp_path / "m.hdb"}'
+    group.start("hdb_recogniser", ["sh", "-c", recogniser])
+    group.start("hdb_record", node_command("record", str(tmp_path / "run"), "--topics", "/hdb/robot_path"))
+    wait_for_log(group, "hdb_record", "recording /hdb/robot_path")
+    group.run(
+        "hdb_replay",
+        node_command("replay", str(bags[6]), "--topics", "/human/pose", "--restamp", "--wait", "60"),
+        timeout=120,
+    )
+    group.stop("hdb_record")
+    assert group.stop("hdb_recogniser") == 0
+    updates, published = counts_of(group, "hdb_recogniser")
+    paths = read_messages(tmp_path / "run", ["/hdb/robot_path"])
+    assert published == updates > 1000
+    assert len(paths) > 500  # what the recorder got of them once it had matched the recogniser

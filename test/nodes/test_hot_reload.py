@@ -1,0 +1,80 @@
+"""The recogniser switches to a newly announced model while poses stream, losing no update."""
+
+import numpy as np
+
+from hdb_collab.bags import bag_folders, demonstrations_from_bags
+from hdb_collab.core import DatabaseConfig, HierarchicalDatabase
+from hdb_collab.processes import node_command
+from hdb_collab.recorded_run import RecordedRun
+from test.nodes.conftest import BAGS, counts_of, log_count, wait_for_log
+
+QUICK = ["-p", "max_levels:=5", "-p", "kmeans_restarts:=1"]
+
+
+def robot_means(db):
+    return np.concatenate([level.robot_mean[:, 0::2] for level in db.levels])
+
+
+def from_model(points, means):
+    return bool(np.all(np.min(np.linalg.norm(points[:, None, :] - means[None], axis=2), axis=1) < 1e-9))
+
+
+def test_a_new_model_is_swapped_in_between_updates(group, tmp_path):
+    gshape = bag_folders([BAGS / "GShape_JShape"])
+    demos, _ = demonstrations_from_bags(gshape[:6])
+    model_a = HierarchicalDatabase(DatabaseConfig(max_levels=5, kmeans_restarts=1)).fit(demos)
+    model_a.save(tmp_path / "a.hdb")
+    group.start("hdb_recogniser", node_command("recogniser", "--ros-args", "-p", f"model_path:={tmp_path / 'a.hdb'}"))
+    group.start(
+        "hdb_record", node_command("record", str(tmp_path / "run"), "--topics", "/human/pose", "/hdb/robot_path")
+    )
+    wait_for_log(group, "hdb_recogniser", "using model .*a.hdb")
+    group.start(
+        "hdb_replay",
+        node_command("replay", str(gshape[6]), "--topics", "/human/pose", "--restamp", "--loop", "--subscribers", "2"),
+    )
+    wait_for_log(group, "hdb_record", "recording /hdb/robot_path")
+    # Model B (another pair, another period) is built and announced while the poses stream.
+    training = str(BAGS / "Trapezoid_Worm")
+    group.run(
+        "hdb_builder",
+        node_command(
+            "builder",
+            "--ros-args",
+            "-p",
+            f"demonstrations:=[{training}]",
+            "-p",
+            f"output:={tmp_path / 'b.hdb'}",
+            *QUICK,
+        ),
+        timeout=120,
+    )
+    wait_for_log(group, "hdb_recogniser", "using model .*b.hdb")
+    played = log_count(group, "hdb_replay", "played")
+    wait_for_log(group, "hdb_replay", "played", timeout=30, count=played + 1)  # once round after the switch
+    group.stop("hdb_replay")
+    group.stop("hdb_record")
+    assert group.alive("hdb_recogniser")
+    assert group.stop("hdb_recogniser") == 0
+    updates, published = counts_of(group, "hdb_recogniser")
+    assert updates == published
+
+    a, b = HierarchicalDatabase.load(tmp_path / "a.hdb"), HierarchicalDatabase.load(tmp_path / "b.hdb")
+    run = RecordedRun.read(tmp_path / "run", ("x", "y"), ("joint_1", "joint_2"))
+    assert len(run.path_stamps) == published
+    means_a, means_b = robot_means(a), robot_means(b)
+    paths = [points for points in _robot_paths(tmp_path / "run")]
+    source = ["a" if from_model(p, means_a) else "b" if from_model(p, means_b) else "?" for p in paths]
+    switch = source.index("b")
+    assert set(source[:switch]) == {"a"} and set(source[switch:]) == {"b"}, "one switch, from A to B"
+    assert switch > 50 and len(source) - switch > 50
+    # The pose right after the last answer of A was answered by B: no update lost at the switch.
+    index = {stamp: i for i, stamp in enumerate(run.pose_stamps.tolist())}
+    assert index[int(run.path_stamps[switch])] == index[int(run.path_stamps[switch - 1])] + 1
+
+
+def _robot_paths(bag):
+    from hdb_collab.bags import read_messages
+    from hdb_collab.conversions import joint_trajectory_arrays
+
+    return [joint_trajectory_arrays(m.decode())[2] for m in read_messages(bag, ["/hdb/robot_path"])]

@@ -2,7 +2,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 LINT_PATHS := hdb_collab test bench
 
-.PHONY: test demo bench-core lint clean
+.PHONY: test demo bench-core bench-live lint clean
 
 # One stamp for the whole environment: rebuilt when the pins or the build definition change.
 $(VENV)/.installed: requirements.txt setup.py
@@ -19,6 +19,9 @@ demo: $(VENV)/.installed
 
 bench-core: $(VENV)/.installed
 	$(PY) bench/core.py
+
+bench-live: $(VENV)/.installed
+	$(PY) bench/live.py
 
 lint: $(VENV)/.installed
 	$(VENV)/bin/ruff check $(LINT_PATHS)

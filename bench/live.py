@@ -1,0 +1,201 @@
+"""Benchmark of the live pipeline: human poses at 100 Hz and 500 Hz through recogniser and synthesiser.
+
+hdb_recogniser, hdb_synthesiser and hdb_sim_robot (for joint_states) run as processes on a ROS
+domain of their own; this process publishes the GShape:JShape left-out human demonstration as
+poses (looped, stamped with the send time) for 20 s per rate and receives ``hdb/robot_path`` and
+``joint_trajectory``. Latency is receive time minus the pose's stamp (one clock). An update is
+dropped when a pose that moved the window on (``expected_updates``) got no trajectory. CPU is the
+share of one core over the run (from /proc), memory the resident set at its end and its peak.
+Writes ``bench/results/live.json``. Not a test: the figures depend on the machine and its load.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import rclpy
+from geometry_msgs.msg import PoseStamped
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from trajectory_msgs.msg import JointTrajectory
+
+from hdb_collab.bags import bag_folders, demonstrations_from_bags, read_demonstration
+from hdb_collab.conversions import NS
+from hdb_collab.core import HierarchicalDatabase, RecognitionConfig
+from hdb_collab.live import expected_updates
+from hdb_collab.nodes.probe import GraphProbe
+from hdb_collab.processes import ProcessGroup, node_command, ros_domain
+
+NODES = ("hdb_recogniser", "hdb_synthesiser", "hdb_sim_robot")
+TICKS = os.sysconf("SC_CLK_TCK")
+
+
+def cpu_seconds(pid: int) -> float:
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / TICKS  # utime, stime
+
+
+def memory_mb(pid: int) -> tuple[float, float]:
+    """Resident set now and its peak, in MiB."""
+    status = dict(line.split(":", 1) for line in Path(f"/proc/{pid}/status").read_text().splitlines() if ":" in line)
+    return int(status["VmRSS"].split()[0]) / 1024, int(status["VmHWM"].split()[0]) / 1024
+
+
+class Driver:
+    """Publishes poses and timestamps what comes back, on its own context and executor thread."""
+
+    def __init__(self, domain: int) -> None:
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=domain)
+        self.node = Node("hdb_bench_driver", context=self.context)
+        self.publisher = self.node.create_publisher(
+            PoseStamped, "/human/pose", QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        )
+        self.received: dict[str, list[tuple[int, int]]] = {"/hdb/robot_path": [], "/joint_trajectory": []}
+        for topic in self.received:
+            self.node.create_subscription(
+                JointTrajectory, topic, lambda data, t=topic: self.on_message(t, data), 100, raw=True
+            )
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.thread = threading.Thread(target=self.executor.spin, daemon=True)
+        self.thread.start()
+
+    def on_message(self, topic: str, data: bytes) -> None:
+        now = self.node.get_clock().now().nanoseconds
+        stamp = int.from_bytes(data[4:8], "little", signed=True) * NS + int.from_bytes(data[8:12], "little")
+        self.received[topic].append((stamp, now))
+
+    def stream(self, positions: np.ndarray, period: float, rate: float, seconds: float) -> np.ndarray:
+        """Send ``positions`` (sampled every ``period``, looped) at ``rate`` Hz; returns the stamps sent."""
+        duration = (len(positions) - 1) * period
+        grid = np.arange(len(positions)) * period
+        count = int(seconds * rate)
+        stamps = np.empty(count, dtype=np.int64)
+        start = time.monotonic()
+        msg = PoseStamped()
+        msg.header.frame_id = "world"
+        for k in range(count):
+            delay = start + k / rate - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            t = (k / rate) % duration
+            msg.pose.position.x = float(np.interp(t, grid, positions[:, 0]))
+            msg.pose.position.y = float(np.interp(t, grid, positions[:, 1]))
+            now = self.node.get_clock().now()
+            msg.header.stamp = now.to_msg()
+            stamps[k] = now.nanoseconds
+            self.publisher.publish(msg)
+        return stamps
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
+def latency_ms(pairs: list[tuple[int, int]], sent: set[int]) -> dict[str, float]:
+    values = np.array([(now - stamp) / 1e6 for stamp, now in pairs if stamp in sent])
+    if values.size == 0:
+        return {"median": float("nan"), "p99": float("nan"), "max": float("nan")}
+    return {
+        "median": float(np.median(values)),
+        "p99": float(np.percentile(values, 99)),
+        "max": float(values.max()),
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--bags", type=Path, default=Path(__file__).parents[1] / "bags" / "GShape_JShape")
+    parser.add_argument("--rates", type=float, nargs="+", default=[100.0, 500.0])
+    parser.add_argument("--seconds", type=float, default=20.0)
+    parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "live.json")
+    args = parser.parse_args(argv)
+
+    bags = bag_folders([args.bags])
+    demos, _ = demonstrations_from_bags(bags[:6])
+    db = HierarchicalDatabase().fit(demos)
+    truth = read_demonstration(bags[6])
+    window = RecognitionConfig().window
+    results: dict = {
+        "machine": {"platform": platform.platform(), "cpus": os.cpu_count(), "load_before": os.getloadavg()},
+        "model": {"bags": str(args.bags), "period_ms": db.t_D * 1e3, "levels": db.depth},
+        "runs": [],
+    }
+    with tempfile.TemporaryDirectory() as tmp, ros_domain() as domain, ProcessGroup(domain, Path(tmp)) as group:
+        model = db.save(Path(tmp) / "model.hdb")
+        start = ", ".join(repr(float(p)) for p in truth.robot[0])
+        group.start("hdb_recogniser", node_command("recogniser", "--ros-args", "-p", f"model_path:={model}"))
+        group.start("hdb_synthesiser", node_command("synthesiser"))
+        group.start("hdb_sim_robot", node_command("sim_robot", "--ros-args", "-p", f"initial_positions:=[{start}]"))
+        driver = Driver(domain)
+        try:
+            with GraphProbe(domain) as probe:
+                probe.wait_for_subscribers("/human/pose", 1)
+                probe.wait_for_subscribers("/hdb/robot_path", 2)
+                probe.wait_for_subscribers("/joint_trajectory", 2)
+                probe.wait_for_subscribers("/joint_states", 2)
+            pids = {name: group.children[name].pid for name in NODES}
+            for rate in args.rates:
+                for values in driver.received.values():
+                    values.clear()
+                cpu_before = {name: cpu_seconds(pid) for name, pid in pids.items()}
+                began = time.monotonic()
+                stamps = driver.stream(truth.human, db.t_D, rate, args.seconds)
+                time.sleep(1.0)  # answers in flight arrive; then a gap restarts the stream for the next rate
+                elapsed = time.monotonic() - began
+                updates = stamps[expected_updates(stamps, db.t_D, window)]
+                sent = set(updates.tolist())
+                paths = {s for s, _ in driver.received["/hdb/robot_path"]}
+                trajectories = {s for s, _ in driver.received["/joint_trajectory"]}
+                run = {
+                    "rate_hz": rate,
+                    "seconds": args.seconds,
+                    "poses_sent": int(stamps.size),
+                    "window_updates": int(updates.size),
+                    "paths_received": len(paths & sent),
+                    "trajectories_received": len(trajectories & sent),
+                    "updates_dropped": int(len(sent - trajectories)),
+                    "paths_dropped": int(len(sent - paths)),
+                    "latency_ms": {
+                        "pose_to_trajectory": latency_ms(driver.received["/joint_trajectory"], sent),
+                        "pose_to_path": latency_ms(driver.received["/hdb/robot_path"], sent),
+                    },
+                    "nodes": {},
+                }
+                for name, pid in pids.items():
+                    rss, peak = memory_mb(pid)
+                    run["nodes"][name] = {
+                        "cpu_percent_of_one_core": 100 * (cpu_seconds(pid) - cpu_before[name]) / elapsed,
+                        "rss_mb": rss,
+                        "peak_rss_mb": peak,
+                    }
+                results["runs"].append(run)
+                trajectory = run["latency_ms"]["pose_to_trajectory"]
+                print(
+                    f"{rate:5.0f} Hz: {run['window_updates']} updates, {run['updates_dropped']} dropped, "
+                    f"pose-to-trajectory median {trajectory['median']:.1f} ms, p99 {trajectory['p99']:.1f} ms, "
+                    f"max {trajectory['max']:.1f} ms; CPU "
+                    + ", ".join(f"{n} {v['cpu_percent_of_one_core']:.0f} %" for n, v in run["nodes"].items())
+                )
+        finally:
+            driver.close()
+    results["machine"]["load_after"] = os.getloadavg()
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(results, indent=2) + "\n")
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

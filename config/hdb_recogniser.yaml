@@ -10,7 +10,7 @@ hdb_recogniser:
     # model file (.hdb) to load; empty: wait for hdb/model
     model_path: ""
     # poses queued while an update runs (best effort)
-    pose_queue_depth: 50
+    pose_queue_depth: 200
     # dp (dynamic programming) or exhaustive
     solver: "dp"
     # first tree level searched (1 = root)

@@ -26,8 +26,9 @@ MODEL_QOS = QoSProfile(
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
-# Paths and trajectories: every update matters, a short burst is queued rather than dropped.
-STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50, reliability=ReliabilityPolicy.RELIABLE)
+# Paths and trajectories: one per window update, none dropped while a starved consumer (a busy
+# machine) catches up; 500 is almost 2 s of updates at a 3.7 ms period, a few hundred kB.
+STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=500, reliability=ReliabilityPolicy.RELIABLE)
 # A controller takes the newest command only (joint_trajectory_controller keeps one in a realtime
 # buffer): a command that arrives while one waits replaces it instead of queueing behind it.
 COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE)

@@ -54,7 +54,7 @@ class RecogniserNode(Node):
             solver=declare(self, "solver", "dp", "dp (dynamic programming) or exhaustive"),
         )
         self.max_gap = declare(self, "max_gap", 5.0, "a gap longer than this many periods restarts the window")
-        depth = declare(self, "pose_queue_depth", 50, "poses queued while an update runs (best effort)")
+        depth = declare(self, "pose_queue_depth", 200, "poses queued while an update runs (best effort)")
 
         self.path_pub = self.create_publisher(JointTrajectory, "hdb/robot_path", STREAM_QOS)
         self.human_pub = self.create_publisher(Path, "hdb/human_path", STREAM_QOS)

@@ -53,7 +53,7 @@ class RecordNode(Node):
             except (BagError, ImportError, AttributeError, ValueError) as error:
                 self.get_logger().error(f"not recording {name}: {error}", throttle_duration_sec=THROTTLE)
                 continue
-            qos = adapted_profile(offers, depth=100)  # deeper than ros2 bag: a busy recorder loses nothing
+            qos = adapted_profile(offers, depth=500)  # deeper than ros2 bag: a busy recorder loses nothing
             self.subscriptions_[name] = self.create_subscription(
                 cls, name, lambda data, topic=name: self.on_message(topic, data), qos, raw=True
             )

@@ -1,8 +1,9 @@
 """hdb_builder: demonstration bags in, a model file out, announced on ``hdb/model``.
 
 Builds the database from the bags, writes the model atomically, publishes its path (reliable,
-transient local, depth 1) and exits once the subscribers present have it; with ``keep_alive`` it
-stays up, so late joiners get the announcement too.
+transient local, depth 1) and exits once its subscribers have it (waiting up to
+``announce_timeout`` for one to be discovered); with ``keep_alive`` it stays up, so late joiners
+get the announcement too.
 """
 
 from __future__ import annotations
@@ -70,9 +71,16 @@ class BuilderNode(Node):
         return path
 
     def announce(self, path: Path) -> None:
+        """Publish the model path; without keep_alive, first wait (up to the timeout) for a subscriber."""
+        if not self.keep_alive:
+            deadline = time.monotonic() + self.ack_timeout
+            while self.publisher.get_subscription_count() == 0 and time.monotonic() < deadline:
+                time.sleep(0.02)  # discovery runs in the middleware's threads
         self.publisher.publish(String(data=str(path)))
         if not self.keep_alive:
-            if not self.publisher.wait_for_all_acked(Duration(seconds=self.ack_timeout)):
+            if self.publisher.get_subscription_count() == 0:
+                self.get_logger().warning(f"no hdb/model subscriber within {self.ack_timeout} s")
+            elif not self.publisher.wait_for_all_acked(Duration(seconds=self.ack_timeout)):
                 self.get_logger().warning(f"not every hdb/model subscriber confirmed within {self.ack_timeout} s")
 
 

@@ -8,6 +8,9 @@ from hdb_collab.demo import run_pipeline
 from test.nodes.conftest import BAGS
 
 
+# The MSE bound needs the 2-core machine to keep up with a 170-270 Hz stream; a run starved by other
+# load (latency p99 over 100 ms) can miss it, so such a run is tried once more.
+@pytest.mark.flaky(reruns=1)
 @pytest.mark.parametrize("pair", ["GShape_JShape", "Trapezoid_Worm"])
 def test_the_live_pipeline_follows_the_left_out_demonstration(pair, domain, tmp_path):
     result, run = run_pipeline(BAGS / pair, 6, tmp_path, domain)

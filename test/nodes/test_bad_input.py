@@ -1,0 +1,98 @@
+"""Bad input at the node edges is logged and skipped; the nodes keep running (callbacks called directly)."""
+
+import numpy as np
+import pytest
+import rclpy
+from geometry_msgs.msg import PoseStamped
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+from hdb_collab.core import DatabaseConfig, HierarchicalDatabase
+from hdb_collab.nodes.recogniser import RecogniserNode
+from hdb_collab.nodes.sim_robot import SimRobotNode
+from hdb_collab.nodes.synthesiser import SynthesiserNode
+from test.conftest import synthetic_demos
+
+
+@pytest.fixture(scope="module")
+def context():
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=0)  # nothing is spun: no message goes on the wire
+    yield context
+    rclpy.try_shutdown(context=context)
+
+
+def pose(t, x, y):
+    msg = PoseStamped()
+    msg.header.stamp.sec, msg.header.stamp.nanosec = 1000 + int(t), int((t % 1) * 1e9)
+    msg.pose.position.x, msg.pose.position.y = x, y
+    return msg
+
+
+def test_the_recogniser_survives_a_missing_model_nan_poses_and_bad_announcements(context, tmp_path):
+    node = RecogniserNode(
+        context=context, parameter_overrides=[Parameter("model_path", value=str(tmp_path / "missing.hdb"))]
+    )
+    try:
+        assert node.live is None
+        node.on_pose(pose(0.0, 1.0, 2.0))  # no model yet: logged
+        node.on_model(String(data=str(tmp_path / "nothing.hdb")))  # unreadable: logged
+        HierarchicalDatabase(DatabaseConfig(min_node_size=10, max_levels=4)).fit(synthetic_demos(3)).save(
+            tmp_path / "m.hdb"
+        )
+        node.on_model(String(data=str(tmp_path / "m.hdb")))
+        node.loading.result(timeout=30)
+        node.take_loaded()
+        assert node.live is not None
+        for k in range(10):
+            node.on_pose(pose(0.01 * k, 0.1 * k, 0.0))
+        published = node.published
+        node.on_pose(pose(0.1, float("nan"), 0.0))  # NaN: logged, skipped
+        node.on_pose(pose(0.05, 0.0, 0.0))  # stamp going backwards: logged, skipped
+        node.on_pose(pose(0.1, 1.0, 0.0))
+        assert node.published == published + 1
+        node.on_joint_state(JointState(name=["other"], position=[1.0]))  # joints missing: ignored
+        node.on_pose(pose(0.11, 1.1, 0.0))
+        assert node.published == published + 2
+    finally:
+        node.destroy_node()
+
+
+def trajectory(names, times, positions, velocities=None, sec=0):
+    msg = JointTrajectory()
+    msg.header.stamp.sec = sec
+    msg.joint_names = names
+    msg.points = [
+        JointTrajectoryPoint(positions=list(p), velocities=[] if velocities is None else list(v))
+        for p, v in zip(positions, velocities if velocities is not None else positions, strict=True)
+    ]
+    for point, t in zip(msg.points, times, strict=True):
+        point.time_from_start.sec, point.time_from_start.nanosec = int(t), int((t % 1) * 1e9)
+    return msg
+
+
+def test_the_synthesiser_and_the_robot_skip_what_they_cannot_use(context):
+    synthesiser = SynthesiserNode(context=context)
+    robot = SimRobotNode(context=context)
+    try:
+        path = trajectory(["joint_1", "joint_2"], [0.0, 0.5, 1.0], np.array([[0.0, 0.0], [1.0, 1.0], [2.0, 0.0]]))
+        synthesiser.on_path(path)  # no joint state yet: logged
+        synthesiser.on_joint_state(JointState(name=["joint_1"], position=[0.0]))
+        synthesiser.on_path(path)  # joint_2 missing: logged
+        synthesiser.on_joint_state(JointState(name=["joint_2", "joint_1"], position=[0.0, 0.0]))
+        synthesiser.on_path(trajectory(["joint_1", "joint_2"], [], np.zeros((0, 2))))  # no points: logged
+        assert synthesiser.published == 0
+        synthesiser.on_path(path)
+        assert synthesiser.published == 1
+        # The robot refuses what a controller would refuse and keeps its place.
+        robot.on_trajectory(trajectory(["joint_1"], [0.0, 1.0], np.zeros((2, 1))))
+        robot.on_trajectory(trajectory(["joint_1", "joint_2"], [0.0, 0.0], np.zeros((2, 2))))
+        robot.on_trajectory(trajectory(["joint_1", "joint_2"], [0.0, 1.0], np.zeros((2, 2)), np.ones((2, 2))))
+        assert robot.rejected == 3 and robot.follower.accepted == 0
+        robot.on_trajectory(trajectory(["joint_2", "joint_1"], [0.0, 1.0], np.array([[0.0, 0.0], [1.0, 2.0]])))
+        assert robot.follower.accepted == 1
+    finally:
+        synthesiser.destroy_node()
+        robot.destroy_node()

@@ -27,6 +27,8 @@ from hdb_collab.jtc import JointLimits, check_joint_trajectory
 from hdb_collab.nodes.common import STREAM_QOS, THROTTLE, declare, now_ns, sensor_qos, spin
 from hdb_collab.planning import DEFAULT_OUTPUT_PERIOD, PlanningError, plan_trajectory
 
+HOLD = 0.2  # seconds a late trajectory is held at its goal beyond now, so it does not end in the past
+
 
 class SynthesiserNode(Node):
     def __init__(self, **node_options: object) -> None:
@@ -94,16 +96,19 @@ class SynthesiserNode(Node):
         except (ConversionError, PlanningError, ValueError) as error:
             log.warning(f"hdb/robot_path not synthesised: {error}", throttle_duration_sec=THROTTLE)
             return
-        problems = check_joint_trajectory(names, trajectory.times, trajectory.positions, trajectory.velocities)
+        stamp = stamp_ns(msg.header.stamp)
+        times, positions, velocities = trajectory.times, trajectory.positions, trajectory.velocities
+        late = (now_ns(self) - stamp) / NS + HOLD - times[-1]
+        if stamp != 0 and late > 0:  # a path answered late would end in the past: hold the goal a little longer
+            times = np.append(times, times[-1] + late)
+            positions, velocities = np.vstack([positions, positions[-1]]), np.vstack([velocities, velocities[-1]])
+        problems = check_joint_trajectory(names, times, positions, velocities)
         if problems:
             self.rejected += 1
             log.error(f"trajectory not sent, a controller would reject it: {problems}", throttle_duration_sec=THROTTLE)
             return
-        stamp = stamp_ns(msg.header.stamp)
         self.publisher.publish(  # serialised directly: no Python object per point
-            encode_joint_trajectory(
-                stamp, msg.header.frame_id, names, trajectory.times, trajectory.positions, trajectory.velocities
-            )
+            encode_joint_trajectory(stamp, msg.header.frame_id, names, times, positions, velocities)
         )
         self.last_publish = now_ns(self) / NS
         self.published += 1

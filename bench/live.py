@@ -29,11 +29,11 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from trajectory_msgs.msg import JointTrajectory
 
 from hdb_collab.bags import bag_folders, demonstrations_from_bags, read_demonstration
-from hdb_collab.conversions import NS
 from hdb_collab.core import HierarchicalDatabase, RecognitionConfig
-from hdb_collab.live import expected_updates
+from hdb_collab.live.conversions import NS
+from hdb_collab.live.processes import ProcessGroup, node_command, ros_domain
+from hdb_collab.live.recognition import expected_updates
 from hdb_collab.nodes.probe import GraphProbe
-from hdb_collab.processes import ProcessGroup, node_command, ros_domain
 
 NODES = ("hdb_recogniser", "hdb_synthesiser", "hdb_sim_robot")
 TICKS = os.sysconf("SC_CLK_TCK")

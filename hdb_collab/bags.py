@@ -20,7 +20,9 @@ from rosbags.rosbag2 import CompressionFormat, CompressionMode, Reader, ReaderEr
 from rosbags.typesys import Stores, get_typestore
 from rosbags.typesys.store import Typestore
 
-from hdb_collab.conversions import (
+from hdb_collab.core.demonstrations import Demonstration, DemonstrationError, state_vectors
+from hdb_collab.core.model_file import file_sha256
+from hdb_collab.live.conversions import (
     NS,
     ConversionError,
     check_axes,
@@ -29,8 +31,6 @@ from hdb_collab.conversions import (
     split_ns,
     stamp_ns,
 )
-from hdb_collab.core.demonstrations import Demonstration, DemonstrationError, state_vectors
-from hdb_collab.core.model_file import file_sha256
 
 POSE = "geometry_msgs/msg/PoseStamped"
 JOINT_STATE = "sensor_msgs/msg/JointState"

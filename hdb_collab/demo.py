@@ -21,14 +21,14 @@ from pathlib import Path
 import numpy as np
 
 from hdb_collab.bags import bag_folders, read_demonstration
-from hdb_collab.closed_loop import run_closed_loop
-from hdb_collab.conversions import NS
 from hdb_collab.core import HierarchicalDatabase, RecognitionConfig
 from hdb_collab.core.metrics import arc_length_mse
-from hdb_collab.live import LiveModel, expected_updates
-from hdb_collab.planning import DEFAULT_OUTPUT_PERIOD
-from hdb_collab.processes import ProcessGroup, node_command, ros_domain
-from hdb_collab.recorded_run import TOPICS, RecordedRun
+from hdb_collab.live.closed_loop import run_closed_loop
+from hdb_collab.live.conversions import NS
+from hdb_collab.live.planning import DEFAULT_OUTPUT_PERIOD
+from hdb_collab.live.processes import ProcessGroup, node_command, ros_domain
+from hdb_collab.live.recognition import LiveModel, expected_updates
+from hdb_collab.live.recorded_run import TOPICS, RecordedRun
 
 SETTLE = 2.0  # seconds the robot is given after the last pose to finish its last trajectory
 

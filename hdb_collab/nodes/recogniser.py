@@ -18,7 +18,10 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory
 
-from hdb_collab.conversions import (
+from hdb_collab.core import HierarchicalDatabase, ModelFileError, RecognitionConfig, RecognitionError
+from hdb_collab.core.model_file import file_sha256
+from hdb_collab.core.stream import StreamError
+from hdb_collab.live.conversions import (
     ConversionError,
     encode_joint_trajectory,
     encode_path,
@@ -27,10 +30,7 @@ from hdb_collab.conversions import (
     pose_position,
     stamp_ns,
 )
-from hdb_collab.core import HierarchicalDatabase, ModelFileError, RecognitionConfig, RecognitionError
-from hdb_collab.core.model_file import file_sha256
-from hdb_collab.core.stream import StreamError
-from hdb_collab.live import LiveModel, LiveRecognition, LiveUpdate
+from hdb_collab.live.recognition import LiveModel, LiveRecognition, LiveUpdate
 from hdb_collab.nodes.common import MODEL_QOS, STREAM_QOS, THROTTLE, declare, sensor_qos, spin
 
 

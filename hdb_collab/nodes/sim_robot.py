@@ -13,8 +13,8 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
-from hdb_collab.conversions import NS, ConversionError, joint_trajectory_arrays, stamp_ns
-from hdb_collab.follower import FollowerError, TrajectoryFollower
+from hdb_collab.live.conversions import NS, ConversionError, joint_trajectory_arrays, stamp_ns
+from hdb_collab.live.follower import FollowerError, TrajectoryFollower
 from hdb_collab.nodes.common import COMMAND_QOS, STATE_QOS, THROTTLE, declare, now_ns, spin
 
 

@@ -2,7 +2,7 @@
 
 The joints are read from ``joint_states`` by name and moved on to the path's stamp with their
 velocities (the state is up to one joint-state period old). The trajectory is sent on
-``joint_trajectory`` only if joint_trajectory_controller would accept it (``jtc``).
+``joint_trajectory`` only if joint_trajectory_controller would accept it (``live.controller``).
 """
 
 from __future__ import annotations
@@ -14,7 +14,9 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
-from hdb_collab.conversions import (
+from hdb_collab.core.trajectory import TimedPath
+from hdb_collab.live.controller import JointLimits, check_joint_trajectory
+from hdb_collab.live.conversions import (
     NS,
     ConversionError,
     encode_joint_trajectory,
@@ -22,10 +24,8 @@ from hdb_collab.conversions import (
     joint_trajectory_arrays,
     stamp_ns,
 )
-from hdb_collab.core.trajectory import TimedPath
-from hdb_collab.jtc import JointLimits, check_joint_trajectory
+from hdb_collab.live.planning import DEFAULT_OUTPUT_PERIOD, PlanningError, plan_trajectory
 from hdb_collab.nodes.common import STREAM_QOS, THROTTLE, declare, now_ns, sensor_qos, spin
-from hdb_collab.planning import DEFAULT_OUTPUT_PERIOD, PlanningError, plan_trajectory
 
 HOLD = 0.2  # seconds a late trajectory is held at its goal beyond now, so it does not end in the past
 

@@ -3,7 +3,7 @@ from types import SimpleNamespace as NS
 import numpy as np
 import pytest
 
-from hdb_collab.conversions import (
+from hdb_collab.live.conversions import (
     ConversionError,
     check_axes,
     joint_state_arrays,
@@ -49,7 +49,7 @@ def test_joint_states_are_matched_by_name():
 
 def test_joint_trajectories_read_back_from_the_encoding():
     from hdb_collab.bags import typestore
-    from hdb_collab.conversions import encode_joint_trajectory
+    from hdb_collab.live.conversions import encode_joint_trajectory
 
     times = np.array([0.0, 0.02, 1.5])
     positions = np.array([[0.0, 1.0], [0.1, 1.1], [0.2, 1.2]])
@@ -75,7 +75,7 @@ def test_a_path_hold_becomes_a_repeated_last_point():
 @pytest.mark.parametrize("frame", ["", "world", "map1"])
 def test_paths_encode_one_pose_per_row_with_the_header(frame):
     from hdb_collab.bags import typestore
-    from hdb_collab.conversions import encode_path
+    from hdb_collab.live.conversions import encode_path
 
     data = encode_path(5_000_000_007, frame, ("x", "z"), np.array([[1.0, 2.0], [3.0, 4.0], [5.0, 6.0]]))
     message = typestore().deserialize_cdr(data, "nav_msgs/msg/Path")
@@ -90,7 +90,7 @@ def test_paths_encode_one_pose_per_row_with_the_header(frame):
 @pytest.mark.parametrize("with_velocities", [True, False])
 def test_encoded_trajectories_decode_as_jazzy_messages(joints, with_velocities):
     from hdb_collab.bags import typestore
-    from hdb_collab.conversions import encode_joint_trajectory
+    from hdb_collab.live.conversions import encode_joint_trajectory
 
     rng = np.random.default_rng(len(joints))
     times = np.arange(7) * 0.05

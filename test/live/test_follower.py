@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from hdb_collab.follower import FollowerError, TrajectoryFollower
+from hdb_collab.live.follower import FollowerError, TrajectoryFollower
 
 
 def test_the_robot_holds_its_start_until_a_trajectory_comes():

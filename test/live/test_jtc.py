@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from hdb_collab.core.trajectory import Trajectory
-from hdb_collab.jtc import JointLimits, check_joint_trajectory, limit_trajectory
+from hdb_collab.live.controller import JointLimits, check_joint_trajectory, limit_trajectory
 
 
 def valid():

@@ -1,13 +1,13 @@
 import numpy as np
 import pytest
 
-from hdb_collab.closed_loop import run_closed_loop
 from hdb_collab.core import DatabaseConfig, HierarchicalDatabase, RecognitionConfig
 from hdb_collab.core.metrics import arc_length_mse
 from hdb_collab.core.stream import HumanStream, StreamError
-from hdb_collab.jtc import check_joint_trajectory
-from hdb_collab.live import NS, LiveModel, LiveRecognition, expected_updates, method_for
-from hdb_collab.planning import plan_trajectory
+from hdb_collab.live.closed_loop import run_closed_loop
+from hdb_collab.live.controller import check_joint_trajectory
+from hdb_collab.live.planning import plan_trajectory
+from hdb_collab.live.recognition import NS, LiveModel, LiveRecognition, expected_updates, method_for
 from test.conftest import synthetic_demos
 
 START = 1_700_000_000 * NS

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from hdb_collab.processes import ProcessGroup, ros_domain
+from hdb_collab.live.processes import ProcessGroup, ros_domain
 
 REPO = Path(__file__).parents[2]
 BAGS = REPO / "bags"

@@ -6,7 +6,7 @@ from mcap.reader import make_reader
 from rosbags.rosbag2 import Reader
 
 from hdb_collab.bags import bag_folders, read_messages, read_topics
-from hdb_collab.processes import node_command
+from hdb_collab.live.processes import node_command
 from test.nodes.conftest import BAGS
 
 

@@ -8,7 +8,7 @@ from pathlib import Path
 
 from hdb_collab.bags import bag_folders, demonstrations_from_bags, read_messages
 from hdb_collab.core import DatabaseConfig, HierarchicalDatabase
-from hdb_collab.processes import node_command
+from hdb_collab.live.processes import node_command
 from test.nodes.conftest import BAGS, REPO, counts_of, wait_for_log
 
 EXECUTABLES = (

@@ -4,8 +4,8 @@ import numpy as np
 
 from hdb_collab.bags import bag_folders, demonstrations_from_bags
 from hdb_collab.core import DatabaseConfig, HierarchicalDatabase
-from hdb_collab.processes import node_command
-from hdb_collab.recorded_run import RecordedRun
+from hdb_collab.live.processes import node_command
+from hdb_collab.live.recorded_run import RecordedRun
 from test.nodes.conftest import BAGS, counts_of, log_count, wait_for_log
 
 QUICK = ["-p", "max_levels:=5", "-p", "kmeans_restarts:=1"]
@@ -75,6 +75,6 @@ def test_a_new_model_is_swapped_in_between_updates(group, tmp_path):
 
 def _robot_paths(bag):
     from hdb_collab.bags import read_messages
-    from hdb_collab.conversions import joint_trajectory_arrays
+    from hdb_collab.live.conversions import joint_trajectory_arrays
 
     return [joint_trajectory_arrays(m.decode())[2] for m in read_messages(bag, ["/hdb/robot_path"])]

@@ -8,7 +8,7 @@ import numpy as np
 
 from hdb_collab.core.synthesis import synthesise
 from hdb_collab.core.trajectory import TimedPath, Trajectory
-from hdb_collab.jtc import JointLimits, limit_trajectory
+from hdb_collab.live.controller import JointLimits, limit_trajectory
 
 # Seconds between trajectory points: joint_trajectory_controller splines between them, and rclpy
 # builds a message point by point, so fewer points keep the synthesiser ahead of the stream.

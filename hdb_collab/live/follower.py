@@ -12,7 +12,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from hdb_collab.jtc import check_joint_trajectory
+from hdb_collab.live.controller import check_joint_trajectory
 
 
 class FollowerError(ValueError):

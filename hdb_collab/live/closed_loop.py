@@ -11,10 +11,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hdb_collab.follower import TrajectoryFollower
-from hdb_collab.jtc import JointLimits
-from hdb_collab.live import NS, LiveModel, LiveRecognition
-from hdb_collab.planning import plan_trajectory
+from hdb_collab.live.controller import JointLimits
+from hdb_collab.live.follower import TrajectoryFollower
+from hdb_collab.live.planning import plan_trajectory
+from hdb_collab.live.recognition import NS, LiveModel, LiveRecognition
 
 
 @dataclass(frozen=True, eq=False)

@@ -12,9 +12,9 @@ from pathlib import Path
 import numpy as np
 
 from hdb_collab.bags import read_messages
-from hdb_collab.conversions import NS, joint_trajectory_arrays, pose_position, stamp_ns
-from hdb_collab.jtc import check_joint_trajectory
-from hdb_collab.live import expected_updates
+from hdb_collab.live.controller import check_joint_trajectory
+from hdb_collab.live.conversions import NS, joint_trajectory_arrays, pose_position, stamp_ns
+from hdb_collab.live.recognition import expected_updates
 
 TOPICS = ("/human/pose", "/hdb/robot_path", "/hdb/human_path", "/joint_trajectory", "/joint_states")
 

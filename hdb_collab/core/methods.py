@@ -131,8 +131,16 @@ class MeanDemonstrationMethod:
         return Prediction(robot_path=TimedPath(times, points, duration=float(times[-1])))
 
 
+def _interaction_primitives(**parameters) -> Method:
+    """Imported on use: the IP module builds on ``Prediction`` defined here."""
+    from hdb_collab.core.interaction_primitives import InteractionPrimitives
+
+    return InteractionPrimitives(**parameters)
+
+
 METHODS: dict[str, Callable[[], Method]] = {
     "hdb": HDBMethod,
+    "ip": _interaction_primitives,
     "mean": MeanDemonstrationMethod,
 }
 

@@ -53,5 +53,5 @@ def test_mean_method_reads_the_mean_demo_at_the_elapsed_time(demos):
 
 
 def test_unknown_methods_are_named():
-    with pytest.raises(ValueError, match="unknown method 'magic'; registered methods: hdb, mean"):
+    with pytest.raises(ValueError, match="unknown method 'magic'; registered methods: hdb, ip, mean"):
         make_method("magic")

@@ -1,0 +1,237 @@
+"""Interaction Primitives (Ben Amor et al., ICRA 2014), the baseline of DESIGN.md 5.
+
+Every demonstration becomes one parameter vector: the DMP weights, goal and start of each human
+and robot dimension. A Gaussian over these vectors is the model. While the person moves, open-end
+DTW of the observed human positions against the mean human demonstration estimates how much of the
+movement has been executed (the phase, hence the duration); the observed positions are linear in
+the human parameters at their phases (a DMP is a linear system), so the Gaussian is conditioned on
+them in closed form, and the robot's DMP is rolled out with the conditioned parameters from the
+current phase and the robot's current state to the end.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from hdb_collab.core.demonstrations import Demonstration, check_consistent
+from hdb_collab.core.dmp import DMP, DMPConfig
+from hdb_collab.core.methods import Prediction
+
+
+@dataclass(frozen=True)
+class IPConfig:
+    """Basis, prior, observation noise and phase estimation of the Interaction Primitives.
+
+    ``ridge`` adds that fraction of each parameter's variance to the diagonal of the covariance
+    (scale-free shrinkage: weights and goals have different units); ``observation_noise`` is the
+    std of an observed human position as a fraction of the training positions' std.
+    ``duration_margin`` widens the demonstrated durations that bound the DTW time scale.
+    """
+
+    n_basis: int = 15
+    ridge: float = 0.1
+    observation_noise: float = 0.05
+    duration_margin: float = 0.1
+    phase_noise: float = 0.1  # DTW cost scale (standardised units): small trusts the warp, large the prior
+    dtw_points: int = 200  # samples of the mean human demonstration the observation is warped onto
+    phase_grid: int = 1000  # resolution of the phase at which DMP responses are tabulated
+
+    def __post_init__(self) -> None:
+        if self.n_basis < 1:
+            raise ValueError(f"n_basis must be at least 1, got {self.n_basis}")
+        if not (np.isfinite(self.ridge) and self.ridge >= 0):
+            raise ValueError(f"ridge must be finite and non-negative, got {self.ridge}")
+        if not (np.isfinite(self.observation_noise) and self.observation_noise > 0):
+            raise ValueError(f"observation_noise must be positive, got {self.observation_noise}")
+        if not (np.isfinite(self.phase_noise) and self.phase_noise > 0):
+            raise ValueError(f"phase_noise must be positive, got {self.phase_noise}")
+        if not 0 <= self.duration_margin < 1:
+            raise ValueError(f"duration_margin must be in [0, 1), got {self.duration_margin}")
+        if self.dtw_points < 2 or self.phase_grid < 2:
+            raise ValueError(f"dtw_points and phase_grid must be at least 2, got {self.dtw_points}, {self.phase_grid}")
+
+
+def position_responses(config: DMPConfig, n: int) -> np.ndarray:
+    """Response ``(n, n_basis + 2)`` of a DMP's position at phases ``linspace(0, 1, n)`` to its parameters.
+
+    Columns: each weight, the goal, the start (starting at rest). Exact because the transformation
+    system is linear and, in phase, independent of the duration: one rollout with unit weights.
+    """
+    k = config.n_basis
+    unit = DMP(config, weights=np.hstack([np.eye(k), np.zeros((k, 2))]), goal=np.zeros(k + 2), tau=1.0)
+    goal = np.zeros(k + 2)
+    goal[k] = 1.0
+    start = np.zeros(k + 2)
+    start[k + 1] = 1.0
+    return unit.rollout(start, 1.0 / (n - 1), goal=goal).positions[:n]
+
+
+def dtw_costs(observed: np.ndarray, reference: np.ndarray, low: np.ndarray, high: np.ndarray) -> np.ndarray:
+    """Open-end DTW: cost ``(M,)`` of warping all of ``observed (k, d)`` onto each prefix of ``reference (M, d)``.
+
+    Sample i may only match reference indices ``low[i] ..= high[i]`` (the time scale bounded to the
+    demonstrated durations); ``inf`` marks prefixes no allowed warp ends on. Steps (1, 0), (0, 1),
+    (1, 1); each row is one vectorised pass, the horizontal step being a running minimum:
+    ``D[j] = C[j] + min_{l <= j} (m[l] - C[l - 1])``.
+    """
+    m = reference.shape[0]
+    columns = np.arange(m)
+    previous = None
+    for i in range(observed.shape[0]):
+        cost = np.sum((reference - observed[i]) ** 2, axis=1)
+        cost[(columns < low[i]) | (columns > high[i])] = np.inf
+        if previous is None:
+            entry = np.full(m, np.inf)
+            entry[0] = 0.0
+        else:
+            entry = np.minimum(previous, np.concatenate([[np.inf], previous[:-1]]))
+        entry[~np.isfinite(cost)] = np.inf  # a path enters the row inside the band only
+        cumulative = np.cumsum(np.where(np.isfinite(cost), cost, 0.0))
+        shifted = np.concatenate([[0.0], cumulative[:-1]])
+        row = cumulative + np.minimum.accumulate(entry - shifted)
+        row[~np.isfinite(cost)] = np.inf
+        previous = row
+    return previous
+
+
+class InteractionPrimitives:
+    """The IP baseline behind the method interface: fit, reset, observe, predict."""
+
+    name = "ip"
+
+    def __init__(self, config: IPConfig | None = None) -> None:
+        self.config = config or IPConfig()
+        self.dmp_config = DMPConfig(n_basis=self.config.n_basis)
+        self._observed: list[np.ndarray] = []
+
+    def fit(self, demos: Sequence[Demonstration]) -> InteractionPrimitives:
+        check_consistent(demos)
+        cfg = self.config
+        self.period = demos[0].period
+        self.d_h, self.d_r = len(demos[0].human_axes), len(demos[0].joint_names)
+        durations = np.array([demo.duration for demo in demos])
+        self.duration_bounds = (
+            durations.min() * (1 - cfg.duration_margin),
+            durations.max() * (1 + cfg.duration_margin),
+        )
+        self.log_duration = (float(np.log(durations).mean()), max(float(np.log(durations).std()), 0.02))
+
+        parameters = np.array([self._parameters(demo) for demo in demos])  # (n, p)
+        self.mean = parameters.mean(axis=0)
+        centred = parameters - self.mean
+        covariance = centred.T @ centred / max(len(demos) - 1, 1)
+        variance = np.diag(covariance)
+        jitter = 1e-9 * max(float(variance.mean()), 1e-300)
+        self.precision = np.linalg.inv(covariance + np.diag(cfg.ridge * variance + jitter))
+        self.responses = position_responses(self.dmp_config, cfg.phase_grid)
+
+        human = np.concatenate([d.human_positions for d in demos])
+        self.human_scale = np.maximum(human.std(axis=0), 1e-12)
+        phase = np.linspace(0.0, 1.0, cfg.dtw_points)
+        self.reference = np.mean([_at_phases(d.human_positions, phase) for d in demos], axis=0) / self.human_scale
+        self.stride = max(1, int(round(np.exp(self.log_duration[0]) / (cfg.dtw_points - 1) / self.period)))
+        return self
+
+    def _parameters(self, demo: Demonstration) -> np.ndarray:
+        """``[w, g, y0]`` of every human then every robot dimension, flattened dimension-major."""
+        blocks = []
+        for positions in (demo.human_positions, demo.robot_positions):
+            dmp = DMP.fit(positions, demo.period, self.dmp_config)
+            blocks.append(np.vstack([dmp.weights, dmp.goal, positions[0]]).T.ravel())
+        return np.concatenate(blocks)
+
+    def reset(self) -> None:
+        self._observed = []
+
+    def observe(self, human_state: np.ndarray) -> None:
+        state = np.asarray(human_state, dtype=float)
+        if state.shape != (2 * self.d_h,):
+            raise ValueError(f"human state has shape {state.shape}, the model expects ({2 * self.d_h},)")
+        self._observed.append(state[0::2])
+
+    def phase(self) -> tuple[float, float]:
+        """Estimated ``(phase now, duration)``: open-end DTW against the mean human demo, with a duration prior.
+
+        The DTW cost of each end phase is a Gaussian log-likelihood (``phase_noise`` in standardised
+        units), the training durations a log-normal prior: tiny observations fall back on the
+        typical duration instead of matching anywhere near the start.
+        """
+        if not self._observed:
+            raise RuntimeError("no human state observed yet")
+        k = len(self._observed)
+        now = (k - 1) * self.period
+        mean_log, std_log = self.log_duration
+        if k == 1:
+            return 0.0, float(np.exp(mean_log))
+        index = self._subsampled(k)
+        times = index * self.period
+        shortest, longest = self.duration_bounds
+        last = self.config.dtw_points - 1
+        low = np.minimum(np.ceil(times / longest * last), last)
+        high = np.maximum(np.minimum(np.floor(times / shortest * last), last), low)
+        costs = dtw_costs(np.array(self._observed)[index] / self.human_scale, self.reference, low, high)
+        phases = np.arange(1, last + 1) / last
+        log_duration = np.log(now / phases)
+        score = costs[1:] / (2 * self.config.phase_noise**2) + (log_duration - mean_log) ** 2 / (2 * std_log**2)
+        j = int(np.argmin(score))
+        return float(phases[j]), float(np.clip(np.exp(log_duration[j]), shortest, longest))
+
+    def condition(self, duration: float) -> np.ndarray:
+        """Posterior mean parameters given the observed human positions at their phases.
+
+        Positions are linear in a dimension's ``[w, g, y0]`` at a phase, so the observations add
+        ``rows^T rows / noise^2`` to that dimension's block of the information matrix.
+        """
+        cfg = self.config
+        index = self._subsampled(len(self._observed))
+        rows = self._response_at(np.clip(index * self.period / duration, 0.0, 1.0))  # (n_obs, q)
+        observed = np.array(self._observed)[index]  # (n_obs, d_h)
+        q = cfg.n_basis + 2
+        information = self.precision.copy()
+        vector = self.precision @ self.mean
+        gram = rows.T @ rows
+        for dim in range(self.d_h):
+            block = slice(dim * q, (dim + 1) * q)
+            weight = 1.0 / (cfg.observation_noise * self.human_scale[dim]) ** 2
+            information[block, block] += weight * gram
+            vector[block] += weight * rows.T @ observed[:, dim]
+        return np.linalg.solve(information, vector)
+
+    def _subsampled(self, k: int) -> np.ndarray:
+        """Indices of the observed samples used: every ``stride``-th from the first, and the last."""
+        return np.unique(np.append(np.arange(0, k, self.stride), k - 1))
+
+    def _response_at(self, s: np.ndarray) -> np.ndarray:
+        grid = np.linspace(0.0, 1.0, self.config.phase_grid)
+        return np.stack([np.interp(s, grid, column) for column in self.responses.T], axis=1)
+
+    def robot_dmp(self, theta: np.ndarray, duration: float) -> DMP:
+        """The robot's DMP of parameter vector ``theta`` lasting ``duration``."""
+        q = self.config.n_basis + 2
+        robot = theta[self.d_h * q :].reshape(self.d_r, q)
+        return DMP(self.dmp_config, weights=robot[:, :-2].T, goal=robot[:, -2], tau=duration)
+
+    def predict(self, robot_state: np.ndarray) -> Prediction:
+        robot_state = np.asarray(robot_state, dtype=float)
+        if robot_state.shape != (2 * self.d_r,):
+            raise ValueError(f"robot state has shape {robot_state.shape}, the model expects ({2 * self.d_r},)")
+        phase, duration = self.phase()
+        theta = self.condition(duration)
+        trajectory = self.robot_dmp(theta, duration).rollout(
+            robot_state[0::2], self.period, start_velocity=robot_state[1::2], start_time=phase * duration
+        )
+        human = theta[: self.d_h * (self.config.n_basis + 2)].reshape(self.d_h, -1)
+        return Prediction(
+            robot_path=trajectory.as_path(),
+            human_path=self._response_at(np.linspace(phase, 1.0, 50)) @ human.T,
+            info={"phase": phase, "duration": duration},
+        )
+
+
+def _at_phases(positions: np.ndarray, phase: np.ndarray) -> np.ndarray:
+    """Positions ``(T, k)`` read at normalised times ``phase`` in [0, 1]."""
+    own = np.linspace(0.0, 1.0, positions.shape[0])
+    return np.stack([np.interp(phase, own, column) for column in positions.T], axis=1)

@@ -1,0 +1,108 @@
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from hdb_collab.core.dmp import DMP, DMPConfig
+from hdb_collab.core.interaction_primitives import InteractionPrimitives, IPConfig, dtw_costs, position_responses
+from hdb_collab.core.methods import make_method
+from hdb_collab.core.metrics import arc_length_mse
+from hdb_collab.datasets import load_pair
+
+
+@pytest.fixture(scope="module")
+def lasa():
+    demos = load_pair("GShape:JShape")
+    return demos[:6], demos[6]
+
+
+def naive_dtw(observed, reference, low, high):
+    """Textbook open-end DTW with a double loop: the reference for the vectorised one."""
+    k, m = observed.shape[0], reference.shape[0]
+    d = np.full((k, m), np.inf)
+    for i in range(k):
+        for j in range(int(low[i]), int(high[i]) + 1):
+            c = np.sum((observed[i] - reference[j]) ** 2)
+            if i == 0:
+                best = 0.0 if j == 0 else d[0, j - 1]
+            else:
+                best = min(d[i - 1, j], d[i - 1, j - 1] if j > 0 else np.inf, d[i, j - 1] if j > 0 else np.inf)
+            d[i, j] = c + best
+    return d[-1]
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(1, 8), st.integers(2, 9), st.integers(0, 2**32 - 1))
+def test_vectorised_dtw_equals_the_textbook_recursion(k, m, seed):
+    rng = np.random.default_rng(seed)
+    observed, reference = rng.normal(size=(k, 2)), rng.normal(size=(m, 2))
+    low = np.sort(rng.integers(0, m, size=k))
+    low[0] = 0
+    high = np.maximum(low, np.sort(rng.integers(0, m, size=k)))
+    np.testing.assert_allclose(dtw_costs(observed, reference, low, high), naive_dtw(observed, reference, low, high))
+
+
+def test_position_responses_reproduce_a_rollout():
+    config = DMPConfig(n_basis=12)
+    rng = np.random.default_rng(3)
+    dmp = DMP(config, weights=rng.normal(scale=50, size=(12, 1)), goal=np.array([2.0]), tau=3.0)
+    rollout = dmp.rollout(np.array([0.5]), 3.0 / 499)
+    theta = np.concatenate([dmp.weights[:, 0], dmp.goal, [0.5]])
+    np.testing.assert_allclose(position_responses(config, 500) @ theta, rollout.positions[:500, 0], atol=1e-9)
+
+
+def test_conditioned_on_a_whole_training_demo_it_reproduces_that_robot_movement(lasa):
+    """Against the demo's own DMP (what the model holds of it): demo 5 starts with a jump no DMP follows."""
+    training, _ = lasa
+    ip = InteractionPrimitives(IPConfig(ridge=1e-3, observation_noise=0.01)).fit(training)
+    conditioned, unconditioned = [], []
+    for demo in training:
+        start, duration = demo.robot_positions[0], demo.duration
+        own = DMP.fit(demo.robot_positions, demo.period, ip.dmp_config).rollout(start, demo.period).positions
+        for state in demo.human:
+            ip.observe(state)
+        rollout = ip.robot_dmp(ip.condition(duration), duration).rollout(start, demo.period).positions
+        prior = ip.robot_dmp(ip.mean, duration).rollout(start, demo.period).positions
+        conditioned.append(arc_length_mse(rollout, own))
+        unconditioned.append(arc_length_mse(prior, own))
+        ip.reset()
+    assert max(conditioned) < 0.3, conditioned
+    assert np.mean(conditioned) < 0.05 * np.mean(unconditioned), (conditioned, unconditioned)
+
+
+def test_the_phase_of_a_training_demo_prefix_is_found(lasa):
+    training, _ = lasa
+    ip = InteractionPrimitives().fit(training)
+    demo = training[4]
+    for k, state in enumerate(demo.human):
+        ip.observe(state)
+        if k in (500, 800):
+            phase, duration = ip.phase()
+            assert phase == pytest.approx(k / (len(demo) - 1), abs=0.05)
+            assert duration == pytest.approx(demo.duration, rel=0.1)
+
+
+def test_predictions_start_at_the_robot_and_end_near_the_true_goal(lasa):
+    training, test = lasa
+    ip = make_method("ip").fit(training)
+    with pytest.raises(RuntimeError, match="no human state"):
+        ip.predict(test.robot[0])
+    k = len(test) // 2
+    for state in test.human[: k + 1]:
+        ip.observe(state)
+    prediction = ip.predict(test.robot[k])
+    path = prediction.robot_path
+    assert path.times[0] == 0.0
+    np.testing.assert_allclose(path.points[0], test.robot_positions[k])
+    span = np.ptp(test.robot_positions, axis=0).max()
+    assert np.linalg.norm(path.goal - test.robot_positions[-1]) < 0.2 * span
+    assert prediction.human_path.shape[1] == 2
+    with pytest.raises(ValueError, match="robot state has shape"):
+        ip.predict(test.robot[k, :2])
+
+
+def test_invalid_configurations_are_named():
+    with pytest.raises(ValueError, match="observation_noise"):
+        IPConfig(observation_noise=0.0)
+    with pytest.raises(ValueError, match="duration_margin"):
+        IPConfig(duration_margin=1.5)

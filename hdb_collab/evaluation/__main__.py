@@ -1,0 +1,3 @@
+from hdb_collab.evaluation.cli import main
+
+raise SystemExit(main())

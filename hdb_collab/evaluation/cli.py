@@ -1,0 +1,80 @@
+"""``hdb_evaluate``: the paper's LOOCV comparison on LASA pairs, written to results.json, CSV and figures."""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+from hdb_collab.core.methods import METHODS
+from hdb_collab.datasets import DEFAULT_PAIRS, TIMINGS, load_pair
+from hdb_collab.evaluation.runner import DEFAULT_CONDITIONS, DEFAULT_METHODS, PROTOCOLS, EvaluationConfig, evaluate
+
+
+def _percent(text: str) -> float:
+    value = float(text)
+    return int(value) if value.is_integer() else value
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="hdb_evaluate", description=__doc__)
+    p.add_argument("--pairs", nargs="+", default=list(DEFAULT_PAIRS), metavar="H:R", help="LASA pairs HUMAN:ROBOT")
+    p.add_argument(
+        "--conditions",
+        nargs="+",
+        type=_percent,
+        default=list(DEFAULT_CONDITIONS),
+        metavar="PERCENT",
+        help="observed percentages of the left-out human demonstration",
+    )
+    p.add_argument(
+        "--methods",
+        nargs="+",
+        default=list(DEFAULT_METHODS),
+        metavar="NAME",
+        help=f"registered methods ({', '.join(sorted(METHODS))}) or 'all'",
+    )
+    p.add_argument("--out", type=Path, default=Path("results"), help="folder for results.json, results.csv, figures")
+    p.add_argument("--jobs", type=int, default=1, help="folds evaluated in parallel processes")
+    p.add_argument("--timing", choices=TIMINGS, default="recorded")
+    p.add_argument("--protocol", choices=PROTOCOLS, default="paper")
+    p.add_argument(
+        "--update-every", type=int, default=10, metavar="N", help="closed loop: the method answers every N samples"
+    )
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    arguments = parser()
+    args = arguments.parse_args(argv)
+    methods = sorted(METHODS) if args.methods == ["all"] else args.methods
+    try:
+        config = EvaluationConfig(
+            pairs=args.pairs,
+            conditions=args.conditions,
+            methods=methods,
+            timing=args.timing,
+            protocol=args.protocol,
+            update_every=args.update_every,
+        )
+        unknown = [name for name in config.methods if name not in METHODS]
+        if unknown:
+            raise ValueError(f"unknown method(s) {unknown}; registered methods: {', '.join(sorted(METHODS))} or all")
+        if args.jobs < 1:
+            raise ValueError(f"--jobs must be at least 1, got {args.jobs}")
+        for pair in config.pairs:
+            load_pair(pair, config.timing)  # DemonstrationError names an unknown shape
+    except ValueError as error:
+        arguments.error(str(error))
+
+    from hdb_collab.evaluation.figures import write_figures
+    from hdb_collab.evaluation.report import markdown_summary, write_results
+
+    start = time.perf_counter()
+    results = evaluate(config, jobs=args.jobs)
+    elapsed = time.perf_counter() - start
+    json_path, _ = write_results(results, args.out)
+    figures = write_figures(results, args.out)
+    print(markdown_summary(results))
+    print(f"{len(results.runs)} runs in {elapsed:.0f} s -> {json_path}, results.csv and {len(figures)} figures")
+    return 0

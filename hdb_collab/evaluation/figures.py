@@ -1,0 +1,103 @@
+"""Figures like the paper's Fig. 4 (one pair), Fig. 5 (MSE over all pairs) and Fig. 6 (time)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402 - the backend is chosen first
+import numpy as np  # noqa: E402
+
+from hdb_collab.datasets import load_pair  # noqa: E402
+from hdb_collab.evaluation.runner import Results  # noqa: E402
+
+
+def _errorbars(ax, results: Results, runs: list[dict], conditions) -> None:
+    """MSE mean +- std per condition for each method, methods side by side."""
+    methods = results.config.methods
+    offsets = np.linspace(-0.6, 0.6, len(methods)) if len(methods) > 1 else [0.0]
+    for offset, method in zip(offsets, methods, strict=True):
+        mse = [np.array([r["mse"] for r in runs if r["method"] == method and r["condition"] == c]) for c in conditions]
+        ax.errorbar(
+            np.array(conditions, dtype=float) + offset,
+            [m.mean() for m in mse],
+            yerr=[m.std() for m in mse],
+            marker="o",
+            ms=4,
+            capsize=3,
+            label=method,
+        )
+    ax.set_xlabel("observed [%]")
+    ax.set_ylabel("MSE (arc length)")
+    ax.grid(alpha=0.3)
+    ax.legend()
+
+
+def figure_pair(results: Results, pair: str, path: Path) -> Path:
+    """Fig. 4: the pair's human set, robot set, and MSE per condition over its folds."""
+    demos = load_pair(pair, results.config.timing)
+    figure, axes = plt.subplots(1, 3, figsize=(15, 4.5))
+    for demo in demos:
+        axes[0].plot(*demo.human_positions.T, lw=1)
+        axes[1].plot(*demo.robot_positions.T, lw=1)
+    for ax, title, (xl, yl) in zip(
+        axes[:2], ("human demonstrations", "robot demonstrations"), (("x", "y"), ("joint_1", "joint_2")), strict=True
+    ):
+        ax.plot(0, 0, "k.", ms=8)
+        ax.set_title(title)
+        ax.set_xlabel(xl)
+        ax.set_ylabel(yl)
+        ax.set_aspect("equal", adjustable="datalim")
+    _errorbars(axes[2], results, [r for r in results.runs if r["pair"] == pair], results.config.conditions)
+    axes[2].set_title(f"MSE over {len(demos)} folds")
+    figure.suptitle(f"{pair} ({results.config.protocol} protocol, {results.config.timing} timing)")
+    return _save(figure, path)
+
+
+def figure_mse(results: Results, path: Path) -> Path:
+    """Fig. 5: MSE mean +- std over all pairs and folds; the right panel without the first two conditions."""
+    conditions = results.config.conditions
+    figure, axes = plt.subplots(1, 2, figsize=(12, 4.5))
+    _errorbars(axes[0], results, results.runs, conditions)
+    axes[0].set_title("all conditions")
+    _errorbars(axes[1], results, results.runs, conditions[2:])
+    axes[1].set_title("without the first two conditions")
+    figure.suptitle(
+        f"{len(results.config.pairs)} pairs ({results.config.protocol} protocol, {results.config.timing} timing)"
+    )
+    return _save(figure, path)
+
+
+def figure_time(results: Results, path: Path) -> Path:
+    """Fig. 6: calculation time per answer (predict + synthesise), median and 25-75 % band."""
+    conditions = np.array(results.config.conditions, dtype=float)
+    figure, ax = plt.subplots(figsize=(6.5, 4.5))
+    for method in results.config.methods:
+        seconds = [results.values(method, c, "seconds") * 1e3 for c in results.config.conditions]
+        ax.plot(conditions, [np.median(s) for s in seconds], marker="o", ms=4, label=method)
+        ax.fill_between(
+            conditions, [np.percentile(s, 25) for s in seconds], [np.percentile(s, 75) for s in seconds], alpha=0.2
+        )
+    ax.set_yscale("log")
+    ax.set_xlabel("observed [%]")
+    ax.set_ylabel("time per answer [ms]")
+    ax.set_title(f"calculation time ({results.config.protocol}, {results.config.timing})")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend()
+    return _save(figure, path)
+
+
+def _save(figure, path: Path) -> Path:
+    figure.tight_layout()
+    figure.savefig(path, dpi=100)
+    plt.close(figure)
+    return path
+
+
+def write_figures(results: Results, out: Path) -> list[Path]:
+    """fig4_<H>-<R>.png for every pair, fig5_mse.png and fig6_time.png in ``out``."""
+    out.mkdir(parents=True, exist_ok=True)
+    paths = [figure_pair(results, pair, out / f"fig4_{pair.replace(':', '-')}.png") for pair in results.config.pairs]
+    return [*paths, figure_mse(results, out / "fig5_mse.png"), figure_time(results, out / "fig6_time.png")]

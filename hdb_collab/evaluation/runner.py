@@ -1,0 +1,325 @@
+"""The paper's LOOCV comparison (DESIGN.md 6): any registered method, two protocols, two timings.
+
+Per pair and fold, each method is fitted on the six other demonstrations and the left-out human
+demo is fed to it through the live front end (``HumanStream``, positions stamped ``k t_D``), so
+what is measured offline is what a node would do. Every answer is ``synthesise(robot_path,
+current_joints, t_D)``, timed together with ``predict`` and compared with the true robot
+remainder by arc length.
+
+- ``paper``: at each condition the robot is at the left-out robot demo's true state.
+- ``closed_loop``: the robot starts at the left-out robot demo's first state and moves only as
+  the method's answers make it; the method answers at the first observed instant and then every
+  ``update_every`` samples, and a simulated robot follows the newest answer (synthesised from its
+  position and velocity). At each condition an answer is given from the robot's own state and
+  scored; it is followed only if that instant is an update, so the executed movement depends on
+  ``update_every`` alone. The executed movement is scored against the whole true robot demo.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass, field, is_dataclass
+
+import numpy as np
+from threadpoolctl import threadpool_limits
+from tqdm import tqdm
+
+from hdb_collab.core.demonstrations import Demonstration
+from hdb_collab.core.methods import METHODS, Method
+from hdb_collab.core.metrics import arc_length_mse, time_aligned_mse
+from hdb_collab.core.stream import HumanStream
+from hdb_collab.core.synthesis import synthesise
+from hdb_collab.core.trajectory import Trajectory
+from hdb_collab.datasets import DEFAULT_PAIRS, TIMINGS, load_pair
+
+DEFAULT_CONDITIONS: tuple[int, ...] = (5, 10, 15, 20, 25, 35, 50, 75, 90)
+DEFAULT_METHODS: tuple[str, ...] = ("hdb", "ip", "mean")
+PROTOCOLS: tuple[str, ...] = ("paper", "closed_loop")
+
+MethodFactory = Callable[[], Method]
+
+
+@dataclass(frozen=True)
+class EvaluationConfig:
+    """What is compared: pairs, observed percentages, methods (registered names), timing, protocol."""
+
+    pairs: tuple[str, ...] = DEFAULT_PAIRS
+    conditions: tuple[float, ...] = DEFAULT_CONDITIONS
+    methods: tuple[str, ...] = DEFAULT_METHODS
+    timing: str = "recorded"
+    protocol: str = "paper"
+    update_every: int = 10
+    arc_points: int = 100
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "pairs", tuple(self.pairs))
+        object.__setattr__(self, "conditions", tuple(self.conditions))
+        object.__setattr__(self, "methods", tuple(self.methods))
+        if not self.pairs or not self.methods or not self.conditions:
+            raise ValueError("pairs, methods and conditions must not be empty")
+        if any(not 0 < c < 100 for c in self.conditions):
+            raise ValueError(f"conditions are observed percentages in (0, 100), got {list(self.conditions)}")
+        if len(set(self.conditions)) != len(self.conditions) or len(set(self.methods)) != len(self.methods):
+            raise ValueError("conditions and methods must not repeat")
+        if self.timing not in TIMINGS:
+            raise ValueError(f"unknown timing {self.timing!r}; choose one of {list(TIMINGS)}")
+        if self.protocol not in PROTOCOLS:
+            raise ValueError(f"unknown protocol {self.protocol!r}; choose one of {list(PROTOCOLS)}")
+        if self.update_every < 1 or self.arc_points < 2:
+            raise ValueError(
+                f"update_every must be >= 1 and arc_points >= 2, got {self.update_every}, {self.arc_points}"
+            )
+
+
+@dataclass
+class Results:
+    """Runs ``{pair, fold, condition, method, mse, seconds}`` and, in closed loop, executed errors."""
+
+    config: EvaluationConfig
+    runs: list[dict] = field(default_factory=list)
+    executed: list[dict] = field(default_factory=list)
+    method_parameters: dict = field(default_factory=dict)
+
+    def values(self, method: str, condition: float, key: str) -> np.ndarray:
+        return np.array([r[key] for r in self.runs if r["method"] == method and r["condition"] == condition])
+
+    def summary(self) -> dict:
+        """Per method and condition: statistics over all runs, i.e. every pair and fold alike."""
+        summary = {}
+        for method in self.config.methods:
+            summary[method] = {}
+            for condition in self.config.conditions:
+                mse, seconds = self.values(method, condition, "mse"), self.values(method, condition, "seconds")
+                summary[method][str(condition)] = {
+                    "mse_mean": float(mse.mean()),
+                    "mse_std": float(mse.std()),
+                    "seconds_median": float(np.median(seconds)),
+                    "seconds_mean": float(seconds.mean()),
+                    "seconds_std": float(seconds.std()),
+                }
+        return summary
+
+    def to_json(self) -> dict:
+        config = self.config
+        document = {
+            "pairs": list(config.pairs),
+            "conditions": list(config.conditions),
+            "methods": list(config.methods),
+            "runs": self.runs,
+            "summary": self.summary(),
+            "config": {**asdict(config), "method_parameters": self.method_parameters},
+            "protocol": config.protocol,
+            "timing": config.timing,
+        }
+        if config.protocol == "closed_loop":
+            document["executed"] = self.executed
+        return document
+
+
+def condition_samples(conditions: Sequence[float], length: int) -> list[int]:
+    """Index of the last observed sample at each observed percentage (at least the second sample)."""
+    return [max(1, int(round(c / 100.0 * (length - 1)))) for c in conditions]
+
+
+class _Feed:
+    """Streams a demo's human positions, stamped ``k t_D``, through ``HumanStream`` into a method."""
+
+    def __init__(self, method: Method, demo: Demonstration) -> None:
+        self.method, self.demo = method, demo
+        self.stream = HumanStream(demo.period, len(demo.human_axes))
+        method.reset()
+
+    def push(self, k: int) -> None:
+        for state in self.stream.push(k * self.demo.period, self.demo.human_positions[k]).states:
+            self.method.observe(state)
+
+
+def answer(method: Method, robot_state: np.ndarray, period: float, moving: bool) -> tuple[Trajectory, float]:
+    """The method's trajectory from ``robot_state`` and the wall time of ``predict`` + ``synthesise``.
+
+    ``moving``: the DMP starts with the robot's velocity too (closed loop: a robot replanned every
+    few samples from rest would crawl); the paper's synthesis starts from the position alone.
+    """
+    start = time.perf_counter()
+    prediction = method.predict(robot_state)
+    velocity = robot_state[1::2] if moving else None
+    trajectory = synthesise(prediction.robot_path, robot_state[0::2], period, current_velocity=velocity)
+    return trajectory, time.perf_counter() - start
+
+
+class SimulatedRobot:
+    """A joint trajectory controller that follows the newest trajectory exactly, one ``t_D`` at a time."""
+
+    def __init__(self, state: np.ndarray, period: float) -> None:
+        self.state = np.array(state, dtype=float)
+        self.period = period
+        self.positions = [self.state[0::2].copy()]
+        self._trajectory: Trajectory | None = None
+        self._elapsed = 0.0
+
+    def follow(self, trajectory: Trajectory) -> None:
+        self._trajectory, self._elapsed = trajectory, 0.0
+
+    @property
+    def finished(self) -> bool:
+        return self._trajectory is None or self._elapsed >= self._trajectory.duration - 1e-9
+
+    def step(self) -> None:
+        """Advance one period along the trajectory (held at its end, at rest, once it is done)."""
+        if self._trajectory is None:
+            self.state[1::2] = 0.0
+        else:
+            self._elapsed += self.period
+            t, trajectory = self._elapsed, self._trajectory
+            self.state[0::2] = [np.interp(t, trajectory.times, c) for c in trajectory.positions.T]
+            if self.finished:
+                self.state[1::2] = 0.0
+            else:
+                self.state[1::2] = [np.interp(t, trajectory.times, c) for c in trajectory.velocities.T]
+        self.positions.append(self.state[0::2].copy())
+
+
+def _score(
+    method: Method, state: np.ndarray, truth: np.ndarray, demo: Demonstration, config: EvaluationConfig
+) -> tuple[float, float, Trajectory]:
+    trajectory, seconds = answer(method, state, demo.period, moving=config.protocol == "closed_loop")
+    return arc_length_mse(trajectory.positions, truth, config.arc_points), seconds, trajectory
+
+
+def run_paper(method: Method, demo: Demonstration, config: EvaluationConfig) -> list[tuple[float, float]]:
+    """``(mse, seconds)`` per condition, the robot at the true state of the last observed instant."""
+    feed = _Feed(method, demo)
+    targets = condition_samples(config.conditions, len(demo))
+    scores = {}
+    for k in range(max(targets) + 1):
+        feed.push(k)
+        if k in targets:
+            scores[k] = _score(method, demo.robot[k], demo.robot_positions[k:], demo, config)[:2]
+    return [scores[k] for k in targets]
+
+
+def run_closed_loop(
+    method: Method, demo: Demonstration, config: EvaluationConfig
+) -> tuple[list[tuple[float, float]], np.ndarray]:
+    """Per-condition ``(mse, seconds)`` from the robot's own state, and the executed positions ``(K, d_r)``."""
+    feed = _Feed(method, demo)
+    robot = SimulatedRobot(demo.robot[0], demo.period)
+    targets = condition_samples(config.conditions, len(demo))
+    scores = {}
+    for k in range(len(demo)):
+        feed.push(k)
+        update = k >= 1 and (k - 1) % config.update_every == 0  # from the first observed instant on
+        if k in targets:
+            mse, seconds, trajectory = _score(method, robot.state, demo.robot_positions[k:], demo, config)
+            scores[k] = (mse, seconds)
+            if update:
+                robot.follow(trajectory)
+        elif update:
+            robot.follow(answer(method, robot.state, demo.period, moving=True)[0])
+        if k < len(demo) - 1:
+            robot.step()
+    while not robot.finished:
+        robot.step()
+    return [scores[k] for k in targets], np.array(robot.positions)
+
+
+@dataclass(frozen=True)
+class FoldTask:
+    """One pair and left-out demonstration, evaluated for every method."""
+
+    config: EvaluationConfig
+    pair: str
+    fold: int
+    factories: Mapping[str, MethodFactory]
+
+
+def run_fold(task: FoldTask) -> tuple[list[dict], list[dict]]:
+    """Runs and executed errors of one fold (single-threaded numerical libraries: folds run in parallel)."""
+    config = task.config
+    demos = load_pair(task.pair, config.timing)
+    test = demos[task.fold]
+    training = [d for i, d in enumerate(demos) if i != task.fold]
+    runs, executed = [], []
+    with threadpool_limits(1):
+        for name in config.methods:
+            method = task.factories[name]().fit(training)
+            if config.protocol == "paper":
+                scores = run_paper(method, test, config)
+            else:
+                scores, positions = run_closed_loop(method, test, config)
+                executed.append(
+                    {
+                        "pair": task.pair,
+                        "fold": task.fold,
+                        "method": name,
+                        "executed_mse": arc_length_mse(positions, test.robot_positions, config.arc_points),
+                        "executed_tmse": time_aligned_mse(positions, test.robot_positions),
+                    }
+                )
+            for condition, (mse, seconds) in zip(config.conditions, scores, strict=True):
+                runs.append(
+                    {
+                        "pair": task.pair,
+                        "fold": task.fold,
+                        "condition": condition,
+                        "method": name,
+                        "mse": float(mse),
+                        "seconds": float(seconds),
+                    }
+                )
+    return runs, executed
+
+
+def describe(method: Method) -> dict:
+    """A method's hyper-parameters as recorded in results.json: its dataclass and scalar attributes."""
+    described = {}
+    for key, value in vars(method).items():
+        if key.startswith("_"):
+            continue
+        if is_dataclass(value) and not isinstance(value, type):
+            described[key] = asdict(value)
+        elif isinstance(value, int | float | str | bool):
+            described[key] = value
+    return described
+
+
+def evaluate(
+    config: EvaluationConfig,
+    factories: Mapping[str, MethodFactory] | None = None,
+    jobs: int = 1,
+    progress: bool = True,
+) -> Results:
+    """Every pair x fold x condition x method; ``factories`` defaults to the registered methods."""
+    factories = dict(METHODS if factories is None else factories)
+    missing = [name for name in config.methods if name not in factories]
+    if missing:
+        raise ValueError(f"unknown method(s) {missing}; registered methods: {', '.join(sorted(factories))}")
+    if jobs < 1:
+        raise ValueError(f"jobs must be at least 1, got {jobs}")
+    used = {name: factories[name] for name in config.methods}
+    tasks = [
+        FoldTask(config, pair, fold, used)
+        for pair in config.pairs
+        for fold in range(len(load_pair(pair, config.timing)))
+    ]
+    results = Results(config, method_parameters={name: describe(used[name]()) for name in config.methods})
+    bar = tqdm(total=len(tasks), desc="folds", unit="fold", disable=not progress)
+    if jobs == 1:
+        outcomes = []
+        for task in tasks:
+            outcomes.append(run_fold(task))
+            bar.update()
+    else:
+        with ProcessPoolExecutor(max_workers=jobs) as pool:
+            futures = {pool.submit(run_fold, task): i for i, task in enumerate(tasks)}
+            outcomes = [None] * len(tasks)
+            for future in as_completed(futures):
+                outcomes[futures[future]] = future.result()
+                bar.update()
+    bar.close()
+    for runs, executed in outcomes:
+        results.runs.extend(runs)
+        results.executed.extend(executed)
+    return results

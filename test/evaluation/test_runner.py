@@ -1,0 +1,140 @@
+import json
+import math
+
+import numpy as np
+import pytest
+
+from hdb_collab.core.methods import Prediction
+from hdb_collab.core.metrics import arc_length_mse, time_aligned_mse
+from hdb_collab.core.trajectory import TimedPath
+from hdb_collab.datasets import load_pair
+from hdb_collab.evaluation import EvaluationConfig, evaluate
+from hdb_collab.evaluation.cli import main
+
+PAIR = "Leaf_1:Leaf_2"
+SUMMARY_KEYS = {"mse_mean", "mse_std", "seconds_median", "seconds_mean", "seconds_std"}
+
+
+class Oracle:
+    """Test-only: knows the left-out demonstration and answers with its true robot remainder."""
+
+    name = "oracle"
+
+    def __init__(self, pair: str = PAIR) -> None:
+        self.pair = pair
+
+    def fit(self, demos):
+        names = {d.name for d in demos}
+        (self.truth,) = [d for d in load_pair(self.pair) if d.name not in names]
+        return self
+
+    def reset(self):
+        self.observed = 0
+
+    def observe(self, human_state):
+        self.observed += 1
+
+    def predict(self, robot_state):
+        remainder = self.truth.robot_positions[self.observed - 1 :]
+        times = np.arange(len(remainder)) * self.truth.period
+        return Prediction(robot_path=TimedPath(times, remainder, float(times[-1])))
+
+
+class Stay:
+    """Test-only: always answers with the robot's current joints."""
+
+    name = "stay"
+
+    def fit(self, demos):
+        return self
+
+    def reset(self):
+        pass
+
+    def observe(self, human_state):
+        pass
+
+    def predict(self, robot_state):
+        return Prediction(robot_path=TimedPath([0.0], [robot_state[0::2]], 0.0))
+
+
+def check_document(out, protocol, methods, conditions):
+    document = json.loads((out / "results.json").read_text())
+    assert document["protocol"] == protocol and document["timing"] == "recorded"
+    assert document["pairs"] == [PAIR] and document["methods"] == methods and document["conditions"] == conditions
+    assert len(document["runs"]) == 7 * len(conditions) * len(methods)
+    for run in document["runs"]:
+        assert set(run) == {"pair", "fold", "condition", "method", "mse", "seconds"}
+        assert math.isfinite(run["mse"]) and run["mse"] >= 0 and 0 < run["seconds"] < 1
+    assert {(r["fold"], r["condition"], r["method"]) for r in document["runs"]} == {
+        (f, c, m) for f in range(7) for c in conditions for m in methods
+    }
+    for method in methods:
+        assert set(document["summary"][method]) == {str(c) for c in conditions}
+        for stats in document["summary"][method].values():
+            assert set(stats) == SUMMARY_KEYS and all(math.isfinite(v) for v in stats.values())
+    assert document["config"]["protocol"] == protocol
+    assert set(document["config"]["method_parameters"]) == set(methods)
+    csv_lines = (out / "results.csv").read_text().splitlines()
+    assert csv_lines[0] == "pair,fold,condition,method,mse,seconds" and len(csv_lines) == 1 + len(document["runs"])
+    for name in ("fig4_Leaf_1-Leaf_2.png", "fig5_mse.png", "fig6_time.png"):
+        assert (out / name).stat().st_size > 10_000
+    return document
+
+
+def test_the_paper_protocol_writes_results_and_figures(tmp_path, capsys):
+    arguments = ["--pairs", PAIR, "--conditions", "10", "50", "--out", str(tmp_path), "--jobs", "2"]
+    assert main(arguments) == 0
+    document = check_document(tmp_path, "paper", ["hdb", "ip", "mean"], [10, 50])
+    assert "executed" not in document
+    assert "| ip MSE |" in capsys.readouterr().out
+
+
+def test_the_closed_loop_protocol_writes_executed_errors(tmp_path):
+    arguments = ["--pairs", PAIR, "--conditions", "15", "75", "--out", str(tmp_path), "--protocol", "closed_loop"]
+    assert main([*arguments, "--methods", "all", "--update-every", "25"]) == 0
+    document = check_document(tmp_path, "closed_loop", ["hdb", "ip", "mean"], [15, 75])
+    assert document["config"]["update_every"] == 25
+    assert len(document["executed"]) == 7 * 3
+    for row in document["executed"]:
+        assert set(row) == {"pair", "fold", "method", "executed_mse", "executed_tmse"}
+        assert math.isfinite(row["executed_mse"]) and math.isfinite(row["executed_tmse"])
+
+
+@pytest.fixture(scope="module")
+def oracle_runs():
+    config = EvaluationConfig(pairs=(PAIR,), conditions=(20, 60), methods=("oracle", "stay"), protocol="closed_loop")
+    return evaluate(config, {"oracle": Oracle, "stay": Stay}, progress=False)
+
+
+def test_in_closed_loop_the_true_remainder_is_executed_almost_exactly(oracle_runs):
+    """What is left is the DMP re-encoding of each answer (a sharp start is smoothed): < 1 % of standing still."""
+    oracle = {e["fold"]: e for e in oracle_runs.executed if e["method"] == "oracle"}
+    stay = {e["fold"]: e for e in oracle_runs.executed if e["method"] == "stay"}
+    assert sorted(oracle) == sorted(stay) == list(range(7))
+    for fold, row in oracle.items():
+        for key in ("executed_mse", "executed_tmse"):
+            assert row[key] < 0.01 * stay[fold][key], (row, stay[fold])
+    assert np.mean([row["executed_mse"] for row in oracle.values()]) < 1.0
+    assert max(r["mse"] for r in oracle_runs.runs if r["method"] == "oracle") < 0.3
+
+
+def test_in_closed_loop_standing_still_costs_the_error_of_standing_still(oracle_runs):
+    demos = load_pair(PAIR)
+    for row in (e for e in oracle_runs.executed if e["method"] == "stay"):
+        truth = demos[row["fold"]].robot_positions
+        still = np.repeat(truth[:1], len(truth), axis=0)
+        assert row["executed_mse"] == pytest.approx(arc_length_mse(still, truth), rel=1e-9)
+        assert row["executed_tmse"] == pytest.approx(time_aligned_mse(still, truth), rel=1e-3)
+    for run in (r for r in oracle_runs.runs if r["method"] == "stay"):
+        truth = demos[run["fold"]].robot_positions
+        k = int(round(run["condition"] / 100 * (len(truth) - 1)))
+        assert run["mse"] == pytest.approx(arc_length_mse(truth[:1], truth[k:]), rel=1e-9)
+
+
+def test_unknown_names_are_refused_before_anything_runs(tmp_path, capsys):
+    with pytest.raises(SystemExit):
+        main(["--pairs", "GShape:Nope", "--out", str(tmp_path)])
+    assert "unknown LASA shape 'Nope'" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="unknown method"):
+        evaluate(EvaluationConfig(pairs=(PAIR,), methods=("magic",)), progress=False)

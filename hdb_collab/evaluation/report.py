@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import argparse
 import csv
+import io
 import json
 import os
 import tempfile
@@ -29,11 +31,11 @@ def write_results(results: Results, out: Path) -> tuple[Path, Path]:
     out.mkdir(parents=True, exist_ok=True)
     json_path, csv_path = out / "results.json", out / "results.csv"
     _write_atomically(json_path, json.dumps(results.to_json(), indent=1) + "\n")
-    with tempfile.NamedTemporaryFile("w", dir=out, prefix=".results.csv.", delete=False, newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=RUN_FIELDS)
-        writer.writeheader()
-        writer.writerows(results.runs)
-    os.replace(handle.name, csv_path)
+    table = io.StringIO(newline="")
+    writer = csv.DictWriter(table, fieldnames=RUN_FIELDS, lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(results.runs)
+    _write_atomically(csv_path, table.getvalue())
     return json_path, csv_path
 
 
@@ -61,3 +63,43 @@ def markdown_summary(results: Results) -> str:
                 f"{np.mean([e['executed_tmse'] for e in rows]):.2f} |"
             )
     return "\n".join(lines)
+
+
+def markdown_per_pair(results: Results, first: str, second: str) -> str:
+    """Per pair and condition, mean MSE over the folds of ``first`` / ``second``; the better one in bold."""
+    conditions = results.config.conditions
+    lines = [
+        f"| pair ({first} / {second}) | " + " | ".join(f"{c:g} %" for c in conditions) + " |",
+        "|---|" + "---|" * len(conditions),
+    ]
+    for pair in results.config.pairs:
+        cells = []
+        for c in conditions:
+            a, b = (
+                np.mean(
+                    [r["mse"] for r in results.runs if r["pair"] == pair and r["condition"] == c and r["method"] == m]
+                )
+                for m in (first, second)
+            )
+            cells.append(f"**{a:.1f}** / {b:.1f}" if a < b else f"{a:.1f} / **{b:.1f}**")
+        lines.append(f"| {pair} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Print the README tables of one or more results.json files."""
+    parser = argparse.ArgumentParser(description=main.__doc__)
+    parser.add_argument("results", nargs="+", type=Path)
+    parser.add_argument("--per-pair", nargs=2, metavar=("FIRST", "SECOND"), help="also compare two methods per pair")
+    args = parser.parse_args(argv)
+    for path in args.results:
+        results = Results.from_json(json.loads(path.read_text()))
+        print(f"### {path} ({results.config.protocol} protocol, {results.config.timing} timing)\n")
+        print(markdown_summary(results) + "\n")
+        if args.per_pair:
+            print(markdown_per_pair(results, *args.per_pair) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

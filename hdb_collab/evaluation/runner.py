@@ -101,6 +101,18 @@ class Results:
                 }
         return summary
 
+    @classmethod
+    def from_json(cls, document: dict) -> Results:
+        """Results read back from a results.json document."""
+        parameters = dict(document["config"])
+        method_parameters = parameters.pop("method_parameters")
+        return cls(
+            EvaluationConfig(**parameters),
+            runs=document["runs"],
+            executed=document.get("executed", []),
+            method_parameters=method_parameters,
+        )
+
     def to_json(self) -> dict:
         config = self.config
         document = {

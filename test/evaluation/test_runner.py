@@ -8,7 +8,7 @@ from hdb_collab.core.methods import Prediction
 from hdb_collab.core.metrics import arc_length_mse, time_aligned_mse
 from hdb_collab.core.trajectory import TimedPath
 from hdb_collab.datasets import load_pair
-from hdb_collab.evaluation import EvaluationConfig, evaluate
+from hdb_collab.evaluation import EvaluationConfig, Results, evaluate, report
 from hdb_collab.evaluation.cli import main
 
 PAIR = "Leaf_1:Leaf_2"
@@ -88,6 +88,9 @@ def test_the_paper_protocol_writes_results_and_figures(tmp_path, capsys):
     document = check_document(tmp_path, "paper", ["hdb", "ip", "mean"], [10, 50])
     assert "executed" not in document
     assert "| ip MSE |" in capsys.readouterr().out
+    assert Results.from_json(document).summary() == document["summary"]
+    assert report.main([str(tmp_path / "results.json"), "--per-pair", "hdb", "ip"]) == 0
+    assert f"| {PAIR} | " in capsys.readouterr().out
 
 
 def test_the_closed_loop_protocol_writes_executed_errors(tmp_path):

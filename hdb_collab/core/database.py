@@ -20,11 +20,14 @@ from hdb_collab.core.demonstrations import Demonstration, check_consistent
 
 @dataclass(frozen=True)
 class DatabaseConfig:
-    """When to stop splitting; ``seed`` makes every build of the same demos identical."""
+    """When to stop splitting; ``seed`` makes every build of the same demos identical.
 
-    min_node_size: int = 20
-    variability_threshold: float = 0.05
-    max_levels: int = 8
+    The defaults were chosen by LOOCV on the ten default LASA pairs (README, "Hyper-parameters").
+    """
+
+    min_node_size: int = 200
+    variability_threshold: float = 0.15
+    max_levels: int = 7
     seed: int = 0
     kmeans_restarts: int = 3
 

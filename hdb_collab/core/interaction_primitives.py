@@ -28,14 +28,14 @@ class IPConfig:
     ``ridge`` adds that fraction of each parameter's variance to the diagonal of the covariance
     (scale-free shrinkage: weights and goals have different units); ``observation_noise`` is the
     std of an observed human position as a fraction of the training positions' std.
-    ``duration_margin`` widens the demonstrated durations that bound the DTW time scale.
+    ``duration_margin`` widens the demonstrated durations that bound the DTW time scale. The
+    defaults were chosen by LOOCV on the ten default LASA pairs (README, "Hyper-parameters").
     """
 
-    n_basis: int = 15
-    ridge: float = 0.1
-    observation_noise: float = 0.05
-    duration_margin: float = 0.1
-    phase_noise: float = 0.1  # DTW cost scale (standardised units): small trusts the warp, large the prior
+    n_basis: int = 20
+    ridge: float = 1.0
+    observation_noise: float = 1.0
+    duration_margin: float = 0.2
     dtw_points: int = 200  # samples of the mean human demonstration the observation is warped onto
     phase_grid: int = 1000  # resolution of the phase at which DMP responses are tabulated
 
@@ -46,8 +46,6 @@ class IPConfig:
             raise ValueError(f"ridge must be finite and non-negative, got {self.ridge}")
         if not (np.isfinite(self.observation_noise) and self.observation_noise > 0):
             raise ValueError(f"observation_noise must be positive, got {self.observation_noise}")
-        if not (np.isfinite(self.phase_noise) and self.phase_noise > 0):
-            raise ValueError(f"phase_noise must be positive, got {self.phase_noise}")
         if not 0 <= self.duration_margin < 1:
             raise ValueError(f"duration_margin must be in [0, 1), got {self.duration_margin}")
         if self.dtw_points < 2 or self.phase_grid < 2:
@@ -117,7 +115,7 @@ class InteractionPrimitives:
             durations.min() * (1 - cfg.duration_margin),
             durations.max() * (1 + cfg.duration_margin),
         )
-        self.log_duration = (float(np.log(durations).mean()), max(float(np.log(durations).std()), 0.02))
+        self.mean_duration = float(durations.mean())
 
         parameters = np.array([self._parameters(demo) for demo in demos])  # (n, p)
         self.mean = parameters.mean(axis=0)
@@ -132,7 +130,7 @@ class InteractionPrimitives:
         self.human_scale = np.maximum(human.std(axis=0), 1e-12)
         phase = np.linspace(0.0, 1.0, cfg.dtw_points)
         self.reference = np.mean([_at_phases(d.human_positions, phase) for d in demos], axis=0) / self.human_scale
-        self.stride = max(1, int(round(np.exp(self.log_duration[0]) / (cfg.dtw_points - 1) / self.period)))
+        self.stride = max(1, int(round(self.mean_duration / (cfg.dtw_points - 1) / self.period)))
         return self
 
     def _parameters(self, demo: Demonstration) -> np.ndarray:
@@ -153,19 +151,18 @@ class InteractionPrimitives:
         self._observed.append(state[0::2])
 
     def phase(self) -> tuple[float, float]:
-        """Estimated ``(phase now, duration)``: open-end DTW against the mean human demo, with a duration prior.
+        """Estimated ``(phase now, duration)``: open-end DTW against the mean human demonstration.
 
-        The DTW cost of each end phase is a Gaussian log-likelihood (``phase_noise`` in standardised
-        units), the training durations a log-normal prior: tiny observations fall back on the
-        typical duration instead of matching anywhere near the start.
+        Each observed sample may only match phases its time allows for a duration within the
+        demonstrated ones (widened by ``duration_margin``): unbounded, a tiny observation would
+        match anywhere near the start and give an absurd phase.
         """
         if not self._observed:
             raise RuntimeError("no human state observed yet")
         k = len(self._observed)
-        now = (k - 1) * self.period
-        mean_log, std_log = self.log_duration
         if k == 1:
-            return 0.0, float(np.exp(mean_log))
+            return 0.0, self.mean_duration
+        now = (k - 1) * self.period
         index = self._subsampled(k)
         times = index * self.period
         shortest, longest = self.duration_bounds
@@ -173,11 +170,8 @@ class InteractionPrimitives:
         low = np.minimum(np.ceil(times / longest * last), last)
         high = np.maximum(np.minimum(np.floor(times / shortest * last), last), low)
         costs = dtw_costs(np.array(self._observed)[index] / self.human_scale, self.reference, low, high)
-        phases = np.arange(1, last + 1) / last
-        log_duration = np.log(now / phases)
-        score = costs[1:] / (2 * self.config.phase_noise**2) + (log_duration - mean_log) ** 2 / (2 * std_log**2)
-        j = int(np.argmin(score))
-        return float(phases[j]), float(np.clip(np.exp(log_duration[j]), shortest, longest))
+        phase = int(np.argmin(costs)) / last
+        return phase, float(np.clip(now / phase, shortest, longest))
 
     def condition(self, duration: float) -> np.ndarray:
         """Posterior mean parameters given the observed human positions at their phases.

@@ -14,23 +14,34 @@ from hdb_collab.datasets import load_pair  # noqa: E402
 from hdb_collab.evaluation.runner import Results  # noqa: E402
 
 
-def _errorbars(ax, results: Results, runs: list[dict], conditions) -> None:
-    """MSE mean +- std per condition for each method, methods side by side."""
+def _errorbars(ax, results: Results, runs: list[dict], conditions, over: str) -> None:
+    """MSE mean +- std per condition for each method, methods side by side.
+
+    ``over="folds"``: std over the runs given; ``over="pairs"``: std over the per-pair means.
+    """
     methods = results.config.methods
     offsets = np.linspace(-0.6, 0.6, len(methods)) if len(methods) > 1 else [0.0]
     for offset, method in zip(offsets, methods, strict=True):
-        mse = [np.array([r["mse"] for r in runs if r["method"] == method and r["condition"] == c]) for c in conditions]
+        values = []
+        for c in conditions:
+            chosen = [r for r in runs if r["method"] == method and r["condition"] == c]
+            if over == "pairs":
+                pairs = sorted({r["pair"] for r in chosen})
+                values.append(np.array([np.mean([r["mse"] for r in chosen if r["pair"] == p]) for p in pairs]))
+            else:
+                values.append(np.array([r["mse"] for r in chosen]))
         ax.errorbar(
             np.array(conditions, dtype=float) + offset,
-            [m.mean() for m in mse],
-            yerr=[m.std() for m in mse],
+            [v.mean() for v in values],
+            yerr=[v.std() for v in values],
             marker="o",
             ms=4,
             capsize=3,
             label=method,
         )
+    ax.set_ylim(bottom=0.0)
     ax.set_xlabel("observed [%]")
-    ax.set_ylabel("MSE (arc length)")
+    ax.set_ylabel(f"MSE (arc length), mean +- std over {over}")
     ax.grid(alpha=0.3)
     ax.legend()
 
@@ -50,19 +61,19 @@ def figure_pair(results: Results, pair: str, path: Path) -> Path:
         ax.set_xlabel(xl)
         ax.set_ylabel(yl)
         ax.set_aspect("equal", adjustable="datalim")
-    _errorbars(axes[2], results, [r for r in results.runs if r["pair"] == pair], results.config.conditions)
+    _errorbars(axes[2], results, [r for r in results.runs if r["pair"] == pair], results.config.conditions, "folds")
     axes[2].set_title(f"MSE over {len(demos)} folds")
     figure.suptitle(f"{pair} ({results.config.protocol} protocol, {results.config.timing} timing)")
     return _save(figure, path)
 
 
 def figure_mse(results: Results, path: Path) -> Path:
-    """Fig. 5: MSE mean +- std over all pairs and folds; the right panel without the first two conditions."""
+    """Fig. 5: MSE mean +- std over the pairs' means; the right panel without the first two conditions."""
     conditions = results.config.conditions
     figure, axes = plt.subplots(1, 2, figsize=(12, 4.5))
-    _errorbars(axes[0], results, results.runs, conditions)
+    _errorbars(axes[0], results, results.runs, conditions, "pairs")
     axes[0].set_title("all conditions")
-    _errorbars(axes[1], results, results.runs, conditions[2:])
+    _errorbars(axes[1], results, results.runs, conditions[2:], "pairs")
     axes[1].set_title("without the first two conditions")
     figure.suptitle(
         f"{len(results.config.pairs)} pairs ({results.config.protocol} protocol, {results.config.timing} timing)"

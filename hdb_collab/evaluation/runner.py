@@ -135,7 +135,7 @@ def condition_samples(conditions: Sequence[float], length: int) -> list[int]:
     return [max(1, int(round(c / 100.0 * (length - 1)))) for c in conditions]
 
 
-class _Feed:
+class StreamFeed:
     """Streams a demo's human positions, stamped ``k t_D``, through ``HumanStream`` into a method."""
 
     def __init__(self, method: Method, demo: Demonstration) -> None:
@@ -202,7 +202,7 @@ def _score(
 
 def run_paper(method: Method, demo: Demonstration, config: EvaluationConfig) -> list[tuple[float, float]]:
     """``(mse, seconds)`` per condition, the robot at the true state of the last observed instant."""
-    feed = _Feed(method, demo)
+    feed = StreamFeed(method, demo)
     targets = condition_samples(config.conditions, len(demo))
     scores = {}
     for k in range(max(targets) + 1):
@@ -216,7 +216,7 @@ def run_closed_loop(
     method: Method, demo: Demonstration, config: EvaluationConfig
 ) -> tuple[list[tuple[float, float]], np.ndarray]:
     """Per-condition ``(mse, seconds)`` from the robot's own state, and the executed positions ``(K, d_r)``."""
-    feed = _Feed(method, demo)
+    feed = StreamFeed(method, demo)
     robot = SimulatedRobot(demo.robot[0], demo.period)
     targets = condition_samples(config.conditions, len(demo))
     scores = {}

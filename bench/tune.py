@@ -47,6 +47,13 @@ GRIDS = {
         "observation_noise": [0.3, 1.0],
         "duration_margin": [0.05, 0.1, 0.2, 0.35, 0.5],
     },
+    # Not a selection: how IP fares as its DTW bound is nearly removed (run with --protocol closed_loop).
+    "ip-bound": {
+        "n_basis": [20],
+        "ridge": [1.0],
+        "observation_noise": [1.0],
+        "duration_margin": [0.2, 0.5, 0.75, 0.9],
+    },
     "hdb": {
         "min_node_size": [20, 60, 200],
         "max_levels": [4, 5, 6, 7, 8, 10],

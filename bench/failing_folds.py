@@ -1,0 +1,90 @@
+"""Evidence for the README: the folds where a method fails worst, with every method's answers drawn.
+
+Reads a results.json written by ``hdb_evaluate`` (paper protocol), picks the ``--count`` folds
+with the largest mean MSE of ``--method`` over the conditions, replays them exactly as the runner
+does (same stream, same synthesis) and draws the true robot remainder, the answer's via points and
+the synthesised trajectory at each condition. One PNG per fold.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from hdb_collab.core.methods import make_method  # noqa: E402
+from hdb_collab.core.metrics import arc_length_mse  # noqa: E402
+from hdb_collab.datasets import load_pair  # noqa: E402
+from hdb_collab.evaluation.runner import StreamFeed, answer, condition_samples  # noqa: E402
+
+
+def worst_folds(document: dict, method: str, count: int) -> list[tuple[str, int, float]]:
+    """``(pair, fold, mean MSE)`` of the ``count`` folds where ``method`` is worst."""
+    scores: dict[tuple[str, int], list[float]] = {}
+    for run in document["runs"]:
+        if run["method"] == method:
+            scores.setdefault((run["pair"], run["fold"]), []).append(run["mse"])
+    ranked = sorted(((pair, fold, float(np.mean(v))) for (pair, fold), v in scores.items()), key=lambda r: -r[2])
+    return ranked[:count]
+
+
+def draw_fold(pair: str, fold: int, methods: list[str], conditions: list[float], timing: str, path: Path) -> Path:
+    demos = load_pair(pair, timing)
+    test, training = demos[fold], [d for i, d in enumerate(demos) if i != fold]
+    targets = condition_samples(conditions, len(test))
+    figure, axes = plt.subplots(
+        len(methods), len(conditions), figsize=(3.2 * len(conditions), 3.2 * len(methods)), squeeze=False
+    )
+    for row, name in enumerate(methods):
+        method = make_method(name).fit(training)
+        feed = StreamFeed(method, test)
+        for k in range(max(targets) + 1):
+            feed.push(k)
+            if k not in targets:
+                continue
+            ax = axes[row, targets.index(k)]
+            prediction = method.predict(test.robot[k])
+            trajectory, _ = answer(method, test.robot[k], test.period, moving=False)
+            mse = arc_length_mse(trajectory.positions, test.robot_positions[k:])
+            for demo in training:
+                ax.plot(*demo.robot_positions.T, color="0.85", lw=0.8)
+            ax.plot(*test.robot_positions[: k + 1].T, color="k", lw=0.8)
+            ax.plot(*test.robot_positions[k:].T, color="k", lw=2, label="true remainder")
+            ax.plot(*prediction.robot_path.points.T, ".", color="tab:orange", ms=3, label="answer path")
+            ax.plot(*trajectory.positions.T, color="tab:red", lw=1.2, label="synthesised")
+            ax.set_title(f"{name}, {conditions[targets.index(k)]:g} %: MSE {mse:.1f}", fontsize=9)
+            ax.set_aspect("equal", adjustable="datalim")
+            ax.tick_params(labelsize=7)
+    axes[0, 0].legend(fontsize=6, loc="best")
+    figure.suptitle(f"{pair}, demo {fold} left out ({timing} timing); grey: training robot demos", fontsize=10)
+    figure.tight_layout()
+    figure.savefig(path, dpi=80)
+    plt.close(figure)
+    return path
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("results", type=Path, help="results.json of a paper-protocol run")
+    parser.add_argument("--method", default="hdb")
+    parser.add_argument("--count", type=int, default=2)
+    parser.add_argument("--conditions", nargs="+", type=float, default=[5, 15, 25, 50, 75])
+    parser.add_argument("--out", type=Path, default=Path("docs"))
+    args = parser.parse_args(argv)
+    document = json.loads(args.results.read_text())
+    args.out.mkdir(parents=True, exist_ok=True)
+    for pair, fold, score in worst_folds(document, args.method, args.count):
+        path = args.out / f"fold_{document['timing']}_{pair.replace(':', '-')}_{fold}.png"
+        draw_fold(pair, fold, document["methods"], args.conditions, document["timing"], path)
+        print(f"{pair} fold {fold}: mean {args.method} MSE {score:.1f} -> {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -144,10 +144,17 @@ class InteractionPrimitives:
     def reset(self) -> None:
         self._observed = []
 
+    def _check_fitted(self) -> None:
+        if not hasattr(self, "precision"):
+            raise RuntimeError("the method is not fitted: call fit(demos)")
+
     def observe(self, human_state: np.ndarray) -> None:
+        self._check_fitted()
         state = np.asarray(human_state, dtype=float)
         if state.shape != (2 * self.d_h,):
             raise ValueError(f"human state has shape {state.shape}, the model expects ({2 * self.d_h},)")
+        if not np.all(np.isfinite(state)):
+            raise ValueError("human state contains NaN or infinite values")
         self._observed.append(state[0::2])
 
     def phase(self) -> tuple[float, float]:
@@ -209,6 +216,7 @@ class InteractionPrimitives:
         return DMP(self.dmp_config, weights=robot[:, :-2].T, goal=robot[:, -2], tau=duration)
 
     def predict(self, robot_state: np.ndarray) -> Prediction:
+        self._check_fitted()
         robot_state = np.asarray(robot_state, dtype=float)
         if robot_state.shape != (2 * self.d_r,):
             raise ValueError(f"robot state has shape {robot_state.shape}, the model expects ({2 * self.d_r},)")

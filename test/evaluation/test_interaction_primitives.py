@@ -101,6 +101,17 @@ def test_predictions_start_at_the_robot_and_end_near_the_true_goal(lasa):
         ip.predict(test.robot[k, :2])
 
 
+def test_misuse_is_named(lasa):
+    training, test = lasa
+    with pytest.raises(RuntimeError, match="not fitted"):
+        InteractionPrimitives().observe(test.human[0])
+    ip = InteractionPrimitives().fit(training)
+    with pytest.raises(ValueError, match="NaN"):
+        ip.observe(np.full(4, np.nan))
+    with pytest.raises(ValueError, match="human state has shape"):
+        ip.observe(test.human[0, :2])
+
+
 def test_invalid_configurations_are_named():
     with pytest.raises(ValueError, match="observation_noise"):
         IPConfig(observation_noise=0.0)

@@ -32,6 +32,7 @@ setup(
                 ("hdb_sim_robot", "sim_robot"),
                 ("hdb_make_bags", "make_bags"),
             )
-        ],
+        ]
+        + ["hdb_evaluate = hdb_collab.evaluation.cli:main"],
     },
 )

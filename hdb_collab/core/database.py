@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 from sklearn.cluster import KMeans
+from threadpoolctl import threadpool_limits
 
 from hdb_collab.core.demonstrations import Demonstration, check_consistent
 
@@ -240,7 +241,9 @@ class HierarchicalDatabase:
         """2-means labels (0/1) of one node's samples, or None when it cannot be split in two."""
         if np.unique(z, axis=0).shape[0] < 2:
             return None
-        with warnings.catch_warnings():
+        # One thread: scikit-learn's OpenMP pool costs far more than it saves on a node of a few
+        # thousand samples, and on a loaded machine it made builds 40 times slower.
+        with warnings.catch_warnings(), threadpool_limits(1):
             warnings.simplefilter("ignore")
             halves = KMeans(
                 n_clusters=2, n_init=self.config.kmeans_restarts, random_state=self.config.seed

@@ -3,16 +3,16 @@
 Per pair and fold, each method is fitted on the six other demonstrations and the left-out human
 demo is fed to it through the live front end (``HumanStream``, positions stamped ``k t_D``), so
 what is measured offline is what a node would do. Every answer is ``synthesise(robot_path,
-current_joints, t_D)``, timed together with ``predict`` and compared with the true robot
-remainder by arc length.
+current_joints, t_D, current_velocity)``, from the robot's whole state, timed together with
+``predict`` and compared with the true robot remainder by arc length.
 
 - ``paper``: at each condition the robot is at the left-out robot demo's true state.
 - ``closed_loop``: the robot starts at the left-out robot demo's first state and moves only as
   the method's answers make it; the method answers at the first observed instant and then every
-  ``update_every`` samples, and a simulated robot follows the newest answer (synthesised from its
-  position and velocity). At each condition an answer is given from the robot's own state and
-  scored; it is followed only if that instant is an update, so the executed movement depends on
-  ``update_every`` alone. The executed movement is scored against the whole true robot demo.
+  ``update_every`` samples, and a simulated robot follows the newest answer. At each condition
+  an answer is given from the robot's own state and scored; it is followed only if that instant
+  is an update, so the executed movement depends on ``update_every`` alone. The executed
+  movement is scored against the whole true robot demo.
 """
 
 from __future__ import annotations
@@ -148,16 +148,16 @@ class StreamFeed:
             self.method.observe(state)
 
 
-def answer(method: Method, robot_state: np.ndarray, period: float, moving: bool) -> tuple[Trajectory, float]:
+def answer(method: Method, robot_state: np.ndarray, period: float) -> tuple[Trajectory, float]:
     """The method's trajectory from ``robot_state`` and the wall time of ``predict`` + ``synthesise``.
 
-    ``moving``: the DMP starts with the robot's velocity too (closed loop: a robot replanned every
-    few samples from rest would crawl); the paper's synthesis starts from the position alone.
+    The DMP starts from the robot's whole state, position and velocity: the robot is moving (a
+    robot replanned every few samples from rest would crawl, and an answer that starts at rest
+    while the robot moves is one the robot cannot execute).
     """
     start = time.perf_counter()
     prediction = method.predict(robot_state)
-    velocity = robot_state[1::2] if moving else None
-    trajectory = synthesise(prediction.robot_path, robot_state[0::2], period, current_velocity=velocity)
+    trajectory = synthesise(prediction.robot_path, robot_state[0::2], period, current_velocity=robot_state[1::2])
     return trajectory, time.perf_counter() - start
 
 
@@ -196,7 +196,7 @@ class SimulatedRobot:
 def _score(
     method: Method, state: np.ndarray, truth: np.ndarray, demo: Demonstration, config: EvaluationConfig
 ) -> tuple[float, float, Trajectory]:
-    trajectory, seconds = answer(method, state, demo.period, moving=config.protocol == "closed_loop")
+    trajectory, seconds = answer(method, state, demo.period)
     return arc_length_mse(trajectory.positions, truth, config.arc_points), seconds, trajectory
 
 
@@ -229,7 +229,7 @@ def run_closed_loop(
             if update:
                 robot.follow(trajectory)
         elif update:
-            robot.follow(answer(method, robot.state, demo.period, moving=True)[0])
+            robot.follow(answer(method, robot.state, demo.period)[0])
         if k < len(demo) - 1:
             robot.step()
     while not robot.finished:

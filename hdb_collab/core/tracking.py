@@ -7,9 +7,12 @@ belief of *which demonstrations are consistent, and where in each the person is,
 movement goes on, at a cost per update that does not depend on how much has been observed.
 
 The answer blends the tracked demonstrations' robot remainders (aligned at their recognised
-phases, timed by the person's pace) and conditions the blend on the robot's current position, as a
-Gaussian over the demonstrations, so it starts where the robot is and carries the deviations
-that the demonstrations show persisting to the end.
+phases, timed by the person's pace), then conditions the blend, treating the demonstrations as
+samples of a Gaussian, first on the human movement observed so far (weakly: what varies with the
+person's movement in the demonstrations) and then on the robot's current position (how strongly is
+chosen per phase by leave-one-out over the demonstrations), so it starts where the robot is and
+carries the deviations that the demonstrations show persisting to the end. The answer stays
+within the range of the demonstrations.
 """
 
 from __future__ import annotations
@@ -29,15 +32,18 @@ from hdb_collab.core.trajectory import TimedPath
 class TrackingConfig:
     """Alignment model, demonstration weights, pace and conditioning (chosen by LOOCV; README)."""
 
-    emission_scale: float = 0.3  # std of an observed human state around a sample's, standardised units
+    emission_scale: float = 1.0  # std of an observed human state around a sample's, standardised units
     step_log_probs: tuple[float, float, float] = (-1.0, 0.0, -1.0)  # stay, advance one sample, skip one
     start_spread: float = 0.05  # prior: the observation starts within this fraction of a demonstration
     sharpness: float = 3.0  # demo weights ~ exp(sharpness * mean log-likelihood per observed sample)
     pace_prior: float = 20.0  # samples of prior belief in the demonstrated pace
     pace_bounds: tuple[float, float] = (0.5, 2.0)  # the person's pace relative to a demonstration
     path_points: int = 100
-    condition_noise: float = 0.005  # robot position noise, as a fraction of the robot positions' variance
-    condition_ridge: float = 0.1  # shrinkage of the demonstrations' position covariance
+    condition_ridge: float = 0.1  # shrinkage of the demonstrations' covariances (fraction of the diagonal)
+    human_noise: float = 0.3  # observed human positions' noise, fraction of their variance
+    human_features: int = 10  # observed human positions (evenly over the observation) conditioned on
+    robot_noise_levels: tuple[float, ...] = (0.001, 0.005, 0.02, 0.1, 0.5, 1e3)  # fractions of robot variance
+    noise_phases: int = 20  # phases at which the robot noise level is chosen by leave-one-out
     phase_uncertainty: float = 0.1  # along-path noise: this fraction of the remaining duration at robot speed
     use_human: bool = True  # False: the ablation, the elapsed time alone drives the alignment
 
@@ -51,7 +57,9 @@ class TrackingConfig:
             raise ValueError(f"pace_bounds must satisfy 0 < low <= 1 <= high, got {self.pace_bounds}")
         if self.start_spread <= 0 or self.sharpness < 0 or self.pace_prior < 0 or self.path_points < 2:
             raise ValueError(f"invalid tracking configuration {self}")
-        if self.condition_noise <= 0 or self.condition_ridge < 0 or self.phase_uncertainty < 0:
+        if self.condition_ridge < 0 or self.human_noise <= 0 or self.human_features < 1 or self.noise_phases < 2:
+            raise ValueError(f"invalid conditioning parameters in {self}")
+        if not self.robot_noise_levels or min(self.robot_noise_levels) <= 0 or self.phase_uncertainty < 0:
             raise ValueError(f"invalid conditioning parameters in {self}")
 
 
@@ -64,8 +72,12 @@ class DemonstrationTracker:
         self.demo = db.demo_of_sample()
         self.lengths = np.diff(db.offsets)
         self.index = np.arange(db.n_samples) - db.offsets[self.demo]
-        self.log_prior = -self.index / (config.start_spread * self.lengths[self.demo])
-        stay, advance, skip = config.step_log_probs
+        # Every demonstration is a priori equally likely, its start within ``start_spread`` of it;
+        # steps are normalised, so the forward pass gives each demonstration's true likelihood.
+        log_prior = -self.index / (config.start_spread * self.lengths[self.demo])
+        self.log_prior = log_prior - np.logaddexp.reduceat(log_prior, db.offsets[:-1])[self.demo]
+        steps = np.asarray(config.step_log_probs, dtype=float)
+        stay, advance, skip = steps - np.logaddexp.reduce(steps)
         self._steps = ((0, stay), (1, advance), (2, skip))
         self.reset()
 
@@ -122,9 +134,11 @@ class HDBTrackMethod:
         """Track the demonstrations stored in an already built database."""
         self.db = db
         self._tracker = DemonstrationTracker(db, self.config)
-        positions = db.robot[:, 0::2]
-        self._robot_positions = positions
-        self._noise = self.config.condition_noise * float(positions.var(axis=0).mean())
+        self._robot_positions = db.robot[:, 0::2]
+        self._human_positions = db.human[:, 0::2]
+        self._human_noise = self.config.human_noise * float(self._human_positions.var(axis=0).mean())
+        self._robot_noise = self._robot_noise_by_phase()
+        self.reset()
         return self
 
     @property
@@ -135,9 +149,16 @@ class HDBTrackMethod:
 
     def reset(self) -> None:
         self.tracker.reset()
+        self._observed = np.empty((64, self._human_positions.shape[1]))  # grows by doubling
+        self._count = 0
 
     def observe(self, human_state: np.ndarray) -> None:
-        self.tracker.observe(np.asarray(human_state, dtype=float))
+        human_state = np.asarray(human_state, dtype=float)
+        self.tracker.observe(human_state)
+        if self._count == self._observed.shape[0]:
+            self._observed = np.concatenate([self._observed, np.empty_like(self._observed)])
+        self._observed[self._count] = human_state[0::2]
+        self._count += 1
 
     def predict(self, robot_state: np.ndarray) -> Prediction:
         cfg, tracker = self.config, self.tracker
@@ -151,45 +172,91 @@ class HDBTrackMethod:
         pace = np.clip((index + 1 + cfg.pace_prior) / (n + cfg.pace_prior), low, high)
         durations = (tracker.lengths - 1 - index) * self.db.period / pace
         duration = max(float(weights @ durations), 2 * self.db.period)
-        blend = np.tensordot(weights, remainders, axes=1)  # (M, d_r)
+        flat = remainders.reshape(remainders.shape[0], -1)
+        blend = weights @ flat  # (M * d_r,)
 
-        current = np.asarray(robot_state, dtype=float)[0::2]
-        along = np.asarray(robot_state, dtype=float)[1::2] * cfg.phase_uncertainty * duration
-        blend = self._conditioned(remainders, blend, current, along)
+        if cfg.use_human:
+            features = self._human_features(index)  # (D, L * d_h)
+            observed = self._observed[np.linspace(0, self._count - 1, cfg.human_features).round().astype(int)]
+            noise = self._human_noise * np.eye(features.shape[1])
+            blend = blend + _correction(
+                features, flat, observed.ravel() - weights @ features, noise, cfg.condition_ridge
+            )
+
+        state = np.asarray(robot_state, dtype=float)
+        along = state[1::2] * cfg.phase_uncertainty * duration
+        phase = float(weights @ (index / (tracker.lengths - 1)))
+        level = self._robot_noise[int(round(phase * (self._robot_noise.shape[0] - 1)))]
+        d_r = state.shape[0] // 2
+        noise = level * np.eye(d_r) + np.outer(along, along)
+        blend = blend + _correction(flat[:, :d_r], flat, state[0::2] - blend[:d_r], noise, cfg.condition_ridge)
+
         times = np.linspace(0.0, duration, cfg.path_points)
         return Prediction(
-            robot_path=TimedPath(times, blend, duration),
-            info={"weights": weights.tolist(), "indices": index.tolist(), "duration": duration},
+            robot_path=TimedPath(times, blend.reshape(cfg.path_points, d_r), duration),
+            info={"weights": weights.tolist(), "indices": index.tolist(), "duration": duration, "phase": phase},
         )
 
     def _remainders(self, index: np.ndarray) -> np.ndarray:
         """Each demonstration's robot positions from ``index`` to its end at ``path_points`` even steps."""
-        u = np.linspace(0.0, 1.0, self.config.path_points)
-        last = self.tracker.lengths - 1
-        fractional = index[:, None] + u[None, :] * (last - index)[:, None]
+        return self._resampled(self._robot_positions, index, self.tracker.lengths - 1, self.config.path_points)
+
+    def _human_features(self, index: np.ndarray) -> np.ndarray:
+        """Each demonstration's human positions up to ``index``, at ``human_features`` even steps, flattened."""
+        features = self._resampled(self._human_positions, np.zeros_like(index), index, self.config.human_features)
+        return features.reshape(index.shape[0], -1)
+
+    def _resampled(self, series: np.ndarray, first: np.ndarray, last: np.ndarray, points: int) -> np.ndarray:
+        """Rows ``first[j] .. last[j]`` of each demonstration's part of ``series``, at ``points`` even steps."""
+        u = np.linspace(0.0, 1.0, points)
+        fractional = first[:, None] + u[None, :] * (last - first)[:, None]
         low = np.minimum(np.floor(fractional).astype(np.int64), last[:, None])
         high = np.minimum(low + 1, last[:, None])
         frac = (fractional - low)[..., None]
         start = self.db.offsets[:-1, None]
-        return self._robot_positions[start + low] * (1 - frac) + self._robot_positions[start + high] * frac
+        return series[start + low] * (1 - frac) + series[start + high] * frac
 
-    def _conditioned(
-        self, remainders: np.ndarray, blend: np.ndarray, current: np.ndarray, along: np.ndarray
-    ) -> np.ndarray:
-        """The blend given that its first point is observed at ``current`` (Gaussian over the demos).
+    def _robot_noise_by_phase(self) -> np.ndarray:
+        """Robot position noise per phase, chosen by leave-one-out over the demonstrations.
 
-        The demos' remainders are samples of the prior; the observation noise is a floor plus a
-        term along the robot's velocity, for the uncertainty of the phase at which it is compared.
+        Early in a movement the robot's position says little about where it will go and a strong
+        conditioning follows noise; late it says nearly everything. Which level predicts a held-out
+        demonstration's remainder from its position best is decided on the demonstrations alone.
         """
-        d = remainders.shape[0]
-        starts = remainders[:, 0, :]
-        flat = remainders.reshape(d, -1)
-        start_dev = starts - starts.mean(axis=0)
-        flat_dev = flat - flat.mean(axis=0)
-        c_ss = start_dev.T @ start_dev / d
-        dims = c_ss.shape[0]
-        c_ss = c_ss + (self.config.condition_ridge * np.trace(c_ss) / dims + self._noise) * np.eye(dims)
-        c_ss = c_ss + np.outer(along, along)
-        c_fs = flat_dev.T @ start_dev / d
-        correction = c_fs @ np.linalg.solve(c_ss, current - blend[0])
-        return blend + correction.reshape(blend.shape)
+        cfg = self.config
+        lengths = self.tracker.lengths
+        levels = np.array(cfg.robot_noise_levels) * float(self._robot_positions.var(axis=0).mean())
+        d, d_r = lengths.shape[0], self._robot_positions.shape[1]
+        if d < 3:
+            return np.full(cfg.noise_phases, levels.max())
+        chosen = np.empty(cfg.noise_phases)
+        for g, phase in enumerate(np.linspace(0.0, 1.0, cfg.noise_phases)):
+            index = np.round(phase * (lengths - 1)).astype(np.int64)
+            flat = self._remainders(index).reshape(d, -1)
+            errors = np.zeros(levels.shape[0])
+            for held in range(d):
+                others = np.delete(flat, held, axis=0)
+                prior = others.mean(axis=0)
+                for k, level in enumerate(levels):
+                    noise = level * np.eye(d_r)
+                    offset = flat[held, :d_r] - prior[:d_r]
+                    predicted = prior + _correction(others[:, :d_r], others, offset, noise, cfg.condition_ridge)
+                    errors[k] += np.mean((predicted - flat[held]) ** 2)
+            chosen[g] = levels[int(np.argmin(errors))]
+        return chosen
+
+
+def _correction(
+    observed_samples: np.ndarray, target_samples: np.ndarray, innovation: np.ndarray, noise: np.ndarray, ridge: float
+) -> np.ndarray:
+    """Gaussian conditioning with the demonstrations as samples: ``C_to (C_oo + R + N)^-1 innovation``.
+
+    ``observed_samples (D, k)`` and ``target_samples (D, m)`` are the demonstrations' values of
+    the observed and the predicted quantities; ``R`` shrinks ``C_oo`` by ``ridge`` of its diagonal.
+    """
+    d = observed_samples.shape[0]
+    observed_dev = observed_samples - observed_samples.mean(axis=0)
+    target_dev = target_samples - target_samples.mean(axis=0)
+    c_oo = observed_dev.T @ observed_dev / d
+    c_oo = c_oo + ridge * np.diag(np.diag(c_oo)) + noise
+    return target_dev.T @ (observed_dev @ np.linalg.solve(c_oo, innovation)) / d

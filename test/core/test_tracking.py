@@ -23,7 +23,7 @@ def observe(method, demo, count):
 @pytest.mark.parametrize("fraction", [0.2, 0.5, 0.8])
 def test_observing_a_training_demo_reproduces_its_robot_movement(database, demos, fraction):
     """With weights that pick the best-fitting demonstration, its robot movement comes back."""
-    method = HDBTrackMethod(TrackingConfig(sharpness=500.0)).use(database)
+    method = HDBTrackMethod(TrackingConfig(sharpness=500.0, emission_scale=0.3)).use(database)
     for j, demo in enumerate(demos):
         k = int(fraction * len(demo))
         observe(method, demo, k)

@@ -182,6 +182,7 @@ class HierarchicalDatabase:
             robot=robot,
             offsets=offsets,
             demo_names=tuple(d.name for d in demos),
+            demo_tasks=tuple(d.task for d in demos),
             period=float(demos[0].period),
             human_axes=demos[0].human_axes,
             joint_names=demos[0].joint_names,
@@ -259,6 +260,7 @@ class HierarchicalDatabase:
         robot: np.ndarray,
         offsets: np.ndarray,
         demo_names: tuple[str, ...],
+        demo_tasks: tuple[str, ...],
         period: float,
         human_axes: tuple[str, ...],
         joint_names: tuple[str, ...],
@@ -272,7 +274,7 @@ class HierarchicalDatabase:
         human, robot, offsets = _freeze(human), _freeze(robot), _freeze(offsets)
         human_std = scaler.transform(human)
         self.human, self.robot, self.offsets = human, robot, offsets
-        self.demo_names, self.period = demo_names, period
+        self.demo_names, self.demo_tasks, self.period = demo_names, demo_tasks, period
         self.human_axes, self.joint_names = tuple(human_axes), tuple(joint_names)
         self.scaler = Scaler(_freeze(scaler.mean), _freeze(scaler.scale))
         self.sources = sources
@@ -338,9 +340,17 @@ class HierarchicalDatabase:
                 period=self.period,
                 human_axes=self.human_axes,
                 joint_names=self.joint_names,
+                task=task,
             )
-            for name, start, stop in zip(self.demo_names, self.offsets[:-1], self.offsets[1:], strict=True)
+            for name, task, start, stop in zip(
+                self.demo_names, self.demo_tasks, self.offsets[:-1], self.offsets[1:], strict=True
+            )
         ]
+
+    @property
+    def tasks(self) -> tuple[str, ...]:
+        """The distinct task labels, in order of first appearance."""
+        return tuple(dict.fromkeys(self.demo_tasks))
 
     def demo_of_sample(self) -> np.ndarray:
         """``(N,)`` index of the demonstration each stacked sample came from."""

@@ -55,7 +55,10 @@ def _check_states(name: str, field: str, states: object, names: Sequence[str]) -
 
 @dataclass(frozen=True)
 class Demonstration:
-    """One human-robot demonstration: states ``(T, 2 * len(axes))`` and ``(T, 2 * len(joints))``."""
+    """One human-robot demonstration: states ``(T, 2 * len(axes))`` and ``(T, 2 * len(joints))``.
+
+    ``task`` names the collaborative task it demonstrates, for databases holding several.
+    """
 
     name: str
     human: np.ndarray
@@ -63,6 +66,7 @@ class Demonstration:
     period: float
     human_axes: tuple[str, ...]
     joint_names: tuple[str, ...]
+    task: str = ""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "human_axes", tuple(self.human_axes))
@@ -92,6 +96,7 @@ class Demonstration:
         period: float,
         human_axes: Sequence[str],
         joint_names: Sequence[str],
+        task: str = "",
     ) -> Demonstration:
         """Build from positions only; velocities come from central differences at ``period``."""
         for field, positions in (("human positions", human_positions), ("robot positions", robot_positions)):
@@ -107,6 +112,7 @@ class Demonstration:
             period=float(period),
             human_axes=tuple(human_axes),
             joint_names=tuple(joint_names),
+            task=task,
         )
 
     def __len__(self) -> int:

@@ -27,6 +27,8 @@ class Prediction:
     robot_path: TimedPath
     human_path: np.ndarray | None = None  # (P, len(human_axes)) positions
     cost: float | None = None  # recognition cost where the method has one (lower is better)
+    task: str | None = None  # the recognised task, for methods that tell tasks apart
+    task_confidence: float | None = None  # its posterior probability, where the method has one
     info: dict = field(default_factory=dict)
 
 

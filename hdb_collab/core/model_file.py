@@ -74,6 +74,7 @@ def save(db: HierarchicalDatabase, path: str | Path) -> Path:
         "human_axes": list(db.human_axes),
         "joint_names": list(db.joint_names),
         "demo_names": list(db.demo_names),
+        "demo_tasks": list(db.demo_tasks),
         "t_D": db.period,
         "levels": db.depth,
         "sources": db.sources,
@@ -192,6 +193,13 @@ def load(path: str | Path) -> HierarchicalDatabase:
     n = human.shape[0]
     robot = check.floats("robot", (n, 2 * len(joints)))
     offsets = check.ints("offsets", (len(header["demo_names"]) + 1,), 0, n)
+    tasks = header.get("demo_tasks", [""] * len(header["demo_names"]))  # absent in files before tasks
+    if (
+        not isinstance(tasks, list)
+        or len(tasks) != len(header["demo_names"])
+        or not all(isinstance(t, str) for t in tasks)
+    ):
+        raise ModelFileError(f"model file {path}: header 'demo_tasks' must list one task name per demonstration")
     if offsets[0] != 0 or offsets[-1] != n or np.any(np.diff(offsets) < 2):
         raise ModelFileError(f"model file {path}: 'offsets' must rise from 0 to {n} by at least 2 per demonstration")
     scale = check.floats("scaler_scale", (human.shape[1],))
@@ -223,6 +231,7 @@ def load(path: str | Path) -> HierarchicalDatabase:
             robot=robot,
             offsets=offsets,
             demo_names=tuple(header["demo_names"]),
+            demo_tasks=tuple(tasks),
             period=float(t_d),
             human_axes=tuple(axes),
             joint_names=tuple(joints),

@@ -45,6 +45,9 @@ class TrackingConfig:
     robot_noise_levels: tuple[float, ...] = (0.001, 0.005, 0.02, 0.1, 0.5, 1e3)  # fractions of robot variance
     noise_phases: int = 20  # phases at which the robot noise level is chosen by leave-one-out
     phase_uncertainty: float = 0.1  # along-path noise: this fraction of the remaining duration at robot speed
+    state_beam: float = 30.0  # nats below its demonstration's best at which an alignment state is dropped
+    demo_beam: float = 12.0  # tempered log-weight below its task's best at which a demonstration is dropped
+    task_beam: float = 50.0  # log-likelihood below the best task's at which a task is dropped
     use_human: bool = True  # False: the ablation, the elapsed time alone drives the alignment
 
     def __post_init__(self) -> None:
@@ -61,10 +64,19 @@ class TrackingConfig:
             raise ValueError(f"invalid conditioning parameters in {self}")
         if not self.robot_noise_levels or min(self.robot_noise_levels) <= 0 or self.phase_uncertainty < 0:
             raise ValueError(f"invalid conditioning parameters in {self}")
+        if not min(self.state_beam, self.demo_beam, self.task_beam) > 0:
+            raise ValueError(f"beams must be positive (inf: no pruning), got {self}")
 
 
 class DemonstrationTracker:
-    """Forward recursion of the alignment HMM over every database sample ``(demo, index)``."""
+    """Forward recursion of the alignment HMM over the database samples ``(demo, index)``.
+
+    Only the states within ``state_beam`` nats of their demonstration's best are kept, and a
+    demonstration is dropped once it can no longer matter (its task improbable, or its tempered
+    weight below ``demo_beam`` nats): the cost per update is the number of live states, which
+    shrinks as the observation rules demonstrations out, whatever the database size. With infinite
+    beams the recursion is exact.
+    """
 
     def __init__(self, db: HierarchicalDatabase, config: TrackingConfig) -> None:
         self.db, self.config = db, config
@@ -72,49 +84,88 @@ class DemonstrationTracker:
         self.demo = db.demo_of_sample()
         self.lengths = np.diff(db.offsets)
         self.index = np.arange(db.n_samples) - db.offsets[self.demo]
-        # Every demonstration is a priori equally likely, its start within ``start_spread`` of it;
-        # steps are normalised, so the forward pass gives each demonstration's true likelihood.
+        tasks = db.tasks
+        self.task_of_demo = np.array([tasks.index(task) for task in db.demo_tasks])
+        # Every demonstration is a priori equally likely, its start within ``start_spread`` of it
+        # (exponential, cut at three spreads); steps are normalised, so the forward pass gives each
+        # demonstration's true likelihood.
         log_prior = -self.index / (config.start_spread * self.lengths[self.demo])
-        self.log_prior = log_prior - np.logaddexp.reduceat(log_prior, db.offsets[:-1])[self.demo]
+        log_prior[log_prior < -3.0] = -np.inf
+        log_prior = log_prior - np.logaddexp.reduceat(log_prior, db.offsets[:-1])[self.demo]
+        self._first_states = np.flatnonzero(np.isfinite(log_prior))
+        self._first_values = log_prior[self._first_states]
         steps = np.asarray(config.step_log_probs, dtype=float)
-        stay, advance, skip = steps - np.logaddexp.reduce(steps)
-        self._steps = ((0, stay), (1, advance), (2, skip))
+        self._steps = tuple(zip((0, 1, 2), steps - np.logaddexp.reduce(steps), strict=True))
         self.reset()
 
     def reset(self) -> None:
-        self.log_belief: np.ndarray | None = None
+        self.active: np.ndarray | None = None  # live states, sorted
+        self.values: np.ndarray | None = None  # their log beliefs (the best is 0)
         self.observed = 0
 
     def observe(self, human_state: np.ndarray) -> None:
-        """One forward step: predict along the demonstrations, weigh by the new observation."""
-        if self.config.use_human:
+        """One forward step: advance along the demonstrations, weigh by the new observation, prune."""
+        cfg = self.config
+        if self.active is None:
+            states, values = self._first_states, self._first_values
+        else:
+            states, values = self._advanced()
+        if cfg.use_human:
             z = self.db.scaler.transform(human_state)
-            log_emission = -0.5 * np.sum((self.states - z) ** 2, axis=1) / self.config.emission_scale**2
-        else:
-            log_emission = 0.0
-        if self.log_belief is None:
-            belief = self.log_prior + log_emission
-        else:
-            belief = np.full(self.db.n_samples, -np.inf)
-            for shift, log_p in self._steps:
-                moved = np.full(self.db.n_samples, -np.inf)
-                moved[shift:] = self.log_belief[: self.db.n_samples - shift] + log_p
-                moved[self.index < shift] = -np.inf  # no step across a demonstration's start
-                belief = np.logaddexp(belief, moved)
-            belief = belief + log_emission
-        self.log_belief = belief - belief.max()
+            values = values - 0.5 * np.sum((self.states[states] - z) ** 2, axis=1) / cfg.emission_scale**2
+        values = values - values.max()
         self.observed += 1
+        self.active, self.values = self._pruned(states, values)
+
+    def _advanced(self) -> tuple[np.ndarray, np.ndarray]:
+        """States reachable in one step (stay, advance, skip) and their summed log beliefs."""
+        targets, values = [], []
+        room = self.lengths[self.demo[self.active]] - 1 - self.index[self.active]
+        for shift, log_p in self._steps:
+            inside = room >= shift
+            targets.append(self.active[inside] + shift)
+            values.append(self.values[inside] + log_p)
+        targets, values = np.concatenate(targets), np.concatenate(values)
+        order = np.argsort(targets, kind="stable")
+        targets, values = targets[order], values[order]
+        first = np.flatnonzero(np.concatenate([[True], targets[1:] != targets[:-1]]))
+        return targets[first], np.logaddexp.reduceat(values, first)
+
+    def _pruned(self, states: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        cfg = self.config
+        demos, first = _groups(self.demo[states])
+        demo_best = np.maximum.reduceat(values, first)
+        keep = values >= np.repeat(demo_best, np.diff(np.append(first, states.shape[0]))) - cfg.state_beam
+        likelihood = np.logaddexp.reduceat(values, first)
+        task = self.task_of_demo[demos]
+        task_likelihood = np.full(len(self.db.tasks), -np.inf)
+        np.logaddexp.at(task_likelihood, task, likelihood)
+        best_in_task = np.full(len(self.db.tasks), -np.inf)
+        np.maximum.at(best_in_task, task, likelihood)
+        tempered = cfg.sharpness * (likelihood - best_in_task[task]) / self.observed
+        alive = (task_likelihood[task] >= task_likelihood.max() - cfg.task_beam) & (tempered >= -cfg.demo_beam)
+        keep &= np.repeat(alive, np.diff(np.append(first, states.shape[0])))
+        return states[keep], values[keep]
 
     def demonstration_estimates(self) -> tuple[np.ndarray, np.ndarray]:
-        """Per demonstration: log-likelihood of the observation ``(D,)``, most probable index ``(D,)``."""
-        if self.log_belief is None:
+        """Per demonstration: log-likelihood ``(D,)`` (``-inf`` once dropped) and most probable index ``(D,)``."""
+        if self.active is None:
             raise RuntimeError("no human state observed yet")
-        starts = self.db.offsets[:-1]
-        log_likelihood = np.logaddexp.reduceat(self.log_belief, starts)
-        best = np.maximum.reduceat(self.log_belief, starts)
-        hits = np.flatnonzero(self.log_belief == best[self.demo])
-        first_hit = hits[np.unique(self.demo[hits], return_index=True)[1]]
-        return log_likelihood, self.index[first_hit]
+        demos, first = _groups(self.demo[self.active])
+        log_likelihood = np.full(self.lengths.shape[0], -np.inf)
+        log_likelihood[demos] = np.logaddexp.reduceat(self.values, first)
+        best = np.maximum.reduceat(self.values, first)
+        hits = np.flatnonzero(self.values == np.repeat(best, np.diff(np.append(first, self.active.shape[0]))))
+        first_hit = hits[np.unique(self.demo[self.active[hits]], return_index=True)[1]]
+        index = np.zeros(self.lengths.shape[0], dtype=np.int64)
+        index[demos] = self.index[self.active[first_hit]]
+        return log_likelihood, index
+
+
+def _groups(labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Distinct labels of a sorted array and where each run of them starts."""
+    first = np.flatnonzero(np.concatenate([[True], labels[1:] != labels[:-1]]))
+    return labels[first], first
 
 
 class HDBTrackMethod:
@@ -137,7 +188,10 @@ class HDBTrackMethod:
         self._robot_positions = db.robot[:, 0::2]
         self._human_positions = db.human[:, 0::2]
         self._human_noise = self.config.human_noise * float(self._human_positions.var(axis=0).mean())
-        self._robot_noise = self._robot_noise_by_phase()
+        task_of_demo = self._tracker.task_of_demo
+        self._robot_noise = [
+            self._robot_noise_by_phase(np.flatnonzero(task_of_demo == t)) for t in range(len(db.tasks))
+        ]
         self.reset()
         return self
 
@@ -163,20 +217,28 @@ class HDBTrackMethod:
     def predict(self, robot_state: np.ndarray) -> Prediction:
         cfg, tracker = self.config, self.tracker
         log_likelihood, index = tracker.demonstration_estimates()
+        task_likelihood = np.full(len(self.db.tasks), -np.inf)
+        np.logaddexp.at(task_likelihood, tracker.task_of_demo, log_likelihood)
+        task_posterior = np.exp(task_likelihood - task_likelihood.max())
+        task_posterior /= task_posterior.sum()
+        task = int(np.argmax(task_posterior))
+        demos = np.flatnonzero((tracker.task_of_demo == task) & np.isfinite(log_likelihood))
+        log_likelihood, index = log_likelihood[demos], index[demos]
         n = max(tracker.observed, 1)
         weights = np.exp(cfg.sharpness * (log_likelihood - log_likelihood.max()) / n)
         weights /= weights.sum()
 
-        remainders = self._remainders(index)  # (D, M, d_r)
+        lengths = tracker.lengths[demos]
+        remainders = self._resampled(self._robot_positions, demos, index, lengths - 1, cfg.path_points)
         low, high = cfg.pace_bounds
         pace = np.clip((index + 1 + cfg.pace_prior) / (n + cfg.pace_prior), low, high)
-        durations = (tracker.lengths - 1 - index) * self.db.period / pace
-        duration = max(float(weights @ durations), 2 * self.db.period)
-        flat = remainders.reshape(remainders.shape[0], -1)
+        duration = max(float(weights @ ((lengths - 1 - index) * self.db.period / pace)), 2 * self.db.period)
+        flat = remainders.reshape(demos.shape[0], -1)
         blend = weights @ flat  # (M * d_r,)
 
         if cfg.use_human:
-            features = self._human_features(index)  # (D, L * d_h)
+            features = self._resampled(self._human_positions, demos, np.zeros_like(index), index, cfg.human_features)
+            features = features.reshape(demos.shape[0], -1)
             observed = self._observed[np.linspace(0, self._count - 1, cfg.human_features).round().astype(int)]
             noise = self._human_noise * np.eye(features.shape[1])
             blend = blend + _correction(
@@ -185,8 +247,9 @@ class HDBTrackMethod:
 
         state = np.asarray(robot_state, dtype=float)
         along = state[1::2] * cfg.phase_uncertainty * duration
-        phase = float(weights @ (index / (tracker.lengths - 1)))
-        level = self._robot_noise[int(round(phase * (self._robot_noise.shape[0] - 1)))]
+        phase = float(weights @ (index / (lengths - 1)))
+        noise_by_phase = self._robot_noise[task]
+        level = noise_by_phase[int(round(phase * (noise_by_phase.shape[0] - 1)))]
         d_r = state.shape[0] // 2
         noise = level * np.eye(d_r) + np.outer(along, along)
         blend = blend + _correction(flat[:, :d_r], flat, state[0::2] - blend[:d_r], noise, cfg.condition_ridge)
@@ -194,45 +257,47 @@ class HDBTrackMethod:
         times = np.linspace(0.0, duration, cfg.path_points)
         return Prediction(
             robot_path=TimedPath(times, blend.reshape(cfg.path_points, d_r), duration),
-            info={"weights": weights.tolist(), "indices": index.tolist(), "duration": duration, "phase": phase},
+            task=self.db.tasks[task],
+            task_confidence=float(task_posterior[task]),
+            info={
+                "demonstrations": demos.tolist(),
+                "weights": weights.tolist(),
+                "indices": index.tolist(),
+                "duration": duration,
+                "phase": phase,
+                "live_states": int(tracker.active.shape[0]),
+            },
         )
 
-    def _remainders(self, index: np.ndarray) -> np.ndarray:
-        """Each demonstration's robot positions from ``index`` to its end at ``path_points`` even steps."""
-        return self._resampled(self._robot_positions, index, self.tracker.lengths - 1, self.config.path_points)
-
-    def _human_features(self, index: np.ndarray) -> np.ndarray:
-        """Each demonstration's human positions up to ``index``, at ``human_features`` even steps, flattened."""
-        features = self._resampled(self._human_positions, np.zeros_like(index), index, self.config.human_features)
-        return features.reshape(index.shape[0], -1)
-
-    def _resampled(self, series: np.ndarray, first: np.ndarray, last: np.ndarray, points: int) -> np.ndarray:
-        """Rows ``first[j] .. last[j]`` of each demonstration's part of ``series``, at ``points`` even steps."""
+    def _resampled(
+        self, series: np.ndarray, demos: np.ndarray, first: np.ndarray, last: np.ndarray, points: int
+    ) -> np.ndarray:
+        """Rows ``first .. last`` of each of ``demos``' part of ``series``, at ``points`` even steps."""
         u = np.linspace(0.0, 1.0, points)
         fractional = first[:, None] + u[None, :] * (last - first)[:, None]
         low = np.minimum(np.floor(fractional).astype(np.int64), last[:, None])
         high = np.minimum(low + 1, last[:, None])
         frac = (fractional - low)[..., None]
-        start = self.db.offsets[:-1, None]
+        start = self.db.offsets[demos, None]
         return series[start + low] * (1 - frac) + series[start + high] * frac
 
-    def _robot_noise_by_phase(self) -> np.ndarray:
-        """Robot position noise per phase, chosen by leave-one-out over the demonstrations.
+    def _robot_noise_by_phase(self, demos: np.ndarray) -> np.ndarray:
+        """Robot position noise per phase for one task's ``demos``, chosen by leave-one-out over them.
 
         Early in a movement the robot's position says little about where it will go and a strong
         conditioning follows noise; late it says nearly everything. Which level predicts a held-out
         demonstration's remainder from its position best is decided on the demonstrations alone.
         """
         cfg = self.config
-        lengths = self.tracker.lengths
+        lengths = self.tracker.lengths[demos]
         levels = np.array(cfg.robot_noise_levels) * float(self._robot_positions.var(axis=0).mean())
-        d, d_r = lengths.shape[0], self._robot_positions.shape[1]
+        d, d_r = demos.shape[0], self._robot_positions.shape[1]
         if d < 3:
             return np.full(cfg.noise_phases, levels.max())
         chosen = np.empty(cfg.noise_phases)
         for g, phase in enumerate(np.linspace(0.0, 1.0, cfg.noise_phases)):
             index = np.round(phase * (lengths - 1)).astype(np.int64)
-            flat = self._remainders(index).reshape(d, -1)
+            flat = self._resampled(self._robot_positions, demos, index, lengths - 1, cfg.path_points).reshape(d, -1)
             errors = np.zeros(levels.shape[0])
             for held in range(d):
                 others = np.delete(flat, held, axis=0)

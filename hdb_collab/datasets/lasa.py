@@ -8,6 +8,7 @@ duration. Demos are reversed in time so that they all start at (0, 0), as in the
 from __future__ import annotations
 
 import importlib.util
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
@@ -152,11 +153,27 @@ def _at_phase(positions: np.ndarray, phase: np.ndarray) -> np.ndarray:
     return np.column_stack([np.interp(phase, grid, column) for column in positions.T])
 
 
-def load_pair(spec: str, timing: str = "recorded") -> list[Demonstration]:
+def pair_period(spec: str) -> float:
+    """The pair's own sample period ``t_D``: the mean sample interval of its human demos."""
+    return float(np.mean([demo.sample_interval for demo in _load_shape(_parse_pair(spec)[0])]))
+
+
+def load_tasks(specs: Sequence[str], timing: str = "recorded") -> list[Demonstration]:
+    """The demonstrations of several pairs (each pair a task) at one common period, for one database.
+
+    The period is the mean of the pairs' own; each demo keeps its recorded duration (``recorded``)
+    or its 1000 samples (``samples``).
+    """
+    period = float(np.mean([pair_period(spec) for spec in specs]))
+    return [demo for spec in specs for demo in load_pair(spec, timing, period=period)]
+
+
+def load_pair(spec: str, timing: str = "recorded", period: float | None = None) -> list[Demonstration]:
     """Demonstrations of pair ``"H:R"``, all sampled at one period ``t_D`` (the mean human interval).
 
     ``recorded`` keeps each demo's recorded duration, so lengths differ; ``samples`` keeps LASA's
     1000 index-aligned samples (DESIGN.md 1). Velocities are central differences at ``t_D``.
+    ``period`` overrides ``t_D`` (to put several pairs in one database).
     """
     if timing not in TIMINGS:
         raise DemonstrationError(f"LASA pair {spec!r}: unknown timing {timing!r}; valid timings: {', '.join(TIMINGS)}")
@@ -167,7 +184,7 @@ def load_pair(spec: str, timing: str = "recorded") -> list[Demonstration]:
         raise DemonstrationError(
             f"LASA pair {spec!r}: {human_name} has {len(humans)} demos but {robot_name} has {len(robots)}"
         )
-    period = float(np.mean([demo.sample_interval for demo in humans]))
+    period = pair_period(spec) if period is None else float(period)
     pair = []
     for index, (human, robot) in enumerate(zip(humans, robots, strict=True)):
         if timing == "samples":
@@ -183,6 +200,7 @@ def load_pair(spec: str, timing: str = "recorded") -> list[Demonstration]:
                 period=period,
                 human_axes=HUMAN_AXES,
                 joint_names=JOINT_NAMES,
+                task=f"{human_name}:{robot_name}",
             )
         )
     return pair

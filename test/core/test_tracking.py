@@ -23,14 +23,15 @@ def observe(method, demo, count):
 @pytest.mark.parametrize("fraction", [0.2, 0.5, 0.8])
 def test_observing_a_training_demo_reproduces_its_robot_movement(database, demos, fraction):
     """With weights that pick the best-fitting demonstration, its robot movement comes back."""
-    method = HDBTrackMethod(TrackingConfig(sharpness=500.0, emission_scale=0.3)).use(database)
+    method = HDBTrackMethod(TrackingConfig(sharpness=500.0, emission_scale=0.3, demo_beam=np.inf)).use(database)
     for j, demo in enumerate(demos):
         k = int(fraction * len(demo))
         observe(method, demo, k)
         prediction = method.predict(demo.robot[k - 1])
         weights = np.array(prediction.info["weights"])
-        assert np.argmax(weights) == j and weights[j] > 0.5
-        assert abs(prediction.info["indices"][j] - (k - 1)) <= 2
+        best = int(np.argmax(weights))
+        assert prediction.info["demonstrations"][best] == j and weights[best] > 0.5
+        assert abs(prediction.info["indices"][best] - (k - 1)) <= 2
         trajectory = synthesise(prediction.robot_path, demo.robot_positions[k - 1], demo.period)
         own = arc_length_mse(trajectory.positions, demo.robot_positions[k - 1 :])
         others = [
@@ -93,16 +94,18 @@ def calls_made(function) -> int:
 
 
 def test_cost_per_update_does_not_grow_with_the_observation(method, demos):
-    """Same calls on the same fixed-size arrays early and late: the cost is O(N), not O(history)."""
+    """The same calls early and late, on no more than the live states, which the beams bound well
+    below N whatever the history: the cost does not depend on how much has been observed."""
     demo = demos[3]
     method.reset()
-    counts = {}
+    counts, live = {}, []
     for k, state in enumerate(demo.human):
         observe_calls = calls_made(lambda s=state: method.observe(s))
-        assert method.tracker.log_belief.shape == (method.db.n_samples,)
+        live.append(method.tracker.active.shape[0])
         if k in (5, len(demo) // 2, len(demo) - 1):
             counts[k] = (observe_calls, calls_made(lambda k=k: method.predict(demo.robot[k])))
     assert len(set(counts.values())) == 1, counts
+    assert max(live) < 0.5 * method.db.n_samples
 
 
 def test_the_ablation_ignores_the_person(database, demos):
@@ -129,3 +132,52 @@ def _two_demos():
     from test.conftest import synthetic_demos
 
     return synthetic_demos(n_demos=2)
+
+
+def dense_forward(db, config, observations):
+    """Reference: the alignment HMM's forward recursion over all samples, no pruning."""
+    states = db.scaler.transform(db.human)
+    demo = db.demo_of_sample()
+    lengths = np.diff(db.offsets)
+    index = np.arange(db.n_samples) - db.offsets[demo]
+    prior = -index / (config.start_spread * lengths[demo])
+    prior[prior < -3.0] = -np.inf
+    prior = prior - np.array([np.logaddexp.reduce(prior[demo == d]) for d in range(len(lengths))])[demo]
+    steps = np.array(config.step_log_probs) - np.logaddexp.reduce(config.step_log_probs)
+    belief = None
+    for z in db.scaler.transform(observations):
+        emission = -0.5 * np.sum((states - z) ** 2, axis=1) / config.emission_scale**2
+        if belief is None:
+            belief = prior + emission
+            continue
+        new = np.full_like(belief, -np.inf)
+        for shift in range(3):
+            moved = np.full_like(belief, -np.inf)
+            moved[shift:] = belief[: len(belief) - shift] + steps[shift]
+            moved[index < shift] = -np.inf
+            new = np.logaddexp(new, moved)
+        belief = new + emission
+    return np.array([np.logaddexp.reduce(belief[demo == d]) for d in range(len(lengths))]) - belief.max()
+
+
+def test_with_infinite_beams_the_tracker_is_the_exact_forward_recursion(database, demos):
+    config = TrackingConfig(state_beam=np.inf, demo_beam=np.inf, task_beam=np.inf)
+    method = HDBTrackMethod(config).use(database)
+    observations = demos[2].human[:70] + 0.05
+    for state in observations:
+        method.observe(state)
+    assert method.tracker.active.shape[0] > 0.9 * database.n_samples  # all but the first steps' unreachable
+    log_likelihood, _ = method.tracker.demonstration_estimates()
+    np.testing.assert_allclose(log_likelihood, dense_forward(database, config, observations), rtol=1e-9, atol=1e-9)
+
+
+def test_default_beams_keep_the_answer_of_the_exact_recursion(database, demos):
+    exact = HDBTrackMethod(TrackingConfig(state_beam=np.inf, demo_beam=np.inf, task_beam=np.inf)).use(database)
+    pruned = HDBTrackMethod().use(database)
+    for state in demos[1].human[:90]:
+        exact.observe(state)
+        pruned.observe(state)
+    assert pruned.tracker.active.shape[0] < 0.5 * database.n_samples
+    a, b = exact.predict(demos[1].robot[89]).robot_path, pruned.predict(demos[1].robot[89]).robot_path
+    np.testing.assert_allclose(a.points, b.points, atol=1e-3 * np.ptp(a.points))
+    assert a.duration == pytest.approx(b.duration, rel=1e-3)

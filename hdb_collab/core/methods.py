@@ -68,6 +68,7 @@ class HDBMethod:
         """Adopt an already built database (a loaded model file)."""
         self.db = db
         self._recogniser = Recogniser(db, self.recognition_config)
+        self._task_shares: dict[int, np.ndarray] = {}
         return self
 
     @property
@@ -84,12 +85,27 @@ class HDBMethod:
 
     def predict(self, robot_state: np.ndarray) -> Prediction:
         result = self.recogniser.recognise()
+        shares = self._tasks_of_nodes(result.level - 1)[result.sequence[-1]]
+        task = int(np.argmax(shares))
         return Prediction(
             robot_path=result.robot_path,
             human_path=positions_of(result.human_path_states),
             cost=result.cost,
+            task=self.db.tasks[task],
+            task_confidence=float(shares[task]),
             info={"level": result.level, "sequence": result.sequence.tolist()},
         )
+
+    def _tasks_of_nodes(self, level: int) -> np.ndarray:
+        """``(K, tasks)``: the share of each task among a node's samples (the recognised task is the
+        most frequent one in the node the person is in)."""
+        if level not in self._task_shares:
+            db, labels = self.db, self.db.levels[level].labels
+            tasks = np.array([db.tasks.index(task) for task in db.demo_tasks])[db.demo_of_sample()]
+            k, n = db.levels[level].size, len(db.tasks)
+            counts = np.bincount(labels * n + tasks, minlength=k * n).reshape(k, n)
+            self._task_shares[level] = counts / counts.sum(axis=1, keepdims=True)
+        return self._task_shares[level]
 
 
 class MeanDemonstrationMethod:

@@ -175,7 +175,9 @@ class HDBTrackMethod:
 
     def __init__(self, tracking: TrackingConfig | None = None, database: DatabaseConfig | None = None) -> None:
         self.config = tracking or TrackingConfig()
-        self.database_config = database or DatabaseConfig()
+        # The tracker reads the database's samples, scaler and tasks, not its tree: fitting builds
+        # only the root unless asked for more (a model file built for ``hdb`` works too).
+        self.database_config = database or DatabaseConfig(max_levels=1)
         self._tracker: DemonstrationTracker | None = None
 
     def fit(self, demos: Sequence[Demonstration]) -> HDBTrackMethod:

@@ -41,6 +41,11 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--update-every", type=int, default=10, metavar="N", help="closed loop: the method answers every N samples"
     )
+    p.add_argument(
+        "--multi",
+        action="store_true",
+        help="one database of all the pairs' demonstrations: the method must recognise the task (pair)",
+    )
     return p
 
 
@@ -56,6 +61,7 @@ def main(argv: list[str] | None = None) -> int:
             timing=args.timing,
             protocol=args.protocol,
             update_every=args.update_every,
+            multi=args.multi,
         )
         unknown = [name for name in config.methods if name not in METHODS]
         if unknown:

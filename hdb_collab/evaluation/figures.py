@@ -100,6 +100,48 @@ def figure_time(results: Results, path: Path) -> Path:
     return _save(figure, path)
 
 
+def figure_task_accuracy(results: Results, path: Path) -> Path:
+    """Multi-task mode: how often each method recognised the left-out demonstration's task."""
+    conditions = np.array(results.config.conditions, dtype=float)
+    summary = results.summary()
+    figure, ax = plt.subplots(figsize=(6.5, 4.5))
+    for method in results.config.methods:
+        accuracy = [summary[method][str(c)]["task_accuracy"] * 100 for c in results.config.conditions]
+        ax.plot(conditions, accuracy, marker="o", ms=4, label=method)
+    ax.axhline(100.0 / len(results.config.pairs), color="0.6", ls=":", label="chance")
+    ax.set_ylim(0, 102)
+    ax.set_xlabel("observed [%]")
+    ax.set_ylabel("task recognised [%]")
+    ax.set_title(f"{len(results.config.pairs)} tasks in one database ({results.config.protocol})")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    return _save(figure, path)
+
+
+def figure_confusion(results: Results, path: Path, condition: float | None = None) -> Path:
+    """Multi-task mode: confusion matrices (true task by row) at ``condition`` (default: nearest 10 %)."""
+    conditions = results.config.conditions
+    condition = min(conditions, key=lambda c: abs(c - 10)) if condition is None else condition
+    tasks = list(results.config.pairs)
+    methods = results.config.methods
+    figure, axes = plt.subplots(1, len(methods), figsize=(4.2 * len(methods), 4.4), squeeze=False)
+    for ax, method in zip(axes[0], methods, strict=True):
+        counts = np.zeros((len(tasks), len(tasks) + 1))
+        for run in results.runs:
+            if run["method"] == method and run["condition"] == condition:
+                recognised = run["task_recognised"]
+                column = tasks.index(recognised) if recognised in tasks else len(tasks)
+                counts[tasks.index(run["task_true"]), column] += 1
+        ax.imshow(counts / np.maximum(counts.sum(axis=1, keepdims=True), 1), cmap="Blues", vmin=0, vmax=1)
+        ax.set_xticks(range(len(tasks) + 1), [*range(1, len(tasks) + 1), "-"], fontsize=7)
+        ax.set_yticks(range(len(tasks)), [f"{i + 1} {t}" for i, t in enumerate(tasks)], fontsize=6)
+        accuracy = np.trace(counts[:, : len(tasks)]) / max(counts.sum(), 1)
+        ax.set_title(f"{method}: {accuracy:.0%}", fontsize=9)
+        ax.set_xlabel("recognised task (- none)", fontsize=8)
+    figure.suptitle(f"task confusion at {condition:g} % observed")
+    return _save(figure, path)
+
+
 def _save(figure, path: Path) -> Path:
     figure.tight_layout()
     figure.savefig(path, dpi=100)
@@ -108,7 +150,14 @@ def _save(figure, path: Path) -> Path:
 
 
 def write_figures(results: Results, out: Path) -> list[Path]:
-    """fig4_<H>-<R>.png for every pair, fig5_mse.png and fig6_time.png in ``out``."""
+    """fig4_<H>-<R>.png for every pair, fig5_mse.png and fig6_time.png in ``out``; in multi-task mode
+    also fig7_task_accuracy.png and fig8_confusion.png."""
     out.mkdir(parents=True, exist_ok=True)
     paths = [figure_pair(results, pair, out / f"fig4_{pair.replace(':', '-')}.png") for pair in results.config.pairs]
-    return [*paths, figure_mse(results, out / "fig5_mse.png"), figure_time(results, out / "fig6_time.png")]
+    paths += [figure_mse(results, out / "fig5_mse.png"), figure_time(results, out / "fig6_time.png")]
+    if results.config.multi:
+        paths += [
+            figure_task_accuracy(results, out / "fig7_task_accuracy.png"),
+            figure_confusion(results, out / "fig8_confusion.png"),
+        ]
+    return paths

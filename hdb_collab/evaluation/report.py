@@ -15,6 +15,7 @@ import numpy as np
 from hdb_collab.evaluation.runner import Results
 
 RUN_FIELDS = ("pair", "fold", "condition", "method", "mse", "seconds")
+MULTI_FIELDS = ("task_true", "task_recognised", "mse_oracle")
 
 
 def _write_atomically(path: Path, text: str) -> None:
@@ -35,7 +36,8 @@ def write_results(results: Results, out: Path) -> tuple[Path, Path]:
     json_path, csv_path = out / "results.json", out / "results.csv"
     _write_atomically(json_path, json.dumps(results.to_json(), indent=1) + "\n")
     table = io.StringIO(newline="")
-    writer = csv.DictWriter(table, fieldnames=RUN_FIELDS, lineterminator="\n")
+    fields = RUN_FIELDS + (MULTI_FIELDS if results.config.multi else ())
+    writer = csv.DictWriter(table, fieldnames=fields, lineterminator="\n")
     writer.writeheader()
     writer.writerows(results.runs)
     _write_atomically(csv_path, table.getvalue())
@@ -57,6 +59,15 @@ def markdown_summary(results: Results) -> str:
         for m in results.config.methods
     ]
     lines = [header, rule, *mse, *ms]
+    if results.config.multi:
+        for key, label, scale in (
+            ("task_accuracy", "task accuracy %", 100.0),
+            ("mse_oracle_mean", "oracle-db MSE", 1.0),
+        ):
+            lines += [
+                f"| {m} {label} | " + " | ".join(f"{summary[m][str(c)][key] * scale:.2f}" for c in conditions) + " |"
+                for m in results.config.methods
+            ]
     if results.executed:
         lines += ["", "| method | executed_mse | executed_tmse |", "|---|---|---|"]
         for method in results.config.methods:

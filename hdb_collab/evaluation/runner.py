@@ -21,18 +21,19 @@ import time
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, field, is_dataclass
+from functools import lru_cache
 
 import numpy as np
 from threadpoolctl import threadpool_limits
 from tqdm import tqdm
 
 from hdb_collab.core.demonstrations import Demonstration
-from hdb_collab.core.methods import METHODS, Method
+from hdb_collab.core.methods import METHODS, Method, Prediction
 from hdb_collab.core.metrics import arc_length_mse, time_aligned_mse
 from hdb_collab.core.stream import HumanStream
 from hdb_collab.core.synthesis import synthesise
 from hdb_collab.core.trajectory import Trajectory
-from hdb_collab.datasets import DEFAULT_PAIRS, TIMINGS, load_pair
+from hdb_collab.datasets import DEFAULT_PAIRS, TIMINGS, load_pair, load_tasks
 
 DEFAULT_CONDITIONS: tuple[int, ...] = (5, 10, 15, 20, 25, 35, 50, 75, 90)
 DEFAULT_METHODS: tuple[str, ...] = ("hdb", "ip", "mean")
@@ -52,6 +53,7 @@ class EvaluationConfig:
     protocol: str = "paper"
     update_every: int = 10
     arc_points: int = 100
+    multi: bool = False  # one database of all pairs' demonstrations; the method must tell the task
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "pairs", tuple(self.pairs))
@@ -98,8 +100,19 @@ class Results:
                     "seconds_median": float(np.median(seconds)),
                     "seconds_mean": float(seconds.mean()),
                     "seconds_std": float(seconds.std()),
+                    **(self._task_summary(method, condition) if self.config.multi else {}),
                 }
         return summary
+
+    def _task_summary(self, method: str, condition: float) -> dict:
+        """Multi-task mode: how often the task was recognised, and the MSE with the oracle database."""
+        runs = [r for r in self.runs if r["method"] == method and r["condition"] == condition]
+        oracle = np.array([r["mse_oracle"] for r in runs])
+        return {
+            "task_accuracy": float(np.mean([r["task_recognised"] == r["task_true"] for r in runs])),
+            "mse_oracle_mean": float(oracle.mean()),
+            "mse_oracle_std": float(oracle.std()),
+        }
 
     @classmethod
     def from_json(cls, document: dict) -> Results:
@@ -148,7 +161,7 @@ class StreamFeed:
             self.method.observe(state)
 
 
-def answer(method: Method, robot_state: np.ndarray, period: float) -> tuple[Trajectory, float]:
+def answer(method: Method, robot_state: np.ndarray, period: float) -> tuple[Trajectory, float, Prediction]:
     """The method's trajectory from ``robot_state`` and the wall time of ``predict`` + ``synthesise``.
 
     The DMP starts from the robot's whole state, position and velocity: the robot is moving (a
@@ -158,7 +171,7 @@ def answer(method: Method, robot_state: np.ndarray, period: float) -> tuple[Traj
     start = time.perf_counter()
     prediction = method.predict(robot_state)
     trajectory = synthesise(prediction.robot_path, robot_state[0::2], period, current_velocity=robot_state[1::2])
-    return trajectory, time.perf_counter() - start
+    return trajectory, time.perf_counter() - start, prediction
 
 
 class SimulatedRobot:
@@ -193,29 +206,36 @@ class SimulatedRobot:
         self.positions.append(self.state[0::2].copy())
 
 
+@dataclass(frozen=True)
+class Score:
+    """One answer at one condition: its error, its time and the task the method recognised."""
+
+    mse: float
+    seconds: float
+    task: str | None
+
+
 def _score(
     method: Method, state: np.ndarray, truth: np.ndarray, demo: Demonstration, config: EvaluationConfig
-) -> tuple[float, float, Trajectory]:
-    trajectory, seconds = answer(method, state, demo.period)
-    return arc_length_mse(trajectory.positions, truth, config.arc_points), seconds, trajectory
+) -> tuple[Score, Trajectory]:
+    trajectory, seconds, prediction = answer(method, state, demo.period)
+    return Score(arc_length_mse(trajectory.positions, truth, config.arc_points), seconds, prediction.task), trajectory
 
 
-def run_paper(method: Method, demo: Demonstration, config: EvaluationConfig) -> list[tuple[float, float]]:
-    """``(mse, seconds)`` per condition, the robot at the true state of the last observed instant."""
+def run_paper(method: Method, demo: Demonstration, config: EvaluationConfig) -> list[Score]:
+    """A score per condition, the robot at the true state of the last observed instant."""
     feed = StreamFeed(method, demo)
     targets = condition_samples(config.conditions, len(demo))
     scores = {}
     for k in range(max(targets) + 1):
         feed.push(k)
         if k in targets:
-            scores[k] = _score(method, demo.robot[k], demo.robot_positions[k:], demo, config)[:2]
+            scores[k] = _score(method, demo.robot[k], demo.robot_positions[k:], demo, config)[0]
     return [scores[k] for k in targets]
 
 
-def run_closed_loop(
-    method: Method, demo: Demonstration, config: EvaluationConfig
-) -> tuple[list[tuple[float, float]], np.ndarray]:
-    """Per-condition ``(mse, seconds)`` from the robot's own state, and the executed positions ``(K, d_r)``."""
+def run_closed_loop(method: Method, demo: Demonstration, config: EvaluationConfig) -> tuple[list[Score], np.ndarray]:
+    """A score per condition from the robot's own state, and the executed positions ``(K, d_r)``."""
     feed = StreamFeed(method, demo)
     robot = SimulatedRobot(demo.robot[0], demo.period)
     targets = condition_samples(config.conditions, len(demo))
@@ -224,8 +244,7 @@ def run_closed_loop(
         feed.push(k)
         update = k >= 1 and (k - 1) % config.update_every == 0  # from the first observed instant on
         if k in targets:
-            mse, seconds, trajectory = _score(method, robot.state, demo.robot_positions[k:], demo, config)
-            scores[k] = (mse, seconds)
+            scores[k], trajectory = _score(method, robot.state, demo.robot_positions[k:], demo, config)
             if update:
                 robot.follow(trajectory)
         elif update:
@@ -239,7 +258,7 @@ def run_closed_loop(
 
 @dataclass(frozen=True)
 class FoldTask:
-    """One pair and left-out demonstration, evaluated for every method."""
+    """One left-out demonstration (``fold`` of ``pair``), evaluated for every method."""
 
     config: EvaluationConfig
     pair: str
@@ -247,20 +266,31 @@ class FoldTask:
     factories: Mapping[str, MethodFactory]
 
 
+@lru_cache(maxsize=4)
+def _demonstrations(pairs: tuple[str, ...], timing: str, multi: bool, pair: str) -> tuple[Demonstration, ...]:
+    """The demonstrations a fold draws on: its own pair's, or in multi-task mode every pair's."""
+    return tuple(load_tasks(pairs, timing) if multi else load_pair(pair, timing))
+
+
 def run_fold(task: FoldTask) -> tuple[list[dict], list[dict]]:
-    """Runs and executed errors of one fold (single-threaded numerical libraries: folds run in parallel)."""
+    """Runs and executed errors of one fold (single-threaded numerical libraries: folds run in parallel).
+
+    In multi-task mode the method is fitted on every other demonstration of every pair and must
+    tell the task; it is also fitted on its own task's six others alone (the oracle database), and
+    both answers are scored.
+    """
     config = task.config
-    demos = load_pair(task.pair, config.timing)
-    test = demos[task.fold]
-    training = [d for i, d in enumerate(demos) if i != task.fold]
+    demos = _demonstrations(config.pairs, config.timing, config.multi, task.pair)
+    test = [d for d in demos if d.task == task.pair][task.fold]
+    training = [d for d in demos if d is not test]
+    same_task = [d for d in training if d.task == test.task]
     runs, executed = [], []
     with threadpool_limits(1):
         for name in config.methods:
-            method = task.factories[name]().fit(training)
-            if config.protocol == "paper":
-                scores = run_paper(method, test, config)
-            else:
-                scores, positions = run_closed_loop(method, test, config)
+            scores, positions = _run(task.factories[name]().fit(training), test, config)
+            if config.multi:
+                oracle, _ = _run(task.factories[name]().fit(same_task), test, config)
+            if positions is not None:
                 executed.append(
                     {
                         "pair": task.pair,
@@ -270,18 +300,28 @@ def run_fold(task: FoldTask) -> tuple[list[dict], list[dict]]:
                         "executed_tmse": time_aligned_mse(positions, test.robot_positions),
                     }
                 )
-            for condition, (mse, seconds) in zip(config.conditions, scores, strict=True):
-                runs.append(
-                    {
-                        "pair": task.pair,
-                        "fold": task.fold,
-                        "condition": condition,
-                        "method": name,
-                        "mse": float(mse),
-                        "seconds": float(seconds),
-                    }
-                )
+            for i, (condition, score) in enumerate(zip(config.conditions, scores, strict=True)):
+                run = {
+                    "pair": task.pair,
+                    "fold": task.fold,
+                    "condition": condition,
+                    "method": name,
+                    "mse": float(score.mse),
+                    "seconds": float(score.seconds),
+                }
+                if config.multi:
+                    run["task_true"] = test.task
+                    run["task_recognised"] = score.task or ""
+                    run["mse_oracle"] = float(oracle[i].mse)
+                runs.append(run)
     return runs, executed
+
+
+def _run(method: Method, test: Demonstration, config: EvaluationConfig) -> tuple[list[Score], np.ndarray | None]:
+    """The protocol's scores, and in closed loop the executed robot positions."""
+    if config.protocol == "paper":
+        return run_paper(method, test, config), None
+    return run_closed_loop(method, test, config)
 
 
 def describe(method: Method) -> dict:
@@ -315,7 +355,7 @@ def evaluate(
         FoldTask(config, pair, fold, used)
         for pair in config.pairs
         for fold in range(len(load_pair(pair, config.timing)))
-    ]
+    ]  # in multi-task mode too: one fold per demonstration, now left out of the shared database
     results = Results(config, method_parameters={name: describe(used[name]()) for name in config.methods})
     bar = tqdm(total=len(tasks), desc="folds", unit="fold", disable=not progress)
     if jobs == 1:

@@ -1,0 +1,47 @@
+"""Many movements in one database: the method must recognise the task (issue 8)."""
+
+import json
+import math
+
+import pytest
+
+from hdb_collab.core.methods import make_method
+from hdb_collab.core.stream import HumanStream
+from hdb_collab.datasets import load_tasks
+from hdb_collab.evaluation.cli import main
+
+PAIRS = ["GShape:JShape", "Trapezoid:Worm"]
+
+
+@pytest.mark.parametrize("name", ["hdb_track", "hdb"])
+def test_two_clearly_different_pairs_are_told_apart_from_half_the_movement(name):
+    demos = load_tasks(PAIRS)
+    assert {d.task for d in demos} == set(PAIRS) and len({d.period for d in demos}) == 1
+    for test in demos:
+        method = make_method(name).fit([d for d in demos if d is not test])
+        stream = HumanStream(test.period, 2)
+        half = len(test) // 2
+        for k in range(half + 1):
+            for state in stream.push(k * test.period, test.human_positions[k]).states:
+                method.observe(state)
+        prediction = method.predict(test.robot[half])
+        assert prediction.task == test.task, test.name
+        assert 0.5 < prediction.task_confidence <= 1.0
+
+
+def test_the_multi_mode_writes_the_task_fields_and_figures(tmp_path):
+    arguments = ["--multi", "--pairs", *PAIRS, "--conditions", "10", "50", "--methods", "hdb_track", "mean"]
+    assert main([*arguments, "--out", str(tmp_path), "--jobs", "2"]) == 0
+    document = json.loads((tmp_path / "results.json").read_text())
+    assert document["config"]["multi"] is True
+    assert len(document["runs"]) == 14 * 2 * 2
+    for run in document["runs"]:
+        assert {"task_true", "task_recognised", "mse_oracle"} <= set(run)
+        assert run["task_true"] in PAIRS and math.isfinite(run["mse"]) and math.isfinite(run["mse_oracle"])
+    summary = document["summary"]["hdb_track"]["50"]
+    assert summary["task_accuracy"] == 1.0 and math.isfinite(summary["mse_oracle_mean"])
+    assert document["summary"]["mean"]["50"]["task_accuracy"] == 0.0  # it cannot tell tasks
+    header = (tmp_path / "results.csv").read_text().splitlines()[0]
+    assert header.endswith("task_true,task_recognised,mse_oracle")
+    for figure in ("fig7_task_accuracy.png", "fig8_confusion.png"):
+        assert (tmp_path / figure).stat().st_size > 5_000

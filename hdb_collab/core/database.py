@@ -161,10 +161,13 @@ class HierarchicalDatabase:
         demos: Sequence[Demonstration],
         sources: Mapping[str, str] | None = None,
         progress: Callable[[int, int], None] | None = None,
+        human_frame: str = "",
     ) -> HierarchicalDatabase:
         """Build the tree from ``demos``; ``sources`` (file -> SHA-256) is kept for the model file.
 
-        ``progress(level, max_levels)`` is called after each level is built.
+        ``progress(level, max_levels)`` is called after each level is built. ``human_frame`` is the
+        frame_id the human positions are expressed in ("" when unknown); live poses in another frame
+        are refused.
         """
         check_consistent(demos)
         lengths = np.array([len(d) for d in demos])
@@ -186,6 +189,7 @@ class HierarchicalDatabase:
             parents=parents,
             leaves=leaves,
             sources=dict(sources or {}),
+            human_frame=str(human_frame),
         )
         return self
 
@@ -261,6 +265,7 @@ class HierarchicalDatabase:
         parents: Sequence[np.ndarray],
         leaves: Sequence[np.ndarray],
         sources: dict[str, str],
+        human_frame: str = "",
     ) -> None:
         """Install a built or loaded tree; every derived quantity is recomputed from the labels."""
         human, robot, offsets = _freeze(human), _freeze(robot), _freeze(offsets)
@@ -270,6 +275,7 @@ class HierarchicalDatabase:
         self.human_axes, self.joint_names = tuple(human_axes), tuple(joint_names)
         self.scaler = Scaler(_freeze(scaler.mean), _freeze(scaler.scale))
         self.sources = sources
+        self.human_frame = human_frame
         self._levels = tuple(
             _summarise_level(labels, parent, leaf, human, human_std, robot, offsets)
             for labels, parent, leaf in zip(labels_per_level, parents, leaves, strict=True)

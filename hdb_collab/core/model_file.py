@@ -3,6 +3,11 @@
 The file is written to a temporary file in the same folder, flushed, synced and renamed, so a crash
 never leaves a half-written model. Loading checks format, version, every array's presence, dtype,
 shape and finiteness and a SHA-256 checksum of the arrays, and says exactly what is wrong.
+
+Versions: 1 holds the arrays' checksum only. 2 adds ``human_frame`` (the frame_id of the human
+poses the model was built from) and ``header_checksum``, a SHA-256 over the rest of the header, so a
+header changed by hand (joint names, period, frame) is refused like a changed array. Version 1
+files still load, with an unknown frame (``""``).
 """
 
 from __future__ import annotations
@@ -10,8 +15,10 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import struct
 import tempfile
 import zipfile
+import zlib
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -21,8 +28,9 @@ if TYPE_CHECKING:
     from hdb_collab.core.database import HierarchicalDatabase
 
 FORMAT = "hdb_collab.model"
-VERSION = 1
+VERSION = 2
 HEADER = "header"
+HEADER_CHECKSUM = "header_checksum"
 
 
 class ModelFileError(ValueError):
@@ -46,6 +54,12 @@ def arrays_checksum(arrays: dict[str, np.ndarray]) -> str:
         digest.update(f"{name}|{array.dtype.str}|{array.shape}|".encode())
         digest.update(array.tobytes())
     return digest.hexdigest()
+
+
+def header_checksum(header: dict) -> str:
+    """SHA-256 of the header's canonical JSON without its own ``header_checksum`` field (version 2)."""
+    fields = {key: value for key, value in header.items() if key != HEADER_CHECKSUM}
+    return hashlib.sha256(json.dumps(fields, sort_keys=True).encode()).hexdigest()
 
 
 def _arrays_of(db: HierarchicalDatabase) -> dict[str, np.ndarray]:
@@ -77,8 +91,10 @@ def save(db: HierarchicalDatabase, path: str | Path) -> Path:
         "t_D": db.period,
         "levels": db.depth,
         "sources": db.sources,
+        "human_frame": db.human_frame,
         "checksum": arrays_checksum(arrays),
     }
+    header[HEADER_CHECKSUM] = header_checksum(header)
     header_bytes = np.frombuffer(json.dumps(header, sort_keys=True).encode(), dtype=np.uint8)
     if not path.parent.is_dir():
         raise ModelFileError(f"cannot write model {path}: folder {path.parent} does not exist")
@@ -137,7 +153,20 @@ def _read(path: Path) -> tuple[dict, dict[str, np.ndarray]]:
                     raise
     except ModelFileError:
         raise
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError, RuntimeError, MemoryError) as error:
+    except (
+        OSError,
+        ValueError,
+        EOFError,
+        zipfile.BadZipFile,
+        KeyError,
+        RuntimeError,  # NotImplementedError: a compression method flipped in a zip header
+        MemoryError,
+        struct.error,
+        zlib.error,
+        IndexError,
+        TypeError,
+        OverflowError,
+    ) as error:
         if "pickle" in str(error):
             raise ModelFileError(
                 f"model file {path} holds pickled data; model files never contain pickles, refusing to load it"
@@ -147,7 +176,7 @@ def _read(path: Path) -> tuple[dict, dict[str, np.ndarray]]:
         raise ModelFileError(f"model file {path} has no {HEADER!r} entry: not an hdb_collab model")
     try:
         header = json.loads(arrays.pop(HEADER).astype(np.uint8).tobytes().decode())
-    except (ValueError, UnicodeDecodeError) as error:
+    except (ValueError, TypeError, UnicodeDecodeError, RecursionError) as error:
         raise ModelFileError(f"model file {path}: header is not valid JSON ({error})") from None
     if not isinstance(header, dict) or header.get("format") != FORMAT:
         raise ModelFileError(f"model file {path}: header format is not {FORMAT!r}")
@@ -159,6 +188,13 @@ def _read(path: Path) -> tuple[dict, dict[str, np.ndarray]]:
             f"model file {path} has format version {version}, newer than this hdb_collab reads "
             f"(up to {VERSION}); upgrade hdb_collab or rebuild the model"
         )
+    if version >= 2:
+        if not isinstance(header.get(HEADER_CHECKSUM), str):
+            raise ModelFileError(f"model file {path}: version {version} header lacks {HEADER_CHECKSUM!r}")
+        if header_checksum(header) != header[HEADER_CHECKSUM]:
+            raise ModelFileError(
+                f"model file {path}: header checksum mismatch, the header is not the one saved (corrupted or tampered)"
+            )
     return header, arrays
 
 
@@ -169,12 +205,25 @@ def load(path: str | Path) -> HierarchicalDatabase:
     path = Path(path)
     header, arrays = _read(path)
     fields = ("parameters", "human_axes", "joint_names", "demo_names", "t_D", "levels", "sources", "checksum")
+    if header["version"] >= 2:
+        fields += ("human_frame",)
     missing = [field for field in fields if field not in header]
     if missing:
         raise ModelFileError(f"model file {path}: header lacks {missing}")
+    frame = header.get("human_frame", "")
+    if not isinstance(frame, str):
+        raise ModelFileError(f"model file {path}: header 'human_frame' must be a string, got {frame!r}")
+    for field in ("human_axes", "joint_names", "demo_names"):
+        if not isinstance(header[field], list) or not all(isinstance(name, str) for name in header[field]):
+            raise ModelFileError(f"model file {path}: header {field!r} must be a list of strings")
+    if not isinstance(header["sources"], dict) or not isinstance(header["parameters"], dict):
+        raise ModelFileError(f"model file {path}: header 'sources' and 'parameters' must be objects")
     n_levels = header["levels"]
-    if not isinstance(n_levels, int) or n_levels < 1:
-        raise ModelFileError(f"model file {path}: header 'levels' must be a positive integer, got {n_levels!r}")
+    if not isinstance(n_levels, int) or n_levels < 1 or n_levels > len(arrays):
+        raise ModelFileError(
+            f"model file {path}: header 'levels' must be a positive integer, at most the {len(arrays)} arrays "
+            f"stored, got {n_levels!r}"
+        )
     expected = {"human", "robot", "offsets", "scaler_mean", "scaler_scale"}
     for number in range(1, n_levels + 1):
         expected |= {f"level{number}_labels", f"level{number}_parent", f"level{number}_is_leaf"}
@@ -231,6 +280,7 @@ def load(path: str | Path) -> HierarchicalDatabase:
             parents=parents,
             leaves=leaves,
             sources=dict(header["sources"]),
+            human_frame=frame,
         )
     except (TypeError, ValueError) as error:
         raise ModelFileError(f"model file {path}: inconsistent contents ({error})") from None

@@ -2,11 +2,21 @@ import io
 import json
 import os
 import zipfile
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from hdb_collab.core import HierarchicalDatabase, ModelFileError, Recogniser, RecognitionConfig, model_file
+from hdb_collab.core import (
+    DatabaseConfig,
+    HierarchicalDatabase,
+    ModelFileError,
+    Recogniser,
+    RecognitionConfig,
+    model_file,
+)
+
+DATA = Path(__file__).parents[1] / "data"
 
 
 @pytest.fixture
@@ -114,6 +124,42 @@ def test_newer_version_is_refused(saved):
         HierarchicalDatabase.load(saved)
 
 
+def test_a_tampered_header_fails_the_header_checksum(saved):
+    def change(members):
+        header = header_of(members)
+        header["joint_names"] = ["shoulder", "elbow"]  # the arrays are untouched: only the header knows
+        set_header(members, header)
+
+    rewrite(saved, change)
+    with pytest.raises(ModelFileError, match="header checksum mismatch"):
+        HierarchicalDatabase.load(saved)
+
+
+def test_a_version_2_header_without_its_checksum_is_refused(saved):
+    def change(members):
+        header = header_of(members)
+        del header[model_file.HEADER_CHECKSUM]
+        set_header(members, header)
+
+    rewrite(saved, change)
+    with pytest.raises(ModelFileError, match="lacks 'header_checksum'"):
+        HierarchicalDatabase.load(saved)
+
+
+def test_the_human_frame_is_stored(demos, tmp_path):
+    db = HierarchicalDatabase(DatabaseConfig(min_node_size=10, max_levels=3)).fit(demos[:2], human_frame="world")
+    loaded = HierarchicalDatabase.load(db.save(tmp_path / "m.hdb"))
+    assert loaded.human_frame == "world"
+    assert model_file.read_header(tmp_path / "m.hdb")["version"] == 2
+
+
+def test_a_version_1_file_still_loads_with_an_unknown_frame():
+    # Written by hdb_collab before version 2 (commit e1827a2): 3 synthetic demos, 4 levels.
+    db = HierarchicalDatabase.load(DATA / "model_v1.hdb")
+    assert model_file.read_header(DATA / "model_v1.hdb")["version"] == 1
+    assert db.human_frame == "" and db.joint_names == ("j1", "j2") and db.depth == 4
+
+
 def test_missing_array_is_named(saved):
     rewrite(saved, lambda members: members.pop("level2_labels.npy"))
     with pytest.raises(ModelFileError, match=r"missing array\(s\) \['level2_labels'\]"):
@@ -150,6 +196,7 @@ def test_inconsistent_shapes_are_named(saved):
         header = header_of(members)
         arrays = {n[:-4]: np.load(io.BytesIO(d)) for n, d in members.items() if n != "header.npy"}
         header["checksum"] = model_file.arrays_checksum(arrays)
+        header[model_file.HEADER_CHECKSUM] = model_file.header_checksum(header)
         set_header(members, header)
 
     rewrite(saved, change)

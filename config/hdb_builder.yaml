@@ -19,12 +19,16 @@ hdb_builder:
     max_levels: 8
     # a node with fewer samples is a leaf
     min_node_size: 20
+    # refuse a bag shorter than this x the median
+    min_relative_duration: 0.25
     # model file to write
     output: "model.hdb"
     # sensor_msgs/JointState of the robot
     robot_topic: "/joint_states"
     # seconds (0: median human interval)
     sample_period: 0.0
+    # refuse to build if any bag is bad (else build from the good)
+    strict: false
     # k-means seed (builds are deterministic)
     seed: 0
     # leaf below this x root variability

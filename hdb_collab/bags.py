@@ -90,17 +90,41 @@ def is_bag(path: Path) -> bool:
     return path.is_dir() and (path / METADATA).is_file()
 
 
-def bag_folders(paths: Iterable[str | Path]) -> list[Path]:
-    """Each path is a bag folder, or a folder whose sub-folders are bags (taken in name order)."""
+def find_bag_folders(paths: Iterable[str | Path]) -> tuple[list[Path], dict[str, str]]:
+    """Bag folders among ``paths`` (each a bag folder, or a folder of bag folders, taken in name order).
+
+    Returns the bags and, for every path that is not usable, why: missing, not a bag, a sub-folder
+    with MCAP files but no metadata, a bag given twice.
+    """
     bags: list[Path] = []
+    bad: dict[str, str] = {}
     for entry in paths:
         path = Path(entry)
-        if is_bag(path):
+        if not path.exists():
+            bad[str(path)] = f"{path} does not exist"
+        elif is_bag(path):
             bags.append(path)
         elif path.is_dir() and (inner := sorted(p for p in path.iterdir() if is_bag(p))):
             bags.extend(inner)
+            for broken in sorted(p for p in path.iterdir() if p.is_dir() and not is_bag(p)):
+                if any(broken.glob("*.mcap")):
+                    bad[str(broken)] = f"bag {broken} has MCAP files but no {METADATA}"
         else:
-            raise BagError(f"{path} is neither a bag folder (with {METADATA}) nor a folder of bag folders")
+            bad[str(path)] = f"{path} is neither a bag folder (with {METADATA}) nor a folder of bag folders"
+    unique: list[Path] = []
+    for bag in bags:
+        if bag.resolve() in {b.resolve() for b in unique}:
+            bad[str(bag)] = f"bag {bag} is given twice"
+        else:
+            unique.append(bag)
+    return unique, bad
+
+
+def bag_folders(paths: Iterable[str | Path]) -> list[Path]:
+    """Each path is a bag folder, or a folder whose sub-folders are bags (taken in name order)."""
+    bags, bad = find_bag_folders(paths)
+    if bad:
+        raise BagError("; ".join(bad.values()))
     return bags
 
 
@@ -207,6 +231,10 @@ def restamp(message: BagMessage, offset_ns: int) -> bytes:
 
 # --- demonstrations ---------------------------------------------------------------------------
 
+# A demonstration lasting less than this share of the bags' median duration is refused: it is a
+# recording cut short (the person left, the recorder died), not a demonstration of the same task.
+MIN_RELATIVE_DURATION = 0.25
+
 
 @dataclass(frozen=True, eq=False)
 class RecordedDemonstration:
@@ -220,6 +248,51 @@ class RecordedDemonstration:
     human_axes: tuple[str, ...]
     joint_names: tuple[str, ...]
     source: Path
+    frame_id: str = ""  # the frame of the human poses
+    all_joint_names: tuple[str, ...] = ()  # the joints of the bag's first robot message, in its order
+
+    @property
+    def duration(self) -> float:
+        return float(self.stamps[-1] - self.stamps[0]) / NS
+
+
+def _check_rising(bag: Path, topic: str, stamps: np.ndarray) -> None:
+    """Header stamps must rise strictly; the message names the first offending message."""
+    steps = np.diff(stamps)
+    if np.any(steps <= 0):
+        k = int(np.flatnonzero(steps <= 0)[0]) + 1
+        how = "repeats the stamp of" if steps[k - 1] == 0 else "is stamped earlier than"
+        raise BagError(
+            f"bag {bag}: header stamps on {topic} are out of order or repeated: message {k} "
+            f"({stamps[k] / NS:.9f} s) {how} message {k - 1} ({stamps[k - 1] / NS:.9f} s); "
+            f"{int(np.sum(steps <= 0))} such message(s)"
+        )
+
+
+def check_mcap_crcs(bag: Path) -> None:
+    """Read every MCAP file of ``bag`` checking its CRCs (where the writer stored them; ros2 bag does).
+
+    rosbags reads without checking them, so a damaged chunk could otherwise pass as garbled messages.
+    """
+    from mcap.stream_reader import StreamReader
+
+    for mcap in sorted(bag.glob("*.mcap")):
+        try:
+            with open(mcap, "rb") as handle:
+                for _ in StreamReader(handle, validate_crcs=True).records:
+                    pass
+        except Exception as error:  # noqa: BLE001 - mcap's errors for a damaged file vary
+            why = str(error) or "the file ends in the middle of a record"
+            raise BagError(
+                f"bag {bag}: MCAP file {mcap.name} is truncated or corrupt ({type(error).__name__}: {why})"
+            ) from None
+
+
+def _decoded(bag: Path, topic: str, messages: list[BagMessage]) -> list[object]:
+    try:
+        return [m.decode() for m in messages]
+    except Exception as error:  # noqa: BLE001 - any CDR decoding failure is a corrupt message
+        raise BagError(f"bag {bag}: a message on {topic} cannot be decoded ({type(error).__name__}: {error})") from None
 
 
 def read_demonstration(
@@ -229,29 +302,50 @@ def read_demonstration(
     robot_topic: str = "/joint_states",
     joint_names: Sequence[str] = (),
 ) -> RecordedDemonstration:
-    """Read one demonstration bag; the robot's joints are interpolated at the human stamps.
+    """Read one demonstration bag; the robot's joints are matched by name and interpolated at the human stamps.
 
     ``joint_names`` empty: the joints of the first robot message, in its order. Velocities are
-    kept when every robot message has them for every joint.
+    kept when every robot message has them for every joint. Raises ``BagError`` naming the bag,
+    topic and message for anything that is not a usable demonstration.
     """
     bag = Path(bag)
     axes = check_axes(human_axes)
-    messages = read_messages(bag, [human_topic, robot_topic])
+    if not bag.exists():
+        raise BagError(f"bag {bag} does not exist")
+    if not is_bag(bag):
+        raise BagError(f"bag {bag} is not a bag folder: no {METADATA}")
+    check_mcap_crcs(bag)
+    try:
+        messages = read_messages(bag, [human_topic, robot_topic])
+    except BagError:
+        raise
+    except Exception as error:  # noqa: BLE001 - rosbags' and zstd's errors for a damaged file vary
+        raise BagError(f"bag {bag}: MCAP data is truncated or corrupt ({type(error).__name__}: {error})") from None
     humans = [m for m in messages if m.topic == human_topic]
     robots = [m for m in messages if m.topic == robot_topic]
     for topic, found, expected in ((human_topic, humans, POSE), (robot_topic, robots, JOINT_STATE)):
+        if found and found[0].msgtype != expected:
+            raise BagError(f"bag {bag}: topic {topic} holds {found[0].msgtype}, expected {expected}")
         if len(found) < 2:
             raise BagError(f"bag {bag}: topic {topic} has {len(found)} message(s), a demonstration needs 2")
-        if found[0].msgtype != expected:
-            raise BagError(f"bag {bag}: topic {topic} holds {found[0].msgtype}, expected {expected}")
-    poses = [m.decode() for m in humans]
-    states = [m.decode() for m in robots]
+    poses = _decoded(bag, human_topic, humans)
+    states = _decoded(bag, robot_topic, robots)
+    frames = sorted({p.header.frame_id for p in poses})
+    if len(frames) > 1:
+        raise BagError(f"bag {bag}: the poses on {human_topic} are in several frames {frames}")
     names = tuple(joint_names) or tuple(states[0].name)
+    if not names:
+        raise BagError(f"bag {bag}: the first message on {robot_topic} names no joints; set joint_names")
     try:
         h_stamps = np.array([stamp_ns(p.header.stamp) for p in poses], dtype=np.int64)
         human = np.array([pose_position(p, axes) for p in poses])
         r_stamps = np.array([stamp_ns(s.header.stamp) for s in states], dtype=np.int64)
-        robot = np.array([joint_values(s.name, s.position, names, f"{robot_topic} position") for s in states])
+        robot = np.empty((len(states), len(names)))
+        for k, s in enumerate(states):
+            try:
+                robot[k] = joint_values(s.name, s.position, names, f"{robot_topic} position")
+            except ConversionError as error:
+                raise ConversionError(f"message {k} ({stamp_ns(s.header.stamp) / NS:.9f} s): {error}") from None
         with_velocity = all(len(s.velocity) == len(s.name) for s in states)
         velocity = (
             np.array([joint_values(s.name, s.velocity, names, f"{robot_topic} velocity") for s in states])
@@ -260,11 +354,17 @@ def read_demonstration(
         )
     except ConversionError as error:
         raise BagError(f"bag {bag}: {error}") from error
+    for topic, values in ((human_topic, human), (robot_topic, robot)):
+        if not np.all(np.isfinite(values)):
+            k = int(np.flatnonzero(~np.all(np.isfinite(values), axis=1))[0])
+            raise BagError(f"bag {bag}: message {k} on {topic} has NaN or infinite values")
     for topic, stamps in ((human_topic, h_stamps), (robot_topic, r_stamps)):
-        if np.any(np.diff(stamps) <= 0):
-            raise BagError(f"bag {bag}: header stamps on {topic} do not rise strictly")
+        _check_rising(bag, topic, stamps)
     if h_stamps[0] < r_stamps[0] or h_stamps[-1] > r_stamps[-1]:
-        raise BagError(f"bag {bag}: the robot on {robot_topic} does not cover the time span of {human_topic}")
+        raise BagError(
+            f"bag {bag}: the robot on {robot_topic} ({r_stamps[0] / NS:.3f}-{r_stamps[-1] / NS:.3f} s) does not "
+            f"cover the time span of {human_topic} ({h_stamps[0] / NS:.3f}-{h_stamps[-1] / NS:.3f} s)"
+        )
 
     def at_human(values: np.ndarray) -> np.ndarray:
         t, tr = (h_stamps - h_stamps[0]).astype(float), (r_stamps - h_stamps[0]).astype(float)
@@ -279,6 +379,8 @@ def read_demonstration(
         human_axes=axes,
         joint_names=names,
         source=bag,
+        frame_id=frames[0],
+        all_joint_names=tuple(states[0].name),
     )
 
 
@@ -304,6 +406,101 @@ def resample(recorded: RecordedDemonstration, period: float) -> Demonstration:
     return Demonstration(recorded.name, human, robot, period, recorded.human_axes, recorded.joint_names)
 
 
+@dataclass(frozen=True, eq=False)
+class DemonstrationSet:
+    """What a set of bags gave: the good demonstrations, every bad bag with the reason, the frame."""
+
+    demonstrations: list[Demonstration]
+    sources: dict[str, str]  # MCAP file -> SHA-256, of the good bags
+    bad: dict[str, str]  # bag (as given or found) -> why it was refused
+    frame_id: str
+    period: float | None
+
+    def report(self) -> str:
+        """Every bad bag on one line each."""
+        return "\n".join(f"  {bag}: {reason}" for bag, reason in self.bad.items())
+
+
+def _majority(values: Sequence[object]) -> object:
+    """The most common value; ties go to the one seen first."""
+    counts: dict[object, int] = {}
+    for value in values:
+        counts[value] = counts.get(value, 0) + 1
+    return max(counts, key=lambda v: (counts[v], -list(counts).index(v)))
+
+
+def read_demonstration_bags(
+    bags: Iterable[str | Path],
+    human_topic: str = "/human/pose",
+    human_axes: Sequence[str] = ("x", "y"),
+    robot_topic: str = "/joint_states",
+    joint_names: Sequence[str] = (),
+    sample_period: float | None = None,
+    min_relative_duration: float = MIN_RELATIVE_DURATION,
+) -> DemonstrationSet:
+    """Read every bag, collecting every bad one with its reason instead of stopping at the first.
+
+    Bags are refused for anything ``read_demonstration`` refuses, for poses in another frame or
+    joints other than most bags have (``joint_names`` empty: the joints of most bags, matched by
+    name in any order), and for lasting less than ``min_relative_duration`` of the median duration.
+    """
+    axes = check_axes(human_axes)
+    folders, bad = find_bag_folders(bags)
+    recorded: dict[Path, RecordedDemonstration] = {}
+    for folder in folders:
+        try:
+            recorded[folder] = read_demonstration(folder, human_topic, axes, robot_topic, joint_names)
+        except BagError as error:
+            bad[str(folder)] = str(error)
+    if recorded and not joint_names:
+        # The joints most bags have (as a set); bags naming them in another order are read in this one.
+        wanted = _majority([frozenset(r.joint_names) for r in recorded.values()])
+        names = next(r.joint_names for r in recorded.values() if frozenset(r.joint_names) == wanted)
+        for folder, r in list(recorded.items()):
+            if r.joint_names == names:
+                continue
+            try:
+                recorded[folder] = read_demonstration(folder, human_topic, axes, robot_topic, names)
+            except BagError as error:
+                del recorded[folder]
+                bad[str(folder)] = f"{error} (the other bags have joints {list(names)})"
+    if recorded:
+        frame = _majority([r.frame_id for r in recorded.values()])
+        for folder, r in list(recorded.items()):
+            if r.frame_id != frame:
+                del recorded[folder]
+                bad[str(folder)] = (
+                    f"bag {folder}: the poses on {human_topic} are in frame {r.frame_id!r}, "
+                    f"the other bags' in {frame!r}"
+                )
+    else:
+        frame = ""
+    if len(recorded) >= 2:
+        median = float(np.median([r.duration for r in recorded.values()]))
+        for folder, r in list(recorded.items()):
+            if r.duration < min_relative_duration * median:
+                del recorded[folder]
+                bad[str(folder)] = (
+                    f"bag {folder}: the demonstration lasts {r.duration:.3f} s, less than "
+                    f"{min_relative_duration:.0%} of the bags' median {median:.3f} s (cut short?)"
+                )
+    good = list(recorded.values())
+    period = None
+    demos: list[Demonstration] = []
+    if good:
+        period = median_interval(good) if sample_period is None else float(sample_period)
+        if not (np.isfinite(period) and period > 0):
+            raise BagError(f"sample period must be positive, got {period}")
+        for r in good:
+            try:
+                demos.append(resample(r, period))
+            except DemonstrationError as error:
+                bad[str(r.source)] = f"bag {r.source}: {error}"
+    kept = {d.name for d in demos}
+    sources = {str(f): file_sha256(f) for r in good if r.name in kept for f in sorted(Path(r.source).glob("*.mcap"))}
+    return DemonstrationSet(demos, sources, bad, frame, period)
+
+
 def demonstrations_from_bags(
     bags: Iterable[str | Path],
     human_topic: str = "/human/pose",
@@ -314,24 +511,17 @@ def demonstrations_from_bags(
 ) -> tuple[list[Demonstration], dict[str, str]]:
     """One demonstration per bag, all resampled to ``sample_period`` (default: the median human interval).
 
-    Returns the demonstrations and their sources (MCAP file -> SHA-256) for the model file.
+    Every bag must be good: a ``BagError`` lists every bad one. Returns the demonstrations and their
+    sources (MCAP file -> SHA-256) for the model file.
     """
-    folders = bag_folders(bags)
-    if not folders:
+    found = read_demonstration_bags(bags, human_topic, human_axes, robot_topic, joint_names, sample_period)
+    if found.bad:
+        if len(found.bad) == 1:
+            raise BagError(next(iter(found.bad.values())))
+        raise BagError(f"{len(found.bad)} bad bags:\n{found.report()}")
+    if not found.demonstrations:
         raise BagError("no demonstration bags given")
-    recorded = [read_demonstration(bag, human_topic, human_axes, robot_topic, joint_names) for bag in folders]
-    names = {r.joint_names for r in recorded}
-    if len(names) > 1:
-        raise BagError(f"the bags name different joints {sorted(names)}; set joint_names")
-    period = median_interval(recorded) if sample_period is None else float(sample_period)
-    if not (np.isfinite(period) and period > 0):
-        raise BagError(f"sample period must be positive, got {period}")
-    try:
-        demos = [resample(r, period) for r in recorded]
-    except DemonstrationError as error:
-        raise BagError(str(error)) from error
-    sources = {str(f): file_sha256(f) for bag in folders for f in sorted(bag.glob("*.mcap"))}
-    return demos, sources
+    return found.demonstrations, found.sources
 
 
 def write_demonstration_bag(

@@ -1,7 +1,10 @@
 """hdb_builder: demonstration bags in, a model file out, announced on ``hdb/model``.
 
-Builds the database from the bags, writes the model atomically, publishes its path (reliable,
-transient local, depth 1) and exits once its subscribers have it (waiting up to
+Reads every bag and reports every bad one (missing, damaged, wrong topics or types, stamps out of
+order, joints missing, another frame, cut short), then builds the database from the good ones if at
+least two remain (``strict``: refuse if any bag is bad). The model is written atomically, so a
+failed or killed build leaves the previous model file as it was. The builder publishes the model's
+path (reliable, transient local, depth 1) and exits once its subscribers have it (waiting up to
 ``announce_timeout`` for one to be discovered); with ``keep_alive`` it stays up, so late joiners
 get the announcement too.
 """
@@ -12,15 +15,69 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import rclpy
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.duration import Duration
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from std_msgs.msg import String
 
-from hdb_collab.bags import BagError, demonstrations_from_bags
+from hdb_collab.bags import MIN_RELATIVE_DURATION, BagError, read_demonstration_bags
 from hdb_collab.core import DatabaseConfig, DemonstrationError, HierarchicalDatabase, ModelFileError
+from hdb_collab.live.conversions import ConversionError, check_axes
 from hdb_collab.nodes.common import MODEL_QOS, declare
+
+MIN_GOOD_BAGS = 2
+
+PARAMETERS = (
+    "demonstrations",
+    "human_topic",
+    "human_axes",
+    "robot_topic",
+    "joint_names",
+    "sample_period",
+    "output",
+    "keep_alive",
+    "announce_timeout",
+    "strict",
+    "min_relative_duration",
+    "min_node_size",
+    "variability_threshold",
+    "max_levels",
+    "seed",
+    "kmeans_restarts",
+)
+
+
+class BuildError(RuntimeError):
+    """No model was built; the previous model file, if any, is unchanged."""
+
+
+def check_parameters(values: dict[str, object]) -> DatabaseConfig:
+    """The database configuration, once every parameter is usable; ``ValueError`` names the first that is not."""
+    try:
+        check_axes(values["human_axes"])
+    except ConversionError as error:
+        raise ValueError(f"human_axes: {error}") from None
+    for name in ("sample_period", "announce_timeout"):
+        if not (np.isfinite(values[name]) and values[name] >= 0):
+            raise ValueError(f"{name} must be finite and non-negative, got {values[name]}")
+    if not 0.0 <= values["min_relative_duration"] < 1.0:
+        raise ValueError(f"min_relative_duration must be in [0, 1), got {values['min_relative_duration']}")
+    if not values["output"]:
+        raise ValueError("output must name the model file to write")
+    try:
+        return DatabaseConfig(
+            min_node_size=values["min_node_size"],
+            variability_threshold=values["variability_threshold"],
+            max_levels=values["max_levels"],
+            seed=values["seed"],
+            kmeans_restarts=values["kmeans_restarts"],
+        )
+    except ValueError as error:
+        raise ValueError(f"database parameters: {error}") from None
 
 
 class BuilderNode(Node):
@@ -37,35 +94,72 @@ class BuilderNode(Node):
         self.output = declare(self, "output", "model.hdb", "model file to write")
         self.keep_alive = declare(self, "keep_alive", False, "stay up after announcing (for late joiners)")
         self.ack_timeout = declare(self, "announce_timeout", 5.0, "seconds to wait for subscribers to get it")
-        self.config = DatabaseConfig(
-            min_node_size=declare(self, "min_node_size", 20, "a node with fewer samples is a leaf"),
-            variability_threshold=declare(self, "variability_threshold", 0.05, "leaf below this x root variability"),
-            max_levels=declare(self, "max_levels", 8, "deepest level of the tree"),
-            seed=declare(self, "seed", 0, "k-means seed (builds are deterministic)"),
-            kmeans_restarts=declare(self, "kmeans_restarts", 3, "k-means initialisations per split"),
+        self.strict = declare(self, "strict", False, "refuse to build if any bag is bad (else build from the good)")
+        self.min_relative_duration = declare(
+            self, "min_relative_duration", MIN_RELATIVE_DURATION, "refuse a bag shorter than this x the median"
         )
+        declare(self, "min_node_size", 20, "a node with fewer samples is a leaf")
+        declare(self, "variability_threshold", 0.05, "leaf below this x root variability")
+        declare(self, "max_levels", 8, "deepest level of the tree")
+        declare(self, "seed", 0, "k-means seed (builds are deterministic)")
+        declare(self, "kmeans_restarts", 3, "k-means initialisations per split")
+        self.config = check_parameters({name: self.get_parameter(name).value for name in PARAMETERS})
+        self.add_on_set_parameters_callback(self._refuse_changes)
         # Made first, so subscribers are discovered while the database builds.
         self.publisher = self.create_publisher(String, "hdb/model", MODEL_QOS)
 
+    def _refuse_changes(self, parameters: list) -> SetParametersResult:
+        """The build runs once, at start: a change could never take effect, so it is refused."""
+        if not any(p.name in PARAMETERS for p in parameters):
+            return SetParametersResult(successful=True)
+        return SetParametersResult(
+            successful=False, reason="hdb_builder builds once, at start: its parameters cannot change while it runs"
+        )
+
     def build(self) -> Path:
-        """Read the bags, build and save the model; raises BagError, DemonstrationError, ModelFileError."""
+        """Read the bags, build and save the model; raises ``BuildError`` (every bad bag logged first)."""
+        log = self.get_logger()
+        output = Path(self.output).absolute()
         if not self.demonstrations:
-            raise BagError("parameter demonstrations is empty: give bag folders or a folder of bag folders")
+            raise BuildError("parameter demonstrations is empty: give bag folders or a folder of bag folders")
+        if not output.parent.is_dir():
+            raise BuildError(f"cannot write {output}: folder {output.parent} does not exist")
         started = time.perf_counter()
-        demos, sources = demonstrations_from_bags(
-            self.demonstrations,
-            self.human_topic,
-            self.human_axes,
-            self.robot_topic,
-            self.joint_names,
-            self.sample_period or None,
+        try:
+            found = read_demonstration_bags(
+                self.demonstrations,
+                self.human_topic,
+                self.human_axes,
+                self.robot_topic,
+                self.joint_names,
+                self.sample_period or None,
+                self.min_relative_duration,
+            )
+        except BagError as error:
+            raise BuildError(str(error)) from error
+        demos = found.demonstrations
+        for bag, reason in found.bad.items():
+            log.error(f"bad bag {bag}: {reason}")
+        kept = "the previous model is left as it was" if output.exists() else "no model file is written"
+        if found.bad:
+            summary = f"{len(found.bad)} bad bag(s), {len(demos)} good"
+            if self.strict:
+                raise BuildError(f"{summary}; strict is set, so no model is built: {kept}")
+            if len(demos) < MIN_GOOD_BAGS:
+                raise BuildError(f"{summary}, at least {MIN_GOOD_BAGS} are needed: {kept}")
+            log.warning(f"{summary}: building from the {len(demos)} good bags only")
+        elif len(demos) < 1:
+            raise BuildError(f"no demonstration bags found in {self.demonstrations}: {kept}")
+        log.info(
+            f"{len(demos)} demonstrations, {sum(len(d) for d in demos)} samples at {demos[0].period * 1e3:.3f} ms, "
+            f"human frame {found.frame_id!r}"
         )
-        self.get_logger().info(
-            f"{len(demos)} demonstrations, {sum(len(d) for d in demos)} samples at {demos[0].period * 1e3:.3f} ms"
-        )
-        db = HierarchicalDatabase(self.config).fit(demos, sources=sources)
-        path = db.save(Path(self.output).absolute())
-        self.get_logger().info(
+        try:
+            db = HierarchicalDatabase(self.config).fit(demos, sources=found.sources, human_frame=found.frame_id)
+            path = db.save(output)
+        except (DemonstrationError, ModelFileError, OSError) as error:
+            raise BuildError(f"{error}: {kept}") from error
+        log.info(
             f"built {db.depth} levels, {db.levels[-1].size} leaves in {time.perf_counter() - started:.1f} s -> {path}"
         )
         return path
@@ -92,7 +186,7 @@ def main(args: list[str] | None = None) -> int:
         node = BuilderNode()
         try:
             path = node.build()
-        except (BagError, DemonstrationError, ModelFileError, OSError) as error:
+        except BuildError as error:
             node.get_logger().fatal(f"no model built: {error}")
             return 1
         node.announce(path)
@@ -100,8 +194,8 @@ def main(args: list[str] | None = None) -> int:
             rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except ValueError as error:
-        rclpy.logging.get_logger("hdb_builder").fatal(str(error))
+    except (ValueError, ParameterException) as error:
+        rclpy.logging.get_logger("hdb_builder").fatal(f"invalid parameter: {error}")
         code = 1
     finally:
         if node is not None:

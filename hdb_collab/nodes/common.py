@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 
 import rclpy
-from rcl_interfaces.msg import ParameterDescriptor
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
@@ -49,6 +49,47 @@ def sensor_qos(depth: int = 5) -> QoSProfile:
 def declare(node: Node, name: str, default: object, description: str) -> object:
     """Declare one parameter with its default and description; returns its value."""
     return node.declare_parameter(name, default, ParameterDescriptor(description=description)).value
+
+
+def guard_parameters(
+    node: Node,
+    names: Iterable[str],
+    check: Callable[[dict[str, object]], object],
+    apply: Callable[[object, set[str]], None] | None = None,
+) -> object:
+    """Check ``names`` now and on every change; returns what ``check`` made of the start values.
+
+    ``check(values)`` gets every guarded parameter (proposed values over current ones) and raises
+    ``ValueError`` with the reason when they are not usable: at start that ends the node (the
+    reason is logged as fatal); at runtime the change is refused with that reason, through the
+    parameter service, and nothing changes. After an accepted change ``apply(checked, changed)``
+    is called with what ``check`` returned and the names that changed.
+    """
+    names = list(names)
+
+    def values(overrides: dict[str, object]) -> dict[str, object]:
+        return {name: node.get_parameter(name).value for name in names} | overrides
+
+    def on_set(parameters: list) -> SetParametersResult:
+        proposed = {p.name: p.value for p in parameters if p.name in names}
+        if not proposed:
+            return SetParametersResult(successful=True)
+        try:
+            check(values(proposed))
+        except ValueError as error:
+            node.get_logger().warning(f"parameter change {sorted(proposed)} refused: {error}")
+            return SetParametersResult(successful=False, reason=str(error))
+        return SetParametersResult(successful=True)
+
+    def after_set(parameters: list) -> None:
+        changed = {p.name for p in parameters if p.name in names}
+        if changed and apply is not None:
+            apply(check(values({})), changed)
+
+    checked = check(values({}))
+    node.add_on_set_parameters_callback(on_set)
+    node.add_post_set_parameters_callback(after_set)
+    return checked
 
 
 def now_ns(node: Node) -> int:

@@ -70,8 +70,10 @@ def test_a_given_sample_period_resamples_every_demonstration(demo_bags):
 
 def test_bad_bags_are_named(demo_bags, tmp_path):
     folder, _ = demo_bags
-    with pytest.raises(BagError, match="neither a bag folder"):
+    with pytest.raises(BagError, match="nothing does not exist"):
         bags.demonstrations_from_bags([tmp_path / "nothing"])
+    with pytest.raises(BagError, match="neither a bag folder"):
+        bags.demonstrations_from_bags([tmp_path])
     with pytest.raises(BagError, match=r"no topic \['/person'\]"):
         bags.demonstrations_from_bags([folder / "demo_0"], human_topic="/person")
     with pytest.raises(BagError, match=r"\['j9'\] missing"):
@@ -101,3 +103,24 @@ def test_restamping_moves_header_stamps_only(demo_bags):
     assert bags.stamp_ns(after.header.stamp) - bags.stamp_ns(before.header.stamp) == 2_500_000_001
     assert after.pose == before.pose
     assert bags.restamp(message, 0) is message.data
+
+
+def test_mcap_crcs_are_checked_where_the_writer_stored_them(tmp_path):
+    from mcap.writer import CompressionType, Writer
+
+    bag = tmp_path / "bag"
+    bag.mkdir()
+    with open(bag / "data.mcap", "wb") as handle:
+        writer = Writer(handle, compression=CompressionType.NONE)  # with chunk CRCs, as ros2 bag writes them
+        writer.start()
+        schema = writer.register_schema("std_msgs/msg/String", "ros2msg", b"string data")
+        channel = writer.register_channel("/chatter", "cdr", schema)
+        for k in range(200):
+            writer.add_message(channel, log_time=k, publish_time=k, data=b"\x00\x01\x00\x00" + bytes(range(64)))
+        writer.finish()
+    bags.check_mcap_crcs(bag)
+    data = bytearray((bag / "data.mcap").read_bytes())
+    data[data.index(bytes(range(64))) + 10] ^= 0x01  # inside the first message, in a chunk
+    (bag / "data.mcap").write_bytes(bytes(data))
+    with pytest.raises(BagError, match="data.mcap is truncated or corrupt"):
+        bags.check_mcap_crcs(bag)

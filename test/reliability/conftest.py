@@ -13,6 +13,8 @@ from dataclasses import dataclass, field
 
 import pytest
 
+from hdb_collab.live.processes import ProcessGroup, ros_domain
+
 
 @dataclass
 class Tally:
@@ -50,6 +52,18 @@ TALLY = Tally()
 @pytest.fixture(scope="session")
 def tally() -> Tally:
     return TALLY
+
+
+@pytest.fixture
+def domain():
+    with ros_domain() as reserved:
+        yield reserved
+
+
+@pytest.fixture
+def group(domain, tmp_path):
+    with ProcessGroup(domain, tmp_path / "logs") as processes:
+        yield processes
 
 
 def pytest_terminal_summary(terminalreporter, exitstatus, config):

@@ -117,18 +117,31 @@ class JointLimits:
         return pick(self.position_min, -np.inf), pick(self.position_max, np.inf), pick(self.max_velocity, np.inf)
 
 
-def limit_trajectory(trajectory: Trajectory, joints: Sequence[str], limits: JointLimits) -> Trajectory:
-    """Slow the trajectory down until no speed limit is exceeded, then clip positions to their bounds.
+def implied_speed(times: np.ndarray, positions: np.ndarray) -> np.ndarray:
+    """The largest speed per joint ``(J,)`` the positions imply between consecutive points."""
+    times, positions = np.asarray(times, dtype=float), np.asarray(positions, dtype=float)
+    if len(times) < 2:
+        return np.zeros(positions.shape[1])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        speeds = np.abs(np.diff(positions, axis=0)) / np.diff(times)[:, None]
+    return np.max(np.where(np.isfinite(speeds), speeds, np.inf), axis=0)
 
-    Time scaling keeps the path and divides velocities by the factor (accelerations by its square);
-    a clipped sample is held at the bound with zero velocity.
+
+def limit_trajectory(trajectory: Trajectory, joints: Sequence[str], limits: JointLimits) -> Trajectory:
+    """Slow the trajectory down until no speed is over its limit, then clip positions to their bounds.
+
+    The speed is the larger of the points' velocities and the speed their positions imply between
+    points. Time scaling keeps the path and divides velocities by the factor (accelerations by its
+    square); a clipped sample is held at the bound with zero velocity.
     """
     low, high, speed = limits.for_joints(joints)
     times = trajectory.times
     velocities, accelerations = trajectory.velocities, trajectory.accelerations
-    peak = np.max(np.abs(velocities), axis=0) if velocities.size else np.zeros(len(joints))
+    declared = np.max(np.abs(velocities), axis=0) if velocities.size else np.zeros(len(joints))
+    peak = np.maximum(declared, implied_speed(times, trajectory.positions))
     factor = float(np.max(np.where(np.isfinite(speed), peak / speed, 0.0), initial=1.0))
     if factor > 1.0:
+        factor *= 1 + 1e-9  # rounding must not leave a speed a hair over its limit
         times, velocities, accelerations = times * factor, velocities / factor, accelerations / factor**2
     positions = np.clip(trajectory.positions, low, high)
     clipped = positions != trajectory.positions

@@ -5,6 +5,11 @@ window is full (a sample between two grid instants adds no state and so no updat
 can be swapped between updates (a new model): the recent samples are kept and replayed into the
 new method's stream, so its window is full at once and no update is lost, even when the new model
 has another period.
+
+``observe`` and ``predict`` are the two halves of ``push``: a caller that falls behind observes
+every sample (the stream and the method's window need all of them) but predicts only for the
+newest update (``live.worker``). ``ConfidenceGate`` withholds answers whose recognition cost says
+the person is far from anything demonstrated.
 """
 
 from __future__ import annotations
@@ -42,6 +47,10 @@ class LiveModel:
     window: int
     start_robot_state: np.ndarray  # (2 J,) mean first robot state of the training demos
     label: str = ""
+    frame_id: str = ""  # the frame of the human poses the model was built from ("" unknown: any)
+    scaler_mean: np.ndarray | None = None  # (d_h,) to standardise states for the novelty measure
+    scaler_scale: np.ndarray | None = None
+    node_means: np.ndarray | None = None  # (K, d_h) standardised means of the deepest level's nodes
 
     @classmethod
     def of(cls, db: HierarchicalDatabase, method: str, recognition: RecognitionConfig, label: str = "") -> LiveModel:
@@ -54,7 +63,26 @@ class LiveModel:
             window=recognition.window,
             start_robot_state=starts.mean(axis=0),
             label=label,
+            frame_id=getattr(db, "human_frame", ""),
+            scaler_mean=db.scaler.mean,
+            scaler_scale=db.scaler.scale,
+            node_means=db.levels[-1].human_mean_std,
         )
+
+    def cost_per_state(self, prediction: Prediction, recent_states: np.ndarray) -> float:
+        """The recognition cost per window state (lower: closer to the demonstrations).
+
+        The method's own cost divided by the window length where it reports one (HDB: the
+        sequence cost ``C(s)``); else the mean distance of the recent raw states ``(n, d_h)`` to the
+        nearest node mean of the deepest level, in standardised units.
+        """
+        if prediction.cost is not None:
+            return float(prediction.cost) / max(self.window, 1)
+        if self.node_means is None or len(recent_states) == 0:
+            return 0.0
+        z = (np.asarray(recent_states) - self.scaler_mean) / self.scaler_scale
+        distances = np.linalg.norm(z[:, None, :] - self.node_means[None, :, :], axis=2)
+        return float(np.mean(distances.min(axis=1)))
 
 
 @dataclass(frozen=True, eq=False)
@@ -67,6 +95,16 @@ class LiveUpdate:
     restarted: bool
 
 
+@dataclass(frozen=True)
+class Observation:
+    """What one sample did: states added, whether a gap restarted the window, whether it is a window update."""
+
+    stamp_ns: int
+    states: int
+    restarted: bool
+    update: bool
+
+
 class LiveRecognition:
     """Feeds samples through ``HumanStream`` into the model's method; answers once per window update."""
 
@@ -74,7 +112,8 @@ class LiveRecognition:
         self.max_gap, self.history = float(max_gap), float(history)
         self._samples: deque[tuple[int, np.ndarray]] = deque()
         self._origin: int | None = None  # stamps go to the stream in seconds from here (float precision)
-        self.updates = 0
+        self.updates = 0  # window updates observed
+        self.restarts = 0  # gaps that restarted the window
         self._install(model)
 
     @property
@@ -90,7 +129,13 @@ class LiveRecognition:
         self._model = model
         self._stream = HumanStream(model.period, len(model.human_axes), self.max_gap)
         self._filled = 0
+        self._recent: deque[np.ndarray] = deque(maxlen=max(model.window, 1))
         model.method.reset()
+
+    @property
+    def recent_states(self) -> np.ndarray:
+        """The last ``window`` raw human states observed ``(n, d_h)``, oldest first."""
+        return np.array(self._recent)
 
     def _seconds(self, stamp_ns: int) -> float:
         if self._origin is None:
@@ -101,14 +146,16 @@ class LiveRecognition:
         update = self._stream.push(self._seconds(stamp_ns), position)
         if update.restarted:
             self._filled = 0
+            self._recent.clear()
             self._model.method.reset()
         for state in update.states:
             self._model.method.observe(state)
+            self._recent.append(state)
         self._filled += len(update.states)
         return len(update.states), update.restarted
 
-    def push(self, stamp_ns: int, position: np.ndarray, robot_state: np.ndarray | None = None) -> LiveUpdate | None:
-        """Take one sample (integer nanoseconds, ``(len(axes),)``); the prediction if it was a window update.
+    def observe(self, stamp_ns: int, position: np.ndarray) -> Observation:
+        """Take one sample (integer nanoseconds, ``(len(axes),)``) into the stream and the method's window.
 
         Raises ``StreamError`` for a sample the stream cannot take (the stream is left as it was).
         """
@@ -117,12 +164,27 @@ class LiveRecognition:
             raise StreamError(f"position has shape {position.shape}, expected ({len(self._model.human_axes)},)")
         added, restarted = self._feed(int(stamp_ns), position)
         self._remember(int(stamp_ns), position)
-        if added == 0 or not self.ready:
-            return None
+        update = added > 0 and self.ready
+        self.updates += int(update)
+        self.restarts += int(restarted)
+        return Observation(int(stamp_ns), added, restarted, update)
+
+    def predict(self, robot_state: np.ndarray | None = None) -> Prediction:
+        """The method's answer for the window as it is now (after the newest observed update)."""
         state = self._model.start_robot_state if robot_state is None else robot_state
-        prediction = self._model.method.predict(state)
-        self.updates += 1
-        return LiveUpdate(stamp_ns=int(stamp_ns), prediction=prediction, states=added, restarted=restarted)
+        return self._model.method.predict(state)
+
+    def push(self, stamp_ns: int, position: np.ndarray, robot_state: np.ndarray | None = None) -> LiveUpdate | None:
+        """``observe`` one sample, then ``predict`` if it was a window update (the prediction, else None)."""
+        observation = self.observe(stamp_ns, position)
+        if not observation.update:
+            return None
+        return LiveUpdate(
+            stamp_ns=observation.stamp_ns,
+            prediction=self.predict(robot_state),
+            states=observation.states,
+            restarted=observation.restarted,
+        )
 
     def _remember(self, stamp_ns: int, position: np.ndarray) -> None:
         self._samples.append((stamp_ns, position))
@@ -143,6 +205,45 @@ class LiveRecognition:
             self._remember(stamp_ns, position)
             replayed += added
         return replayed
+
+
+@dataclass(frozen=True)
+class Confidence:
+    """One answer judged: its cost per state, whether it may be sent, and whether confidence was just lost."""
+
+    cost: float
+    confident: bool
+    lost: bool  # the first low-confidence answer after confident ones (a hold is sent once)
+
+
+class ConfidenceGate:
+    """Withholds answers whose recognition cost per window state exceeds ``max_cost`` (0 or inf: off).
+
+    A person far from every demonstration gives a path no demonstration supports: the robot should
+    hold, not follow it. Counts what it withheld and remembers the newest cost for diagnostics.
+    """
+
+    def __init__(self, max_cost: float) -> None:
+        if not (max_cost >= 0):
+            raise ValueError(f"max_cost must be non-negative (0: off), got {max_cost}")
+        self.max_cost = float(max_cost)
+        self.low = False
+        self.withheld = 0
+        self.last_cost = float("nan")
+
+    def judge(self, model: LiveModel, prediction: Prediction, recent_states: np.ndarray) -> Confidence:
+        cost = model.cost_per_state(prediction, recent_states)
+        self.last_cost = cost
+        confident = self.max_cost == 0 or not np.isfinite(self.max_cost) or cost <= self.max_cost
+        confident = confident and bool(np.isfinite(cost))
+        lost = not confident and not self.low
+        self.low = not confident
+        self.withheld += int(not confident)
+        return Confidence(cost, confident, lost)
+
+    def reset(self) -> None:
+        """A new movement (a gap restarted the window): the next low answer sends a hold again."""
+        self.low = False
 
 
 def expected_updates(stamps_ns: np.ndarray, period: float, window: int, max_gap: float = 5.0) -> np.ndarray:

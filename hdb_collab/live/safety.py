@@ -1,0 +1,100 @@
+"""What every trajectory sent to the robot must satisfy, and how one is made to (or refused).
+
+A safe trajectory has no NaN or infinite value, strictly increasing ``time_from_start``, zero
+velocity at its last point, positions and velocities within the joint limits, and a first point
+within ``max_start_step`` of the joints it starts from (no jump). ``make_safe`` either clamps a
+trajectory into the limits (time scaling for speed, clipping for position) or, in ``refuse`` mode,
+refuses any that is outside them; both then check the result and refuse what still fails.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from hdb_collab.core.trajectory import Trajectory
+from hdb_collab.live.controller import (
+    FLOAT_EPSILON,
+    JointLimits,
+    check_joint_trajectory,
+    implied_speed,
+    limit_trajectory,
+)
+
+SAFETY_MODES = ("clamp", "refuse")
+TOLERANCE = 1e-9  # joint units of slack on a position bound
+
+
+class UnsafeTrajectory(ValueError):
+    """A trajectory that must not be sent; the message lists every reason."""
+
+
+@dataclass(frozen=True)
+class SafetyConfig:
+    """Joint limits, what to do with a trajectory outside them, and the largest start step allowed."""
+
+    limits: JointLimits = field(default_factory=JointLimits)
+    mode: str = "clamp"
+    max_start_step: float = 0.1  # joint units (rad or m): |first point - current joints| per joint
+
+    def __post_init__(self) -> None:
+        if self.mode not in SAFETY_MODES:
+            raise ValueError(f"limit_mode must be one of {list(SAFETY_MODES)}, got {self.mode!r}")
+        if not (self.max_start_step > 0):
+            raise ValueError(f"max_start_step must be positive (inf: unchecked), got {self.max_start_step}")
+
+
+def safety_problems(
+    joint_names: Sequence[str],
+    times: np.ndarray,
+    positions: np.ndarray,
+    velocities: np.ndarray | None,
+    current: np.ndarray,
+    config: SafetyConfig,
+) -> list[str]:
+    """Every reason the trajectory is unsafe (empty when it may be sent)."""
+    problems = check_joint_trajectory(joint_names, times, positions, velocities)
+    if problems:
+        return problems
+    times, positions = np.asarray(times, dtype=float), np.asarray(positions, dtype=float)
+    low, high, speed = config.limits.for_joints(joint_names)
+    below, above = positions < low - TOLERANCE, positions > high + TOLERANCE  # clipping is exact
+    for joint, name in enumerate(joint_names):
+        if below[:, joint].any() or above[:, joint].any():
+            worst = positions[:, joint].min() if below[:, joint].any() else positions[:, joint].max()
+            problems.append(f"{name} position {worst:.6g} outside [{low[joint]:.6g}, {high[joint]:.6g}]")
+    declared = np.max(np.abs(velocities), axis=0) if velocities is not None else np.zeros(len(joint_names))
+    peak = np.maximum(declared, implied_speed(times, positions))
+    for joint, name in enumerate(joint_names):
+        if peak[joint] > speed[joint] * (1 + 1e-6) + FLOAT_EPSILON:  # time scaling rounds
+            problems.append(f"{name} speed {peak[joint]:.6g} over its limit {speed[joint]:.6g}")
+    current = np.asarray(current, dtype=float)
+    if current.shape != (len(joint_names),) or not np.all(np.isfinite(current)):
+        problems.append(f"the current joints {current.tolist()} are not one finite value per joint")
+    else:
+        step = np.abs(positions[0] - current)
+        for joint in np.flatnonzero(step > config.max_start_step):
+            problems.append(
+                f"{joint_names[joint]} first point {positions[0, joint]:.6g} jumps {step[joint]:.6g} from the "
+                f"current {current[joint]:.6g} (max_start_step {config.max_start_step:.6g})"
+            )
+    return problems
+
+
+def make_safe(
+    trajectory: Trajectory, joint_names: Sequence[str], current: np.ndarray, config: SafetyConfig
+) -> Trajectory:
+    """The trajectory within the limits (``clamp``) or unchanged if already within them; else ``UnsafeTrajectory``."""
+    for name in ("times", "positions", "velocities"):
+        if not np.all(np.isfinite(getattr(trajectory, name))):
+            raise UnsafeTrajectory(f"trajectory refused: its {name} contain NaN or infinite values")
+    if config.mode == "clamp":
+        trajectory = limit_trajectory(trajectory, joint_names, config.limits)
+    problems = safety_problems(
+        joint_names, trajectory.times, trajectory.positions, trajectory.velocities, current, config
+    )
+    if problems:
+        raise UnsafeTrajectory("trajectory refused: " + "; ".join(problems))
+    return trajectory

@@ -1,0 +1,272 @@
+"""Newest wins: every pose observed, a prediction only for the newest window update.
+
+Poses arrive faster than predictions can be made when the machine is busy (a 1 kHz tracker, a
+starved CPU). Processing them one by one in arrival order makes the latency grow without bound:
+each answer is for a pose older than the last. Here the subscription only appends the pose to a
+bounded ``PoseInbox`` (never blocks, never predicts); a ``RecognitionWorker`` thread takes
+*everything* queued at once, observes every sample into the stream (the window and its
+velocities need them all), and predicts once, for the newest window update of the batch. The
+older updates of a batch are *superseded*: counted, not answered. When the worker keeps up, every
+batch holds one pose and every update is answered, as before.
+
+Model swaps and parameter changes are applied by the worker between batches (``before_batch``),
+so a swap can never happen in the middle of an update. Nothing here imports ROS.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from hdb_collab.core.methods import Prediction
+from hdb_collab.core.stream import StreamError
+from hdb_collab.live.recognition import LiveRecognition
+
+INBOX_CAPACITY = 5000  # samples (5 s at 1 kHz): only a worker starved for seconds fills it
+
+
+@dataclass(frozen=True)
+class Sample:
+    """One human pose as the subscription saw it."""
+
+    stamp_ns: int
+    position: np.ndarray
+    frame_id: str = ""
+    received_ns: int = 0  # receive time on the node's clock (for latency figures)
+
+
+class PoseInbox:
+    """A bounded FIFO from the subscription callback (any thread) to the worker; put never blocks.
+
+    When full, the oldest sample is dropped and counted in ``overflowed``: bounded memory wins over
+    observing a stream the machine cannot even read.
+    """
+
+    def __init__(self, capacity: int = INBOX_CAPACITY) -> None:
+        if capacity < 1:
+            raise ValueError(f"inbox capacity must be at least 1, got {capacity}")
+        self.capacity = int(capacity)
+        self._queue: deque[Sample] = deque()
+        self._ready = threading.Condition()
+        self.received = 0
+        self.overflowed = 0
+        self.largest = 0  # the deepest the queue has been
+
+    def put(self, sample: Sample) -> None:
+        with self._ready:
+            if len(self._queue) >= self.capacity:
+                self._queue.popleft()
+                self.overflowed += 1
+            self._queue.append(sample)
+            self.received += 1
+            self.largest = max(self.largest, len(self._queue))
+            self._ready.notify()
+
+    def take_all(self, timeout: float) -> list[Sample]:
+        """Everything queued, oldest first; waits up to ``timeout`` seconds for the first sample."""
+        with self._ready:
+            if not self._queue:
+                self._ready.wait(timeout)
+            samples = list(self._queue)
+            self._queue.clear()
+        return samples
+
+    def __len__(self) -> int:
+        return len(self._queue)
+
+    def wake(self) -> None:
+        with self._ready:
+            self._ready.notify_all()
+
+
+@dataclass
+class Batch:
+    """What one batch did: the prediction for its newest update (if any) and what it counted."""
+
+    samples: int = 0
+    updates: int = 0  # window updates observed in the batch
+    superseded: int = 0  # updates not predicted: a newer one was in the same batch
+    restarted: int = 0  # gaps that restarted the window
+    rejected: list[tuple[Sample, str]] = field(default_factory=list)  # samples the stream refused, with why
+    newest: Sample | None = None  # the sample of the newest update
+    prediction: Prediction | None = None
+    error: str | None = None  # the prediction failed (the reason)
+    seconds: float = 0.0  # time spent on the batch
+
+
+def process_batch(live: LiveRecognition, samples: list[Sample], robot_state: Callable[[], np.ndarray | None]) -> Batch:
+    """Observe every sample, then predict once for the newest window update among them."""
+    started = time.perf_counter()
+    batch = Batch(samples=len(samples))
+    for sample in samples:
+        try:
+            observation = live.observe(sample.stamp_ns, sample.position)
+        except StreamError as error:
+            batch.rejected.append((sample, str(error)))
+            continue
+        batch.restarted += int(observation.restarted)
+        if observation.update:
+            batch.updates += 1
+            batch.newest = sample
+    if batch.newest is not None:
+        batch.superseded = batch.updates - 1
+        try:
+            batch.prediction = live.predict(robot_state())
+        except (RuntimeError, ValueError) as error:  # RecognitionError, a method refusing the window
+            batch.error = str(error)
+    batch.seconds = time.perf_counter() - started
+    return batch
+
+
+class RecognitionWorker:
+    """The thread that drains the inbox into ``live`` batch by batch (see the module docstring).
+
+    ``live()`` gives the current ``LiveRecognition`` (None: no model yet; samples are then
+    discarded and counted), ``before_batch()`` runs first in every round (swap a loaded model in),
+    ``robot_state()`` gives the robot's state for the prediction and ``on_batch(batch)`` gets every
+    batch that observed something.
+    """
+
+    def __init__(
+        self,
+        inbox: PoseInbox,
+        live: Callable[[], LiveRecognition | None],
+        robot_state: Callable[[], np.ndarray | None],
+        on_batch: Callable[[Batch], None],
+        before_batch: Callable[[], None] = lambda: None,
+        idle: float = 0.05,
+    ) -> None:
+        self.inbox, self._live, self._robot_state = inbox, live, robot_state
+        self._on_batch, self._before_batch, self.idle = on_batch, before_batch, idle
+        self._stop = threading.Event()
+        self.batches = 0
+        self.without_model = 0  # samples that arrived while no model was loaded
+        self.failures: list[str] = []  # exceptions the loop survived (a bug, not bad input), newest last
+        self._thread = threading.Thread(target=self._run, name="recognition_worker", daemon=True)
+
+    def start(self) -> RecognitionWorker:
+        self._thread.start()
+        return self
+
+    def stop(self, timeout: float = 5.0) -> None:
+        self._stop.set()
+        self.inbox.wake()
+        if self._thread.is_alive():
+            self._thread.join(timeout)
+
+    @property
+    def alive(self) -> bool:
+        return self._thread.is_alive()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                self.step()
+            except Exception as error:  # noqa: BLE001 - the worker must outlive any one bad batch
+                self.failures = [*self.failures[-9:], f"{type(error).__name__}: {error}"]
+
+    def step(self) -> Batch | None:
+        """One round: apply what waits (``before_batch``), take every queued sample, process them."""
+        self._before_batch()
+        samples = self.inbox.take_all(self.idle)
+        if not samples:
+            return None
+        live = self._live()
+        if live is None:
+            self.without_model += len(samples)
+            return None
+        batch = process_batch(live, samples, self._robot_state)
+        self.batches += 1
+        self._on_batch(batch)
+        return batch
+
+
+class LatestSlot:
+    """Holds the newest item only: ``put`` replaces one not yet taken (counted in ``superseded``).
+
+    For a consumer that only ever needs the newest input (the synthesiser needs the newest path:
+    an older one answers a pose the person has moved on from).
+    """
+
+    def __init__(self) -> None:
+        self._item: object | None = None
+        self._ready = threading.Condition()
+        self.received = 0
+        self.superseded = 0
+
+    def put(self, item: object) -> None:
+        with self._ready:
+            if self._item is not None:
+                self.superseded += 1
+            self._item = item
+            self.received += 1
+            self._ready.notify()
+
+    def take(self, timeout: float) -> object | None:
+        """The newest item (and empty the slot); waits up to ``timeout`` seconds for one."""
+        with self._ready:
+            if self._item is None:
+                self._ready.wait(timeout)
+            item, self._item = self._item, None
+        return item
+
+    def wake(self) -> None:
+        with self._ready:
+            self._ready.notify_all()
+
+
+class LatestWorker:
+    """A thread that hands the newest item of a ``LatestSlot`` to ``handle``, at most one per ``min_period()``."""
+
+    def __init__(
+        self,
+        slot: LatestSlot,
+        handle: Callable[[object], None],
+        min_period: Callable[[], float] = lambda: 0.0,
+        idle: float = 0.05,
+    ) -> None:
+        self.slot, self._handle, self._min_period, self.idle = slot, handle, min_period, idle
+        self._stop = threading.Event()
+        self._last = -np.inf
+        self.handled = 0
+        self.failures: list[str] = []
+        self._thread = threading.Thread(target=self._run, name="latest_worker", daemon=True)
+
+    def start(self) -> LatestWorker:
+        self._thread.start()
+        return self
+
+    def stop(self, timeout: float = 5.0) -> None:
+        self._stop.set()
+        self.slot.wake()
+        if self._thread.is_alive():
+            self._thread.join(timeout)
+
+    @property
+    def alive(self) -> bool:
+        return self._thread.is_alive()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                self.step()
+            except Exception as error:  # noqa: BLE001 - the worker must outlive any one bad input
+                self.failures = [*self.failures[-9:], f"{type(error).__name__}: {error}"]
+
+    def step(self) -> bool:
+        """Wait out ``min_period`` since the last one, then handle the newest item; False if none came."""
+        wait = self._last + self._min_period() - time.monotonic()
+        if wait > 0:
+            self._stop.wait(wait)
+        item = self.slot.take(self.idle)
+        if item is None:
+            return False
+        self._last = time.monotonic()
+        self._handle(item)
+        self.handled += 1
+        return True

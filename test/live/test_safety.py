@@ -1,0 +1,101 @@
+"""What make_safe lets through is safe (checked independently); clamp never refuses a start inside the limits."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from hdb_collab.core.trajectory import TimedPath, Trajectory
+from hdb_collab.live.controller import JointLimits
+from hdb_collab.live.planning import plan_trajectory
+from hdb_collab.live.safety import SafetyConfig, UnsafeTrajectory, make_safe, safety_problems
+
+NAMES = ["joint_1", "joint_2"]
+finite = st.floats(-50, 50, allow_nan=False)
+
+
+@st.composite
+def cases(draw):
+    n = draw(st.integers(1, 6))
+    points = np.array(draw(st.lists(st.tuples(finite, finite), min_size=n, max_size=n)))
+    steps = draw(st.lists(st.floats(0.01, 1.0), min_size=n - 1, max_size=n - 1))
+    times = np.concatenate([[0.0], np.cumsum(steps)])
+    path = TimedPath(times, points, duration=float(times[-1] + draw(st.floats(0.0, 0.5))))
+    low = np.array(draw(st.tuples(st.floats(-60, 0), st.floats(-60, 0))))
+    high = low + np.array(draw(st.tuples(st.floats(1, 100), st.floats(1, 100))))
+    speed = np.array(draw(st.tuples(st.floats(0.5, 200), st.floats(0.5, 200))))
+    inside = draw(st.booleans())
+    if inside:
+        current = low + (high - low) * np.array(draw(st.tuples(st.floats(0, 1), st.floats(0, 1))))
+    else:
+        current = np.array(draw(st.tuples(finite, finite)))
+    velocity = np.array(draw(st.tuples(st.floats(-20, 20), st.floats(-20, 20))))
+    limits = JointLimits(tuple(NAMES), tuple(low), tuple(high), tuple(speed))
+    mode = draw(st.sampled_from(["clamp", "refuse"]))
+    return path, current, velocity, SafetyConfig(limits, mode, max_start_step=0.1), inside
+
+
+def assert_safe(trajectory: Trajectory, current: np.ndarray, config: SafetyConfig) -> None:
+    low, high, speed = config.limits.for_joints(NAMES)
+    t, p, v = trajectory.times, trajectory.positions, trajectory.velocities
+    assert np.all(np.isfinite(t)) and np.all(np.isfinite(p)) and np.all(np.isfinite(v))
+    assert np.all(np.diff(t) > 0)
+    assert np.all(v[-1] == 0.0)
+    assert np.all(p >= low - 1e-9) and np.all(p <= high + 1e-9)
+    assert np.all(np.abs(v) <= speed * (1 + 1e-6))
+    assert np.all(np.abs(np.diff(p, axis=0)) / np.diff(t)[:, None] <= speed * (1 + 1e-6) + 1e-6)
+    assert np.all(np.abs(p[0] - current) <= config.max_start_step)
+
+
+@settings(max_examples=300, deadline=None)
+@given(cases())
+def test_what_make_safe_returns_is_safe(case):
+    path, current, velocity, config, inside = case
+    trajectory = plan_trajectory(path, NAMES, current, velocity, 0.05)
+    try:
+        safe = make_safe(trajectory, NAMES, current, config)
+    except UnsafeTrajectory as error:
+        assert str(error).startswith("trajectory refused: ")
+        assert not (config.mode == "clamp" and inside), f"clamp refused a start inside the limits: {error}"
+        return
+    assert_safe(safe, current, config)
+
+
+def test_each_kind_of_unsafe_trajectory_is_named():
+    config = SafetyConfig(JointLimits(("*",), (-1.0,), (1.0,), (2.0,)), "refuse", max_start_step=0.1)
+    times = np.array([0.0, 0.5, 1.0])
+    ok = np.array([[0.0, 0.0], [0.5, 0.5], [0.6, 0.6]])
+    zero = np.zeros((3, 2))
+    assert safety_problems(NAMES, times, ok, zero, ok[0], config) == []
+    cases = {
+        "NaN": (times, np.where(ok == 0.5, np.nan, ok), zero, ok[0]),
+        "not strictly increasing": (np.array([0.0, 0.5, 0.5]), ok, zero, ok[0]),
+        "last point is not zero": (times, ok, np.ones((3, 2)) * 0.1, ok[0]),
+        "outside [-1, 1]": (times, ok * 3, zero, ok[0] * 3),
+        "over its limit": (np.array([0.0, 0.1, 1.0]), ok, zero, ok[0]),
+        "jumps": (times, ok, zero, ok[0] + 0.5),
+    }
+    for reason, (t, p, v, current) in cases.items():
+        problems = safety_problems(NAMES, t, p, v, current, config)
+        assert any(reason in problem for problem in problems), (reason, problems)
+
+
+def test_clamp_slows_a_fast_trajectory_down_and_refuse_refuses_it():
+    path = TimedPath(np.array([0.0, 0.2]), np.array([[0.0, 0.0], [2.0, -2.0]]), duration=0.3)
+    trajectory = plan_trajectory(path, NAMES, np.zeros(2), None, 0.05)
+    limits = JointLimits(("*",), (-5.0,), (5.0,), (1.0,))
+    safe = make_safe(trajectory, NAMES, np.zeros(2), SafetyConfig(limits, "clamp"))
+    assert safe.duration > trajectory.duration * 2
+    with pytest.raises(UnsafeTrajectory, match="speed .* over its limit 1"):
+        make_safe(trajectory, NAMES, np.zeros(2), SafetyConfig(limits, "refuse"))
+
+
+def test_invalid_safety_settings_are_refused():
+    with pytest.raises(ValueError, match="limit_mode"):
+        SafetyConfig(mode="ignore")
+    with pytest.raises(ValueError, match="max_start_step"):
+        SafetyConfig(max_start_step=0.0)
+    with pytest.raises(ValueError, match="position_min has 1 values for 2"):
+        JointLimits(("a", "b"), (0.0,), (1.0, 1.0), (1.0, 1.0))

@@ -1,0 +1,192 @@
+"""Newest wins in the ROS-free live layer: every pose observed, one prediction per batch, swaps between batches."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from hdb_collab.core import RecognitionConfig
+from hdb_collab.core.methods import HDBMethod
+from hdb_collab.live.recognition import NS, ConfidenceGate, LiveModel, LiveRecognition
+from hdb_collab.live.worker import LatestSlot, LatestWorker, PoseInbox, RecognitionWorker, Sample, process_batch
+from test.conftest import synthetic_demos
+from test.live.test_live import START, stamps_of
+
+
+class SlowHDB(HDBMethod):
+    """HDB whose predictions take ``delay`` seconds and who records what it observed and predicted."""
+
+    def __init__(self, delay: float, **kwargs) -> None:
+        super().__init__(**kwargs)
+        self.delay, self.observed, self.predicting = delay, 0, False
+        self.tag = ""
+
+    def observe(self, state):
+        assert not self.predicting, "observed during a prediction"
+        self.observed += 1
+        super().observe(state)
+
+    def predict(self, robot_state):
+        self.predicting = True
+        time.sleep(self.delay)
+        try:
+            prediction = super().predict(robot_state)
+        finally:
+            self.predicting = False
+        prediction.info["model"] = self.tag
+        return prediction
+
+
+def slow_model(database, delay: float, tag: str = "") -> LiveModel:
+    model = LiveModel.of(database, "hdb", RecognitionConfig())
+    method = SlowHDB(delay, recognition=RecognitionConfig()).use(database)
+    method.tag = tag
+    return LiveModel(**{**model.__dict__, "method": method, "label": tag})
+
+
+def samples_of(demo, start=START):
+    return [Sample(int(s), p) for s, p in zip(stamps_of(demo, start).tolist(), demo.human_positions, strict=True)]
+
+
+def test_a_batch_observes_every_sample_and_predicts_once_for_the_newest(database, demos):
+    samples = samples_of(demos[0])
+    reference = LiveRecognition(LiveModel.of(database, "hdb", RecognitionConfig()))
+    answers = [reference.push(s.stamp_ns, s.position) for s in samples[:40]]
+    live = LiveRecognition(LiveModel.of(database, "hdb", RecognitionConfig()))
+    batch = process_batch(live, samples[:40], lambda: None)
+    assert batch.samples == 40 and batch.updates == sum(a is not None for a in answers) == live.updates
+    assert batch.superseded == batch.updates - 1
+    assert batch.newest.stamp_ns == samples[39].stamp_ns
+    # The one answer is the one a caller that kept up would have given for the newest pose.
+    np.testing.assert_array_equal(batch.prediction.robot_path.points, answers[39].prediction.robot_path.points)
+
+
+def test_rejected_samples_are_reported_and_the_rest_observed(database, demos):
+    samples = samples_of(demos[0])[:20]
+    bad = [Sample(samples[5].stamp_ns + 1, np.array([np.nan, 0.0])), Sample(samples[3].stamp_ns, np.zeros(2))]
+    live = LiveRecognition(LiveModel.of(database, "hdb", RecognitionConfig()))
+    batch = process_batch(live, samples[:10] + bad + samples[10:], lambda: None)
+    assert [reason.split(" ")[0] for _, reason in batch.rejected] == ["sample", "stamp"]
+    assert batch.prediction is not None and batch.newest is samples[-1]
+
+
+def test_the_inbox_is_bounded_and_counts_what_it_drops():
+    inbox = PoseInbox(capacity=3)
+    for k in range(5):
+        inbox.put(Sample(k, np.zeros(2)))
+    assert inbox.overflowed == 2 and [s.stamp_ns for s in inbox.take_all(0.0)] == [2, 3, 4]
+    assert inbox.take_all(0.01) == [] and inbox.largest == 3
+
+
+def test_a_slow_worker_answers_the_newest_pose_and_its_latency_stays_bounded(database):
+    """1 kHz poses, 20 ms per prediction: most updates are superseded, none queues up, every pose is observed."""
+    model = slow_model(database, delay=0.02)
+    live = LiveRecognition(model)
+    inbox = PoseInbox()
+    answered: list[tuple[int, float]] = []
+    counted = {"updates": 0, "superseded": 0}
+
+    def on_batch(batch):
+        counted["updates"] += batch.updates
+        counted["superseded"] += batch.superseded
+        if batch.prediction is not None:
+            answered.append((batch.newest.stamp_ns, time.monotonic()))
+
+    worker = RecognitionWorker(inbox, lambda: live, lambda: None, on_batch).start()
+    demo = synthetic_demos(1, seed=3, period=database.t_D)[0]
+    sent: dict[int, float] = {}
+    began = time.monotonic()
+    for k in range(1500):
+        delay = began + k / 1000 - time.monotonic()
+        if delay > 0:
+            time.sleep(delay)
+        position = demo.human_positions[min(k * len(demo) // 1500, len(demo) - 1)]
+        stamp = START + k * NS // 1000
+        sent[stamp] = time.monotonic()
+        inbox.put(Sample(stamp, position))
+    deadline = time.monotonic() + 10
+    while (len(inbox) or counted["updates"] < live.updates) and time.monotonic() < deadline:
+        time.sleep(0.01)
+    time.sleep(0.1)
+    worker.stop()
+    assert worker.failures == []
+    stream_states = model.method.observed
+    assert stream_states == int(np.floor(1.499 / database.t_D + 1e-9)) + 1  # every grid instant of the poses
+    assert counted["updates"] == live.updates == len(answered) + counted["superseded"]
+    assert counted["superseded"] > len(answered)  # it fell behind, by design
+    latencies = np.array([t - sent[stamp] for stamp, t in answered])
+    assert np.median(latencies) < 0.1 and latencies.max() < 0.5  # not the 1.5 s a queue would build
+
+
+def test_a_model_swapped_while_predicting_takes_effect_between_batches(database):
+    live = LiveRecognition(slow_model(database, delay=0.005, tag="a"))
+    inbox = PoseInbox()
+    pending: list[LiveModel] = []
+    lock = threading.Lock()
+    seen: list[str] = []
+
+    def before_batch():
+        with lock:
+            if pending:
+                live.swap(pending.pop())
+
+    def on_batch(batch):
+        if batch.prediction is not None:
+            seen.append(batch.prediction.info["model"])
+
+    worker = RecognitionWorker(inbox, lambda: live, lambda: None, on_batch, before_batch=before_batch).start()
+    demo = synthetic_demos(1, seed=4, period=database.t_D)[0]
+    for k, position in enumerate(demo.human_positions):
+        inbox.put(Sample(START + k * int(database.t_D * NS), position))
+        time.sleep(database.t_D / 2)
+        if k == len(demo) // 2:
+            with lock:
+                pending.append(slow_model(database, delay=0.005, tag="b"))
+    time.sleep(0.3)
+    worker.stop()
+    assert worker.failures == []  # SlowHDB asserts no observation ever ran during its prediction
+    switch = seen.index("b")
+    assert set(seen[:switch]) == {"a"} and set(seen[switch:]) == {"b"} and switch > 10
+
+
+def test_the_confidence_gate_withholds_far_poses_and_asks_for_one_hold(database, demos):
+    model = LiveModel.of(database, "hdb", RecognitionConfig())
+    live = LiveRecognition(model)
+    gate = ConfidenceGate(max_cost=2.5)
+    verdicts = []
+    span = np.ptp(demos[1].human_positions, axis=0)
+    for k, (stamp, position) in enumerate(zip(stamps_of(demos[1]).tolist(), demos[1].human_positions, strict=True)):
+        far = 60 <= k < 90
+        update = live.push(stamp, position + (3 * span if far else 0))
+        if update is not None:
+            verdicts.append((far, gate.judge(model, update.prediction, live.recent_states)))
+    near = [v for far, v in verdicts if not far]
+    away = [v for far, v in verdicts if far]
+    assert all(v.confident for v in near[:50]) and max(v.cost for v in near[:50]) < 2.5
+    assert sum(not v.confident for v in away) >= len(away) - 4  # the window needs a few states to leave
+    assert sum(v.lost for _, v in verdicts) == 1 and gate.withheld >= len(away) - 4
+    with pytest.raises(ValueError, match="max_cost"):
+        ConfidenceGate(-1.0)
+
+
+def test_the_cost_of_a_method_without_one_is_the_distance_to_the_nearest_node(database, demos):
+    model = LiveModel.of(database, "mean", RecognitionConfig())
+    live = LiveRecognition(model)
+    for stamp, position in zip(stamps_of(demos[0]).tolist()[:30], demos[0].human_positions[:30], strict=True):
+        update = live.push(stamp, position)
+    near = model.cost_per_state(update.prediction, live.recent_states)
+    far = model.cost_per_state(update.prediction, live.recent_states + 100.0)
+    assert update.prediction.cost is None and near < 1.0 < 5.0 < far
+
+
+def test_the_latest_slot_keeps_the_newest_and_counts_the_rest():
+    slot = LatestSlot()
+    handled = []
+    worker = LatestWorker(slot, handled.append)
+    for k in range(5):
+        slot.put(k)
+    assert worker.step() and handled == [4] and slot.superseded == 4
+    assert not worker.step()

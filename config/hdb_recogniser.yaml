@@ -3,14 +3,26 @@ hdb_recogniser:
   ros__parameters:
     # keep nodes in sequences costing at most best + cut_off
     cut_off: 2.0
+    # seconds between /diagnostics messages
+    diagnostics_period: 1.0
+    # frame the poses must be in (empty: the model's frame)
+    frame_id: ""
+    # seconds of the hold path sent on low confidence
+    hold_duration: 0.5
+    # on low confidence: hold (send a stop path once) or none
+    low_confidence_action: "hold"
+    # recognition cost per window state above which no path is sent (0: off)
+    max_cost: 2.5
     # a gap longer than this many periods restarts the window
     max_gap: 5.0
     # registered method: hdb, or any other fitted on the model's demos
     method: "hdb"
     # model file (.hdb) to load; empty: wait for hdb/model
     model_path: ""
-    # poses queued while an update runs (best effort)
+    # poses queued by the middleware (best effort)
     pose_queue_depth: 200
+    # the robot's joints (empty: those on joint_states)
+    robot_joint_names: [""]
     # dp (dynamic programming) or exhaustive
     solver: "dp"
     # first tree level searched (1 = root)

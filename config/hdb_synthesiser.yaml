@@ -1,10 +1,18 @@
 # Every parameter of hdb_synthesiser with its default (ros2 run hdb_collab hdb_synthesiser --ros-args --params-file ...).
 hdb_synthesiser:
   ros__parameters:
+    # seconds between /diagnostics messages
+    diagnostics_period: 1.0
     # joints the limits apply to; * = any other
     limit_joint_names: ["*"]
+    # a trajectory outside the limits: clamp (slow down, clip) or refuse
+    limit_mode: "clamp"
     # longest time (s) the joint state is moved on to the path stamp
     max_extrapolation: 0.1
+    # seconds after which a joint state is stale: no trajectory
+    max_joint_state_age: 0.5
+    # largest allowed jump of the first point from the joints, per joint
+    max_start_step: 0.1
     # speed limit per limit joint
     max_velocity: [.inf]
     # at most one trajectory per this many seconds (0: one per path)

@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import Callable, Iterable
 
 import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
@@ -32,6 +33,9 @@ STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=500, reliability=
 # A controller takes the newest command only (joint_trajectory_controller keeps one in a realtime
 # buffer): a command that arrives while one waits replaces it instead of queueing behind it.
 COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE)
+# /diagnostics, as diagnostic_updater publishes it (reliable, volatile).
+DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)
+OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
 # Robot state, as joint_state_broadcaster publishes it.
 STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)
 
@@ -56,16 +60,18 @@ def guard_parameters(
     names: Iterable[str],
     check: Callable[[dict[str, object]], object],
     apply: Callable[[object, set[str]], None] | None = None,
+    static: Iterable[str] = (),
 ) -> object:
     """Check ``names`` now and on every change; returns what ``check`` made of the start values.
 
     ``check(values)`` gets every guarded parameter (proposed values over current ones) and raises
     ``ValueError`` with the reason when they are not usable: at start that ends the node (the
     reason is logged as fatal); at runtime the change is refused with that reason, through the
-    parameter service, and nothing changes. After an accepted change ``apply(checked, changed)``
-    is called with what ``check`` returned and the names that changed.
+    parameter service, and nothing changes. ``static`` parameters only take effect at start: a
+    runtime change to them is refused. After an accepted change ``apply(checked, changed)`` is
+    called with what ``check`` returned and the names that changed.
     """
-    names = list(names)
+    names, static = list(names), set(static)
 
     def values(overrides: dict[str, object]) -> dict[str, object]:
         return {name: node.get_parameter(name).value for name in names} | overrides
@@ -74,6 +80,11 @@ def guard_parameters(
         proposed = {p.name: p.value for p in parameters if p.name in names}
         if not proposed:
             return SetParametersResult(successful=True)
+        fixed = sorted(name for name in proposed if name in static and proposed[name] != node.get_parameter(name).value)
+        if fixed:
+            reason = f"{', '.join(fixed)} only take(s) effect at start: restart {node.get_name()} to change it"
+            node.get_logger().warning(f"parameter change refused: {reason}")
+            return SetParametersResult(successful=False, reason=reason)
         try:
             check(values(proposed))
         except ValueError as error:
@@ -90,6 +101,23 @@ def guard_parameters(
     node.add_on_set_parameters_callback(on_set)
     node.add_post_set_parameters_callback(after_set)
     return checked
+
+
+def diagnostic_status(name: str, level: bytes, message: str, values: dict[str, object]) -> DiagnosticStatus:
+    """One ``diagnostic_msgs/DiagnosticStatus``; values become key-value strings."""
+    return DiagnosticStatus(
+        level=level,
+        name=name,
+        message=message,
+        hardware_id="",
+        values=[KeyValue(key=key, value=str(value)) for key, value in values.items()],
+    )
+
+
+def publish_diagnostics(node: Node, publisher: object, statuses: list[DiagnosticStatus]) -> None:
+    array = DiagnosticArray(status=statuses)
+    array.header.stamp = node.get_clock().now().to_msg()
+    publisher.publish(array)
 
 
 def now_ns(node: Node) -> int:

@@ -2,15 +2,26 @@
 
 Loads ``model_path`` at start and reloads whenever ``hdb/model`` announces a model file (unless it
 is the one in use). A model is loaded in a worker thread and swapped in between two updates, the
-window carried over (``LiveRecognition.swap``), so no update is lost.
+window carried over (``LiveRecognition.swap``), so no update is lost. A model that cannot be read,
+or is built for joints the robot does not have, is refused and the model in use kept; without
+any usable model the node stays up and waits for an announcement.
+
+Newest wins (``live.worker``): the pose subscription only queues poses; the recognition thread
+observes every one and predicts for the newest window update, so a busy machine answers late
+poses with fresh answers instead of queueing stale ones. Poses in another frame than the model's,
+with NaN, going backwards, and answers whose recognition cost says the person is far from every
+demonstration are not used (a hold is sent instead of a wild path); all is counted on
+``/diagnostics``.
 """
 
 from __future__ import annotations
 
 import sys
+import threading
 from concurrent.futures import Future, ThreadPoolExecutor, wait
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path
 from rclpy.node import Node
@@ -18,10 +29,11 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory
 
-from hdb_collab.core import HierarchicalDatabase, ModelFileError, RecognitionConfig, RecognitionError
+from hdb_collab.core import HierarchicalDatabase, ModelFileError, RecognitionConfig
+from hdb_collab.core.methods import METHODS
 from hdb_collab.core.model_file import file_sha256
-from hdb_collab.core.stream import StreamError
 from hdb_collab.live.conversions import (
+    NS,
     ConversionError,
     encode_joint_trajectory,
     encode_path,
@@ -30,53 +42,178 @@ from hdb_collab.live.conversions import (
     pose_position,
     stamp_ns,
 )
-from hdb_collab.live.recognition import LiveModel, LiveRecognition, LiveUpdate
-from hdb_collab.nodes.common import MODEL_QOS, STREAM_QOS, THROTTLE, declare, sensor_qos, spin
+from hdb_collab.live.recognition import ConfidenceGate, LiveModel, LiveRecognition
+from hdb_collab.live.worker import Batch, PoseInbox, RecognitionWorker, Sample
+from hdb_collab.nodes.common import (
+    DIAGNOSTICS_QOS,
+    ERROR,
+    MODEL_QOS,
+    OK,
+    STREAM_QOS,
+    THROTTLE,
+    WARN,
+    declare,
+    diagnostic_status,
+    guard_parameters,
+    now_ns,
+    publish_diagnostics,
+    sensor_qos,
+    spin,
+)
+
+LOW_CONFIDENCE_ACTIONS = ("hold", "none")
+STALE_JOINT_STATE = 0.5  # seconds: an older joint state is not used as the robot's state
+RELOAD = {"method", "window", "start_level", "cut_off", "transition_weight", "solver", "max_gap"}
+PARAMETERS = (
+    "model_path",
+    "method",
+    "window",
+    "start_level",
+    "cut_off",
+    "transition_weight",
+    "solver",
+    "max_gap",
+    "pose_queue_depth",
+    "max_cost",
+    "low_confidence_action",
+    "hold_duration",
+    "frame_id",
+    "robot_joint_names",
+    "diagnostics_period",
+)
+STATIC = ("pose_queue_depth", "diagnostics_period")
 
 
 def load_model(path: str, method: str, config: RecognitionConfig) -> tuple[LiveModel, str]:
     """Read a model file and make the live model of ``method`` (runs in the loader thread)."""
-    sha = file_sha256(path)
+    try:
+        sha = file_sha256(path)
+    except OSError as error:
+        raise ModelFileError(f"model file {path} cannot be read: {error}") from None
     db = HierarchicalDatabase.load(path)
     return LiveModel.of(db, method, config, label=path), sha
 
 
+def check_parameters(values: dict[str, object]) -> RecognitionConfig:
+    """The recognition configuration, once every parameter is usable (``ValueError`` says which is not)."""
+    if values["method"] not in METHODS:
+        raise ValueError(f"method {values['method']!r} is not registered; choose one of {sorted(METHODS)}")
+    try:
+        config = RecognitionConfig(
+            window=values["window"],
+            start_level=values["start_level"],
+            cut_off=values["cut_off"],
+            transition_weight=values["transition_weight"],
+            solver=values["solver"],
+        )
+    except ValueError as error:
+        raise ValueError(str(error)) from None
+    if not (np.isfinite(values["max_gap"]) and values["max_gap"] >= 1):
+        raise ValueError(f"max_gap must be at least one period, got {values['max_gap']}")
+    if values["pose_queue_depth"] < 1:
+        raise ValueError(f"pose_queue_depth must be at least 1, got {values['pose_queue_depth']}")
+    if not values["max_cost"] >= 0:
+        raise ValueError(f"max_cost must be non-negative (0: no confidence check), got {values['max_cost']}")
+    if (action := values["low_confidence_action"]) not in LOW_CONFIDENCE_ACTIONS:
+        raise ValueError(f"low_confidence_action must be one of {list(LOW_CONFIDENCE_ACTIONS)}, got {action!r}")
+    if not (np.isfinite(values["hold_duration"]) and values["hold_duration"] > 0):
+        raise ValueError(f"hold_duration must be positive, got {values['hold_duration']}")
+    if not (np.isfinite(values["diagnostics_period"]) and values["diagnostics_period"] > 0):
+        raise ValueError(f"diagnostics_period must be positive, got {values['diagnostics_period']}")
+    joints = [j for j in values["robot_joint_names"] if j]
+    if len(set(joints)) != len(joints):
+        raise ValueError(f"robot_joint_names repeat a joint: {joints}")
+    return config
+
+
 class RecogniserNode(Node):
-    def __init__(self, **node_options: object) -> None:
+    def __init__(self, start_worker: bool = True, **node_options: object) -> None:
         super().__init__("hdb_recogniser", **node_options)
         self.model_path = declare(self, "model_path", "", "model file (.hdb) to load; empty: wait for hdb/model")
         self.method = declare(self, "method", "hdb", "registered method: hdb, or any other fitted on the model's demos")
-        self.config = RecognitionConfig(
-            window=declare(self, "window", 4, "sliding window length n_W, in database periods"),
-            start_level=declare(self, "start_level", 3, "first tree level searched (1 = root)"),
-            cut_off=declare(self, "cut_off", 2.0, "keep nodes in sequences costing at most best + cut_off"),
-            transition_weight=declare(self, "transition_weight", 1.0, "lambda: weight of -log P(transition)"),
-            solver=declare(self, "solver", "dp", "dp (dynamic programming) or exhaustive"),
-        )
+        declare(self, "window", 4, "sliding window length n_W, in database periods")
+        declare(self, "start_level", 3, "first tree level searched (1 = root)")
+        declare(self, "cut_off", 2.0, "keep nodes in sequences costing at most best + cut_off")
+        declare(self, "transition_weight", 1.0, "lambda: weight of -log P(transition)")
+        declare(self, "solver", "dp", "dp (dynamic programming) or exhaustive")
         self.max_gap = declare(self, "max_gap", 5.0, "a gap longer than this many periods restarts the window")
-        depth = declare(self, "pose_queue_depth", 200, "poses queued while an update runs (best effort)")
+        depth = declare(self, "pose_queue_depth", 200, "poses queued by the middleware (best effort)")
+        declare(self, "max_cost", 2.5, "recognition cost per window state above which no path is sent (0: off)")
+        declare(self, "low_confidence_action", "hold", "on low confidence: hold (send a stop path once) or none")
+        declare(self, "hold_duration", 0.5, "seconds of the hold path sent on low confidence")
+        declare(self, "frame_id", "", "frame the poses must be in (empty: the model's frame)")
+        declare(self, "robot_joint_names", [""], "the robot's joints (empty: those on joint_states)")
+        diagnostics_period = declare(self, "diagnostics_period", 1.0, "seconds between /diagnostics messages")
+        self.config = guard_parameters(self, PARAMETERS, check_parameters, self.apply_parameters, STATIC)
+        self.gate = ConfidenceGate(self.get_parameter("max_cost").value)
 
         self.path_pub = self.create_publisher(JointTrajectory, "hdb/robot_path", STREAM_QOS)
         self.human_pub = self.create_publisher(Path, "hdb/human_path", STREAM_QOS)
+        self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
         self.create_subscription(PoseStamped, "human/pose", self.on_pose, sensor_qos(depth))
         self.create_subscription(JointState, "joint_states", self.on_joint_state, sensor_qos())
         self.create_subscription(String, "hdb/model", self.on_model, MODEL_QOS)
-        self.create_timer(0.2, self.take_loaded)
+        self.create_timer(diagnostics_period, self.publish_diagnostics)
 
         self.live: LiveRecognition | None = None
+        self.model_in_use: str | None = None
         self.sha: str | None = None
-        self.joint_state: JointState | None = None
+        self.joint_state: tuple[JointState, int] | None = None  # the newest, with its receive time
         self.loader = ThreadPoolExecutor(max_workers=1, thread_name_prefix="model_loader")
+        self._load_lock = threading.Lock()
         self.loading: Future | None = None
-        self.published = 0
+        self.inbox = PoseInbox()
+        self.counts = dict.fromkeys(
+            ("published", "superseded", "withheld", "holds", "failed", "no_model", "wrong_frame", "repeated"), 0
+        )
+        self.rejected: dict[str, int] = {}
+        self.last_stamp: int | None = None
+        self.last_refusal = ""
+        self.last_level = OK
+        self.worker = RecognitionWorker(
+            self.inbox, lambda: self.live, self.robot_state, self.on_batch, before_batch=self.take_loaded
+        )
         if self.model_path:
             self.request(self.model_path)
             wait([self.loading])  # ready before the first pose; a failure is logged by take_loaded
             self.take_loaded()
+        if self.live is None:
+            self.get_logger().warning("no usable model: waiting for one to be announced on hdb/model")
+        if start_worker:
+            self.worker.start()
+
+    # --- parameters ---------------------------------------------------------------------------
+
+    def apply_parameters(self, config: RecognitionConfig, changed: set[str]) -> None:
+        """An accepted change: a new recognition configuration reloads the model in use with it."""
+        self.config = config
+        self.method = self.get_parameter("method").value
+        self.max_gap = self.get_parameter("max_gap").value
+        self.gate.max_cost = float(self.get_parameter("max_cost").value)
+        if "model_path" in changed and self.get_parameter("model_path").value:
+            self.request(self.get_parameter("model_path").value)
+        elif changed & RELOAD and self.model_in_use is not None:
+            self.request(self.model_in_use)
+        self.get_logger().info(f"parameters {sorted(changed)} changed")
+
+    def robot_joints(self) -> list[str] | None:
+        """The robot's joint names: the parameter, else those of the newest joint state, else unknown."""
+        named = [j for j in self.get_parameter("robot_joint_names").value if j]
+        if named:
+            return named
+        if self.joint_state is not None:
+            return list(self.joint_state[0].name)
+        return None
+
+    def expected_frame(self) -> str:
+        return self.get_parameter("frame_id").value or (self.live.model.frame_id if self.live is not None else "")
+
+    # --- models -------------------------------------------------------------------------------
 
     def request(self, path: str) -> None:
         self.get_logger().info(f"loading model {path}")
-        self.loading = self.loader.submit(load_model, path, self.method, self.config)
+        with self._load_lock:
+            self.loading = self.loader.submit(load_model, path, self.method, self.config)
 
     def on_model(self, msg: String) -> None:
         path = msg.data
@@ -84,41 +221,67 @@ class RecogniserNode(Node):
             if self.sha is not None and file_sha256(path) == self.sha:
                 return  # the model in use (a late-joining announcement of it)
         except OSError as error:
-            self.get_logger().error(f"hdb/model announced {path!r}, which cannot be read: {error}")
+            self.refuse(f"hdb/model announced {path!r}, which cannot be read: {error}")
             return
         self.request(path)
 
+    def refuse(self, reason: str) -> None:
+        kept = f"keeping {self.model_in_use}" if self.model_in_use else "no model in use, waiting for an announcement"
+        self.last_refusal = reason
+        self.get_logger().error(f"model refused ({kept}): {reason}")
+
     def take_loaded(self) -> None:
-        """Swap in a model the loader finished (called between updates only)."""
-        if self.loading is None or not self.loading.done():
-            return
-        future, self.loading = self.loading, None
+        """Swap in a model the loader finished (the worker calls this between batches only)."""
+        with self._load_lock:
+            if self.loading is None or not self.loading.done():
+                return
+            future, self.loading = self.loading, None
         try:
             model, sha = future.result()
         except (ModelFileError, OSError, ValueError) as error:
-            self.get_logger().error(f"model not loaded, keeping the one in use: {error}")
+            self.refuse(str(error))
+            return
+        robot = self.robot_joints()
+        if robot is not None and not set(model.joint_names) <= set(robot):
+            missing = sorted(set(model.joint_names) - set(robot))
+            self.refuse(
+                f"model {model.label} is built for joints {list(model.joint_names)}, the robot has {robot} "
+                f"(no {missing})"
+            )
             return
         if self.live is None:
             self.live = LiveRecognition(model, max_gap=self.max_gap)
             replayed = 0
         else:
+            self.live.max_gap = self.max_gap
             replayed = self.live.swap(model)
-        self.sha = sha
+        self.gate.reset()
+        self.sha, self.model_in_use, self.last_refusal = sha, model.label, ""
         self.get_logger().info(
             f"using model {model.label} ({self.method}, period {model.period * 1e3:.3f} ms, "
-            f"joints {list(model.joint_names)}; {replayed} recent states replayed into the window)"
+            f"joints {list(model.joint_names)}, frame {model.frame_id!r}; {replayed} recent states replayed "
+            "into the window)"
         )
 
+    # --- input --------------------------------------------------------------------------------
+
     def on_joint_state(self, msg: JointState) -> None:
-        self.joint_state = msg
+        self.joint_state = (msg, now_ns(self))
 
     def robot_state(self) -> np.ndarray | None:
-        """The robot's latest state ``[p, v, ...]`` in the model's joints, if known."""
-        if self.joint_state is None or self.live is None:
+        """The robot's latest state ``[p, v, ...]`` in the model's joints, if known and fresh."""
+        held, live = self.joint_state, self.live
+        if held is None or live is None:
+            return None
+        msg, received = held
+        if (now_ns(self) - received) / NS > STALE_JOINT_STATE:
             return None
         try:
-            positions, velocities = joint_state_arrays(self.joint_state, self.live.model.joint_names)
-        except ConversionError:
+            positions, velocities = joint_state_arrays(msg, live.model.joint_names)
+        except ConversionError as error:
+            self.get_logger().warning(
+                f"joint_states not used as the robot's state: {error}", throttle_duration_sec=THROTTLE
+            )
             return None
         state = np.zeros(2 * positions.shape[0])
         state[0::2] = positions
@@ -127,40 +290,149 @@ class RecogniserNode(Node):
         return state if np.all(np.isfinite(state)) else None
 
     def on_pose(self, msg: PoseStamped) -> None:
-        self.take_loaded()
-        if self.live is None:
-            self.get_logger().warning(
-                "no model loaded yet: set model_path or announce one on hdb/model", throttle_duration_sec=THROTTLE
+        """Queue the pose for the recognition thread (never blocks, never predicts)."""
+        log = self.get_logger()
+        live = self.live
+        if live is None:
+            self.counts["no_model"] += 1
+            log.warning("no model loaded: set model_path or announce one on hdb/model", throttle_duration_sec=THROTTLE)
+            return
+        frame = self.expected_frame()
+        if frame and msg.header.frame_id != frame:
+            self.counts["wrong_frame"] += 1
+            log.warning(
+                f"human/pose ignored: frame_id {msg.header.frame_id!r}, the model's is {frame!r}",
+                throttle_duration_sec=THROTTLE,
             )
             return
-        try:
-            update = self.live.push(
-                stamp_ns(msg.header.stamp), pose_position(msg, self.live.model.human_axes), self.robot_state()
-            )
-        except StreamError as error:
-            self.get_logger().warning(f"human/pose ignored: {error}", throttle_duration_sec=THROTTLE)
-            return
-        except (RecognitionError, ValueError) as error:
-            self.get_logger().warning(f"no prediction for this window: {error}", throttle_duration_sec=THROTTLE)
-            return
-        if update is not None:
-            self.publish(msg, update)
+        stamp = stamp_ns(msg.header.stamp)
+        if stamp == self.last_stamp:
+            self.counts["repeated"] += 1  # the stream takes it as no new instant
+        self.last_stamp = stamp
+        position = pose_position(msg, live.model.human_axes)
+        self.inbox.put(Sample(stamp, position, msg.header.frame_id, now_ns(self)))
 
-    def publish(self, pose: PoseStamped, update: LiveUpdate) -> None:
-        """Both paths, serialised directly (no Python object per point), stamped with the pose's stamp."""
-        model, prediction = self.live.model, update.prediction
+    # --- output -------------------------------------------------------------------------------
+
+    def on_batch(self, batch: Batch) -> None:
+        """Publish the batch's answer (or a hold, or nothing) and count what happened (worker thread)."""
+        log = self.get_logger()
+        for _, reason in batch.rejected:
+            kind = "NaN or infinite" if "NaN" in reason else "backwards" if "earlier" in reason else "other"
+            self.rejected[kind] = self.rejected.get(kind, 0) + 1
+            log.warning(f"human/pose ignored: {reason}", throttle_duration_sec=THROTTLE)
+        if batch.restarted:
+            self.gate.reset()
+            log.info("a gap in human/pose restarted the window", throttle_duration_sec=THROTTLE)
+        self.counts["superseded"] += batch.superseded
+        if batch.newest is None:
+            return
+        if batch.error is not None:
+            self.counts["failed"] += 1
+            log.warning(f"no prediction for this window: {batch.error}", throttle_duration_sec=THROTTLE)
+            return
+        live, prediction = self.live, batch.prediction
+        verdict = self.gate.judge(live.model, prediction, live.recent_states)
+        if not verdict.confident:
+            self.counts["withheld"] += 1
+            log.warning(
+                f"low confidence: recognition cost {verdict.cost:.3g} per state > max_cost {self.gate.max_cost:.3g}; "
+                "the person is far from every demonstration, no path sent",
+                throttle_duration_sec=THROTTLE,
+            )
+            if verdict.lost:
+                self.hold(batch.newest)
+                self.publish_diagnostics()
+            return
+        if self.last_level == WARN and self.level()[0] == OK:
+            self.publish_diagnostics()
         path = prediction.robot_path
         times, points = path_points(path.times, path.points, path.duration)
-        self.path_pub.publish(encode_joint_trajectory(update.stamp_ns, "", model.joint_names, times, points))
+        self.path_pub.publish(encode_joint_trajectory(batch.newest.stamp_ns, "", live.model.joint_names, times, points))
         if prediction.human_path is not None:
-            frame = pose.header.frame_id
-            self.human_pub.publish(encode_path(update.stamp_ns, frame, model.human_axes, prediction.human_path))
-        self.published += 1
+            self.human_pub.publish(
+                encode_path(batch.newest.stamp_ns, batch.newest.frame_id, live.model.human_axes, prediction.human_path)
+            )
+        self.counts["published"] += 1
+
+    def hold(self, sample: Sample) -> None:
+        """On losing confidence: a path that stays where the robot is (once), if the robot's joints are known."""
+        if self.get_parameter("low_confidence_action").value != "hold":
+            return
+        state = self.robot_state()
+        if state is None:
+            self.get_logger().warning("low confidence and the robot's joints are unknown: no hold sent")
+            return
+        here = state[0::2]
+        duration = float(self.get_parameter("hold_duration").value)
+        self.path_pub.publish(
+            encode_joint_trajectory(
+                sample.stamp_ns, "", self.live.model.joint_names, np.array([0.0, duration]), np.vstack([here, here])
+            )
+        )
+        self.counts["holds"] += 1
+        self.get_logger().warning(f"low confidence: hold sent at {here.tolist()}")
+
+    # --- diagnostics --------------------------------------------------------------------------
+
+    def level(self) -> tuple[bytes, str]:
+        if self.live is None:
+            return ERROR, "no usable model" + (f": {self.last_refusal}" if self.last_refusal else "")
+        robot = self.robot_joints()
+        if robot is not None and not set(self.live.model.joint_names) <= set(robot):
+            return ERROR, f"the model's joints {list(self.live.model.joint_names)} are not the robot's {robot}"
+        if self.gate.low:
+            return (
+                WARN,
+                f"low confidence: recognition cost {self.gate.last_cost:.3g} > max_cost {self.gate.max_cost:.3g}",
+            )
+        if not self.worker.alive and self.worker.batches:
+            return ERROR, "the recognition thread stopped"
+        return OK, f"using {self.model_in_use}"
+
+    def publish_diagnostics(self) -> None:
+        level, message = self.level()
+        self.last_level = level
+        live = self.live
+        values = {
+            "model": self.model_in_use or "",
+            "model_sha256": self.sha or "",
+            "frame_id": self.expected_frame(),
+            "window_updates": live.updates if live else 0,
+            "paths_published": self.counts["published"],
+            "superseded_newest_wins": self.counts["superseded"],
+            "withheld_low_confidence": self.counts["withheld"],
+            "holds_sent": self.counts["holds"],
+            "prediction_failures": self.counts["failed"],
+            "window_restarts": live.restarts if live else 0,
+            "poses_received": self.inbox.received,
+            "poses_without_model": self.counts["no_model"],
+            "poses_wrong_frame": self.counts["wrong_frame"],
+            "poses_repeated_stamp": self.counts["repeated"],
+            "poses_rejected": sum(self.rejected.values()),
+            **{f"poses_rejected_{kind.replace(' ', '_')}": count for kind, count in sorted(self.rejected.items())},
+            "inbox_length": len(self.inbox),
+            "inbox_largest": self.inbox.largest,
+            "inbox_overflowed": self.inbox.overflowed,
+            "last_cost_per_state": f"{self.gate.last_cost:.4g}",
+            "max_cost": self.gate.max_cost,
+            "last_refusal": self.last_refusal,
+            "worker_failures": len(self.worker.failures),
+        }
+        publish_diagnostics(self, self.diagnostics_pub, [diagnostic_status("hdb_recogniser", level, message, values)])
 
     def destroy_node(self) -> None:
+        self.worker.stop()
         self.loader.shutdown(wait=False, cancel_futures=True)
         updates = self.live.updates if self.live is not None else 0
-        self.get_logger().info(f"{updates} window updates, {self.published} paths published")
+        c = self.counts
+        self.get_logger().info(
+            f"{updates} window updates, {c['published']} paths published, {c['superseded']} superseded "
+            f"(newest wins), {c['withheld']} withheld (low confidence), {c['failed']} failed; "
+            f"{self.inbox.overflowed} poses overflowed"
+        )
+        for failure in self.worker.failures:
+            self.get_logger().error(f"recognition thread survived: {failure}")
         super().destroy_node()
 
 

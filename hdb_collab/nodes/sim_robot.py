@@ -15,24 +15,45 @@ from trajectory_msgs.msg import JointTrajectory
 
 from hdb_collab.live.conversions import NS, ConversionError, joint_trajectory_arrays, stamp_ns
 from hdb_collab.live.follower import FollowerError, TrajectoryFollower
-from hdb_collab.nodes.common import COMMAND_QOS, STATE_QOS, THROTTLE, declare, now_ns, spin
+from hdb_collab.nodes.common import COMMAND_QOS, STATE_QOS, THROTTLE, declare, guard_parameters, now_ns, spin
+
+PARAMETERS = ("joint_names", "initial_positions", "rate")
+STATIC = ("joint_names", "initial_positions")
+
+
+def check_parameters(values: dict[str, object]) -> tuple[list[str], list[float], float]:
+    """Joint names, one start position per joint and the rate, once usable (``ValueError`` says why not)."""
+    names, initial, rate = list(values["joint_names"]), list(values["initial_positions"]), values["rate"]
+    if not names or any(not name for name in names) or len(set(names)) != len(names):
+        raise ValueError(f"joint_names must be distinct non-empty names, got {names}")
+    if len(initial) == 1:
+        initial = initial * len(names)
+    if len(initial) != len(names) or not np.all(np.isfinite(initial)):
+        raise ValueError(f"initial_positions must be one finite value, or one per joint of {names}, got {initial}")
+    if not (np.isfinite(rate) and rate > 0):
+        raise ValueError(f"rate must be positive, got {rate}")
+    return names, initial, float(rate)
 
 
 class SimRobotNode(Node):
     def __init__(self, **node_options: object) -> None:
         super().__init__("hdb_sim_robot", **node_options)
-        names = list(declare(self, "joint_names", ["joint_1", "joint_2"], "the robot's joints"))
-        initial = list(declare(self, "initial_positions", [0.0], "start positions; one value: for every joint"))
-        rate = declare(self, "rate", 100.0, "joint_states per second")
-        if len(initial) == 1:
-            initial = initial * len(names)
-        if not (np.isfinite(rate) and rate > 0):
-            raise ValueError(f"rate must be positive, got {rate}")
+        declare(self, "joint_names", ["joint_1", "joint_2"], "the robot's joints")
+        declare(self, "initial_positions", [0.0], "start positions; one value: for every joint")
+        declare(self, "rate", 100.0, "joint_states per second")
+        names, initial, rate = guard_parameters(self, PARAMETERS, check_parameters, self.apply_parameters, STATIC)
         self.follower = TrajectoryFollower(names, initial)
         self.publisher = self.create_publisher(JointState, "joint_states", STATE_QOS)
         self.create_subscription(JointTrajectory, "joint_trajectory", self.on_trajectory, COMMAND_QOS)
-        self.create_timer(1.0 / rate, self.tick)
+        self.timer = self.create_timer(1.0 / rate, self.tick)
         self.rejected = 0
+
+    def apply_parameters(self, checked: tuple, changed: set[str]) -> None:
+        if "rate" in changed:
+            self.timer.cancel()
+            self.destroy_timer(self.timer)
+            self.timer = self.create_timer(1.0 / checked[2], self.tick)
+            self.get_logger().info(f"publishing joint_states at {checked[2]} Hz")
 
     def on_trajectory(self, msg: JointTrajectory) -> None:
         now = now_ns(self) / NS

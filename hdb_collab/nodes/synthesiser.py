@@ -1,8 +1,16 @@
-"""hdb_synthesiser: each robot path becomes a DMP trajectory from the robot's current joints.
+"""hdb_synthesiser: the newest robot path becomes a DMP trajectory from the robot's current joints.
 
 The joints are read from ``joint_states`` by name and moved on to the path's stamp with their
-velocities (the state is up to one joint-state period old). The trajectory is sent on
-``joint_trajectory`` only if joint_trajectory_controller would accept it (``live.controller``).
+velocities (the state is up to one joint-state period old). No trajectory is made from an unknown
+start: without joint states, with a stale one (older than ``max_joint_state_age`` on arrival) or
+one lacking the path's joints, the path is dropped and the reason logged (throttled) and counted
+on ``/diagnostics``. Every trajectory is made safe (``live.safety``: within the joint limits,
+clamped or refused by ``limit_mode``; no NaN; strictly increasing time; at rest at the end; a first
+point within ``max_start_step`` of the joints) and checked as joint_trajectory_controller checks
+it before it is sent on ``joint_trajectory``.
+
+Newest wins: paths are taken by a worker thread from a one-item slot, so when synthesis falls
+behind the paths in between are superseded (counted) instead of queueing up latency.
 """
 
 from __future__ import annotations
@@ -10,12 +18,13 @@ from __future__ import annotations
 import sys
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
 from hdb_collab.core.trajectory import TimedPath
-from hdb_collab.live.controller import JointLimits, check_joint_trajectory
+from hdb_collab.live.controller import JointLimits
 from hdb_collab.live.conversions import (
     NS,
     ConversionError,
@@ -25,96 +34,226 @@ from hdb_collab.live.conversions import (
     stamp_ns,
 )
 from hdb_collab.live.planning import DEFAULT_OUTPUT_PERIOD, PlanningError, plan_trajectory
-from hdb_collab.nodes.common import STREAM_QOS, THROTTLE, declare, now_ns, sensor_qos, spin
+from hdb_collab.live.safety import SafetyConfig, UnsafeTrajectory, make_safe, safety_problems
+from hdb_collab.live.worker import LatestSlot, LatestWorker
+from hdb_collab.nodes.common import (
+    DIAGNOSTICS_QOS,
+    OK,
+    STREAM_QOS,
+    THROTTLE,
+    WARN,
+    declare,
+    diagnostic_status,
+    guard_parameters,
+    now_ns,
+    publish_diagnostics,
+    sensor_qos,
+    spin,
+)
 
 HOLD = 0.2  # seconds a late trajectory is held at its goal beyond now, so it does not end in the past
+PARAMETERS = (
+    "output_period",
+    "min_publish_period",
+    "limit_joint_names",
+    "position_min",
+    "position_max",
+    "max_velocity",
+    "limit_mode",
+    "max_start_step",
+    "use_joint_velocities",
+    "max_extrapolation",
+    "max_joint_state_age",
+    "diagnostics_period",
+)
+STATIC = ("diagnostics_period",)
+
+
+class NoStart(ValueError):
+    """The robot's current joints are not known well enough to start a trajectory from them."""
+
+    def __init__(self, kind: str, message: str) -> None:
+        super().__init__(message)
+        self.kind = kind
+
+
+def check_parameters(values: dict[str, object]) -> SafetyConfig:
+    """The safety configuration, once every parameter is usable (``ValueError`` says which is not)."""
+    for name in ("output_period", "max_joint_state_age", "diagnostics_period"):
+        if not (np.isfinite(values[name]) and values[name] > 0):
+            raise ValueError(f"{name} must be positive, got {values[name]}")
+    for name in ("min_publish_period", "max_extrapolation"):
+        if not (np.isfinite(values[name]) and values[name] >= 0):
+            raise ValueError(f"{name} must be finite and non-negative, got {values[name]}")
+    try:
+        limits = JointLimits(
+            joint_names=tuple(values["limit_joint_names"]),
+            position_min=tuple(values["position_min"]),
+            position_max=tuple(values["position_max"]),
+            max_velocity=tuple(values["max_velocity"]),
+        )
+        return SafetyConfig(limits=limits, mode=values["limit_mode"], max_start_step=values["max_start_step"])
+    except ValueError as error:
+        raise ValueError(f"joint limits: {error}") from None
 
 
 class SynthesiserNode(Node):
-    def __init__(self, **node_options: object) -> None:
+    def __init__(self, start_worker: bool = True, **node_options: object) -> None:
         super().__init__("hdb_synthesiser", **node_options)
-        self.period = declare(self, "output_period", DEFAULT_OUTPUT_PERIOD, "seconds between trajectory points")
-        self.min_period = declare(
-            self, "min_publish_period", 0.0, "at most one trajectory per this many seconds (0: one per path)"
-        )
-        self.limits = JointLimits(
-            joint_names=tuple(declare(self, "limit_joint_names", ["*"], "joints the limits apply to; * = any other")),
-            position_min=tuple(declare(self, "position_min", [-np.inf], "lower position bound per limit joint")),
-            position_max=tuple(declare(self, "position_max", [np.inf], "upper position bound per limit joint")),
-            max_velocity=tuple(declare(self, "max_velocity", [np.inf], "speed limit per limit joint")),
-        )
-        self.use_velocities = declare(self, "use_joint_velocities", True, "start the DMP at the robot's velocity")
-        self.max_extrapolation = declare(
-            self, "max_extrapolation", 0.1, "longest time (s) the joint state is moved on to the path stamp"
-        )
-        if not (np.isfinite(self.period) and self.period > 0):
-            raise ValueError(f"output_period must be positive, got {self.period}")
+        declare(self, "output_period", DEFAULT_OUTPUT_PERIOD, "seconds between trajectory points")
+        declare(self, "min_publish_period", 0.0, "at most one trajectory per this many seconds (0: one per path)")
+        declare(self, "limit_joint_names", ["*"], "joints the limits apply to; * = any other")
+        declare(self, "position_min", [-np.inf], "lower position bound per limit joint")
+        declare(self, "position_max", [np.inf], "upper position bound per limit joint")
+        declare(self, "max_velocity", [np.inf], "speed limit per limit joint")
+        declare(self, "limit_mode", "clamp", "a trajectory outside the limits: clamp (slow down, clip) or refuse")
+        declare(self, "max_start_step", 0.1, "largest allowed jump of the first point from the joints, per joint")
+        declare(self, "use_joint_velocities", True, "start the DMP at the robot's velocity")
+        declare(self, "max_extrapolation", 0.1, "longest time (s) the joint state is moved on to the path stamp")
+        declare(self, "max_joint_state_age", 0.5, "seconds after which a joint state is stale: no trajectory")
+        diagnostics_period = declare(self, "diagnostics_period", 1.0, "seconds between /diagnostics messages")
+        self.safety = guard_parameters(self, PARAMETERS, check_parameters, self.apply_parameters, STATIC)
+        self.apply_parameters(self.safety, set())
 
         self.publisher = self.create_publisher(JointTrajectory, "joint_trajectory", STREAM_QOS)
+        self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
         self.create_subscription(JointTrajectory, "hdb/robot_path", self.on_path, STREAM_QOS)
         self.create_subscription(JointState, "joint_states", self.on_joint_state, sensor_qos(10))
-        self.joint_state: JointState | None = None
-        self.pending: JointTrajectory | None = None
-        self.last_publish = -np.inf
-        self.published = self.rejected = 0
-        if self.min_period > 0:
-            self.create_timer(self.min_period, self.flush)
+        self.create_timer(diagnostics_period, self.publish_diagnostics)
+        self.joint_state: tuple[JointState, int] | None = None  # the newest, with its receive time
+        self.published = self.rejected = self.malformed = 0
+        self.no_start: dict[str, int] = {}
+        self.last_problem = ""
+        self.slot = LatestSlot()
+        self.worker = LatestWorker(self.slot, self.synthesise, lambda: self.min_period)
+        if start_worker:
+            self.worker.start()
+
+    def apply_parameters(self, safety: SafetyConfig, changed: set[str]) -> None:
+        """Take the (checked) parameters; the worker reads them per path, each a whole value."""
+        self.safety = safety
+        self.period = self.get_parameter("output_period").value
+        self.min_period = self.get_parameter("min_publish_period").value
+        self.use_velocities = self.get_parameter("use_joint_velocities").value
+        self.max_extrapolation = self.get_parameter("max_extrapolation").value
+        self.max_age = self.get_parameter("max_joint_state_age").value
+        if changed:
+            self.get_logger().info(f"parameters {sorted(changed)} changed")
+
+    @property
+    def superseded(self) -> int:
+        return self.slot.superseded
 
     def on_joint_state(self, msg: JointState) -> None:
-        self.joint_state = msg
+        self.joint_state = (msg, now_ns(self))
 
     def on_path(self, msg: JointTrajectory) -> None:
-        if self.min_period > 0 and (now_ns(self) / NS) - self.last_publish < self.min_period:
-            self.pending = msg  # the newest path waits for the timer
-            return
-        self.synthesise(msg)
-
-    def flush(self) -> None:
-        if self.pending is not None and (now_ns(self) / NS) - self.last_publish >= self.min_period:
-            msg, self.pending = self.pending, None
-            self.synthesise(msg)
+        self.slot.put(msg)  # the worker takes the newest
 
     def current_joints(self, names: list[str], stamp: int) -> tuple[np.ndarray, np.ndarray | None]:
-        """The robot's joints at ``stamp``: the newest joint state moved on with its velocities."""
-        positions, velocities = joint_state_arrays(self.joint_state, names)
-        state_stamp = stamp_ns(self.joint_state.header.stamp)
+        """The robot's joints at ``stamp``: the newest joint state moved on with its velocities.
+
+        Raises ``NoStart`` when there is no joint state, it is stale, lacks a joint or is not finite.
+        """
+        if self.joint_state is None:
+            raise NoStart("missing", "no joint_states received yet")
+        msg, received = self.joint_state
+        age = (now_ns(self) - received) / NS
+        if age > self.max_age:
+            raise NoStart(
+                "stale",
+                f"joint_states is stale: the newest arrived {age:.2f} s ago (max_joint_state_age {self.max_age})",
+            )
+        try:
+            positions, velocities = joint_state_arrays(msg, names)
+        except ConversionError as error:
+            raise NoStart("joints missing", f"joint_states does not give the path's joints: {error}") from None
+        if not np.all(np.isfinite(positions)):
+            raise NoStart("not finite", f"joint_states has non-finite positions {positions.tolist()} for {names}")
+        if velocities is not None and not np.all(np.isfinite(velocities)):
+            velocities = None
+        state_stamp = stamp_ns(msg.header.stamp)
         if velocities is not None and state_stamp != 0 and stamp != 0:
             ahead = np.clip((stamp - state_stamp) / NS, -self.max_extrapolation, self.max_extrapolation)
             positions = positions + velocities * ahead
         return positions, velocities if self.use_velocities else None
 
+    def refuse(self, reason: str, kind: str) -> None:
+        self.no_start[kind] = self.no_start.get(kind, 0) + 1
+        self.last_problem = reason
+        self.get_logger().warning(f"hdb/robot_path not synthesised: {reason}", throttle_duration_sec=THROTTLE)
+
     def synthesise(self, msg: JointTrajectory) -> None:
+        """One path to one trajectory, or a logged reason why not (the worker thread)."""
         log = self.get_logger()
-        if self.joint_state is None:
-            log.warning("no joint_states received yet: cannot start from the robot", throttle_duration_sec=THROTTLE)
-            return
+        safety = self.safety
         try:
             names, times, points, _ = joint_trajectory_arrays(msg)
             path = TimedPath(times - times[0], points, duration=float(times[-1] - times[0]))
-            current, velocity = self.current_joints(names, stamp_ns(msg.header.stamp))
-            trajectory = plan_trajectory(path, names, current, velocity, self.period, self.limits)
-        except (ConversionError, PlanningError, ValueError) as error:
-            log.warning(f"hdb/robot_path not synthesised: {error}", throttle_duration_sec=THROTTLE)
+        except (ConversionError, ValueError) as error:
+            self.malformed += 1
+            self.last_problem = f"the path is malformed: {error}"
+            log.warning(f"hdb/robot_path not synthesised: {self.last_problem}", throttle_duration_sec=THROTTLE)
             return
         stamp = stamp_ns(msg.header.stamp)
+        try:
+            current, velocity = self.current_joints(names, stamp)
+        except NoStart as error:
+            self.refuse(str(error), error.kind)
+            return
+        try:
+            trajectory = plan_trajectory(path, names, current, velocity, self.period)
+            trajectory = make_safe(trajectory, names, current, safety)
+        except (PlanningError, UnsafeTrajectory) as error:
+            self.rejected += 1
+            self.last_problem = str(error)
+            log.error(f"trajectory not sent: {error}", throttle_duration_sec=THROTTLE)
+            return
         times, positions, velocities = trajectory.times, trajectory.positions, trajectory.velocities
         late = (now_ns(self) - stamp) / NS + HOLD - times[-1]
         if stamp != 0 and late > 0:  # a path answered late would end in the past: hold the goal a little longer
             times = np.append(times, times[-1] + late)
             positions, velocities = np.vstack([positions, positions[-1]]), np.vstack([velocities, velocities[-1]])
-        problems = check_joint_trajectory(names, times, positions, velocities)
+        problems = safety_problems(names, times, positions, velocities, current, safety)
         if problems:
             self.rejected += 1
-            log.error(f"trajectory not sent, a controller would reject it: {problems}", throttle_duration_sec=THROTTLE)
+            self.last_problem = "; ".join(problems)
+            log.error(f"trajectory not sent, it is unsafe: {problems}", throttle_duration_sec=THROTTLE)
             return
         self.publisher.publish(  # serialised directly: no Python object per point
             encode_joint_trajectory(stamp, msg.header.frame_id, names, times, positions, velocities)
         )
-        self.last_publish = now_ns(self) / NS
         self.published += 1
 
+    def publish_diagnostics(self) -> None:
+        state = "no joint_states yet"
+        if self.joint_state is not None:
+            state = f"newest {(now_ns(self) - self.joint_state[1]) / NS:.2f} s ago"
+        fresh = self.joint_state is not None and (now_ns(self) - self.joint_state[1]) / NS <= self.max_age
+        level, message = (OK, "synthesising") if fresh else (WARN, f"no trajectory from an unknown start: {state}")
+        values = {
+            "paths_received": self.slot.received,
+            "trajectories_published": self.published,
+            "superseded_newest_wins": self.superseded,
+            "refused_unsafe": self.rejected,
+            "malformed_paths": self.malformed,
+            **{f"no_start_{kind.replace(' ', '_')}": count for kind, count in sorted(self.no_start.items())},
+            "joint_state": state,
+            "limit_mode": self.safety.mode,
+            "max_start_step": self.safety.max_start_step,
+            "last_problem": self.last_problem,
+            "worker_failures": len(self.worker.failures),
+        }
+        publish_diagnostics(self, self.diagnostics_pub, [diagnostic_status("hdb_synthesiser", level, message, values)])
+
     def destroy_node(self) -> None:
-        self.get_logger().info(f"{self.published} trajectories published, {self.rejected} rejected")
+        self.worker.stop()
+        self.get_logger().info(
+            f"{self.published} trajectories published, {self.rejected} rejected, {self.superseded} superseded "
+            f"(newest wins), {sum(self.no_start.values())} without a known start"
+        )
+        for failure in self.worker.failures:
+            self.get_logger().error(f"synthesis thread survived: {failure}")
         super().destroy_node()
 
 

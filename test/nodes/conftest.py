@@ -42,8 +42,25 @@ def log_count(group: ProcessGroup, name: str, pattern: str) -> int:
     return len(re.findall(pattern, group.log_path(name).read_text(errors="replace")))
 
 
-def counts_of(group: ProcessGroup, name: str) -> tuple[int, int]:
-    """The recogniser's closing line: window updates, paths published."""
-    found = re.search(r"(\d+) window updates, (\d+) paths published", group.log_path(name).read_text())
-    assert found, group.log(name)
-    return int(found.group(1)), int(found.group(2))
+def recogniser_counts(log: str) -> dict[str, int]:
+    """The recogniser's closing line: updates = published + superseded + withheld + failed (nothing lost)."""
+    found = re.search(
+        r"(\d+) window updates, (\d+) paths published, (\d+) superseded \(newest wins\), "
+        r"(\d+) withheld \(low confidence\), (\d+) failed",
+        log,
+    )
+    assert found, log[-2000:]
+    return dict(
+        zip(("updates", "published", "superseded", "withheld", "failed"), map(int, found.groups()), strict=True)
+    )
+
+
+def synthesiser_counts(log: str) -> dict[str, int]:
+    """The synthesiser's closing line."""
+    found = re.search(
+        r"(\d+) trajectories published, (\d+) rejected, (\d+) superseded \(newest wins\), "
+        r"(\d+) without a known start",
+        log,
+    )
+    assert found, log[-2000:]
+    return dict(zip(("published", "rejected", "superseded", "no_start"), map(int, found.groups()), strict=True))

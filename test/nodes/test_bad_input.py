@@ -1,4 +1,7 @@
-"""Bad input at the node edges is logged and skipped; the nodes keep running (callbacks called directly)."""
+"""Bad input at the node edges is logged and skipped; the nodes keep running (callbacks called directly).
+
+The nodes' worker threads are not started: each test steps them by hand, one input at a time.
+"""
 
 import numpy as np
 import pytest
@@ -33,11 +36,18 @@ def pose(t, x, y):
 
 def test_the_recogniser_survives_a_missing_model_nan_poses_and_bad_announcements(context, tmp_path):
     node = RecogniserNode(
-        context=context, parameter_overrides=[Parameter("model_path", value=str(tmp_path / "missing.hdb"))]
+        start_worker=False,
+        context=context,
+        parameter_overrides=[Parameter("model_path", value=str(tmp_path / "missing.hdb"))],
     )
+
+    def on_pose(msg):
+        node.on_pose(msg)
+        node.worker.step()
+
     try:
         assert node.live is None
-        node.on_pose(pose(0.0, 1.0, 2.0))  # no model yet: logged
+        on_pose(pose(0.0, 1.0, 2.0))  # no model yet: logged
         node.on_model(String(data=str(tmp_path / "nothing.hdb")))  # unreadable: logged
         HierarchicalDatabase(DatabaseConfig(min_node_size=10, max_levels=4)).fit(synthetic_demos(3)).save(
             tmp_path / "m.hdb"
@@ -46,16 +56,18 @@ def test_the_recogniser_survives_a_missing_model_nan_poses_and_bad_announcements
         node.loading.result(timeout=30)
         node.take_loaded()
         assert node.live is not None
+        node.set_parameters([Parameter("max_cost", value=0.0)])  # these poses are not near the demonstrations
         for k in range(10):
-            node.on_pose(pose(0.01 * k, 0.1 * k, 0.0))
-        published = node.published
-        node.on_pose(pose(0.1, float("nan"), 0.0))  # NaN: logged, skipped
-        node.on_pose(pose(0.05, 0.0, 0.0))  # stamp going backwards: logged, skipped
-        node.on_pose(pose(0.1, 1.0, 0.0))
-        assert node.published == published + 1
+            on_pose(pose(0.01 * k, 0.1 * k, 0.0))
+        published = node.counts["published"]
+        on_pose(pose(0.1, float("nan"), 0.0))  # NaN: logged, skipped
+        on_pose(pose(0.05, 0.0, 0.0))  # stamp going backwards: logged, skipped
+        on_pose(pose(0.1, 1.0, 0.0))
+        assert node.counts["published"] == published + 1
+        assert node.rejected == {"NaN or infinite": 1, "backwards": 1}
         node.on_joint_state(JointState(name=["other"], position=[1.0]))  # joints missing: ignored
-        node.on_pose(pose(0.11, 1.1, 0.0))
-        assert node.published == published + 2
+        on_pose(pose(0.11, 1.1, 0.0))
+        assert node.counts["published"] == published + 2
     finally:
         node.destroy_node()
 
@@ -74,17 +86,23 @@ def trajectory(names, times, positions, velocities=None, sec=0):
 
 
 def test_the_synthesiser_and_the_robot_skip_what_they_cannot_use(context):
-    synthesiser = SynthesiserNode(context=context)
+    synthesiser = SynthesiserNode(start_worker=False, context=context)
     robot = SimRobotNode(context=context)
+
+    def on_path(msg):
+        synthesiser.on_path(msg)
+        assert synthesiser.worker.step()
+
     try:
         path = trajectory(["joint_1", "joint_2"], [0.0, 0.5, 1.0], np.array([[0.0, 0.0], [1.0, 1.0], [2.0, 0.0]]))
-        synthesiser.on_path(path)  # no joint state yet: logged
+        on_path(path)  # no joint state yet: logged
         synthesiser.on_joint_state(JointState(name=["joint_1"], position=[0.0]))
-        synthesiser.on_path(path)  # joint_2 missing: logged
+        on_path(path)  # joint_2 missing: logged
         synthesiser.on_joint_state(JointState(name=["joint_2", "joint_1"], position=[0.0, 0.0]))
-        synthesiser.on_path(trajectory(["joint_1", "joint_2"], [], np.zeros((0, 2))))  # no points: logged
+        on_path(trajectory(["joint_1", "joint_2"], [], np.zeros((0, 2))))  # no points: logged
         assert synthesiser.published == 0
-        synthesiser.on_path(path)
+        assert synthesiser.no_start == {"missing": 1, "joints missing": 1}
+        on_path(path)
         assert synthesiser.published == 1
         # The robot refuses what a controller would refuse and keeps its place.
         robot.on_trajectory(trajectory(["joint_1"], [0.0, 1.0], np.zeros((2, 1))))

@@ -6,7 +6,7 @@ from hdb_collab.bags import bag_folders, demonstrations_from_bags
 from hdb_collab.core import DatabaseConfig, HierarchicalDatabase
 from hdb_collab.live.processes import node_command
 from hdb_collab.live.recorded_run import RecordedRun
-from test.nodes.conftest import BAGS, counts_of, log_count, wait_for_log
+from test.nodes.conftest import BAGS, log_count, recogniser_counts, wait_for_log
 
 QUICK = ["-p", "max_levels:=5", "-p", "kmeans_restarts:=1"]
 
@@ -24,7 +24,11 @@ def test_a_new_model_is_swapped_in_between_updates(group, tmp_path):
     demos, _ = demonstrations_from_bags(gshape[:6])
     model_a = HierarchicalDatabase(DatabaseConfig(max_levels=5, kmeans_restarts=1)).fit(demos)
     model_a.save(tmp_path / "a.hdb")
-    group.start("hdb_recogniser", node_command("recogniser", "--ros-args", "-p", f"model_path:={tmp_path / 'a.hdb'}"))
+    # Model B is of another pair: the poses are far from its demonstrations, so no confidence check.
+    recogniser = node_command(
+        "recogniser", "--ros-args", "-p", f"model_path:={tmp_path / 'a.hdb'}", "-p", "max_cost:=0.0"
+    )
+    group.start("hdb_recogniser", recogniser)
     group.start(
         "hdb_record", node_command("record", str(tmp_path / "run"), "--topics", "/human/pose", "/hdb/robot_path")
     )
@@ -56,8 +60,9 @@ def test_a_new_model_is_swapped_in_between_updates(group, tmp_path):
     group.stop("hdb_record")
     assert group.alive("hdb_recogniser")
     assert group.stop("hdb_recogniser") == 0
-    updates, published = counts_of(group, "hdb_recogniser")
-    assert updates == published
+    counts = recogniser_counts(group.log_path("hdb_recogniser").read_text())
+    published = counts["published"]
+    assert counts["updates"] == published + counts["superseded"] and counts["withheld"] == counts["failed"] == 0
 
     a, b = HierarchicalDatabase.load(tmp_path / "a.hdb"), HierarchicalDatabase.load(tmp_path / "b.hdb")
     run = RecordedRun.read(tmp_path / "run", ("x", "y"), ("joint_1", "joint_2"))
@@ -68,9 +73,11 @@ def test_a_new_model_is_swapped_in_between_updates(group, tmp_path):
     switch = source.index("b")
     assert set(source[:switch]) == {"a"} and set(source[switch:]) == {"b"}, "one switch, from A to B"
     assert switch > 50 and len(source) - switch > 50
-    # The pose right after the last answer of A was answered by B: no update lost at the switch.
+    # The pose right after the last answer of A was answered by B: no update lost at the switch
+    # (unless the recogniser fell behind there, and answered the newest pose only).
     index = {stamp: i for i, stamp in enumerate(run.pose_stamps.tolist())}
-    assert index[int(run.path_stamps[switch])] == index[int(run.path_stamps[switch - 1])] + 1
+    step = index[int(run.path_stamps[switch])] - index[int(run.path_stamps[switch - 1])]
+    assert step == 1 or (counts["superseded"] > 0 and step > 1)
 
 
 def _robot_paths(bag):

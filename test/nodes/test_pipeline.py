@@ -1,11 +1,9 @@
 """End to end as in ``make demo``, for both committed pairs: builder, recogniser, synthesiser, sim robot."""
 
-import re
-
 import pytest
 
 from hdb_collab.demo import run_pipeline
-from test.nodes.conftest import BAGS
+from test.nodes.conftest import BAGS, recogniser_counts, synthesiser_counts
 
 
 # The MSE bound needs the 2-core machine to keep up with a 170-270 Hz stream; a run starved by other
@@ -14,13 +12,17 @@ from test.nodes.conftest import BAGS
 @pytest.mark.parametrize("pair", ["GShape_JShape", "Trapezoid_Worm"])
 def test_the_live_pipeline_follows_the_left_out_demonstration(pair, domain, tmp_path):
     result, run = run_pipeline(BAGS / pair, 6, tmp_path, domain)
-    log = (tmp_path / "logs" / "hdb_recogniser.log").read_text()
-    updates, published = map(int, re.search(r"(\d+) window updates, (\d+) paths published", log).groups())
-    # Every window update of the recogniser gave a path, and every path a trajectory.
-    assert updates == published == result.paths
-    assert result.missing_trajectories == 0 and result.trajectories == result.paths
+    recogniser = recogniser_counts((tmp_path / "logs" / "hdb_recogniser.log").read_text())
+    synthesiser = synthesiser_counts((tmp_path / "logs" / "hdb_synthesiser.log").read_text())
+    # Every window update of the recogniser gave a path, or was superseded by a newer one when the
+    # recogniser fell behind (newest wins); every path gave a trajectory or was superseded likewise.
+    lost = recogniser["updates"] - recogniser["published"] - recogniser["superseded"]
+    assert lost == recogniser["withheld"] + recogniser["failed"] == 0, recogniser
+    assert recogniser["published"] == result.paths
+    assert synthesiser["rejected"] == synthesiser["no_start"] == 0, synthesiser
+    assert result.missing_trajectories == synthesiser["superseded"] and synthesiser["published"] == result.trajectories
     # Poses come best effort (sensor-data QoS): a lost pose is no window update; hardly any are lost.
-    assert result.paths >= 0.97 * result.window_updates
+    assert result.paths + recogniser["superseded"] >= 0.97 * result.window_updates
     assert result.invalid == []  # joint_trajectory_controller accepts every trajectory
     # The executed movement is as close to the true one as the same loop run offline, within 2x.
     assert result.live_mse <= 2.0 * result.offline_mse, result

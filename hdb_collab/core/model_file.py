@@ -136,6 +136,16 @@ def _read(path: Path) -> tuple[dict, dict[str, np.ndarray]]:
         raise ModelFileError(f"model file {path} does not exist")
     if not path.is_file():
         raise ModelFileError(f"model file {path} is not a regular file")
+    with open(path, "rb") as handle:
+        magic = handle.read(6)
+    if not magic:
+        raise ModelFileError(f"model file {path} is empty")
+    if magic[:1] == b"\x80" and 2 <= magic[1] <= 5:  # a pickle's protocol opcode
+        raise ModelFileError(
+            f"model file {path} holds pickled data; model files never contain pickles, refusing to load it"
+        )
+    if magic[:2] != b"PK" and magic != b"\x93NUMPY":
+        raise ModelFileError(f"model file {path} is not an hdb_collab model: not an .npz archive (starts {magic!r})")
     arrays: dict[str, np.ndarray] = {}
     try:
         with np.load(path, allow_pickle=False) as npz:

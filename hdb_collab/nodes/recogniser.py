@@ -181,6 +181,10 @@ class RecogniserNode(Node):
             self.get_logger().warning("no usable model: waiting for one to be announced on hdb/model")
         if start_worker:
             self.worker.start()
+        self.get_logger().info(
+            f"ready: model {self.model_in_use}, max_cost {self.gate.max_cost}, "
+            f"low_confidence_action {self.get_parameter('low_confidence_action').value}"
+        )
 
     # --- parameters ---------------------------------------------------------------------------
 

@@ -47,6 +47,7 @@ class SimRobotNode(Node):
         self.create_subscription(JointTrajectory, "joint_trajectory", self.on_trajectory, COMMAND_QOS)
         self.timer = self.create_timer(1.0 / rate, self.tick)
         self.rejected = 0
+        self.get_logger().info(f"ready: joints {names} at {initial}, {rate} Hz")
 
     def apply_parameters(self, checked: tuple, changed: set[str]) -> None:
         if "rate" in changed:

@@ -128,6 +128,10 @@ class SynthesiserNode(Node):
         self.worker = LatestWorker(self.slot, self.synthesise, lambda: self.min_period)
         if start_worker:
             self.worker.start()
+        self.get_logger().info(
+            f"ready: limits {self.safety.limits}, limit_mode {self.safety.mode}, "
+            f"max_start_step {self.safety.max_start_step}, max_joint_state_age {self.max_age} s"
+        )
 
     def apply_parameters(self, safety: SafetyConfig, changed: set[str]) -> None:
         """Take the (checked) parameters; the worker reads them per path, each a whole value."""

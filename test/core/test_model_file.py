@@ -223,3 +223,12 @@ def test_a_crash_during_save_leaves_the_previous_file_intact(database, saved, mo
 def test_saving_into_a_missing_folder_is_a_clear_error(database, tmp_path):
     with pytest.raises(ModelFileError, match="does not exist"):
         database.save(tmp_path / "no" / "model.hdb")
+
+
+def test_a_file_that_is_no_archive_is_named_as_such(tmp_path):
+    (tmp_path / "empty.hdb").write_bytes(b"")
+    (tmp_path / "text.hdb").write_text('{"format": "hdb_collab.model"}')
+    with pytest.raises(ModelFileError, match="is empty"):
+        HierarchicalDatabase.load(tmp_path / "empty.hdb")
+    with pytest.raises(ModelFileError, match="not an .npz archive"):
+        HierarchicalDatabase.load(tmp_path / "text.hdb")

@@ -8,12 +8,20 @@ lost (stored files damaged, window updates neither answered nor reported superse
 
 from __future__ import annotations
 
+import re
+import time
 from collections import Counter
 from dataclasses import dataclass, field
+from pathlib import Path
 
+import numpy as np
 import pytest
 
+from hdb_collab.bags import bag_folders, read_demonstration, read_demonstration_bags
+from hdb_collab.core import DatabaseConfig, HierarchicalDatabase
 from hdb_collab.live.processes import ProcessGroup, ros_domain
+
+BAGS = Path(__file__).parents[2] / "bags"
 
 
 @dataclass
@@ -21,7 +29,12 @@ class Tally:
     bad_inputs: Counter = field(default_factory=Counter)
     faults: Counter = field(default_factory=Counter)
     losses: Counter = field(default_factory=Counter)
+    figures: dict = field(default_factory=dict)
     used: bool = False
+
+    def figure(self, name: str, value: object) -> None:
+        """A measured figure (latency, memory, resume time), printed in the summary section."""
+        self.figures[name] = value
 
     def bad_input(self, what: str, count: int = 1) -> None:
         """``count`` bad inputs of kind ``what`` were tried and handled as designed."""
@@ -54,6 +67,44 @@ def tally() -> Tally:
     return TALLY
 
 
+@dataclass(frozen=True)
+class Pair:
+    """A model of GShape:JShape built from 6 bags, and the 7th demonstration's human and robot."""
+
+    model: Path
+    db: HierarchicalDatabase
+    human: np.ndarray  # (N, 2) human positions of the left-out demonstration, one every t_D
+    robot: np.ndarray  # (N, 2) its robot joints
+    period: float
+
+
+@pytest.fixture(scope="session")
+def gshape(tmp_path_factory) -> Pair:
+    bags = bag_folders([BAGS / "GShape_JShape"])
+    found = read_demonstration_bags(bags[:6])
+    db = HierarchicalDatabase(DatabaseConfig()).fit(found.demonstrations, human_frame=found.frame_id)
+    path = db.save(tmp_path_factory.mktemp("models") / "gshape.hdb")
+    truth = read_demonstration(bags[6])
+    t = (truth.stamps - truth.stamps[0]) / 1e9
+    grid = np.arange(0.0, t[-1], db.t_D)
+    human = np.stack([np.interp(grid, t, c) for c in truth.human.T], axis=1)
+    robot = np.stack([np.interp(grid, t, c) for c in truth.robot.T], axis=1)
+    return Pair(path, db, human, robot, db.t_D)
+
+
+def wait_for_log(group: ProcessGroup, name: str, pattern: str, timeout: float = 60.0, count: int = 1) -> str:
+    """Wait until a child's log has ``count`` lines matching ``pattern``; returns the last match."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        found = re.findall(pattern, group.log_path(name).read_text(errors="replace"))
+        if len(found) >= count:
+            return found[-1]
+        if not group.alive(name):
+            break
+        time.sleep(0.05)
+    raise AssertionError(f"{name} logged no {pattern!r} (x{count}):\n{group.log(name, 60)}")
+
+
 @pytest.fixture
 def domain():
     with ros_domain() as reserved:
@@ -72,4 +123,6 @@ def pytest_terminal_summary(terminalreporter, exitstatus, config):
     terminalreporter.section("reliability")
     for title, counter in (("bad inputs", TALLY.bad_inputs), ("faults", TALLY.faults)):
         terminalreporter.write_line(f"{title}: " + ", ".join(f"{k} x{v}" for k, v in sorted(counter.items())))
+    for name, value in TALLY.figures.items():
+        terminalreporter.write_line(f"{name}: {value}")
     terminalreporter.write_line(TALLY.summary())

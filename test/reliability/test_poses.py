@@ -1,0 +1,180 @@
+"""Bad human poses into a real hdb_recogniser process: each refused and counted, the node up, no update lost.
+
+One recogniser runs for the whole module; the test's driver streams the left-out GShape demonstration
+(stamped with the send time) and spoils it in one way per test. What the node did is read from
+what it published, from ``/diagnostics`` and from its log.
+"""
+
+from __future__ import annotations
+
+import re
+import time
+
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticStatus
+
+from hdb_collab.live.conversions import NS
+from hdb_collab.live.processes import ProcessGroup, node_command, ros_domain
+from hdb_collab.live.recognition import expected_updates
+from test.nodes.conftest import recogniser_counts
+from test.reliability.conftest import wait_for_log
+from test.reliability.driver import Driver
+
+JOINTS = ["joint_1", "joint_2"]
+
+
+@pytest.fixture(scope="module")
+def rig(gshape, tmp_path_factory):
+    logs = tmp_path_factory.mktemp("poses")
+    with ros_domain() as domain, ProcessGroup(domain, logs) as group, Driver(domain) as driver:
+        group.start("hdb_recogniser", node_command("recogniser", "--ros-args", "-p", f"model_path:={gshape.model}"))
+        wait_for_log(group, "hdb_recogniser", "ready: model")
+        driver.wait_for_subscribers(driver.pose_pub)
+        driver.wait_for(lambda: driver.node.count_publishers("/hdb/robot_path") >= 1, what="recogniser's publisher")
+        driver.joints(JOINTS, gshape.robot[0])
+        yield group, driver
+        group.stop("hdb_recogniser")
+
+
+def segment(gshape, start: int, count: int) -> np.ndarray:
+    return gshape.human[start : start + count]
+
+
+def paths_for(driver: Driver, stamps: list[int]) -> list:
+    wanted = set(stamps)
+    return [r for r in driver.since("/hdb/robot_path", 0) if r.stamp_ns in wanted]
+
+
+def counters(driver: Driver, after_ns: int) -> dict[str, str]:
+    """The recogniser's diagnostics published after ``after_ns`` (waits for the next one)."""
+    driver.wait_for(lambda: driver.status("hdb_recogniser", after_ns) is not None, 10, "fresh diagnostics")
+    return driver.status_values("hdb_recogniser", after_ns)
+
+
+def settled(driver: Driver) -> int:
+    """A moment after the poses sent so far have been processed (the worker drains within ms)."""
+    time.sleep(0.3)
+    return driver.now_ns()
+
+
+def level(driver: Driver, since_ns: int) -> bytes | None:
+    status = driver.status("hdb_recogniser", since_ns)
+    return None if status is None else status.level
+
+
+def test_a_clean_stream_is_answered(rig, gshape):
+    group, driver = rig
+    stamps = driver.stream(segment(gshape, 0, 150), gshape.period)
+    driver.wait_for(lambda: len(paths_for(driver, stamps)) >= 100, 10, "paths for the clean stream")
+
+
+def test_nan_and_infinite_poses_are_refused_and_counted(rig, gshape, tally):
+    group, driver = rig
+    before = counters(driver, settled(driver))
+    poses = segment(gshape, 150, 120).copy()
+    poses[20:25, 0] = np.nan
+    poses[60:65, 1] = np.inf
+    stamps = driver.stream(poses, gshape.period)
+    after = counters(driver, settled(driver))
+    assert int(after["poses_rejected_NaN_or_infinite"]) - int(before.get("poses_rejected_NaN_or_infinite", 0)) == 10
+    assert len(paths_for(driver, stamps)) >= 40  # the good poses around them still answered
+    assert not paths_for(driver, stamps[20:25] + stamps[60:65])
+    assert re.search(r"human/pose ignored: sample contains NaN or infinite values", group.log("hdb_recogniser", 200))
+    assert group.alive("hdb_recogniser")
+    tally.bad_input("pose: NaN coordinates", 5)
+    tally.bad_input("pose: infinite coordinates", 5)
+
+
+def test_poses_in_another_frame_are_refused(rig, gshape, tally):
+    group, driver = rig
+    before = counters(driver, settled(driver))
+    stamps = driver.stream(segment(gshape, 270, 30), gshape.period, frame_id="camera")
+    after = counters(driver, settled(driver))
+    assert int(after["poses_wrong_frame"]) - int(before["poses_wrong_frame"]) == 30
+    assert after["frame_id"] == "world" and not paths_for(driver, stamps)
+    assert "human/pose ignored: frame_id 'camera', the model's is 'world'" in group.log("hdb_recogniser", 200)
+    tally.bad_input("pose: frame_id other than the model's", 30)
+
+
+def test_stamps_going_backwards_are_refused(rig, gshape, tally):
+    group, driver = rig
+    driver.stream(segment(gshape, 300, 40), gshape.period)
+    before = counters(driver, settled(driver))
+    stamps = driver.stream(segment(gshape, 340, 10), gshape.period, stamps=lambda k, now: now - 2 * NS)
+    after = counters(driver, settled(driver))
+    assert int(after["poses_rejected_backwards"]) - int(before.get("poses_rejected_backwards", 0)) == 10
+    assert not paths_for(driver, stamps)
+    assert "is earlier than the previous one" in group.log("hdb_recogniser", 200)
+    stamps = driver.stream(segment(gshape, 350, 60), gshape.period)
+    driver.wait_for(lambda: len(paths_for(driver, stamps)) >= 40, 10, "answers after the backwards stamps")
+    tally.bad_input("pose: stamps going backwards", 10)
+
+
+def test_a_burst_of_identical_stamps_gives_no_extra_update(rig, gshape, tally):
+    group, driver = rig
+    before = counters(driver, settled(driver))
+    same = driver.now_ns()
+    stamps = driver.stream(segment(gshape, 410, 50), gshape.period / 10, stamps=lambda k, now: same)
+    after = counters(driver, settled(driver))
+    assert int(after["poses_repeated_stamp"]) - int(before["poses_repeated_stamp"]) == 49
+    assert int(after["window_updates"]) - int(before["window_updates"]) <= 1
+    assert len(paths_for(driver, stamps[:1])) <= 1
+    tally.bad_input("pose: burst of identical stamps", 49)
+
+
+def test_a_gap_restarts_the_window_instead_of_bridging_it(rig, gshape, tally):
+    group, driver = rig
+    driver.stream(segment(gshape, 460, 60), gshape.period)
+    before = counters(driver, settled(driver))
+    time.sleep(20 * gshape.period)  # the tracker lost the person for 20 periods (max_gap is 5)
+    stamps = driver.stream(segment(gshape, 540, 60), gshape.period)
+    after = counters(driver, settled(driver))
+    assert int(after["window_restarts"]) - int(before["window_restarts"]) == 1
+    # The window refills from the first pose after the gap: that pose only starts the stream (a bridged
+    # window would have answered it), and only poses that fill a fresh window are answered.
+    fresh = set(np.asarray(stamps)[expected_updates(np.asarray(stamps), gshape.period, 4)].tolist())
+    answered = {r.stamp_ns for r in paths_for(driver, stamps)}
+    assert stamps[0] not in answered and answered <= fresh
+    driver.wait_for(lambda: len(paths_for(driver, stamps)) >= 20, 10, "answers after the gap")
+    assert "a gap in human/pose restarted the window" in group.log("hdb_recogniser", 200)
+    tally.bad_input("pose: gap longer than max_gap (window restarted)")
+
+
+def test_a_pose_far_outside_the_demonstrations_sends_one_hold_and_reports_low_confidence(rig, gshape, tally):
+    group, driver = rig
+    driver.joints(JOINTS, [1.5, -2.5])
+    driver.stream(segment(gshape, 600, 40), gshape.period)
+    before = counters(driver, settled(driver))
+    span = np.ptp(gshape.human, axis=0)
+    far = segment(gshape, 640, 100) + 3 * span
+    driver.joints(JOINTS, [1.5, -2.5])
+    began = driver.now_ns()
+    stamps = driver.stream(far, gshape.period)
+    driver.wait_for(lambda: level(driver, began) == DiagnosticStatus.WARN, 10, "a low-confidence warning")
+    assert "low confidence" in driver.status("hdb_recogniser", began).message
+    after = counters(driver, settled(driver))
+    withheld = int(after["withheld_low_confidence"]) - int(before["withheld_low_confidence"])
+    superseded = int(after["superseded_newest_wins"]) - int(before["superseded_newest_wins"])
+    assert withheld + superseded >= 90 and int(after["holds_sent"]) - int(before["holds_sent"]) == 1
+    answered = paths_for(driver, stamps)
+    holds = [r for r in answered if np.ptp(r.trajectory()[2], axis=0).max() == 0]
+    assert len(holds) == 1 and np.allclose(holds[0].trajectory()[2][0], [1.5, -2.5])
+    assert len(answered) - len(holds) <= 4  # only while the window still held states near the demonstrations
+    assert "low confidence: hold sent" in group.log("hdb_recogniser", 300)
+    # Back near the demonstrations: answered again, and the diagnostics say OK.
+    began = driver.now_ns()
+    stamps = driver.stream(segment(gshape, 740, 80), gshape.period)
+    driver.wait_for(lambda: len(paths_for(driver, stamps)) >= 50, 10, "answers once the person is back")
+    driver.wait_for(lambda: level(driver, began) == DiagnosticStatus.OK, 10, "diagnostics back to OK")
+    tally.bad_input("pose: far outside the demonstrated space (hold, low confidence)")
+
+
+def test_nothing_was_lost_and_the_node_stayed_up(rig, tally):
+    group, driver = rig
+    assert group.alive("hdb_recogniser")
+    assert group.stop("hdb_recogniser") == 0
+    counts = recogniser_counts(group.log("hdb_recogniser", 50))
+    unaccounted = counts["updates"] - counts["published"] - counts["superseded"] - counts["withheld"] - counts["failed"]
+    tally.lost("recogniser window updates neither answered, superseded nor withheld", unaccounted)
+    assert counts["failed"] == 0

@@ -1,0 +1,172 @@
+"""A real hdb_synthesiser process fed bad robot state and paths: no trajectory from an unknown start, none unsafe.
+
+The driver plays the recogniser (paths on ``hdb/robot_path``) and the robot (``joint_states``); what
+the synthesiser sent, refused and why is read from ``joint_trajectory`` and ``/diagnostics``.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticStatus
+
+from hdb_collab.live.controller import JointLimits
+from hdb_collab.live.processes import ProcessGroup, node_command, ros_domain
+from hdb_collab.live.safety import SafetyConfig, safety_problems
+from test.nodes.conftest import synthesiser_counts
+from test.reliability.conftest import wait_for_log
+from test.reliability.driver import Driver
+
+JOINTS = ["joint_1", "joint_2"]
+LIMITS = JointLimits(tuple(JOINTS), (-10.0, -10.0), (10.0, 10.0), (5.0, 5.0))
+PARAMETERS = [
+    "-p",
+    "limit_joint_names:=[joint_1, joint_2]",
+    "-p",
+    "position_min:=[-10.0, -10.0]",
+    "-p",
+    "position_max:=[10.0, 10.0]",
+    "-p",
+    "max_velocity:=[5.0, 5.0]",
+    "-p",
+    "diagnostics_period:=0.2",
+]
+PATH = (JOINTS, [0.0, 0.5, 1.0], np.array([[0.0, 0.0], [2.0, 1.0], [3.0, 3.0]]))
+
+
+@pytest.fixture(scope="module")
+def rig(tmp_path_factory):
+    logs = tmp_path_factory.mktemp("robot")
+    with ros_domain() as domain, ProcessGroup(domain, logs) as group, Driver(domain) as driver:
+        group.start("hdb_synthesiser", node_command("synthesiser", "--ros-args", *PARAMETERS))
+        wait_for_log(group, "hdb_synthesiser", "ready: limits")
+        driver.wait_for_subscribers(driver.path_pub)
+        driver.wait_for_subscribers(driver.joint_pub)
+        driver.wait_for(lambda: driver.node.count_publishers("/joint_trajectory") >= 1, what="synthesiser's publisher")
+        yield group, driver
+
+
+def values(driver: Driver) -> dict[str, str]:
+    """Diagnostics published after now (waits for the next one)."""
+    after = driver.now_ns()
+    driver.wait_for(lambda: driver.status("hdb_synthesiser", after) is not None, 10, "fresh diagnostics")
+    return driver.status_values("hdb_synthesiser", after)
+
+
+def send_path(driver: Driver, path=PATH) -> int:
+    """Send a path; returns its stamp once the synthesiser has had time to answer it."""
+    stamp = driver.path(*path)
+    time.sleep(0.4)
+    return stamp
+
+
+def answered(driver: Driver, stamp: int) -> list:
+    return [r for r in driver.since("/joint_trajectory", 0) if r.stamp_ns == stamp]
+
+
+def refused_for(driver: Driver, kind: str, text: str) -> None:
+    before = int(values(driver).get(f"no_start_{kind}", 0))
+    stamp = send_path(driver)
+    after = values(driver)
+    assert int(after[f"no_start_{kind}"]) == before + 1, after
+    assert text in after["last_problem"], after["last_problem"]
+    assert not answered(driver, stamp)
+
+
+def test_no_joint_states_no_trajectory(rig, tally):
+    group, driver = rig
+    refused_for(driver, "missing", "no joint_states received yet")
+    status = driver.status("hdb_synthesiser")
+    assert status.level == DiagnosticStatus.WARN and "no trajectory from an unknown start" in status.message
+    tally.bad_input("robot: joint_states missing")
+
+
+def test_joint_states_without_the_paths_joints_no_trajectory(rig, tally):
+    group, driver = rig
+    driver.joints(["shoulder", "elbow"], [0.0, 0.0])
+    time.sleep(0.1)
+    refused_for(driver, "joints_missing", "joint(s) ['joint_1', 'joint_2'] missing")
+    tally.bad_input("robot: joint_states without the model's joints")
+
+
+def test_stale_joint_states_no_trajectory(rig, tally):
+    group, driver = rig
+    driver.joints(JOINTS, [0.0, 0.0])
+    time.sleep(1.0)  # max_joint_state_age is 0.5 s
+    refused_for(driver, "stale", "joint_states is stale")
+    tally.bad_input("robot: joint_states stale")
+
+
+def test_non_finite_joint_states_no_trajectory(rig, tally):
+    group, driver = rig
+    driver.joints(JOINTS, [float("nan"), 0.0])
+    time.sleep(0.1)
+    refused_for(driver, "not_finite", "non-finite positions")
+    tally.bad_input("robot: joint_states with NaN")
+
+
+def test_a_fresh_joint_state_gives_a_safe_trajectory_clamped_into_the_limits(rig, tally):
+    group, driver = rig
+    driver.keep_joints(JOINTS, [1.0, -1.0])
+    time.sleep(0.1)
+    far = (JOINTS, [0.0, 0.3, 0.6], np.array([[1.0, -1.0], [15.0, -14.0], [25.0, -30.0]]))  # beyond limits, fast
+    stamp = send_path(driver, far)
+    driver.wait_for(lambda: answered(driver, stamp), 10, "a trajectory")
+    names, times, positions, velocities = answered(driver, stamp)[0].trajectory()
+    assert names == JOINTS
+    assert safety_problems(names, times, positions, velocities, np.array([1.0, -1.0]), SafetyConfig(LIMITS)) == []
+    assert positions.max() <= 10.0 and positions.min() >= -10.0 and np.abs(velocities).max() <= 5.0 + 1e-6
+    tally.bad_input("robot: path beyond the position and speed limits (clamped)")
+
+
+def test_a_malformed_path_is_refused(rig, tally):
+    group, driver = rig
+    before = int(values(driver)["malformed_paths"])
+    stamp = send_path(driver, (JOINTS, [0.0, 0.5], np.array([[0.0, 0.0], [np.nan, 1.0]])))
+    assert int(values(driver)["malformed_paths"]) == before + 1 and not answered(driver, stamp)
+    stamp = send_path(driver, (JOINTS, [0.0, 0.5], np.array([[0.0, 0.0], [1.0, 1.0]])))
+    driver.wait_for(lambda: answered(driver, stamp), 10, "a trajectory after the malformed path")
+    tally.bad_input("robot: path with NaN points")
+
+
+def test_in_refuse_mode_a_path_beyond_the_limits_is_refused(rig, tally):
+    group, driver = rig
+    (result,) = driver.set_parameters("hdb_synthesiser", {"limit_mode": "refuse"})
+    assert result.successful, result.reason
+    before = int(values(driver)["refused_unsafe"])
+    stamp = send_path(driver, (JOINTS, [0.0, 1.0], np.array([[1.0, -1.0], [12.0, -1.0]])))
+    after = values(driver)
+    assert int(after["refused_unsafe"]) == before + 1 and not answered(driver, stamp)
+    assert "joint_1 position" in after["last_problem"] and "outside [-10, 10]" in after["last_problem"]
+    (result,) = driver.set_parameters("hdb_synthesiser", {"limit_mode": "clamp"})
+    assert result.successful
+    tally.bad_input("robot: path beyond the limits (refused in refuse mode)")
+
+
+def test_a_start_outside_the_limits_would_jump_and_is_refused(rig, tally):
+    group, driver = rig
+    driver.keep_joints(JOINTS, [12.0, 0.0])  # the robot is beyond position_max: clipping would jump 2
+    time.sleep(0.1)
+    before = int(values(driver)["refused_unsafe"])
+    stamp = driver.path(JOINTS, [0.0, 1.0], np.array([[12.0, 0.0], [5.0, 0.0]]))
+    time.sleep(0.4)
+    after = values(driver)
+    assert int(after["refused_unsafe"]) == before + 1 and not answered(driver, stamp)
+    assert "joint_1 first point 10 jumps 2 from the current 12" in after["last_problem"], after["last_problem"]
+    tally.bad_input("robot: first point would jump from the current joints")
+
+
+def test_every_trajectory_sent_was_safe_and_the_node_stayed_up(rig, tally):
+    group, driver = rig
+    driver.keep_joints(None)
+    assert group.alive("hdb_synthesiser")
+    assert group.stop("hdb_synthesiser") == 0
+    counts = synthesiser_counts(group.log("hdb_synthesiser", 30))
+    sent = driver.since("/joint_trajectory", 0)
+    assert counts["published"] == len(sent) >= 2
+    for received in sent:
+        names, times, positions, velocities = received.trajectory()
+        assert np.all(np.isfinite(positions)) and np.all(np.diff(times) > 0) and np.all(velocities[-1] == 0)
+        assert positions.max() <= 10.0 and np.abs(velocities).max() <= 5.0 + 1e-6

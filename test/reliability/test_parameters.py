@@ -1,0 +1,151 @@
+"""Invalid parameters: refused at start (the node exits with the reason) and at runtime (through the service)."""
+
+from __future__ import annotations
+
+import pytest
+
+from hdb_collab.live.processes import ProcessGroup, node_command, ros_domain
+from test.nodes.conftest import BAGS
+from test.reliability.conftest import wait_for_log
+from test.reliability.driver import Driver
+
+AT_START = {
+    "recogniser window < 1": ("recogniser", ["window:=0"], "window must be at least 1, got 0"),
+    "recogniser unknown solver": ("recogniser", ["solver:=magic"], "unknown solver 'magic'"),
+    "recogniser start_level < 1": ("recogniser", ["start_level:=0"], "start_level must be at least 1"),
+    "recogniser negative cut_off": ("recogniser", ["cut_off:=-1.0"], "cut_off must be finite and non-negative"),
+    "recogniser max_gap under a period": ("recogniser", ["max_gap:=0.5"], "max_gap must be at least one period"),
+    "recogniser unknown method": ("recogniser", ["method:=nope"], "method 'nope' is not registered"),
+    "recogniser negative max_cost": ("recogniser", ["max_cost:=-1.0"], "max_cost must be non-negative"),
+    "recogniser wrong type": ("recogniser", ["window:=four"], "'window' to 'four' of type 'STRING', expecting type"),
+    "synthesiser negative period": ("synthesiser", ["output_period:=-0.05"], "output_period must be positive"),
+    "synthesiser limits of the wrong length": (
+        "synthesiser",
+        ["limit_joint_names:=[joint_1, joint_2]", "position_min:=[0.0]"],
+        "position_min has 1 values for 2 limit joint names",
+    ),
+    "synthesiser non-positive speed limit": (
+        "synthesiser",
+        ["max_velocity:=[-1.0]"],
+        "max_velocity must be positive",
+    ),
+    "synthesiser unknown limit mode": ("synthesiser", ["limit_mode:=ignore"], "limit_mode must be one of"),
+    "synthesiser negative publish period": (
+        "synthesiser",
+        ["min_publish_period:=-1.0"],
+        "min_publish_period must be finite and non-negative",
+    ),
+    "synthesiser zero joint-state age": ("synthesiser", ["max_joint_state_age:=0.0"], "max_joint_state_age must be"),
+    "sim robot negative rate": ("sim_robot", ["rate:=-1.0"], "rate must be positive"),
+    "sim robot start of the wrong length": (
+        "sim_robot",
+        ["initial_positions:=[0.0, 1.0, 2.0]"],
+        "initial_positions must be one finite value, or one per joint",
+    ),
+    "builder min_node_size < 2": ("builder", ["min_node_size:=1"], "min_node_size must be at least 2"),
+    "builder negative sample period": ("builder", ["sample_period:=-0.01"], "sample_period must be finite"),
+    "builder unknown axis": ("builder", ["human_axes:=[x, q]"], "human axes must be distinct names"),
+}
+
+
+def test_invalid_parameters_at_start_are_refused_with_the_reason(tmp_path, tally):
+    names = list(AT_START)
+    with ros_domain() as domain, ProcessGroup(domain, tmp_path / "logs") as group:
+        for batch in range(0, len(names), 6):  # a few at a time: the machine has 2 cores
+            started = names[batch : batch + 6]
+            for k, name in enumerate(started):
+                module, values, _ = AT_START[name]
+                arguments = [a for value in values for a in ("-p", value)]
+                group.start(f"p{batch + k}", node_command(module, "--ros-args", *arguments))
+            for k, name in enumerate(started):
+                child = group.children[f"p{batch + k}"]
+                code = child.wait(120)
+                log = group.log(f"p{batch + k}", 40)
+                assert code == 1, f"{name}: exit {code}\n{log}"
+                assert AT_START[name][2] in log, f"{name}:\n{log}"
+                assert "Traceback" not in log, f"{name}:\n{log}"
+                tally.bad_input(f"parameter at start: {name}")
+
+
+AT_RUNTIME = {
+    "hdb_recogniser": {
+        "window": (0, "window must be at least 1"),
+        "solver": ("magic", "unknown solver 'magic'"),
+        "max_gap": (0.2, "max_gap must be at least one period"),
+        "method": ("nope", "method 'nope' is not registered"),
+        "low_confidence_action": ("panic", "low_confidence_action must be one of"),
+        "hold_duration": (-1.0, "hold_duration must be positive"),
+        "robot_joint_names": (["a", "a"], "robot_joint_names repeat a joint"),
+        "pose_queue_depth": (10, "pose_queue_depth only take(s) effect at start"),
+    },
+    "hdb_synthesiser": {
+        "output_period": (0.0, "output_period must be positive"),
+        "position_min": ([0.0, 0.0], "position_min has 2 values for 1 limit joint names"),
+        "limit_mode": ("ignore", "limit_mode must be one of"),
+        "max_start_step": (-1.0, "max_start_step must be positive"),
+        "max_joint_state_age": (-1.0, "max_joint_state_age must be positive"),
+    },
+    "hdb_sim_robot": {
+        "rate": (0.0, "rate must be positive"),
+        "joint_names": (["a", "b"], "joint_names only take(s) effect at start"),
+    },
+    "hdb_builder": {
+        "max_levels": (3, "hdb_builder builds once, at start"),
+    },
+}
+VALID = {
+    "hdb_recogniser": {"window": 5},
+    "hdb_synthesiser": {"max_velocity": [2.0]},
+    "hdb_sim_robot": {"rate": 50.0},
+}
+
+
+@pytest.fixture
+def running(gshape, tmp_path):
+    with ros_domain() as domain, ProcessGroup(domain, tmp_path / "logs") as group, Driver(domain) as driver:
+        group.start("hdb_recogniser", node_command("recogniser", "--ros-args", "-p", f"model_path:={gshape.model}"))
+        group.start("hdb_synthesiser", node_command("synthesiser"))
+        group.start("hdb_sim_robot", node_command("sim_robot"))
+        training = BAGS / "GShape_JShape"
+        group.start(
+            "hdb_builder",
+            node_command(
+                "builder",
+                "--ros-args",
+                "-p",
+                f"demonstrations:=[{training}/demo_0, {training}/demo_1]",
+                "-p",
+                f"output:={tmp_path / 'm.hdb'}",
+                "-p",
+                "keep_alive:=true",
+                "-p",
+                "max_levels:=4",
+                "-p",
+                "kmeans_restarts:=1",
+            ),
+        )
+        for name in ("hdb_recogniser", "hdb_synthesiser", "hdb_sim_robot"):
+            wait_for_log(group, name, "ready")
+        wait_for_log(group, "hdb_builder", "built ")
+        yield group, driver
+
+
+def test_invalid_parameters_at_runtime_are_refused_with_the_reason(running, tally):
+    group, driver = running
+    for node, cases in AT_RUNTIME.items():
+        for name, (value, reason) in cases.items():
+            (result,) = driver.set_parameters(node, {name: value})
+            assert not result.successful, f"{node} accepted {name}={value!r}"
+            assert reason in result.reason, f"{node} {name}: {result.reason}"
+            tally.bad_input(f"parameter at runtime: {node} {name}")
+    (result,) = driver.set_parameters("hdb_recogniser", {"window": "four"})  # a wrong type, refused by rclpy
+    assert not result.successful and "type" in result.reason.lower(), result.reason
+    tally.bad_input("parameter at runtime: hdb_recogniser wrong type")
+    # Valid changes are taken: the recogniser reloads its model with the new window, and so on.
+    for node, values in VALID.items():
+        (result,) = driver.set_parameters(node, values)
+        assert result.successful, f"{node}: {result.reason}"
+    wait_for_log(group, "hdb_recogniser", "using model", count=2)
+    wait_for_log(group, "hdb_sim_robot", "publishing joint_states at 50.0 Hz")
+    for name in ("hdb_recogniser", "hdb_synthesiser", "hdb_sim_robot", "hdb_builder"):
+        assert group.alive(name), group.log(name)

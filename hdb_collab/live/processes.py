@@ -1,7 +1,8 @@
 """Nodes as real processes on one ROS domain, for the demo, the live benchmark and the node tests.
 
-Every child gets the same environment (domain, localhost discovery, UDP transport, Fast DDS),
-writes its output to ``<logs>/<name>.log``, and is stopped with SIGINT, then SIGTERM, then SIGKILL.
+Every child gets the same environment (domain, localhost discovery, UDP transport, Fast DDS with
+``config/fastdds_localhost.xml``: a restarted node is matched again within a second), writes its
+output to ``<logs>/<name>.log``, and is stopped with SIGINT, then SIGTERM, then SIGKILL.
 """
 
 from __future__ import annotations
@@ -20,6 +21,22 @@ ROS_ENVIRONMENT = {
     "RMW_IMPLEMENTATION": "rmw_fastrtps_cpp",
     "PYTHONUNBUFFERED": "1",
 }
+
+
+DISCOVERY_PROFILE = Path(__file__).parents[2] / "config" / "fastdds_localhost.xml"
+PROFILE_VARIABLE = "FASTRTPS_DEFAULT_PROFILES_FILE"
+
+
+def discovery_profile() -> dict[str, str]:
+    """The Fast DDS profile variable for this checkout's profile, unless the user set their own."""
+    if PROFILE_VARIABLE in os.environ or not DISCOVERY_PROFILE.is_file():
+        return {}
+    return {PROFILE_VARIABLE: str(DISCOVERY_PROFILE)}
+
+
+def use_discovery_profile() -> None:
+    """Use the profile in this process too (before its first ROS context: Fast DDS reads it once)."""
+    os.environ.update(discovery_profile())
 
 
 class ProcessError(RuntimeError):
@@ -47,7 +64,7 @@ def ros_domain() -> Iterator[int]:
 
 def ros_environment(domain: int) -> dict[str, str]:
     """This process's environment on ROS domain ``domain``, discovery limited to this machine."""
-    return {**os.environ, **ROS_ENVIRONMENT, "ROS_DOMAIN_ID": str(domain)}
+    return {**os.environ, **ROS_ENVIRONMENT, **discovery_profile(), "ROS_DOMAIN_ID": str(domain)}
 
 
 def node_command(module: str, *arguments: str) -> list[str]:

@@ -27,7 +27,7 @@ from std_msgs.msg import String
 from hdb_collab.bags import MIN_RELATIVE_DURATION, BagError, read_demonstration_bags
 from hdb_collab.core import DatabaseConfig, DemonstrationError, HierarchicalDatabase, ModelFileError
 from hdb_collab.live.conversions import ConversionError, check_axes
-from hdb_collab.nodes.common import MODEL_QOS, declare
+from hdb_collab.nodes.common import MODEL_QOS, declare, init
 
 MIN_GOOD_BAGS = 2
 
@@ -179,7 +179,8 @@ class BuilderNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    rclpy.init(args=args)
+    if not init(args, "hdb_builder"):
+        return 1
     node = None
     code = 0
     try:

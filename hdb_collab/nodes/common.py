@@ -124,9 +124,20 @@ def now_ns(node: Node) -> int:
     return node.get_clock().now().nanoseconds
 
 
+def init(args: list[str] | None, name: str) -> bool:
+    """``rclpy.init``; False (the reason logged as fatal, no traceback) for arguments rcl cannot parse."""
+    try:
+        rclpy.init(args=args)
+    except Exception as error:  # noqa: BLE001 - rcl's RCLError is not public; any failure here ends the node
+        rclpy.logging.get_logger(name).fatal(f"cannot start: {error}")
+        return False
+    return True
+
+
 def spin(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
     """The Jazzy main idiom: init, make the node, spin until Ctrl-C or shutdown, clean up."""
-    rclpy.init(args=args)
+    if not init(args, "hdb_collab"):
+        return 1
     node = None
     try:
         node = make_node()

@@ -19,9 +19,12 @@ import pytest
 
 from hdb_collab.bags import bag_folders, read_demonstration, read_demonstration_bags
 from hdb_collab.core import DatabaseConfig, HierarchicalDatabase
-from hdb_collab.live.processes import ProcessGroup, ros_domain
+from hdb_collab.live.processes import ProcessGroup, ros_domain, use_discovery_profile
 
 BAGS = Path(__file__).parents[2] / "bags"
+# The test's own participants announce themselves as often as the nodes do (set at collection,
+# before any test makes a ROS context: Fast DDS reads the profile once per process).
+use_discovery_profile()
 
 
 @dataclass
@@ -103,6 +106,15 @@ def wait_for_log(group: ProcessGroup, name: str, pattern: str, timeout: float = 
             break
         time.sleep(0.05)
     raise AssertionError(f"{name} logged no {pattern!r} (x{count}):\n{group.log(name, 60)}")
+
+
+def log_time(group: ProcessGroup, name: str, pattern: str, timeout: float = 60.0) -> int:
+    """The time (ns, the node's own log stamp) of the first log line of ``name`` matching ``pattern``."""
+    wait_for_log(group, name, pattern, timeout)
+    for line in group.log_path(name).read_text(errors="replace").splitlines():
+        if re.search(pattern, line) and (stamp := re.search(r"\[(\d+)\.(\d{9})\]", line)):
+            return int(stamp.group(1)) * 1_000_000_000 + int(stamp.group(2))
+    raise AssertionError(f"{name}: no time stamp on the line matching {pattern!r}")
 
 
 @pytest.fixture

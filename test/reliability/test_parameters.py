@@ -18,6 +18,11 @@ AT_START = {
     "recogniser unknown method": ("recogniser", ["method:=nope"], "method 'nope' is not registered"),
     "recogniser negative max_cost": ("recogniser", ["max_cost:=-1.0"], "max_cost must be non-negative"),
     "recogniser wrong type": ("recogniser", ["window:=four"], "'window' to 'four' of type 'STRING', expecting type"),
+    "synthesiser unparseable value": (
+        "synthesiser",
+        ["limit_joint_names:=[*]"],  # * is a YAML alias: rcl cannot parse the override
+        "cannot start: failed to initialize rcl: Couldn't parse parameter override rule",
+    ),
     "synthesiser negative period": ("synthesiser", ["output_period:=-0.05"], "output_period must be positive"),
     "synthesiser limits of the wrong length": (
         "synthesiser",

@@ -1,0 +1,283 @@
+"""Faults with real processes: the builder killed while writing, nodes killed and restarted while poses stream,
+models announced while the recogniser is busy.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import select
+import signal
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hdb_collab.bags import bag_folders, demonstrations_from_bags
+from hdb_collab.core import DatabaseConfig, HierarchicalDatabase
+from hdb_collab.core.model_file import file_sha256
+from hdb_collab.live.controller import check_joint_trajectory
+from hdb_collab.live.processes import ProcessGroup, node_command, ros_domain
+from test.nodes.conftest import recogniser_counts
+from test.reliability.conftest import BAGS, log_time, wait_for_log
+from test.reliability.driver import Driver
+
+IN_CREATE = 0x100
+
+
+class CreationWatch:
+    """inotify on a folder: calls ``on_create(name)`` the moment a file is created in it (Linux)."""
+
+    def __init__(self, folder: Path) -> None:
+        self.libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        self.fd = self.libc.inotify_init1(os.O_NONBLOCK)
+        if self.fd < 0 or self.libc.inotify_add_watch(self.fd, str(folder).encode(), IN_CREATE) < 0:
+            pytest.skip(f"inotify unavailable (errno {ctypes.get_errno()})")
+
+    def wait(self, timeout: float) -> list[str]:
+        """Names created within ``timeout`` seconds (empty if none)."""
+        ready, _, _ = select.select([self.fd], [], [], timeout)
+        if not ready:
+            return []
+        data = os.read(self.fd, 65536)
+        names, offset = [], 0
+        while offset < len(data):
+            _, _, _, length = np.frombuffer(data[offset : offset + 16], dtype=np.uint32)[:4]
+            raw = data[offset + 16 : offset + 16 + int(length)]
+            names.append(raw.split(b"\0", 1)[0].decode())
+            offset += 16 + int(length)
+        return names
+
+    def close(self) -> None:
+        os.close(self.fd)
+
+
+def build_command(output: Path) -> list[str]:
+    bags = [str(b) for b in bag_folders([BAGS / "GShape_JShape", BAGS / "Trapezoid_Worm"])]
+    return node_command(
+        "builder",
+        "--ros-args",
+        "-p",
+        f"demonstrations:=[{', '.join(bags)}]",
+        "-p",
+        f"output:={output}",
+        "-p",
+        "announce_timeout:=0.1",
+        "-p",
+        "max_levels:=6",
+        "-p",
+        "kmeans_restarts:=1",
+    )
+
+
+def test_the_builder_killed_while_writing_leaves_the_previous_model_intact(group, tmp_path, tally):
+    out = tmp_path / "model.hdb"
+    demos, _ = demonstrations_from_bags(bag_folders([BAGS / "GShape_JShape"])[:2])
+    HierarchicalDatabase(DatabaseConfig(max_levels=4, kmeans_restarts=1)).fit(demos).save(out)
+    before, sha = out.read_bytes(), file_sha256(out)
+    # Killed while building (before any byte of the new model is written).
+    group.start("hdb_builder", build_command(out))
+    wait_for_log(group, "hdb_builder", "demonstrations, .* samples")
+    group.children["hdb_builder"].send_signal(signal.SIGKILL)
+    group.children["hdb_builder"].wait(30)
+    assert out.read_bytes() == before
+    HierarchicalDatabase.load(out)
+    tally.fault("builder SIGKILL while building")
+    # Killed while writing: stopped (SIGSTOP) the moment its temporary file appears, checked to be
+    # still writing (the temporary file not yet renamed over the model), then SIGKILLed.
+    hits = 0
+    for _attempt in range(6):
+        watch = CreationWatch(tmp_path)
+        try:
+            child = group.start("hdb_builder", build_command(out))
+            stopped = False
+            deadline = time.monotonic() + 180
+            while time.monotonic() < deadline and child.poll() is None:
+                names = [n for n in watch.wait(0.5) if n.startswith(".model.hdb.") and n.endswith(".tmp")]
+                if names:
+                    child.send_signal(signal.SIGSTOP)
+                    stopped = True
+                    break
+        finally:
+            watch.close()
+        if stopped:
+            temporary = [p for p in tmp_path.iterdir() if p.name.startswith(".model.hdb.")]
+            child.send_signal(signal.SIGKILL)
+            child.wait(30)
+            if temporary and file_sha256(out) == sha:
+                hits += 1
+                tally.lost("previous model after the builder was killed while writing", int(out.read_bytes() != before))
+                HierarchicalDatabase.load(out)
+                tally.fault("builder SIGKILL while writing the model")
+                if hits >= 2:
+                    break
+                continue
+        child.wait(60)
+        # Too late (the rename had happened): that build is complete; start again from the previous model.
+        out.write_bytes(before)
+    assert hits >= 1, "no attempt stopped the builder while it was writing"
+    leftovers = [p for p in tmp_path.iterdir() if p.name.startswith(".model.hdb.")]
+    tally.figure("builder kills while writing", f"{hits}, temporary files left behind: {len(leftovers)}")
+    # The next build runs normally and replaces the model.
+    group.run("hdb_builder", build_command(out), 300)
+    assert file_sha256(out) != sha and HierarchicalDatabase.load(out).n_demos == 14
+
+
+# --- nodes killed and restarted while poses stream -------------------------------------------
+
+LIMITS = ["-p", "limit_joint_names:=['*']", "-p", "max_velocity:=[200.0]"]
+
+
+class Streamer:
+    """Streams the left-out demonstration's poses, looped, from a thread (stamped with the send time)."""
+
+    def __init__(self, driver: Driver, human: np.ndarray, period: float) -> None:
+        self.driver, self.human, self.period = driver, human, period
+        self.stop_event = threading.Event()
+        self.sent = 0
+        self.thread = threading.Thread(target=self.run, daemon=True)
+
+    def run(self) -> None:
+        k, began = 0, time.monotonic()
+        while not self.stop_event.is_set():
+            delay = began + k * self.period - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            x, y = self.human[k % len(self.human)]
+            self.driver.pose(self.driver.now_ns(), x, y)
+            k += 1
+            self.sent = k
+
+    def __enter__(self) -> Streamer:
+        self.thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop_event.set()
+        self.thread.join()
+
+
+def commands(gshape) -> dict[str, list[str]]:
+    start = ", ".join(repr(float(p)) for p in gshape.robot[0])
+    return {
+        "hdb_recogniser": node_command("recogniser", "--ros-args", "-p", f"model_path:={gshape.model}"),
+        "hdb_synthesiser": node_command("synthesiser", "--ros-args", *LIMITS),
+        "hdb_sim_robot": node_command("sim_robot", "--ros-args", "-p", f"initial_positions:=[{start}]"),
+    }
+
+
+OUTPUT = {"hdb_recogniser": "/hdb/robot_path", "hdb_synthesiser": "/joint_trajectory", "hdb_sim_robot": "/joint_states"}
+
+
+def test_nodes_killed_and_restarted_while_poses_stream_resume_and_the_others_keep_running(gshape, tmp_path, tally):
+    nodes = commands(gshape)
+    resume = {}
+    with ros_domain() as domain, ProcessGroup(domain, tmp_path / "logs") as group, Driver(domain) as driver:
+        for name, command in nodes.items():
+            group.start(name, command)
+        for name in nodes:
+            wait_for_log(group, name, "ready")
+        driver.wait_for(lambda: driver.node.count_publishers("/joint_trajectory") >= 1, what="the synthesiser")
+        with Streamer(driver, gshape.human, gshape.period):
+            driver.wait_for(lambda: driver.count("/joint_trajectory") > 50, 30, "trajectories flowing")
+            for victim in nodes:
+                others = [n for n in nodes if n != victim]
+                group.children[victim].send_signal(signal.SIGKILL)
+                group.children[victim].wait(30)
+                killed = driver.now_ns()
+                time.sleep(1.5)
+                assert all(group.alive(n) for n in others), (
+                    f"{victim} killed: {[n for n in others if not group.alive(n)]}"
+                )
+                # The others carry on with what they can still do.
+                if victim != "hdb_recogniser":
+                    assert len(driver.since("/hdb/robot_path", killed + 500_000_000)) > 20, "paths stopped"
+                if victim != "hdb_sim_robot":
+                    assert len(driver.since("/joint_states", killed + 500_000_000)) > 20, "joint_states stopped"
+                if victim == "hdb_sim_robot":  # no trajectory from an unknown start, and it says why
+                    assert not driver.since("/joint_trajectory", killed + 1_000_000_000)
+                    wait_for_log(group, "hdb_synthesiser", "joint_states is stale", timeout=10)
+                group.start(victim, nodes[victim])
+                started = driver.now_ns()
+                ready = log_time(group, victim, "ready")
+                topic = OUTPUT[victim]
+                driver.wait_for(lambda t=topic, s=started: driver.since(t, s), 30, f"{victim} output after restart")
+                first = driver.since(topic, started)[0].received_ns
+                driver.wait_for(
+                    lambda s=started: driver.since("/joint_trajectory", s), 30, f"trajectories after {victim} restart"
+                )
+                resume[victim] = ((first - ready) / 1e9, (first - started) / 1e9)
+                assert all(group.alive(n) for n in nodes)
+        for name in nodes:
+            assert group.stop(name) == 0, group.log(name)
+        counts = recogniser_counts(group.log("hdb_recogniser", 40))
+    unaccounted = counts["updates"] - counts["published"] - counts["superseded"] - counts["withheld"] - counts["failed"]
+    for victim, (from_ready, from_start) in resume.items():
+        tally.figure(
+            f"{victim} restart: output resumed", f"{from_ready:.2f} s after ready, {from_start:.2f} s after launch"
+        )
+    invalid = []
+    for received in driver.since("/joint_trajectory", 0):
+        names, times, positions, velocities = received.trajectory()
+        invalid += check_joint_trajectory(names, times, positions, velocities, controller_joints=("joint_1", "joint_2"))
+        if np.abs(velocities).max() > 200.0 * (1 + 1e-6):
+            invalid.append("over the speed limit")
+    assert invalid == []
+    tally.lost("updates of the restarted recogniser neither answered nor superseded", unaccounted)
+    for victim, (from_ready, _) in resume.items():
+        assert from_ready <= 1.0, f"{victim} resumed {from_ready:.2f} s after it was ready"
+        tally.fault(f"{victim} SIGKILL and restart while poses stream")
+
+
+# --- models announced while the recogniser is busy -------------------------------------------
+
+
+def model_means(db: HierarchicalDatabase) -> np.ndarray:
+    return np.concatenate([level.robot_mean[:, 0::2] for level in db.levels])
+
+
+def source_of(points: np.ndarray, models: dict[str, np.ndarray]) -> str:
+    """Which model every point of a path comes from ('mixed' if no single model has them all)."""
+    for name, means in models.items():
+        if np.all(np.min(np.linalg.norm(points[:, None, :] - means[None], axis=2), axis=1) < 1e-9):
+            return name
+    return "mixed"
+
+
+def test_models_announced_while_the_recogniser_is_busy_swap_between_updates(gshape, group, domain, tmp_path, tally):
+    demos, _ = demonstrations_from_bags(bag_folders([BAGS / "Trapezoid_Worm"])[:6])
+    other = HierarchicalDatabase(DatabaseConfig(max_levels=6, kmeans_restarts=1)).fit(demos).save(tmp_path / "b.hdb")
+    models = {"a": model_means(gshape.db), "b": model_means(HierarchicalDatabase.load(other))}
+    recogniser = node_command("recogniser", "--ros-args", "-p", f"model_path:={gshape.model}", "-p", "max_cost:=0.0")
+    group.start("hdb_recogniser", recogniser)
+    wait_for_log(group, "hdb_recogniser", "ready")
+    announcements = [other, gshape.model, other]
+    with Driver(domain) as driver:
+        driver.wait_for_subscribers(driver.pose_pub)
+        driver.wait_for_subscribers(driver.model_pub)
+        stream = threading.Thread(
+            target=lambda: driver.stream(np.tile(gshape.human, (4, 1))[:6000], gshape.period, rate=1000.0), daemon=True
+        )
+        stream.start()  # 1 kHz for 6 s
+        driver.wait_for(lambda: driver.count("/hdb/robot_path") > 100, 30, "paths")
+        for k, path in enumerate(announcements):
+            driver.announce(str(path))
+            wait_for_log(group, "hdb_recogniser", "using model", timeout=30, count=k + 2)
+            time.sleep(0.8)
+        stream.join()
+        time.sleep(0.5)
+        sources = [source_of(r.trajectory()[2], models) for r in driver.since("/hdb/robot_path", 0)]
+    assert group.stop("hdb_recogniser") == 0
+    counts = recogniser_counts(group.log("hdb_recogniser", 40))
+    assert "mixed" not in sources, "a path mixes two models: a swap happened mid-update"
+    switches = [k for k in range(1, len(sources)) if sources[k] != sources[k - 1]]
+    assert [sources[0]] + [sources[k] for k in switches] == ["a", "b", "a", "b"], switches
+    tally.lost(
+        "updates around the swaps neither answered nor superseded",
+        counts["updates"] - counts["published"] - counts["superseded"] - counts["withheld"] - counts["failed"],
+    )
+    tally.figure("swaps while streaming 1 kHz poses", f"{len(switches)} swaps, {counts['superseded']} superseded")
+    for _ in switches:
+        tally.fault("model announced while the recogniser is busy (swap between updates)")

@@ -2,7 +2,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 LINT_PATHS := hdb_collab test bench
 
-.PHONY: test demo bench-core bench-live lint clean
+.PHONY: test demo bench-core bench-live bench-reliability lint clean
 
 # One stamp for the whole environment: rebuilt when the pins or the build definition change.
 $(VENV)/.installed: requirements.txt setup.py
@@ -22,6 +22,10 @@ bench-core: $(VENV)/.installed
 
 bench-live: $(VENV)/.installed
 	$(PY) bench/live.py
+
+# The reliability suite's load tests alone (they also run in make test), figures in bench/results/.
+bench-reliability: $(VENV)/.installed
+	HDB_RELIABILITY_RESULTS=bench/results/reliability.json $(PY) -m pytest -p no:cacheprovider test/reliability/test_load.py
 
 lint: $(VENV)/.installed
 	$(VENV)/bin/ruff check $(LINT_PATHS)

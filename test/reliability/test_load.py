@@ -1,0 +1,200 @@
+"""Load: human poses at 1 kHz for 60 s through recogniser, synthesiser and sim robot (real processes).
+
+Checked: no node dies, nothing is lost unaccounted (every window update answered or superseded by a
+newer one), the recogniser's inbox stays short (it keeps up, or drops old poses by design), memory
+(RSS, sampled every second) does not grow, and the pose-to-trajectory latency stays bounded. The
+figures are printed in the reliability summary; ``make bench-reliability`` runs only this test and
+also writes them to ``bench/results/reliability.json``. ``HDB_LOAD_SECONDS`` shortens the run for
+debugging (the suite runs the full 60 s).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+from hdb_collab.live.processes import ProcessGroup, node_command, ros_domain
+from test.nodes.conftest import recogniser_counts, synthesiser_counts
+from test.reliability.conftest import wait_for_log
+from test.reliability.driver import Driver
+
+SECONDS = float(os.environ.get("HDB_LOAD_SECONDS", "60"))
+RATE = 1000.0
+NODES = ("hdb_recogniser", "hdb_synthesiser", "hdb_sim_robot")
+
+
+def rss_mb(pid: int) -> float:
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024
+    return float("nan")
+
+
+def cpu_seconds(pid: int) -> float:
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def percentiles(values: list[float]) -> dict[str, float]:
+    if not values:
+        return {"median": float("nan"), "p99": float("nan"), "max": float("nan")}
+    array = np.array(values) * 1e3
+    return {"median": float(np.median(array)), "p99": float(np.percentile(array, 99)), "max": float(array.max())}
+
+
+def test_1khz_poses_for_60_seconds(gshape, tmp_path, tally):
+    start = ", ".join(repr(float(p)) for p in gshape.robot[0])
+    commands = {
+        "hdb_recogniser": node_command("recogniser", "--ros-args", "-p", f"model_path:={gshape.model}"),
+        "hdb_synthesiser": node_command("synthesiser"),
+        "hdb_sim_robot": node_command("sim_robot", "--ros-args", "-p", f"initial_positions:=[{start}]"),
+    }
+    samples: list[dict] = []
+    with ros_domain() as domain, ProcessGroup(domain, tmp_path / "logs") as group, Driver(domain) as driver:
+        for name, command in commands.items():
+            group.start(name, command)
+        for name in NODES:
+            wait_for_log(group, name, "ready")
+        driver.wait_for_subscribers(driver.pose_pub)
+        driver.wait_for(lambda: driver.node.count_publishers("/joint_trajectory") >= 1, what="the synthesiser")
+        pids = {name: group.children[name].pid for name in NODES}
+        cpu_before = {name: cpu_seconds(pid) for name, pid in pids.items()}
+        # The left-out demonstration, looped, sampled at 1 kHz along its own timing.
+        duration = (len(gshape.human) - 1) * gshape.period
+        t = (np.arange(int(SECONDS * RATE)) / RATE) % duration
+        grid = np.arange(len(gshape.human)) * gshape.period
+        poses = np.stack([np.interp(t, grid, c) for c in gshape.human.T], axis=1)
+        sent: list[int] = []
+        streamer = threading.Thread(target=lambda: sent.extend(driver.stream(poses, 0.0, rate=RATE)), daemon=True)
+        began = time.monotonic()
+        streamer.start()
+        while streamer.is_alive():
+            elapsed = time.monotonic() - began
+            samples.append({"t": round(elapsed, 2), **{name: rss_mb(pid) for name, pid in pids.items()}})
+            streamer.join(timeout=max(0.0, len(samples) - elapsed))
+        wall = time.monotonic() - began
+        time.sleep(1.0)  # answers in flight arrive
+        cpu = {name: 100 * (cpu_seconds(pid) - cpu_before[name]) / wall for name, pid in pids.items()}
+        diagnostics = driver.status_values("hdb_recogniser")
+        alive = {name: group.alive(name) for name in NODES}
+        for name in NODES:
+            group.stop(name)
+        recogniser = recogniser_counts(group.log("hdb_recogniser", 40))
+        synthesiser = synthesiser_counts(group.log("hdb_synthesiser", 40))
+        sent_at = set(sent)
+        paths = [
+            (r.received_ns - r.stamp_ns) / 1e9 for r in driver.since("/hdb/robot_path", 0) if r.stamp_ns in sent_at
+        ]
+        trajectories = [
+            (r.received_ns - r.stamp_ns) / 1e9 for r in driver.since("/joint_trajectory", 0) if r.stamp_ns in sent_at
+        ]
+    assert all(alive.values()), alive
+    rss = {name: [s[name] for s in samples] for name in NODES}
+    settled = [k for k, s in enumerate(samples) if s["t"] >= 10.0] or [0]
+    growth = {name: float(values[-1] - values[settled[0]]) for name, values in rss.items()}
+    figures = {
+        "machine": {"platform": platform.platform(), "cpus": os.cpu_count(), "load": os.getloadavg()},
+        "seconds": SECONDS,
+        "rate_hz": RATE,
+        "poses_sent": len(sent),
+        "send_rate_hz": len(sent) / wall,
+        "recogniser": recogniser,
+        "synthesiser": synthesiser,
+        "inbox_largest": int(diagnostics.get("inbox_largest", -1)),
+        "inbox_overflowed": int(diagnostics.get("inbox_overflowed", -1)),
+        "latency_ms": {"pose_to_path": percentiles(paths), "pose_to_trajectory": percentiles(trajectories)},
+        "cpu_percent_of_one_core": cpu,
+        "rss_mb": {
+            name: {
+                "at_10s": values[settled[0]],
+                "end": values[-1],
+                "max": max(values),
+                "growth_10s_to_end": growth[name],
+            }
+            for name, values in rss.items()
+        },
+        "rss_samples": samples,
+    }
+    if out := os.environ.get("HDB_RELIABILITY_RESULTS"):
+        Path(out).parent.mkdir(parents=True, exist_ok=True)
+        Path(out).write_text(json.dumps(figures, indent=2) + "\n")
+    latency = figures["latency_ms"]["pose_to_trajectory"]
+    path_latency = figures["latency_ms"]["pose_to_path"]
+    tally.figure(
+        "load 1 kHz",
+        f"{len(sent)} poses in {wall:.1f} s, {recogniser['updates']} window updates: {recogniser['published']} paths,"
+        f" {recogniser['superseded']} superseded (recogniser), {synthesiser['published']} trajectories,"
+        f" {synthesiser['superseded']} superseded (synthesiser); inbox at most {figures['inbox_largest']},"
+        f" {figures['inbox_overflowed']} overflowed",
+    )
+    tally.figure(
+        "load latency",
+        f"pose-to-path median {path_latency['median']:.1f} ms, p99 {path_latency['p99']:.1f} ms; pose-to-trajectory"
+        f" median {latency['median']:.1f} ms, p99 {latency['p99']:.1f} ms, max {latency['max']:.1f} ms",
+    )
+    tally.figure(
+        "load RSS",
+        ", ".join(
+            f"{name} {v['at_10s']:.1f} -> {v['end']:.1f} MB (max {v['max']:.1f})"
+            for name, v in figures["rss_mb"].items()
+        ),
+    )
+    tally.figure("load CPU", ", ".join(f"{name} {value:.0f} %" for name, value in cpu.items()))
+    unaccounted = (
+        recogniser["updates"]
+        - recogniser["published"]
+        - recogniser["superseded"]
+        - recogniser["withheld"]
+        - recogniser["failed"]
+    )
+    tally.lost("window updates under load neither answered nor superseded", unaccounted)
+    assert len(sent) == int(SECONDS * RATE)
+    assert recogniser["failed"] == 0 and synthesiser["rejected"] == 0
+    assert figures["inbox_overflowed"] == 0 and figures["inbox_largest"] < RATE  # under a second of poses queued
+    assert max(growth.values()) < 20.0, growth  # MB: no growth with the length of the run
+    assert latency["median"] < 250.0 and latency["p99"] < 1000.0, latency  # bounded, not growing with the queue
+    tally.fault("1 kHz human poses for the whole run (load)")
+
+
+SLOW_SECONDS = float(os.environ.get("HDB_SLOW_SECONDS", "15"))
+
+
+def test_a_recogniser_slower_than_the_stream_answers_the_newest_pose(gshape, tmp_path, tally):
+    """The exhaustive solver with a wide cut-off takes about one database period per update (up to ~60 ms):
+    the recogniser falls behind a 1 kHz stream, as on a starved CPU. Newest wins keeps its answers fresh."""
+    slow = ["-p", f"model_path:={gshape.model}", "-p", "solver:=exhaustive", "-p", "cut_off:=6.0"]
+    with ros_domain() as domain, ProcessGroup(domain, tmp_path / "logs") as group, Driver(domain) as driver:
+        group.start("hdb_recogniser", node_command("recogniser", "--ros-args", *slow))
+        wait_for_log(group, "hdb_recogniser", "ready")
+        driver.wait_for_subscribers(driver.pose_pub)
+        driver.wait_for(lambda: driver.node.count_publishers("/hdb/robot_path") >= 1, what="the recogniser")
+        duration = (len(gshape.human) - 1) * gshape.period
+        t = (np.arange(int(SLOW_SECONDS * RATE)) / RATE) % duration
+        grid = np.arange(len(gshape.human)) * gshape.period
+        sent = driver.stream(np.stack([np.interp(t, grid, c) for c in gshape.human.T], axis=1), 0.0, rate=RATE)
+        time.sleep(1.0)
+        diagnostics = driver.status_values("hdb_recogniser")
+        assert group.alive("hdb_recogniser")
+        group.stop("hdb_recogniser")
+        counts = recogniser_counts(group.log("hdb_recogniser", 40))
+        sent_at = set(sent)
+        ages = [(r.received_ns - r.stamp_ns) / 1e9 for r in driver.since("/hdb/robot_path", 0) if r.stamp_ns in sent_at]
+    latency = percentiles(ages)
+    tally.figure(
+        "slow recogniser at 1 kHz",
+        f"{counts['updates']} window updates: {counts['published']} paths, {counts['superseded']} superseded;"
+        f" inbox at most {diagnostics.get('inbox_largest')}; pose-to-path median {latency['median']:.1f} ms,"
+        f" p99 {latency['p99']:.1f} ms, max {latency['max']:.1f} ms",
+    )
+    unaccounted = counts["updates"] - counts["published"] - counts["superseded"] - counts["withheld"] - counts["failed"]
+    tally.lost("window updates of a recogniser slower than the stream, unaccounted", unaccounted)
+    assert counts["superseded"] > 0.2 * counts["updates"], counts  # it really fell behind
+    assert latency["p99"] < 1000.0, latency  # yet its answers stay fresh: no queue builds up
+    assert int(diagnostics["inbox_overflowed"]) == 0
+    tally.fault("recogniser slower than a 1 kHz stream (newest wins)")

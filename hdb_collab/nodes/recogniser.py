@@ -271,6 +271,13 @@ class RecogniserNode(Node):
 
     def on_joint_state(self, msg: JointState) -> None:
         self.joint_state = (msg, now_ns(self))
+        live = self.live
+        if live is not None and not set(live.model.joint_names) <= set(msg.name):
+            self.get_logger().error(
+                f"joint_states names {list(msg.name)}, the model in use is built for {list(live.model.joint_names)}: "
+                "its paths cannot be executed by this robot; announce a model built for its joints",
+                throttle_duration_sec=THROTTLE,
+            )
 
     def robot_state(self) -> np.ndarray | None:
         """The robot's latest state ``[p, v, ...]`` in the model's joints, if known and fresh."""

@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from hdb_collab.live.controller import check_joint_trajectory
 from hdb_collab.live.processes import ProcessGroup, node_command, ros_domain
 from test.nodes.conftest import recogniser_counts, synthesiser_counts
 from test.reliability.conftest import wait_for_log
@@ -27,6 +28,7 @@ from test.reliability.driver import Driver
 SECONDS = float(os.environ.get("HDB_LOAD_SECONDS", "60"))
 RATE = 1000.0
 NODES = ("hdb_recogniser", "hdb_synthesiser", "hdb_sim_robot")
+JOINTS = ("joint_1", "joint_2")
 
 
 def rss_mb(pid: int) -> float:
@@ -94,7 +96,12 @@ def test_1khz_poses_for_60_seconds(gshape, tmp_path, tally):
         trajectories = [
             (r.received_ns - r.stamp_ns) / 1e9 for r in driver.since("/joint_trajectory", 0) if r.stamp_ns in sent_at
         ]
+        invalid = []
+        for received in driver.since("/joint_trajectory", 0):  # what a controller would have refused
+            names, times, positions, velocities = received.trajectory()
+            invalid += check_joint_trajectory(names, times, positions, velocities, controller_joints=JOINTS)
     assert all(alive.values()), alive
+    assert invalid == [], invalid[:5]
     rss = {name: [s[name] for s in samples] for name in NODES}
     settled = [k for k, s in enumerate(samples) if s["t"] >= 10.0] or [0]
     growth = {name: float(values[-1] - values[settled[0]]) for name, values in rss.items()}

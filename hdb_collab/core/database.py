@@ -14,17 +14,21 @@ from pathlib import Path
 
 import numpy as np
 from sklearn.cluster import KMeans
+from threadpoolctl import threadpool_limits
 
 from hdb_collab.core.demonstrations import Demonstration, check_consistent
 
 
 @dataclass(frozen=True)
 class DatabaseConfig:
-    """When to stop splitting; ``seed`` makes every build of the same demos identical."""
+    """When to stop splitting; ``seed`` makes every build of the same demos identical.
 
-    min_node_size: int = 20
-    variability_threshold: float = 0.05
-    max_levels: int = 8
+    The defaults were chosen by LOOCV on the ten default LASA pairs (README, "Hyper-parameters").
+    """
+
+    min_node_size: int = 200
+    variability_threshold: float = 0.15
+    max_levels: int = 7
     seed: int = 0
     kmeans_restarts: int = 3
 
@@ -241,7 +245,9 @@ class HierarchicalDatabase:
         """2-means labels (0/1) of one node's samples, or None when it cannot be split in two."""
         if np.unique(z, axis=0).shape[0] < 2:
             return None
-        with warnings.catch_warnings():
+        # One thread: scikit-learn's OpenMP pool costs far more than it saves on a node of a few
+        # thousand samples, and on a loaded machine it made builds 40 times slower.
+        with warnings.catch_warnings(), threadpool_limits(1):
             warnings.simplefilter("ignore")
             halves = KMeans(
                 n_clusters=2, n_init=self.config.kmeans_restarts, random_state=self.config.seed

@@ -15,10 +15,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import struct
 import tempfile
-import zipfile
-import zlib
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -163,20 +160,7 @@ def _read(path: Path) -> tuple[dict, dict[str, np.ndarray]]:
                     raise
     except ModelFileError:
         raise
-    except (
-        OSError,
-        ValueError,
-        EOFError,
-        zipfile.BadZipFile,
-        KeyError,
-        RuntimeError,  # NotImplementedError: a compression method flipped in a zip header
-        MemoryError,
-        struct.error,
-        zlib.error,
-        IndexError,
-        TypeError,
-        OverflowError,
-    ) as error:
+    except Exception as error:  # noqa: BLE001 - decoding damaged bytes fails in many ways (zip, npy header, zlib)
         if "pickle" in str(error):
             raise ModelFileError(
                 f"model file {path} holds pickled data; model files never contain pickles, refusing to load it"

@@ -145,6 +145,7 @@ class RecognitionWorker:
         self._on_batch, self._before_batch, self.idle = on_batch, before_batch, idle
         self._stop = threading.Event()
         self.batches = 0
+        self.busy = 0.0  # seconds spent processing batches
         self.without_model = 0  # samples that arrived while no model was loaded
         self.failures: list[str] = []  # exceptions the loop survived (a bug, not bad input), newest last
         self._thread = threading.Thread(target=self._run, name="recognition_worker", daemon=True)
@@ -169,6 +170,7 @@ class RecognitionWorker:
                 self.step()
             except Exception as error:  # noqa: BLE001 - the worker must outlive any one bad batch
                 self.failures = [*self.failures[-9:], f"{type(error).__name__}: {error}"]
+                self._stop.wait(0.01)  # a fault that repeats must not spin the CPU
 
     def step(self) -> Batch | None:
         """One round: apply what waits (``before_batch``), take every queued sample, process them."""
@@ -182,6 +184,7 @@ class RecognitionWorker:
             return None
         batch = process_batch(live, samples, self._robot_state)
         self.batches += 1
+        self.busy += batch.seconds
         self._on_batch(batch)
         return batch
 
@@ -257,6 +260,7 @@ class LatestWorker:
                 self.step()
             except Exception as error:  # noqa: BLE001 - the worker must outlive any one bad input
                 self.failures = [*self.failures[-9:], f"{type(error).__name__}: {error}"]
+                self._stop.wait(0.01)  # a fault that repeats must not spin the CPU
 
     def step(self) -> bool:
         """Wait out ``min_period`` since the last one, then handle the newest item; False if none came."""

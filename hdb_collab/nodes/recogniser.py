@@ -429,6 +429,8 @@ class RecogniserNode(Node):
             "max_cost": self.gate.max_cost,
             "last_refusal": self.last_refusal,
             "worker_failures": len(self.worker.failures),
+            "batches": self.worker.batches,
+            "busy_seconds": f"{self.worker.busy:.3f}",
         }
         publish_diagnostics(self, self.diagnostics_pub, [diagnostic_status("hdb_recogniser", level, message, values)])
 

@@ -232,3 +232,16 @@ def test_a_file_that_is_no_archive_is_named_as_such(tmp_path):
         HierarchicalDatabase.load(tmp_path / "empty.hdb")
     with pytest.raises(ModelFileError, match="not an .npz archive"):
         HierarchicalDatabase.load(tmp_path / "text.hdb")
+
+
+def test_a_garbled_array_header_inside_a_valid_zip_is_refused(saved):
+    # Found by the fuzzer: numpy's .npy header parser raises SyntaxError for a broken shape tuple.
+    def change(members):
+        data = bytearray(members["human.npy"])
+        start = data.index(b"'shape': (") + len(b"'shape': (")
+        data[data.index(b")", start)] = ord("(")
+        members["human.npy"] = bytes(data)
+
+    rewrite(saved, change)
+    with pytest.raises(ModelFileError, match="truncated or corrupt"):
+        HierarchicalDatabase.load(saved)

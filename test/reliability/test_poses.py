@@ -33,6 +33,12 @@ def rig(gshape, tmp_path_factory):
         driver.wait_for_subscribers(driver.pose_pub)
         driver.wait_for(lambda: driver.node.count_publishers("/hdb/robot_path") >= 1, what="recogniser's publisher")
         driver.joints(JOINTS, gshape.robot[0])
+        # Warm up until answers arrive: both ends of both topics are matched (discovery can lag on a busy machine).
+        deadline = time.monotonic() + 60
+        while not driver.count("/hdb/robot_path") and time.monotonic() < deadline:
+            driver.stream(segment(gshape, 0, 40), gshape.period)
+            time.sleep(0.2)
+        assert driver.count("/hdb/robot_path"), group.log("hdb_recogniser")
         yield group, driver
         group.stop("hdb_recogniser")
 

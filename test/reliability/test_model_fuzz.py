@@ -29,11 +29,12 @@ STRUCTURE = [p for p in STRUCTURE if 0 <= p < len(ORIGINAL)]
 
 
 def same_model(a: HierarchicalDatabase, b: HierarchicalDatabase) -> bool:
-    if (a.t_D, a.human_axes, a.joint_names, a.demo_names, a.human_frame, a.config, a.depth) != (
+    if (a.t_D, a.human_axes, a.joint_names, a.demo_names, a.demo_tasks, a.human_frame, a.config, a.depth) != (
         b.t_D,
         b.human_axes,
         b.joint_names,
         b.demo_names,
+        b.demo_tasks,
         b.human_frame,
         b.config,
         b.depth,

@@ -6,7 +6,7 @@ import scipy.io
 
 from hdb_collab.core.demonstrations import DemonstrationError, check_consistent
 from hdb_collab.datasets import DEFAULT_PAIRS, SHAPES, TIMINGS, load_pair, load_shape
-from hdb_collab.datasets.lasa import data_dir
+from hdb_collab.datasets.lasa import COUPLED_PAIRS, data_dir
 
 
 def test_shapes_are_the_30_shipped_files():
@@ -123,3 +123,30 @@ def test_names_and_velocities(timing):
         assert np.all(np.isfinite(demo.human)) and np.all(np.isfinite(demo.robot))
         np.testing.assert_allclose(demo.human[:, 1::2], np.gradient(demo.human[:, 0::2], demo.period, axis=0))
         np.testing.assert_allclose(demo.robot[:, 1::2], np.gradient(demo.robot[:, 0::2], demo.period, axis=0))
+
+
+@pytest.mark.parametrize("timing", TIMINGS)
+@pytest.mark.parametrize("spec", COUPLED_PAIRS)
+def test_coupled_robot_ends_at_the_mirrored_human_end_point(spec, timing):
+    coupled, plain = load_pair(spec, timing), load_pair(spec.partition("@")[0], timing)
+    for warped, demo in zip(coupled, plain, strict=True):
+        np.testing.assert_array_equal(warped.human, demo.human)
+        h, r = demo.human_positions, demo.robot_positions
+        target = 2 * h[0] - h[-1]
+        np.testing.assert_array_equal(h[0], [0.0, 0.0])  # the common start: the mirror of e is -e
+        np.testing.assert_allclose(warped.robot_positions[-1], -h[-1], rtol=0, atol=1e-12)
+        # The documented map, sample by sample: r' = r + s(u) (target - r(T)), s the minimum-jerk step.
+        u = np.arange(len(demo)) / (len(demo) - 1)
+        s = 10 * u**3 - 15 * u**4 + 6 * u**5
+        np.testing.assert_allclose(warped.robot_positions, r + s[:, None] * (target - r[-1]), rtol=0, atol=1e-12)
+        np.testing.assert_array_equal(warped.robot_positions[0], r[0])
+        assert warped.name == demo.name.replace("#", "@coupled#")
+    # The robot's end points spread exactly as the human's do (no shrinking least-squares map).
+    ends = np.array([d.robot_positions[-1] for d in coupled])
+    human_ends = np.array([d.human_positions[-1] for d in coupled])
+    np.testing.assert_allclose(ends.std(axis=0), human_ends.std(axis=0), rtol=1e-12)
+
+
+def test_unknown_pair_variant():
+    with pytest.raises(DemonstrationError, match="unknown variant 'mirrored'.*'coupled'"):
+        load_pair("GShape:JShape@mirrored")

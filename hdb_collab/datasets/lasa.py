@@ -3,6 +3,10 @@
 Each shape has 7 demos of 2-D positions, stored interpolated to 1000 samples with their own
 duration. Demos are reversed in time so that they all start at (0, 0), as in the paper. A pair
 ``"H:R"`` reads shape H's demo i as the human and shape R's demo i as the robot (DESIGN.md 1).
+
+A coupled pair ``"H:R@coupled"`` warps each robot demo so that it ends where the human demo's end
+point, mirrored through their common start, lies (``coupled_robot``): the person's movement then
+decides the robot's goal, which the other demos make learnable. By index alone they are unrelated.
 """
 
 from __future__ import annotations
@@ -16,6 +20,7 @@ import numpy as np
 import scipy.io
 
 from hdb_collab.core.demonstrations import Demonstration, DemonstrationError
+from hdb_collab.datasets.series import at_phase, min_jerk
 
 SHAPES: tuple[str, ...] = (
     "Angle",
@@ -62,6 +67,9 @@ DEFAULT_PAIRS: tuple[str, ...] = (
     "Khamesh:Trapezoid",
     "Worm:GShape",
 )
+
+COUPLED = "coupled"
+COUPLED_PAIRS: tuple[str, ...] = tuple(f"{pair}@{COUPLED}" for pair in DEFAULT_PAIRS)
 
 TIMINGS: tuple[str, ...] = ("recorded", "samples")
 
@@ -134,33 +142,47 @@ def load_shape(name: str) -> list[LasaDemo]:
     return list(_load_shape(name))
 
 
-def _parse_pair(spec: str) -> tuple[str, str]:
-    parts = spec.split(":") if isinstance(spec, str) else []
+def _parse_pair(spec: str) -> tuple[str, str, bool]:
+    """``(human, robot, coupled)`` of ``"H:R"`` or ``"H:R@coupled"``."""
+    pair, _, variant = spec.partition("@") if isinstance(spec, str) else ("", "", "")
+    parts = pair.split(":")
     if len(parts) != 2 or not all(part.strip() for part in parts):
         raise DemonstrationError(
-            f"LASA pair {spec!r}: expected 'HUMAN:ROBOT' with two shape names, e.g. 'GShape:JShape'"
+            f"LASA pair {spec!r}: expected 'HUMAN:ROBOT' with two shape names, e.g. 'GShape:JShape', "
+            f"optionally '@{COUPLED}'"
         )
+    if variant not in ("", COUPLED):
+        raise DemonstrationError(f"LASA pair {spec!r}: unknown variant {variant!r}; the only variant is {COUPLED!r}")
     human, robot = (part.strip() for part in parts)
     _check_name(human)
     _check_name(robot)
-    return human, robot
+    return human, robot, variant == COUPLED
 
 
-def _at_phase(positions: np.ndarray, phase: np.ndarray) -> np.ndarray:
-    """Positions ``(T, k)`` of a uniformly sampled series read at normalised times ``phase`` in [0, 1]."""
-    grid = np.linspace(0.0, 1.0, positions.shape[0])
-    return np.column_stack([np.interp(phase, grid, column) for column in positions.T])
+def coupled_robot(human: np.ndarray, robot: np.ndarray) -> np.ndarray:
+    """Robot positions ``(T, k)`` warped to end at the human's end point mirrored through its start.
+
+    ``r'_j = r_j + s(u_j) (m - r_{T-1})`` with target ``m = 2 h_0 - h_{T-1}`` (``= -h_{T-1}``:
+    reversed LASA demos start at (0, 0)), normalised time ``u_j = j / (T - 1)`` and the
+    minimum-jerk step ``s``. The warp is 0 at the start and 1 at the end with zero slope at both,
+    so it keeps R's start point and adds no velocity at either end; the shape is bent smoothly
+    towards the new goal. Human ``(T, k)`` and robot are the demo's samples on one time axis.
+    """
+    target = 2.0 * human[0] - human[-1]
+    u = np.linspace(0.0, 1.0, robot.shape[0])
+    return robot + min_jerk(u)[:, None] * (target - robot[-1])
 
 
 def load_pair(spec: str, timing: str = "recorded") -> list[Demonstration]:
-    """Demonstrations of pair ``"H:R"``, all sampled at one period ``t_D`` (the mean human interval).
+    """Demonstrations of pair ``"H:R"`` or ``"H:R@coupled"``, sampled at one period ``t_D``, the mean human interval.
 
     ``recorded`` keeps each demo's recorded duration, so lengths differ; ``samples`` keeps LASA's
-    1000 index-aligned samples (DESIGN.md 1). Velocities are central differences at ``t_D``.
+    1000 index-aligned samples (DESIGN.md 1). Velocities are central differences at ``t_D``. A
+    coupled pair's robot is warped on these samples (``coupled_robot``).
     """
     if timing not in TIMINGS:
         raise DemonstrationError(f"LASA pair {spec!r}: unknown timing {timing!r}; valid timings: {', '.join(TIMINGS)}")
-    human_name, robot_name = _parse_pair(spec)
+    human_name, robot_name, coupled = _parse_pair(spec)
     humans = _load_shape(human_name)
     robots = _load_shape(robot_name)
     if len(humans) != len(robots):
@@ -175,11 +197,15 @@ def load_pair(spec: str, timing: str = "recorded") -> list[Demonstration]:
         else:
             count = int(round(human.duration / period)) + 1
             phase = np.clip(np.arange(count) * period / human.duration, 0.0, 1.0)
+        human_positions = at_phase(human.positions, phase)
+        robot_positions = at_phase(robot.positions, phase)
+        if coupled:
+            robot_positions = coupled_robot(human_positions, robot_positions)
         pair.append(
             Demonstration.from_positions(
-                name=f"{human_name}:{robot_name}#{index}",
-                human_positions=_at_phase(human.positions, phase),
-                robot_positions=_at_phase(robot.positions, phase),
+                name=f"{human_name}:{robot_name}{'@' + COUPLED if coupled else ''}#{index}",
+                human_positions=human_positions,
+                robot_positions=robot_positions,
                 period=period,
                 human_axes=HUMAN_AXES,
                 joint_names=JOINT_NAMES,

@@ -1,23 +1,19 @@
-"""Demonstration data sets: LASA handwriting shapes paired into human-robot demonstrations."""
+"""Demonstration data sets: LASA shapes paired into human-robot demonstrations, and 3-D handovers."""
 
-from hdb_collab.datasets.lasa import (
-    COUPLED_PAIRS,
-    DEFAULT_PAIRS,
-    SHAPES,
-    TIMINGS,
-    LasaDemo,
-    coupled_robot,
-    load_pair,
-    load_shape,
-)
+from hdb_collab.datasets.handover import SPECS as HANDOVER_SPECS
+from hdb_collab.datasets.handover import load_handover
+from hdb_collab.datasets.lasa import COUPLED_PAIRS, DEFAULT_PAIRS, SHAPES, TIMINGS, LasaDemo, coupled_robot, load_shape
+from hdb_collab.datasets.specs import load_pair
 
 __all__ = [
     "COUPLED_PAIRS",
     "DEFAULT_PAIRS",
+    "HANDOVER_SPECS",
     "SHAPES",
     "TIMINGS",
     "LasaDemo",
     "coupled_robot",
+    "load_handover",
     "load_pair",
     "load_shape",
 ]

@@ -2,7 +2,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 LINT_PATHS := hdb_collab test bench
 
-.PHONY: test demo bench-core bench-live lint clean
+.PHONY: test demo demo-handover bench-core bench-live lint clean
 
 # One stamp for the whole environment: rebuilt when the pins or the build definition change.
 $(VENV)/.installed: requirements.txt setup.py
@@ -16,6 +16,9 @@ test: $(VENV)/.installed
 
 demo: $(VENV)/.installed
 	$(PY) -m hdb_collab.demo
+
+demo-handover: $(VENV)/.installed
+	$(PY) -m hdb_collab.demo_handover
 
 bench-core: $(VENV)/.installed
 	$(PY) bench/core.py

@@ -15,12 +15,13 @@ import json
 import shutil
 import sys
 import time
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from hdb_collab.bags import bag_folders, read_demonstration
+from hdb_collab.bags import RecordedDemonstration, bag_folders, read_demonstration
 from hdb_collab.core import HierarchicalDatabase, RecognitionConfig
 from hdb_collab.core.metrics import arc_length_mse
 from hdb_collab.live.closed_loop import run_closed_loop
@@ -43,6 +44,7 @@ class PipelineResult:
     trajectories: int
     missing_paths: int  # window updates (after the first answer) with no robot path
     missing_trajectories: int  # robot paths with no joint trajectory
+    method: str = "hdb"
     invalid: list[str] = field(default_factory=list)
     live_mse: float = float("nan")
     offline_mse: float = float("nan")
@@ -52,31 +54,72 @@ class PipelineResult:
     seconds: float = 0.0
 
 
-def run_pipeline(
-    pair_bags: Path, left_out: int, out: Path, domain: int, timeout: float = 120.0
-) -> tuple[PipelineResult, RecordedRun]:
-    """Build from all bags but ``left_out``, run the graph on the left-out human, analyse the recording."""
+@dataclass(frozen=True, eq=False)
+class LiveRun:
+    """One live run and what it is judged against: the recording, the left-out demo, the offline loop."""
+
+    result: PipelineResult
+    run: RecordedRun
+    truth: RecordedDemonstration
+    executed: np.ndarray  # (K, J) joints the robot published from the first to the last pose + SETTLE
+    offline: np.ndarray  # (K', J) the same loop run offline (``closed_loop``)
+    db: HierarchicalDatabase
+
+
+def run_live(
+    training: Sequence[Path],
+    test_bag: Path,
+    out: Path,
+    domain: int,
+    *,
+    human_axes: Sequence[str] = ("x", "y"),
+    method: str = "hdb",
+    label: str = "",
+    left_out: int = -1,
+    timeout: float = 120.0,
+) -> LiveRun:
+    """Build from ``training`` bags, run the graph on ``test_bag``'s human, analyse the recording."""
     started = time.monotonic()
-    bags = bag_folders([pair_bags])
-    test_bag = bags[left_out]
-    training = [str(b) for i, b in enumerate(bags) if i != left_out]
     if out.exists():
         shutil.rmtree(out / "run", ignore_errors=True)
     out.mkdir(parents=True, exist_ok=True)
     model_path = (out / "model.hdb").absolute()
-    truth = read_demonstration(test_bag)
+    truth = read_demonstration(test_bag, human_axes=tuple(human_axes))
     with ProcessGroup(domain, out / "logs") as group:
         group.run(
             "hdb_builder",
-            node_command("builder", "--ros-args", "-p", f"demonstrations:={training}", "-p", f"output:={model_path}"),
+            node_command(
+                "builder",
+                "--ros-args",
+                "-p",
+                f"demonstrations:={[str(b) for b in training]}",
+                "-p",
+                f"human_axes:={list(human_axes)}",  # quoted: YAML reads a bare y as a boolean
+                "-p",
+                f"output:={model_path}",
+            ),
             timeout,
         )
         db = HierarchicalDatabase.load(model_path)
         start = ", ".join(repr(float(p)) for p in truth.robot[0])
-        group.start("hdb_recogniser", node_command("recogniser", "--ros-args", "-p", f"model_path:={model_path}"))
+        group.start(
+            "hdb_recogniser",
+            node_command("recogniser", "--ros-args", "-p", f"model_path:={model_path}", "-p", f"method:={method}"),
+        )
         group.start("hdb_synthesiser", node_command("synthesiser"))
-        group.start("hdb_sim_robot", node_command("sim_robot", "--ros-args", "-p", f"initial_positions:=[{start}]"))
+        group.start(
+            "hdb_sim_robot",
+            node_command(
+                "sim_robot",
+                "--ros-args",
+                "-p",
+                f"joint_names:={list(db.joint_names)}",
+                "-p",
+                f"initial_positions:=[{start}]",
+            ),
+        )
         group.start("hdb_record", node_command("record", str(out / "run"), "--topics", *TOPICS))
+        group.wait_for_log("hdb_recogniser", "using model", timeout)  # a method other than hdb is fitted first
         _wait_for_graph(domain, timeout)
         group.run(
             "hdb_replay",
@@ -94,10 +137,10 @@ def run_pipeline(
     latencies = run.latencies() * 1e3
     executed = run.executed(int(run.pose_stamps[0]), int(run.pose_stamps[-1] + SETTLE * NS))
     offline = run_closed_loop(
-        LiveModel.of(db, "hdb", RecognitionConfig()), truth.stamps, truth.human, truth.robot[0], DEFAULT_OUTPUT_PERIOD
+        LiveModel.of(db, method, RecognitionConfig()), truth.stamps, truth.human, truth.robot[0], DEFAULT_OUTPUT_PERIOD
     )
     result = PipelineResult(
-        pair=pair_bags.name,
+        pair=label or test_bag.parent.name,
         left_out=left_out,
         poses=len(run.pose_stamps),
         window_updates=int(np.sum(expected_updates(run.pose_stamps, db.t_D, window))),
@@ -105,6 +148,7 @@ def run_pipeline(
         trajectories=len(run.trajectory_stamps),
         missing_paths=len(no_path),
         missing_trajectories=len(no_trajectory),
+        method=method,
         invalid=run.invalid_trajectories(tuple(db.joint_names))[:20],
         live_mse=arc_length_mse(executed, truth.robot) if len(executed) else float("nan"),
         offline_mse=arc_length_mse(offline.positions, truth.robot),
@@ -113,9 +157,19 @@ def run_pipeline(
         latency_max_ms=float(np.max(latencies)) if latencies.size else float("nan"),
         seconds=time.monotonic() - started,
     )
-    _figure(run, truth, executed, offline.positions, result, out / "demo.png")
-    (out / "demo.json").write_text(json.dumps(asdict(result), indent=2) + "\n")
-    return result, run
+    return LiveRun(result, run, truth, executed, offline.positions, db)
+
+
+def run_pipeline(
+    pair_bags: Path, left_out: int, out: Path, domain: int, timeout: float = 120.0
+) -> tuple[PipelineResult, RecordedRun]:
+    """``make demo``: build from all of a pair's bags but ``left_out``, run it live, write the figure and JSON."""
+    bags = bag_folders([pair_bags])
+    training = [b for i, b in enumerate(bags) if i != left_out]
+    live = run_live(training, bags[left_out], out, domain, label=pair_bags.name, left_out=left_out, timeout=timeout)
+    _figure(live, out / "demo.png")
+    (out / "demo.json").write_text(json.dumps(asdict(live.result), indent=2) + "\n")
+    return live.result, live.run
 
 
 def _wait_for_graph(domain: int, timeout: float) -> None:
@@ -133,7 +187,8 @@ def _wait_for_graph(domain: int, timeout: float) -> None:
             probe.wait_for_subscribers(topic, count, timeout)
 
 
-def _figure(run, truth, executed, offline, result: PipelineResult, png: Path) -> None:
+def _figure(live: LiveRun, png: Path) -> None:
+    run, truth, executed, offline, result = live.run, live.truth, live.executed, live.offline, live.result
     import matplotlib
 
     matplotlib.use("Agg")

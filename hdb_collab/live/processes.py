@@ -7,9 +7,11 @@ writes its output to ``<logs>/<name>.log``, and is stopped with SIGINT, then SIG
 from __future__ import annotations
 
 import os
+import re
 import signal
 import subprocess
 import sys
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -107,6 +109,17 @@ class ProcessGroup:
     def run(self, name: str, command: list[str], timeout: float) -> int:
         self.start(name, command)
         return self.wait(name, timeout)
+
+    def wait_for_log(self, name: str, pattern: str, timeout: float = 60.0, count: int = 1) -> None:
+        """Wait until a child's log has ``count`` lines matching ``pattern`` (an event, not a fixed delay)."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if len(re.findall(pattern, self.log_path(name).read_text(errors="replace"))) >= count:
+                return
+            if not self.alive(name):
+                break
+            time.sleep(0.05)
+        raise ProcessError(f"{name} logged no {pattern!r}:\n{self.log(name)}")
 
     def alive(self, name: str) -> bool:
         return self.children[name].poll() is None

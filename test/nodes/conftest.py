@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import re
-import time
 from pathlib import Path
 
 import pytest
@@ -28,14 +27,7 @@ def group(domain, tmp_path):
 
 def wait_for_log(group: ProcessGroup, name: str, pattern: str, timeout: float = 60.0, count: int = 1) -> None:
     """Wait until a child's log has ``count`` lines matching ``pattern`` (an event, not a fixed delay)."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if len(re.findall(pattern, group.log_path(name).read_text(errors="replace"))) >= count:
-            return
-        if not group.alive(name):
-            break
-        time.sleep(0.05)
-    raise AssertionError(f"{name} logged no {pattern!r}:\n{group.log(name)}")
+    group.wait_for_log(name, pattern, timeout, count)
 
 
 def log_count(group: ProcessGroup, name: str, pattern: str) -> int:

@@ -1,0 +1,148 @@
+"""``make demo-handover``: the live pipeline on a handover it has never seen, in 3-D with a UR5's joints.
+
+The model is built from the committed handover bags (every family: one database for all tasks);
+the person's movement comes from a demonstration generated with another seed, so neither its
+handover point nor its timing is in the database. The nodes run as in ``make demo``
+(``demo.run_live``). Writes ``handover.png`` (3-D: hand path, predicted hand paths, the tool path
+by forward kinematics of the executed joints, the true tool path and handover point; and the
+joints over time), ``handover.json`` (MSE, latency, the tool's final distance to the handover
+point, live and offline) and the run bag under ``--out``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+
+from hdb_collab.bags import bag_folders, write_demonstration_bag
+from hdb_collab.datasets.handover import DEFAULT_SEED, FAMILIES, HUMAN_AXES, HandoverConfig, HandoverDemo, generate
+from hdb_collab.demo import LiveRun, run_live
+from hdb_collab.live.conversions import NS
+from hdb_collab.live.processes import ros_domain
+
+UNSEEN_SEED = DEFAULT_SEED + 1000
+START = 1_800_000_000  # stamps of the unseen demonstration, seconds since the epoch
+
+
+def unseen_demonstration(family: str, seed: int = UNSEEN_SEED) -> HandoverDemo:
+    """A handover of ``family`` drawn with a seed the committed data set was not made with."""
+    demos = generate(HandoverConfig(demos_per_family=1), seed)
+    return next(d for d in demos if d.family == family)
+
+
+def tool_errors(live: LiveRun, demo: HandoverDemo) -> dict[str, float]:
+    """Distance (m) of the tool to the handover point at the end: executed live, and offline."""
+    robot = HandoverConfig().robot()
+    return {
+        "live_final_tool_error_m": float(np.linalg.norm(robot.tool_position(live.executed[-1]) - demo.handover_point)),
+        "offline_final_tool_error_m": float(
+            np.linalg.norm(robot.tool_position(live.offline[-1]) - demo.handover_point)
+        ),
+    }
+
+
+def _figure(live: LiveRun, demo: HandoverDemo, errors: dict[str, float], png: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    robot = HandoverConfig().robot()
+    run, result = live.run, live.result
+    figure = plt.figure(figsize=(13, 5.5))
+    ax = figure.add_subplot(1, 2, 1, projection="3d")
+    ax.plot(*demo.hand.T, color="0.75", lw=4, label="hand (true, before tracker noise)")
+    ax.plot(*run.poses.T, color="k", lw=1, label="hand input (replayed poses)")
+    for k, fraction in enumerate((0.2, 0.45, 0.7)):
+        if run.human_paths:
+            path = run.human_paths[int(fraction * (len(run.human_paths) - 1))]
+            ax.plot(*path.T, "o-", ms=2, lw=1, color=f"C{k}", label=f"predicted hand path at {fraction:.0%}")
+    ax.plot(*robot.tool_position(live.truth.robot).T, color="tab:green", lw=2, ls="--", label="true tool path")
+    tool = robot.tool_position(live.executed)
+    ax.plot(*tool.T, color="tab:red", lw=1.8, label="executed tool path (FK of the joints)")
+    ax.scatter(*demo.handover_point, color="gold", edgecolor="k", s=80, label="handover point", depthshade=False)
+    ax.scatter(*robot.base[:3, 3], color="tab:blue", marker="s", s=60, label="robot base", depthshade=False)
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_zlabel("z (m)")
+    ax.set_box_aspect(np.ptp(np.vstack([demo.hand, tool, robot.base[None, :3, 3]]), axis=0) + 0.05)
+    ax.legend(fontsize=7, loc="upper left")
+    ax.set_title(f"tool ends {100 * errors['live_final_tool_error_m']:.1f} cm from the handover point")
+
+    joints = figure.add_subplot(1, 2, 2)
+    t_true = (live.truth.stamps - live.truth.stamps[0]) / NS
+    first = int(np.searchsorted(run.joint_stamps, run.pose_stamps[0]))  # where ``executed`` begins
+    t_exec = (run.joint_stamps[first : first + len(live.executed)] - run.pose_stamps[0]) / NS
+    for j, name in enumerate(live.db.joint_names):
+        joints.plot(t_true, live.truth.robot[:, j], color=f"C{j}", lw=2, alpha=0.4)
+        joints.plot(t_exec, live.executed[:, j], color=f"C{j}", lw=1, label=name)
+    joints.axvline(demo.hand_arrival, color="0.5", ls=":", label="hand arrives")
+    joints.set_xlabel("time from the first pose (s)")
+    joints.set_ylabel("joint position (rad): true (wide), executed (thin)")
+    joints.legend(fontsize=7)
+    figure.suptitle(
+        f"live {result.method} pipeline, unseen {demo.family} handover: executed MSE {result.live_mse:.4f} "
+        f"(offline {result.offline_mse:.4f}), latency median {result.latency_median_ms:.1f} ms"
+    )
+    figure.tight_layout()
+    figure.savefig(png, dpi=110)
+    plt.close(figure)
+
+
+def run_handover(
+    bags: Path, family: str, method: str, out: Path, domain: int, seed: int = UNSEEN_SEED
+) -> tuple[LiveRun, dict]:
+    """Build from every family's bags under ``bags``, replay an unseen ``family`` handover, write figure and JSON."""
+    demo = unseen_demonstration(family, seed)
+    out.mkdir(parents=True, exist_ok=True)
+    test_bag = out / "unseen" / demo.demonstration.name.replace(":", "_").replace("#", "_")
+    if not test_bag.exists():
+        write_demonstration_bag(test_bag, demo.demonstration, START * NS)
+    training = bag_folders(sorted(p for p in bags.iterdir() if p.is_dir()))
+    live = run_live(training, test_bag, out, domain, human_axes=HUMAN_AXES, method=method, label=f"handover:{family}")
+    errors = tool_errors(live, demo)
+    summary = {
+        **asdict(live.result),
+        **errors,
+        "seed": seed,
+        "handover_point": demo.handover_point.tolist(),
+        "training_bags": len(training),
+    }
+    _figure(live, demo, errors, out / "handover.png")
+    (out / "handover.json").write_text(json.dumps(summary, indent=2) + "\n")
+    return live, summary
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--bags", type=Path, default=Path("bags/handover"), help="folder of the families' bag folders")
+    parser.add_argument("--family", choices=[f.name for f in FAMILIES], default="chest")
+    parser.add_argument("--method", default="hdb_track", help="registered method the recogniser runs")
+    parser.add_argument("--seed", type=int, default=UNSEEN_SEED, help="seed of the unseen demonstration")
+    parser.add_argument("--out", type=Path, default=Path("results/demo_handover"))
+    args = parser.parse_args(argv)
+    with ros_domain() as domain:
+        live, summary = run_handover(args.bags, args.family, args.method, args.out, domain, args.seed)
+    result = live.result
+    print(f"unseen {args.family} handover (seed {args.seed}) replayed as {result.poses} poses, method {result.method}")
+    print(
+        f"  {result.window_updates} window updates -> {result.paths} robot paths -> {result.trajectories} trajectories"
+        f" ({result.missing_paths} updates without a path, {len(result.invalid)} invalid)"
+    )
+    print(f"  executed joint MSE {result.live_mse:.4f} (offline closed loop {result.offline_mse:.4f})")
+    print(
+        f"  tool ends {100 * summary['live_final_tool_error_m']:.1f} cm from the handover point"
+        f" (offline {100 * summary['offline_final_tool_error_m']:.1f} cm)"
+    )
+    print(f"  pose-to-trajectory latency median {result.latency_median_ms:.1f} ms, p99 {result.latency_p99_ms:.1f} ms")
+    print(f"wrote {args.out / 'handover.png'}, {args.out / 'handover.json'} and the run bag {args.out / 'run'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -131,6 +131,13 @@ class MeanDemonstrationMethod:
         return Prediction(robot_path=TimedPath(times, points, duration=float(times[-1])))
 
 
+def _interaction_primitives(**parameters) -> Method:
+    """Imported on use: the IP module builds on ``Prediction`` defined here."""
+    from hdb_collab.core.interaction_primitives import InteractionPrimitives
+
+    return InteractionPrimitives(**parameters)
+
+
 def _hdb_track(**parameters) -> Method:
     """Imported on use: the tracking module builds on ``Prediction`` defined here."""
     from hdb_collab.core.tracking import HDBTrackMethod
@@ -152,6 +159,7 @@ METHODS: dict[str, Callable[[], Method]] = {
     "hdb": HDBMethod,
     "hdb_track": _hdb_track,
     "hdb_track_no_human": _hdb_track_no_human,
+    "ip": _interaction_primitives,
     "mean": MeanDemonstrationMethod,
 }
 

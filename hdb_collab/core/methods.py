@@ -155,11 +155,27 @@ def _hdb_track_no_human(**parameters) -> Method:
     return HDBTrackMethod(tracking=tracking, **parameters)
 
 
+def _hdb_no_human(**parameters) -> Method:
+    """The ablation of ``hdb``: the database built on, and recognising, elapsed time (core/ablations.py)."""
+    from hdb_collab.core.ablations import ElapsedTimeHDB
+
+    return ElapsedTimeHDB(**parameters)
+
+
+def _ip_no_human(**parameters) -> Method:
+    """The ablation of ``ip``: conditioned on nothing, phase from elapsed time (core/ablations.py)."""
+    from hdb_collab.core.ablations import UnconditionedIP
+
+    return UnconditionedIP(**parameters)
+
+
 METHODS: dict[str, Callable[[], Method]] = {
     "hdb": HDBMethod,
+    "hdb_no_human": _hdb_no_human,
     "hdb_track": _hdb_track,
     "hdb_track_no_human": _hdb_track_no_human,
     "ip": _interaction_primitives,
+    "ip_no_human": _ip_no_human,
     "mean": MeanDemonstrationMethod,
 }
 

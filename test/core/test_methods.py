@@ -54,6 +54,8 @@ def test_mean_method_reads_the_mean_demo_at_the_elapsed_time(demos):
 
 def test_unknown_methods_are_named():
     with pytest.raises(
-        ValueError, match="unknown method 'magic'; registered methods: hdb, hdb_track, hdb_track_no_human, ip, mean"
+        ValueError,
+        match="unknown method 'magic'; registered methods: hdb, hdb_no_human, hdb_track, hdb_track_no_human, ip, "
+        "ip_no_human, mean",
     ):
         make_method("magic")

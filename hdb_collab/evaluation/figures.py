@@ -47,22 +47,42 @@ def _errorbars(ax, results: Results, runs: list[dict], conditions, over: str) ->
 
 
 def figure_pair(results: Results, pair: str, path: Path) -> Path:
-    """Fig. 4: the pair's human set, robot set, and MSE per condition over its folds."""
+    """Fig. 4: the pair's human set, robot set, and MSE per condition over its folds.
+
+    A 3-D human is drawn in 3-D; more than two joints are drawn over normalised time.
+    """
     demos = load_pair(pair, results.config.timing)
-    figure, axes = plt.subplots(1, 3, figsize=(15, 4.5))
+    figure = plt.figure(figsize=(15, 4.5))
+    human_3d = len(demos[0].human_axes) == 3
+    human_ax = figure.add_subplot(1, 3, 1, **({"projection": "3d"} if human_3d else {}))
+    robot_ax = figure.add_subplot(1, 3, 2)
+    joints_over_time = len(demos[0].joint_names) > 2
     for demo in demos:
-        axes[0].plot(*demo.human_positions.T, lw=1)
-        axes[1].plot(*demo.robot_positions.T, lw=1)
-    for ax, title, (xl, yl) in zip(
-        axes[:2], ("human demonstrations", "robot demonstrations"), (("x", "y"), ("joint_1", "joint_2")), strict=True
-    ):
-        ax.plot(0, 0, "k.", ms=8)
-        ax.set_title(title)
-        ax.set_xlabel(xl)
-        ax.set_ylabel(yl)
-        ax.set_aspect("equal", adjustable="datalim")
-    _errorbars(axes[2], results, [r for r in results.runs if r["pair"] == pair], results.config.conditions, "folds")
-    axes[2].set_title(f"MSE over {len(demos)} folds")
+        human_ax.plot(*demo.human_positions.T, lw=1)
+        if joints_over_time:
+            phase = np.linspace(0.0, 1.0, len(demo))
+            for j in range(len(demo.joint_names)):
+                robot_ax.plot(phase, demo.robot_positions[:, j], lw=0.8, color=f"C{j}")
+        else:
+            robot_ax.plot(*demo.robot_positions.T, lw=1)
+    human_ax.set_title("human demonstrations")
+    robot_ax.set_title("robot demonstrations")
+    for label, axis in zip(demos[0].human_axes, ("x", "y", "z"), strict=False):
+        getattr(human_ax, f"set_{axis}label")(label)
+    if joints_over_time:
+        robot_ax.set_xlabel("normalised time")
+        robot_ax.set_ylabel("joint positions (one colour per joint)")
+    else:
+        robot_ax.set_xlabel(demos[0].joint_names[0])
+        robot_ax.set_ylabel(demos[0].joint_names[1])
+        robot_ax.plot(0, 0, "k.", ms=8)
+        robot_ax.set_aspect("equal", adjustable="datalim")
+    if not human_3d:
+        human_ax.plot(0, 0, "k.", ms=8)
+        human_ax.set_aspect("equal", adjustable="datalim")
+    mse_ax = figure.add_subplot(1, 3, 3)
+    _errorbars(mse_ax, results, [r for r in results.runs if r["pair"] == pair], results.config.conditions, "folds")
+    mse_ax.set_title(f"MSE over {len(demos)} folds")
     figure.suptitle(f"{pair} ({results.config.protocol} protocol, {results.config.timing} timing)")
     return _save(figure, path)
 

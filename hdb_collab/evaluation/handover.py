@@ -1,0 +1,166 @@
+"""Handover goal errors: how far from the hand's handover point each method sends the UR5's tool.
+
+Per left-out handover demonstration (leave-one-out within a spec, every registered method):
+
+- ``answer_error``: the answer given when half of the hand's movement has been observed (the
+  instant ``hand_start + (hand_arrival - hand_start) / 2``), from the robot's true state then
+  (the runner's paper protocol at that condition): the distance of the tool at the answer's goal
+  (forward kinematics) to the handover point; ``answer_mse`` its arc-length MSE;
+- ``closed_error``, ``closed_mse``: the same answer in closed loop, from the simulated robot's own
+  state then (the runner's closed-loop protocol);
+- ``executed_error``: where the closed-loop robot's tool ends after the whole movement, and
+  ``executed_mse``, the runner's arc-length MSE of the executed joints.
+
+``python -m hdb_collab.evaluation.handover`` writes ``goal.json`` and prints the table the README
+shows. Recorded timing only: the handover instants are the generator's.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+from threadpoolctl import threadpool_limits
+
+from hdb_collab.core.methods import METHODS
+from hdb_collab.core.metrics import arc_length_mse
+from hdb_collab.datasets import load_pair
+from hdb_collab.datasets.handover import SPECS, HandoverConfig, generated
+from hdb_collab.evaluation.runner import PROTOCOLS, EvaluationConfig, run_closed_loop, run_paper
+
+TOLERANCE = 0.03  # metres: the target's "within 3 cm"
+
+
+def half_way(demo, period: float) -> int:
+    """Sample index at which half of the hand's movement has been observed."""
+    return int(round((demo.hand_start + 0.5 * (demo.hand_arrival - demo.hand_start)) / period))
+
+
+class GoalRecorder:
+    """A method that remembers the goal of each answer by how many states it had observed.
+
+    A synthesised trajectory ends on its path's goal (``synthesise``), so the goal is where the
+    answer sends the robot; the runner's protocols run unchanged around the recorder.
+    """
+
+    def __init__(self, method) -> None:
+        self.method, self.name = method, method.name
+        self.observed, self.goals = 0, {}
+
+    def fit(self, demos) -> GoalRecorder:
+        self.method.fit(demos)
+        return self
+
+    def reset(self) -> None:
+        self.method.reset()
+        self.observed = 0
+
+    def observe(self, human_state: np.ndarray) -> None:
+        self.method.observe(human_state)
+        self.observed += 1
+
+    def predict(self, robot_state: np.ndarray):
+        prediction = self.method.predict(robot_state)
+        self.goals[self.observed] = prediction.robot_path.goal
+        return prediction
+
+
+def fold_errors(spec: str, fold: int, methods: Sequence[str], update_every: int = 10) -> list[dict]:
+    """Goal errors of every method on one left-out demonstration of ``spec``."""
+    demos = load_pair(spec, "recorded")
+    test = demos[fold]
+    truth = {d.demonstration.name: d for d in generated()}[test.name]
+    training = [d for i, d in enumerate(demos) if i != fold]
+    robot = HandoverConfig().robot()
+    k = half_way(truth, test.period)
+    condition = 100.0 * k / (len(test) - 1)  # the runner's condition that observes samples 0..k
+    rows = []
+    with threadpool_limits(1):
+        for name in methods:
+            method = GoalRecorder(METHODS[name]()).fit(training)
+            scores = {}
+            for protocol in PROTOCOLS:
+                config = EvaluationConfig(
+                    pairs=(spec,),
+                    conditions=(condition,),
+                    methods=(name,),
+                    protocol=protocol,
+                    update_every=update_every,
+                )
+                if protocol == "paper":
+                    ((mse, _),) = run_paper(method, test, config)
+                else:
+                    ((mse, _),), executed = run_closed_loop(method, test, config)
+                scores[protocol] = (mse, method.goals[k + 1])
+            rows.append(
+                {
+                    "spec": spec,
+                    "fold": fold,
+                    "demo": test.name,
+                    "method": name,
+                    "observed_percent": condition,
+                    "answer_error": _miss(robot, scores["paper"][1], truth.handover_point),
+                    "answer_mse": scores["paper"][0],
+                    "closed_error": _miss(robot, scores["closed_loop"][1], truth.handover_point),
+                    "closed_mse": scores["closed_loop"][0],
+                    "executed_error": _miss(robot, executed[-1], truth.handover_point),
+                    "executed_mse": arc_length_mse(executed, test.robot_positions, config.arc_points),
+                }
+            )
+    return rows
+
+
+def _miss(robot, joints: np.ndarray, point: np.ndarray) -> float:
+    """Distance (m) of the tool at ``joints`` to ``point``."""
+    return float(np.linalg.norm(robot.tool_position(joints) - point))
+
+
+def evaluate_goals(specs: Sequence[str], methods: Sequence[str], jobs: int = 1) -> list[dict]:
+    """Every fold of every spec, folds in ``jobs`` processes."""
+    tasks = [(spec, fold, tuple(methods)) for spec in specs for fold in range(len(load_pair(spec)))]
+    if jobs == 1:
+        return [row for task in tasks for row in fold_errors(*task)]
+    with ProcessPoolExecutor(max_workers=jobs) as pool:
+        return [row for rows in pool.map(fold_errors, *zip(*tasks, strict=True)) for row in rows]
+
+
+def goal_table(rows: list[dict]) -> str:
+    """Per spec and method: median goal errors (cm) and the share of demos within ``TOLERANCE``."""
+    lines = [
+        "| spec | method | answer at 50 % of the hand: median cm, within 3 cm | closed loop, same instant | "
+        "executed end | executed MSE (mean) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for spec in dict.fromkeys(r["spec"] for r in rows):
+        for method in dict.fromkeys(r["method"] for r in rows):
+            chosen = [r for r in rows if r["spec"] == spec and r["method"] == method]
+            cells = []
+            for key in ("answer_error", "closed_error", "executed_error"):
+                values = np.array([r[key] for r in chosen])
+                cells.append(f"{100 * np.median(values):.1f}, {np.mean(values <= TOLERANCE):.0%}")
+            mse = np.mean([r["executed_mse"] for r in chosen])
+            lines.append(f"| {spec} | {method} | " + " | ".join(cells) + f" | {mse:.4f} |")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--specs", nargs="+", default=list(SPECS), choices=SPECS)
+    parser.add_argument("--methods", nargs="+", default=["all"], help="registered methods or 'all'")
+    parser.add_argument("--jobs", type=int, default=1)
+    parser.add_argument("--out", type=Path, default=Path("results/handover_goal.json"))
+    args = parser.parse_args(argv)
+    methods = sorted(METHODS) if args.methods == ["all"] else args.methods
+    rows = evaluate_goals(args.specs, methods, args.jobs)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps({"specs": args.specs, "methods": methods, "rows": rows}, indent=1) + "\n")
+    print(goal_table(rows))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

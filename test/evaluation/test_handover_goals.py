@@ -1,0 +1,52 @@
+"""Handover evaluation: goal errors against the handover point, and the runner's figures for 3-D data."""
+
+import numpy as np
+import pytest
+
+from hdb_collab.core.methods import make_method
+from hdb_collab.datasets import load_pair
+from hdb_collab.datasets.handover import HandoverConfig, generated
+from hdb_collab.evaluation import EvaluationConfig, evaluate
+from hdb_collab.evaluation.figures import write_figures
+from hdb_collab.evaluation.handover import GoalRecorder, fold_errors, goal_table, half_way
+from hdb_collab.evaluation.runner import answer
+
+SPEC = "handover:bin"
+
+
+def test_half_way_is_the_middle_of_the_hand_movement():
+    demo = generated()[30]
+    k = half_way(demo, HandoverConfig().period)
+    assert abs(k * HandoverConfig().period - (demo.hand_start + demo.hand_arrival) / 2) <= HandoverConfig().period
+
+
+def test_the_recorded_goal_is_where_the_answer_ends():
+    demos = load_pair(SPEC)
+    method = GoalRecorder(make_method("ip")).fit(demos[1:])
+    for state in demos[0].human[:80]:
+        method.observe(state)
+    trajectory, _ = answer(method, demos[0].robot[79], demos[0].period, moving=False)
+    np.testing.assert_array_equal(method.goals[80], trajectory.positions[-1])
+
+
+def test_fold_errors_measure_the_tool_against_the_handover_point():
+    (row,) = fold_errors(SPEC, 2, ["mean"])
+    demos = load_pair(SPEC)
+    training = [d for i, d in enumerate(demos) if i != 2]
+    end = np.mean([d.robot_positions[-1] for d in training], axis=0)  # the mean demonstration's goal
+    truth = [d for d in generated() if d.demonstration.name == demos[2].name][0]
+    miss = np.linalg.norm(HandoverConfig().robot().tool_position(end) - truth.handover_point)
+    # The mean baseline ignores the robot's state: its answers all end there, and so does the robot.
+    for key in ("answer_error", "closed_error", "executed_error"):
+        assert row[key] == pytest.approx(miss, abs=1e-9), key
+    assert row["executed_mse"] > 0 and 0 < row["observed_percent"] < 100
+    assert "| handover:bin | mean |" in goal_table([row])
+
+
+def test_the_runner_draws_a_handover_spec(tmp_path):
+    config = EvaluationConfig(pairs=(SPEC,), conditions=(25, 50), methods=("mean",))
+    results = evaluate(config, progress=False)
+    assert len(results.runs) == 2 * len(load_pair(SPEC))
+    paths = write_figures(results, tmp_path)
+    assert (tmp_path / "fig4_handover-bin.png") in paths
+    assert (tmp_path / "fig4_handover-bin.png").stat().st_size > 10_000

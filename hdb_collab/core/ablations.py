@@ -19,7 +19,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from hdb_collab.core.demonstrations import Demonstration, state_vectors
+from hdb_collab.core.demonstrations import Demonstration
 from hdb_collab.core.interaction_primitives import InteractionPrimitives
 from hdb_collab.core.methods import HDBMethod, Prediction
 
@@ -27,8 +27,12 @@ CLOCK_AXES: tuple[str, ...] = ("t",)
 
 
 def clock_states(count: int, period: float) -> np.ndarray:
-    """``[t, dt/dt]`` for ``count`` samples at ``period``: ``(count, 2)``."""
-    return state_vectors(np.arange(count)[:, None] * period, period)
+    """``[t, 1]`` for ``count`` samples at ``period``: ``(count, 2)``.
+
+    The rate is exactly 1, not a finite difference: its rounding noise would be standardised by
+    its own tiny spread into a random feature.
+    """
+    return np.column_stack([np.arange(count) * period, np.ones(count)])
 
 
 class ElapsedTimeHDB(HDBMethod):

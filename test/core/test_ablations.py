@@ -35,7 +35,8 @@ def test_hdb_no_human_builds_its_tree_on_elapsed_time(demos):
     method = ElapsedTimeHDB(database=DatabaseConfig(min_node_size=10, max_levels=6)).fit(demos)
     assert method.db.human_axes == ("t",)
     period = demos[0].period
-    np.testing.assert_allclose(method.db.human[:, 1], 1.0)  # the clock's rate
+    np.testing.assert_array_equal(method.db.human[:, 1], 1.0)  # the clock's rate, exactly: no noise to scale up
+    np.testing.assert_array_equal(method.db.scaler.scale[1], 1.0)
     k = 60
     for _ in range(k):
         method.observe(np.full(4, np.nan))  # the person's states are not even read

@@ -1,17 +1,20 @@
-"""Handover goal errors: how far from the hand's handover point each method sends the UR5's tool.
+"""Goal errors: where each method's answer sends the robot, against where the demonstration ends.
 
-Per left-out handover demonstration (leave-one-out within a spec, every registered method):
+What the person decides in the coupled LASA pairs and the handovers is the robot's goal, so this
+measures it directly. Per left-out demonstration (leave-one-out within a spec, every method):
 
-- ``answer_error``: the answer given when half of the hand's movement has been observed (the
-  instant ``hand_start + (hand_arrival - hand_start) / 2``), from the robot's true state then
-  (the runner's paper protocol at that condition): the distance of the tool at the answer's goal
-  (forward kinematics) to the handover point; ``answer_mse`` its arc-length MSE;
+- ``answer_error``: the answer given when half of the human movement has been observed (a
+  handover: the instant ``hand_start + (hand_arrival - hand_start) / 2``; a LASA pair: half the
+  demo), from the robot's true state then (the runner's paper protocol at that condition): the
+  distance of its goal to the true final robot position, in the task space: the UR5's tool
+  (forward kinematics; the true one is on the handover point) for a handover, the two "joints"
+  for LASA; ``answer_mse`` is its arc-length MSE;
 - ``closed_error``, ``closed_mse``: the same answer in closed loop, from the simulated robot's own
   state then (the runner's closed-loop protocol);
-- ``executed_error``: where the closed-loop robot's tool ends after the whole movement, and
+- ``executed_error``: where the closed-loop robot ends after the whole movement, and
   ``executed_mse``, the runner's arc-length MSE of the executed joints.
 
-``python -m hdb_collab.evaluation.handover`` writes ``goal.json`` and prints the table the README
+``python -m hdb_collab.evaluation.goals`` writes ``goals.json`` and prints the table the README
 shows. Recorded timing only: the handover instants are the generator's.
 """
 
@@ -19,25 +22,34 @@ from __future__ import annotations
 
 import argparse
 import json
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
 from threadpoolctl import threadpool_limits
 
+from hdb_collab.core.demonstrations import Demonstration
 from hdb_collab.core.methods import METHODS
 from hdb_collab.core.metrics import arc_length_mse
 from hdb_collab.datasets import load_pair
-from hdb_collab.datasets.handover import SPECS, HandoverConfig, generated
+from hdb_collab.datasets.handover import PREFIX, SPECS, HandoverConfig, HandoverDemo, generated
 from hdb_collab.evaluation.runner import PROTOCOLS, EvaluationConfig, run_closed_loop, run_paper
 
-TOLERANCE = 0.03  # metres: the target's "within 3 cm"
+TOLERANCE = 0.03  # metres: the handover target's "within 3 cm"
 
 
-def half_way(demo, period: float) -> int:
+def half_way(demo: HandoverDemo, period: float) -> int:
     """Sample index at which half of the hand's movement has been observed."""
     return int(round((demo.hand_start + 0.5 * (demo.hand_arrival - demo.hand_start)) / period))
+
+
+def task_setting(spec: str, test: Demonstration) -> tuple[int, Callable[[np.ndarray], np.ndarray]]:
+    """The sample at half the human movement and the map from joints to the task space."""
+    if spec.startswith(PREFIX):
+        truth = {d.demonstration.name: d for d in generated()}[test.name]
+        return half_way(truth, test.period), HandoverConfig().robot().tool_position
+    return int(round(0.5 * (len(test) - 1))), np.asarray
 
 
 class GoalRecorder:
@@ -73,10 +85,13 @@ def fold_errors(spec: str, fold: int, methods: Sequence[str], update_every: int 
     """Goal errors of every method on one left-out demonstration of ``spec``."""
     demos = load_pair(spec, "recorded")
     test = demos[fold]
-    truth = {d.demonstration.name: d for d in generated()}[test.name]
     training = [d for i, d in enumerate(demos) if i != fold]
-    robot = HandoverConfig().robot()
-    k = half_way(truth, test.period)
+    k, task = task_setting(spec, test)
+    target = task(test.robot_positions[-1])
+
+    def miss(joints: np.ndarray) -> float:
+        return float(np.linalg.norm(task(joints) - target))
+
     condition = 100.0 * k / (len(test) - 1)  # the runner's condition that observes samples 0..k
     rows = []
     with threadpool_limits(1):
@@ -103,20 +118,15 @@ def fold_errors(spec: str, fold: int, methods: Sequence[str], update_every: int 
                     "demo": test.name,
                     "method": name,
                     "observed_percent": condition,
-                    "answer_error": _miss(robot, scores["paper"][1], truth.handover_point),
+                    "answer_error": miss(scores["paper"][1]),
                     "answer_mse": scores["paper"][0],
-                    "closed_error": _miss(robot, scores["closed_loop"][1], truth.handover_point),
+                    "closed_error": miss(scores["closed_loop"][1]),
                     "closed_mse": scores["closed_loop"][0],
-                    "executed_error": _miss(robot, executed[-1], truth.handover_point),
+                    "executed_error": miss(executed[-1]),
                     "executed_mse": arc_length_mse(executed, test.robot_positions, config.arc_points),
                 }
             )
     return rows
-
-
-def _miss(robot, joints: np.ndarray, point: np.ndarray) -> float:
-    """Distance (m) of the tool at ``joints`` to ``point``."""
-    return float(np.linalg.norm(robot.tool_position(joints) - point))
 
 
 def evaluate_goals(specs: Sequence[str], methods: Sequence[str], jobs: int = 1) -> list[dict]:
@@ -128,11 +138,11 @@ def evaluate_goals(specs: Sequence[str], methods: Sequence[str], jobs: int = 1) 
         return [row for rows in pool.map(fold_errors, *zip(*tasks, strict=True)) for row in rows]
 
 
-def goal_table(rows: list[dict]) -> str:
-    """Per spec and method: median goal errors (cm) and the share of demos within ``TOLERANCE``."""
+def goal_table(rows: list[dict], scale: float = 100.0, tolerance: float = TOLERANCE) -> str:
+    """Per spec and method: median goal errors (times ``scale``: cm for metres) and the share within ``tolerance``."""
     lines = [
-        "| spec | method | answer at 50 % of the hand: median cm, within 3 cm | closed loop, same instant | "
-        "executed end | executed MSE (mean) |",
+        f"| spec | method | answer at half the movement: median, within {scale * tolerance:g} | closed loop, same "
+        "instant | executed end | executed MSE (mean) |",
         "|---|---|---|---|---|---|",
     ]
     for spec in dict.fromkeys(r["spec"] for r in rows):
@@ -141,7 +151,7 @@ def goal_table(rows: list[dict]) -> str:
             cells = []
             for key in ("answer_error", "closed_error", "executed_error"):
                 values = np.array([r[key] for r in chosen])
-                cells.append(f"{100 * np.median(values):.1f}, {np.mean(values <= TOLERANCE):.0%}")
+                cells.append(f"{scale * np.median(values):.2f}, {np.mean(values <= tolerance):.0%}")
             mse = np.mean([r["executed_mse"] for r in chosen])
             lines.append(f"| {spec} | {method} | " + " | ".join(cells) + f" | {mse:.4f} |")
     return "\n".join(lines)
@@ -149,16 +159,18 @@ def goal_table(rows: list[dict]) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--specs", nargs="+", default=list(SPECS), choices=SPECS)
+    parser.add_argument("--specs", nargs="+", default=list(SPECS), help="pair-like specs (default: the handovers)")
     parser.add_argument("--methods", nargs="+", default=["all"], help="registered methods or 'all'")
     parser.add_argument("--jobs", type=int, default=1)
-    parser.add_argument("--out", type=Path, default=Path("results/handover_goal.json"))
+    parser.add_argument("--out", type=Path, default=Path("results/goals.json"))
+    parser.add_argument("--scale", type=float, default=100.0, help="table units per data unit (100: cm)")
+    parser.add_argument("--tolerance", type=float, default=TOLERANCE, help="data units (default 3 cm)")
     args = parser.parse_args(argv)
     methods = sorted(METHODS) if args.methods == ["all"] else args.methods
     rows = evaluate_goals(args.specs, methods, args.jobs)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps({"specs": args.specs, "methods": methods, "rows": rows}, indent=1) + "\n")
-    print(goal_table(rows))
+    print(goal_table(rows, args.scale, args.tolerance))
     return 0
 
 

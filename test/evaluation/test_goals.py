@@ -1,4 +1,4 @@
-"""Handover evaluation: goal errors against the handover point, and the runner's figures for 3-D data."""
+"""Goal errors (the tool against the handover point, a coupled pair's goal) and the runner's 3-D figures."""
 
 import numpy as np
 import pytest
@@ -8,7 +8,7 @@ from hdb_collab.datasets import load_pair
 from hdb_collab.datasets.handover import HandoverConfig, generated
 from hdb_collab.evaluation import EvaluationConfig, evaluate
 from hdb_collab.evaluation.figures import write_figures
-from hdb_collab.evaluation.handover import GoalRecorder, fold_errors, goal_table, half_way
+from hdb_collab.evaluation.goals import GoalRecorder, fold_errors, goal_table, half_way, task_setting
 from hdb_collab.evaluation.runner import answer
 
 SPEC = "handover:bin"
@@ -38,7 +38,7 @@ def test_fold_errors_measure_the_tool_against_the_handover_point():
     miss = np.linalg.norm(HandoverConfig().robot().tool_position(end) - truth.handover_point)
     # The mean baseline ignores the robot's state: its answers all end there, and so does the robot.
     for key in ("answer_error", "closed_error", "executed_error"):
-        assert row[key] == pytest.approx(miss, abs=1e-9), key
+        assert row[key] == pytest.approx(miss, abs=1e-6), key  # the true tool ends on the point to 1e-7 m
     assert row["executed_mse"] > 0 and 0 < row["observed_percent"] < 100
     assert "| handover:bin | mean |" in goal_table([row])
 
@@ -50,3 +50,21 @@ def test_the_runner_draws_a_handover_spec(tmp_path):
     paths = write_figures(results, tmp_path)
     assert (tmp_path / "fig4_handover-bin.png") in paths
     assert (tmp_path / "fig4_handover-bin.png").stat().st_size > 10_000
+
+
+def test_a_handover_s_true_goal_is_its_handover_point():
+    demos = load_pair(SPEC)
+    k, task = task_setting(SPEC, demos[4])
+    truth = [d for d in generated() if d.demonstration.name == demos[4].name][0]
+    np.testing.assert_allclose(task(demos[4].robot_positions[-1]), truth.handover_point, atol=1e-6)
+    assert k == half_way(truth, demos[4].period)
+
+
+def test_a_coupled_pair_s_goal_is_the_mirrored_human_end():
+    spec = "Leaf_1:Leaf_2@coupled"
+    (row,) = fold_errors(spec, 1, ["mean"])
+    demos = load_pair(spec)
+    k, task = task_setting(spec, demos[1])
+    assert k == round(0.5 * (len(demos[1]) - 1))
+    end = np.mean([d.robot_positions[-1] for i, d in enumerate(demos) if i != 1], axis=0)
+    assert row["executed_error"] == pytest.approx(np.linalg.norm(end + demos[1].human_positions[-1]), abs=1e-9)

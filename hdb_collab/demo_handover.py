@@ -71,7 +71,8 @@ def _figure(live: LiveRun, demo: HandoverDemo, errors: dict[str, float], png: Pa
     ax.set_ylabel("y (m)")
     ax.set_zlabel("z (m)")
     ax.set_box_aspect(np.ptp(np.vstack([demo.hand, tool, robot.base[None, :3, 3]]), axis=0) + 0.05)
-    ax.legend(fontsize=7, loc="upper left")
+    ax.view_init(elev=20, azim=-65)  # the robot on the left, the person on the right
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(-0.05, 1.0))
     ax.set_title(f"tool ends {100 * errors['live_final_tool_error_m']:.1f} cm from the handover point")
 
     joints = figure.add_subplot(1, 2, 2)
@@ -122,7 +123,11 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--bags", type=Path, default=Path("bags/handover"), help="folder of the families' bag folders")
     parser.add_argument("--family", choices=[f.name for f in FAMILIES], default="chest")
-    parser.add_argument("--method", default="hdb_track", help="registered method the recogniser runs")
+    parser.add_argument(
+        "--method",
+        default="hdb_track",
+        help="registered method the recogniser runs (ip answers best offline but cannot keep up with 100 Hz live)",
+    )
     parser.add_argument("--seed", type=int, default=UNSEEN_SEED, help="seed of the unseen demonstration")
     parser.add_argument("--out", type=Path, default=Path("results/demo_handover"))
     args = parser.parse_args(argv)

@@ -7,9 +7,12 @@ belief of *which demonstrations are consistent, and where in each the person is,
 movement goes on, at a cost per update that does not depend on how much has been observed.
 
 The answer blends the tracked demonstrations' robot remainders (aligned at their recognised
-phases, timed by the person's pace) and conditions the blend on the robot's current position, as a
-Gaussian over the demonstrations, so it starts where the robot is and carries the deviations
-that the demonstrations show persisting to the end.
+phases, timed by the person's pace), then conditions the blend, treating the demonstrations as
+samples of a Gaussian, first on the human movement observed so far (weakly: what varies with the
+person's movement in the demonstrations) and then on the robot's current position (how strongly is
+chosen per phase by leave-one-out over the demonstrations), so it starts where the robot is and
+carries the deviations that the demonstrations show persisting to the end. The answer stays
+within the range of the demonstrations.
 """
 
 from __future__ import annotations
@@ -29,16 +32,22 @@ from hdb_collab.core.trajectory import TimedPath
 class TrackingConfig:
     """Alignment model, demonstration weights, pace and conditioning (chosen by LOOCV; README)."""
 
-    emission_scale: float = 0.3  # std of an observed human state around a sample's, standardised units
+    emission_scale: float = 1.0  # std of an observed human state around a sample's, standardised units
     step_log_probs: tuple[float, float, float] = (-1.0, 0.0, -1.0)  # stay, advance one sample, skip one
     start_spread: float = 0.05  # prior: the observation starts within this fraction of a demonstration
     sharpness: float = 3.0  # demo weights ~ exp(sharpness * mean log-likelihood per observed sample)
     pace_prior: float = 20.0  # samples of prior belief in the demonstrated pace
     pace_bounds: tuple[float, float] = (0.5, 2.0)  # the person's pace relative to a demonstration
     path_points: int = 100
-    condition_noise: float = 0.005  # robot position noise, as a fraction of the robot positions' variance
-    condition_ridge: float = 0.1  # shrinkage of the demonstrations' position covariance
+    condition_ridge: float = 0.1  # shrinkage of the demonstrations' covariances (fraction of the diagonal)
+    human_noise: float = 0.3  # observed human positions' noise, fraction of their variance
+    human_features: int = 10  # observed human positions (evenly over the observation) conditioned on
+    robot_noise_levels: tuple[float, ...] = (0.001, 0.005, 0.02, 0.1, 0.5, 1e3)  # fractions of robot variance
+    noise_phases: int = 20  # phases at which the robot noise level is chosen by leave-one-out
     phase_uncertainty: float = 0.1  # along-path noise: this fraction of the remaining duration at robot speed
+    state_beam: float = 30.0  # nats below its demonstration's best at which an alignment state is dropped
+    demo_beam: float = 12.0  # tempered log-weight below its task's best at which a demonstration is dropped
+    task_beam: float = 50.0  # log-likelihood below the best task's at which a task is dropped
     use_human: bool = True  # False: the ablation, the elapsed time alone drives the alignment
 
     def __post_init__(self) -> None:
@@ -51,12 +60,23 @@ class TrackingConfig:
             raise ValueError(f"pace_bounds must satisfy 0 < low <= 1 <= high, got {self.pace_bounds}")
         if self.start_spread <= 0 or self.sharpness < 0 or self.pace_prior < 0 or self.path_points < 2:
             raise ValueError(f"invalid tracking configuration {self}")
-        if self.condition_noise <= 0 or self.condition_ridge < 0 or self.phase_uncertainty < 0:
+        if self.condition_ridge < 0 or self.human_noise <= 0 or self.human_features < 1 or self.noise_phases < 2:
             raise ValueError(f"invalid conditioning parameters in {self}")
+        if not self.robot_noise_levels or min(self.robot_noise_levels) <= 0 or self.phase_uncertainty < 0:
+            raise ValueError(f"invalid conditioning parameters in {self}")
+        if not min(self.state_beam, self.demo_beam, self.task_beam) > 0:
+            raise ValueError(f"beams must be positive (inf: no pruning), got {self}")
 
 
 class DemonstrationTracker:
-    """Forward recursion of the alignment HMM over every database sample ``(demo, index)``."""
+    """Forward recursion of the alignment HMM over the database samples ``(demo, index)``.
+
+    Only the states within ``state_beam`` nats of their demonstration's best are kept, and a
+    demonstration is dropped once it can no longer matter (its task improbable, or its tempered
+    weight below ``demo_beam`` nats): the cost per update is the number of live states, which
+    shrinks as the observation rules demonstrations out, whatever the database size. With infinite
+    beams the recursion is exact.
+    """
 
     def __init__(self, db: HierarchicalDatabase, config: TrackingConfig) -> None:
         self.db, self.config = db, config
@@ -64,45 +84,88 @@ class DemonstrationTracker:
         self.demo = db.demo_of_sample()
         self.lengths = np.diff(db.offsets)
         self.index = np.arange(db.n_samples) - db.offsets[self.demo]
-        self.log_prior = -self.index / (config.start_spread * self.lengths[self.demo])
-        stay, advance, skip = config.step_log_probs
-        self._steps = ((0, stay), (1, advance), (2, skip))
+        tasks = db.tasks
+        self.task_of_demo = np.array([tasks.index(task) for task in db.demo_tasks])
+        # Every demonstration is a priori equally likely, its start within ``start_spread`` of it
+        # (exponential, cut at three spreads); steps are normalised, so the forward pass gives each
+        # demonstration's true likelihood.
+        log_prior = -self.index / (config.start_spread * self.lengths[self.demo])
+        log_prior[log_prior < -3.0] = -np.inf
+        log_prior = log_prior - np.logaddexp.reduceat(log_prior, db.offsets[:-1])[self.demo]
+        self._first_states = np.flatnonzero(np.isfinite(log_prior))
+        self._first_values = log_prior[self._first_states]
+        steps = np.asarray(config.step_log_probs, dtype=float)
+        self._steps = tuple(zip((0, 1, 2), steps - np.logaddexp.reduce(steps), strict=True))
         self.reset()
 
     def reset(self) -> None:
-        self.log_belief: np.ndarray | None = None
+        self.active: np.ndarray | None = None  # live states, sorted
+        self.values: np.ndarray | None = None  # their log beliefs (the best is 0)
         self.observed = 0
 
     def observe(self, human_state: np.ndarray) -> None:
-        """One forward step: predict along the demonstrations, weigh by the new observation."""
-        if self.config.use_human:
+        """One forward step: advance along the demonstrations, weigh by the new observation, prune."""
+        cfg = self.config
+        if self.active is None:
+            states, values = self._first_states, self._first_values
+        else:
+            states, values = self._advanced()
+        if cfg.use_human:
             z = self.db.scaler.transform(human_state)
-            log_emission = -0.5 * np.sum((self.states - z) ** 2, axis=1) / self.config.emission_scale**2
-        else:
-            log_emission = 0.0
-        if self.log_belief is None:
-            belief = self.log_prior + log_emission
-        else:
-            belief = np.full(self.db.n_samples, -np.inf)
-            for shift, log_p in self._steps:
-                moved = np.full(self.db.n_samples, -np.inf)
-                moved[shift:] = self.log_belief[: self.db.n_samples - shift] + log_p
-                moved[self.index < shift] = -np.inf  # no step across a demonstration's start
-                belief = np.logaddexp(belief, moved)
-            belief = belief + log_emission
-        self.log_belief = belief - belief.max()
+            values = values - 0.5 * np.sum((self.states[states] - z) ** 2, axis=1) / cfg.emission_scale**2
+        values = values - values.max()
         self.observed += 1
+        self.active, self.values = self._pruned(states, values)
+
+    def _advanced(self) -> tuple[np.ndarray, np.ndarray]:
+        """States reachable in one step (stay, advance, skip) and their summed log beliefs."""
+        targets, values = [], []
+        room = self.lengths[self.demo[self.active]] - 1 - self.index[self.active]
+        for shift, log_p in self._steps:
+            inside = room >= shift
+            targets.append(self.active[inside] + shift)
+            values.append(self.values[inside] + log_p)
+        targets, values = np.concatenate(targets), np.concatenate(values)
+        order = np.argsort(targets, kind="stable")
+        targets, values = targets[order], values[order]
+        first = np.flatnonzero(np.concatenate([[True], targets[1:] != targets[:-1]]))
+        return targets[first], np.logaddexp.reduceat(values, first)
+
+    def _pruned(self, states: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        cfg = self.config
+        demos, first = _groups(self.demo[states])
+        demo_best = np.maximum.reduceat(values, first)
+        keep = values >= np.repeat(demo_best, np.diff(np.append(first, states.shape[0]))) - cfg.state_beam
+        likelihood = np.logaddexp.reduceat(values, first)
+        task = self.task_of_demo[demos]
+        task_likelihood = np.full(len(self.db.tasks), -np.inf)
+        np.logaddexp.at(task_likelihood, task, likelihood)
+        best_in_task = np.full(len(self.db.tasks), -np.inf)
+        np.maximum.at(best_in_task, task, likelihood)
+        tempered = cfg.sharpness * (likelihood - best_in_task[task]) / self.observed
+        alive = (task_likelihood[task] >= task_likelihood.max() - cfg.task_beam) & (tempered >= -cfg.demo_beam)
+        keep &= np.repeat(alive, np.diff(np.append(first, states.shape[0])))
+        return states[keep], values[keep]
 
     def demonstration_estimates(self) -> tuple[np.ndarray, np.ndarray]:
-        """Per demonstration: log-likelihood of the observation ``(D,)``, most probable index ``(D,)``."""
-        if self.log_belief is None:
+        """Per demonstration: log-likelihood ``(D,)`` (``-inf`` once dropped) and most probable index ``(D,)``."""
+        if self.active is None:
             raise RuntimeError("no human state observed yet")
-        starts = self.db.offsets[:-1]
-        log_likelihood = np.logaddexp.reduceat(self.log_belief, starts)
-        best = np.maximum.reduceat(self.log_belief, starts)
-        hits = np.flatnonzero(self.log_belief == best[self.demo])
-        first_hit = hits[np.unique(self.demo[hits], return_index=True)[1]]
-        return log_likelihood, self.index[first_hit]
+        demos, first = _groups(self.demo[self.active])
+        log_likelihood = np.full(self.lengths.shape[0], -np.inf)
+        log_likelihood[demos] = np.logaddexp.reduceat(self.values, first)
+        best = np.maximum.reduceat(self.values, first)
+        hits = np.flatnonzero(self.values == np.repeat(best, np.diff(np.append(first, self.active.shape[0]))))
+        first_hit = hits[np.unique(self.demo[self.active[hits]], return_index=True)[1]]
+        index = np.zeros(self.lengths.shape[0], dtype=np.int64)
+        index[demos] = self.index[self.active[first_hit]]
+        return log_likelihood, index
+
+
+def _groups(labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Distinct labels of a sorted array and where each run of them starts."""
+    first = np.flatnonzero(np.concatenate([[True], labels[1:] != labels[:-1]]))
+    return labels[first], first
 
 
 class HDBTrackMethod:
@@ -122,9 +185,14 @@ class HDBTrackMethod:
         """Track the demonstrations stored in an already built database."""
         self.db = db
         self._tracker = DemonstrationTracker(db, self.config)
-        positions = db.robot[:, 0::2]
-        self._robot_positions = positions
-        self._noise = self.config.condition_noise * float(positions.var(axis=0).mean())
+        self._robot_positions = db.robot[:, 0::2]
+        self._human_positions = db.human[:, 0::2]
+        self._human_noise = self.config.human_noise * float(self._human_positions.var(axis=0).mean())
+        task_of_demo = self._tracker.task_of_demo
+        self._robot_noise = [
+            self._robot_noise_by_phase(np.flatnonzero(task_of_demo == t)) for t in range(len(db.tasks))
+        ]
+        self.reset()
         return self
 
     @property
@@ -135,61 +203,125 @@ class HDBTrackMethod:
 
     def reset(self) -> None:
         self.tracker.reset()
+        self._observed = np.empty((64, self._human_positions.shape[1]))  # grows by doubling
+        self._count = 0
 
     def observe(self, human_state: np.ndarray) -> None:
-        self.tracker.observe(np.asarray(human_state, dtype=float))
+        human_state = np.asarray(human_state, dtype=float)
+        self.tracker.observe(human_state)
+        if self._count == self._observed.shape[0]:
+            self._observed = np.concatenate([self._observed, np.empty_like(self._observed)])
+        self._observed[self._count] = human_state[0::2]
+        self._count += 1
 
     def predict(self, robot_state: np.ndarray) -> Prediction:
         cfg, tracker = self.config, self.tracker
         log_likelihood, index = tracker.demonstration_estimates()
+        task_likelihood = np.full(len(self.db.tasks), -np.inf)
+        np.logaddexp.at(task_likelihood, tracker.task_of_demo, log_likelihood)
+        task_posterior = np.exp(task_likelihood - task_likelihood.max())
+        task_posterior /= task_posterior.sum()
+        task = int(np.argmax(task_posterior))
+        demos = np.flatnonzero((tracker.task_of_demo == task) & np.isfinite(log_likelihood))
+        log_likelihood, index = log_likelihood[demos], index[demos]
         n = max(tracker.observed, 1)
         weights = np.exp(cfg.sharpness * (log_likelihood - log_likelihood.max()) / n)
         weights /= weights.sum()
 
-        remainders = self._remainders(index)  # (D, M, d_r)
+        lengths = tracker.lengths[demos]
+        remainders = self._resampled(self._robot_positions, demos, index, lengths - 1, cfg.path_points)
         low, high = cfg.pace_bounds
         pace = np.clip((index + 1 + cfg.pace_prior) / (n + cfg.pace_prior), low, high)
-        durations = (tracker.lengths - 1 - index) * self.db.period / pace
-        duration = max(float(weights @ durations), 2 * self.db.period)
-        blend = np.tensordot(weights, remainders, axes=1)  # (M, d_r)
+        duration = max(float(weights @ ((lengths - 1 - index) * self.db.period / pace)), 2 * self.db.period)
+        flat = remainders.reshape(demos.shape[0], -1)
+        blend = weights @ flat  # (M * d_r,)
 
-        current = np.asarray(robot_state, dtype=float)[0::2]
-        along = np.asarray(robot_state, dtype=float)[1::2] * cfg.phase_uncertainty * duration
-        blend = self._conditioned(remainders, blend, current, along)
+        if cfg.use_human:
+            features = self._resampled(self._human_positions, demos, np.zeros_like(index), index, cfg.human_features)
+            features = features.reshape(demos.shape[0], -1)
+            observed = self._observed[np.linspace(0, self._count - 1, cfg.human_features).round().astype(int)]
+            noise = self._human_noise * np.eye(features.shape[1])
+            blend = blend + _correction(
+                features, flat, observed.ravel() - weights @ features, noise, cfg.condition_ridge
+            )
+
+        state = np.asarray(robot_state, dtype=float)
+        along = state[1::2] * cfg.phase_uncertainty * duration
+        phase = float(weights @ (index / (lengths - 1)))
+        noise_by_phase = self._robot_noise[task]
+        level = noise_by_phase[int(round(phase * (noise_by_phase.shape[0] - 1)))]
+        d_r = state.shape[0] // 2
+        noise = level * np.eye(d_r) + np.outer(along, along)
+        blend = blend + _correction(flat[:, :d_r], flat, state[0::2] - blend[:d_r], noise, cfg.condition_ridge)
+
         times = np.linspace(0.0, duration, cfg.path_points)
         return Prediction(
-            robot_path=TimedPath(times, blend, duration),
-            info={"weights": weights.tolist(), "indices": index.tolist(), "duration": duration},
+            robot_path=TimedPath(times, blend.reshape(cfg.path_points, d_r), duration),
+            task=self.db.tasks[task],
+            task_confidence=float(task_posterior[task]),
+            info={
+                "demonstrations": demos.tolist(),
+                "weights": weights.tolist(),
+                "indices": index.tolist(),
+                "duration": duration,
+                "phase": phase,
+                "live_states": int(tracker.active.shape[0]),
+            },
         )
 
-    def _remainders(self, index: np.ndarray) -> np.ndarray:
-        """Each demonstration's robot positions from ``index`` to its end at ``path_points`` even steps."""
-        u = np.linspace(0.0, 1.0, self.config.path_points)
-        last = self.tracker.lengths - 1
-        fractional = index[:, None] + u[None, :] * (last - index)[:, None]
+    def _resampled(
+        self, series: np.ndarray, demos: np.ndarray, first: np.ndarray, last: np.ndarray, points: int
+    ) -> np.ndarray:
+        """Rows ``first .. last`` of each of ``demos``' part of ``series``, at ``points`` even steps."""
+        u = np.linspace(0.0, 1.0, points)
+        fractional = first[:, None] + u[None, :] * (last - first)[:, None]
         low = np.minimum(np.floor(fractional).astype(np.int64), last[:, None])
         high = np.minimum(low + 1, last[:, None])
         frac = (fractional - low)[..., None]
-        start = self.db.offsets[:-1, None]
-        return self._robot_positions[start + low] * (1 - frac) + self._robot_positions[start + high] * frac
+        start = self.db.offsets[demos, None]
+        return series[start + low] * (1 - frac) + series[start + high] * frac
 
-    def _conditioned(
-        self, remainders: np.ndarray, blend: np.ndarray, current: np.ndarray, along: np.ndarray
-    ) -> np.ndarray:
-        """The blend given that its first point is observed at ``current`` (Gaussian over the demos).
+    def _robot_noise_by_phase(self, demos: np.ndarray) -> np.ndarray:
+        """Robot position noise per phase for one task's ``demos``, chosen by leave-one-out over them.
 
-        The demos' remainders are samples of the prior; the observation noise is a floor plus a
-        term along the robot's velocity, for the uncertainty of the phase at which it is compared.
+        Early in a movement the robot's position says little about where it will go and a strong
+        conditioning follows noise; late it says nearly everything. Which level predicts a held-out
+        demonstration's remainder from its position best is decided on the demonstrations alone.
         """
-        d = remainders.shape[0]
-        starts = remainders[:, 0, :]
-        flat = remainders.reshape(d, -1)
-        start_dev = starts - starts.mean(axis=0)
-        flat_dev = flat - flat.mean(axis=0)
-        c_ss = start_dev.T @ start_dev / d
-        dims = c_ss.shape[0]
-        c_ss = c_ss + (self.config.condition_ridge * np.trace(c_ss) / dims + self._noise) * np.eye(dims)
-        c_ss = c_ss + np.outer(along, along)
-        c_fs = flat_dev.T @ start_dev / d
-        correction = c_fs @ np.linalg.solve(c_ss, current - blend[0])
-        return blend + correction.reshape(blend.shape)
+        cfg = self.config
+        lengths = self.tracker.lengths[demos]
+        levels = np.array(cfg.robot_noise_levels) * float(self._robot_positions.var(axis=0).mean())
+        d, d_r = demos.shape[0], self._robot_positions.shape[1]
+        if d < 3:
+            return np.full(cfg.noise_phases, levels.max())
+        chosen = np.empty(cfg.noise_phases)
+        for g, phase in enumerate(np.linspace(0.0, 1.0, cfg.noise_phases)):
+            index = np.round(phase * (lengths - 1)).astype(np.int64)
+            flat = self._resampled(self._robot_positions, demos, index, lengths - 1, cfg.path_points).reshape(d, -1)
+            errors = np.zeros(levels.shape[0])
+            for held in range(d):
+                others = np.delete(flat, held, axis=0)
+                prior = others.mean(axis=0)
+                for k, level in enumerate(levels):
+                    noise = level * np.eye(d_r)
+                    offset = flat[held, :d_r] - prior[:d_r]
+                    predicted = prior + _correction(others[:, :d_r], others, offset, noise, cfg.condition_ridge)
+                    errors[k] += np.mean((predicted - flat[held]) ** 2)
+            chosen[g] = levels[int(np.argmin(errors))]
+        return chosen
+
+
+def _correction(
+    observed_samples: np.ndarray, target_samples: np.ndarray, innovation: np.ndarray, noise: np.ndarray, ridge: float
+) -> np.ndarray:
+    """Gaussian conditioning with the demonstrations as samples: ``C_to (C_oo + R + N)^-1 innovation``.
+
+    ``observed_samples (D, k)`` and ``target_samples (D, m)`` are the demonstrations' values of
+    the observed and the predicted quantities; ``R`` shrinks ``C_oo`` by ``ridge`` of its diagonal.
+    """
+    d = observed_samples.shape[0]
+    observed_dev = observed_samples - observed_samples.mean(axis=0)
+    target_dev = target_samples - target_samples.mean(axis=0)
+    c_oo = observed_dev.T @ observed_dev / d
+    c_oo = c_oo + ridge * np.diag(np.diag(c_oo)) + noise
+    return target_dev.T @ (observed_dev @ np.linalg.solve(c_oo, innovation)) / d

@@ -3,7 +3,7 @@
 from hdb_collab.datasets.handover import SPECS as HANDOVER_SPECS
 from hdb_collab.datasets.handover import load_handover
 from hdb_collab.datasets.lasa import COUPLED_PAIRS, DEFAULT_PAIRS, SHAPES, TIMINGS, LasaDemo, coupled_robot, load_shape
-from hdb_collab.datasets.specs import load_pair
+from hdb_collab.datasets.specs import load_pair, load_tasks
 
 __all__ = [
     "COUPLED_PAIRS",
@@ -16,4 +16,5 @@ __all__ = [
     "load_handover",
     "load_pair",
     "load_shape",
+    "load_tasks",
 ]

@@ -208,7 +208,9 @@ def generate(config: HandoverConfig | None = None, seed: int = DEFAULT_SEED) -> 
         noisy = hand + rng.normal(scale=config.tracker_noise, size=hand.shape)
         demos.append(
             HandoverDemo(
-                demonstration=Demonstration.from_positions(name, noisy, q, config.period, HUMAN_AXES, JOINT_NAMES),
+                demonstration=Demonstration.from_positions(
+                    name, noisy, q, config.period, HUMAN_AXES, JOINT_NAMES, task=f"{PREFIX}{family.name}"
+                ),
                 family=family.name,
                 handover_point=p["point"],
                 hand_start=p["pre_rest"],
@@ -271,6 +273,7 @@ def load_handover(family: str | None = None, seed: int = DEFAULT_SEED, timing: s
             d.period,
             d.human_axes,
             d.joint_names,
+            d.task,
         )
         for d in demos
     ]

@@ -12,6 +12,7 @@ decides the robot's goal, which the other demos make learnable. By index alone t
 from __future__ import annotations
 
 import importlib.util
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
@@ -173,12 +174,28 @@ def coupled_robot(human: np.ndarray, robot: np.ndarray) -> np.ndarray:
     return robot + min_jerk(u)[:, None] * (target - robot[-1])
 
 
-def load_pair(spec: str, timing: str = "recorded") -> list[Demonstration]:
+def pair_period(spec: str) -> float:
+    """The pair's own sample period ``t_D``: the mean sample interval of its human demos."""
+    return float(np.mean([demo.sample_interval for demo in _load_shape(_parse_pair(spec)[0])]))
+
+
+def load_tasks(specs: Sequence[str], timing: str = "recorded") -> list[Demonstration]:
+    """The demonstrations of several pairs (each pair a task) at one common period, for one database.
+
+    The period is the mean of the pairs' own; each demo keeps its recorded duration (``recorded``)
+    or its 1000 samples (``samples``).
+    """
+    period = float(np.mean([pair_period(spec) for spec in specs]))
+    return [demo for spec in specs for demo in load_pair(spec, timing, period=period)]
+
+
+def load_pair(spec: str, timing: str = "recorded", period: float | None = None) -> list[Demonstration]:
     """Demonstrations of pair ``"H:R"`` or ``"H:R@coupled"``, sampled at one period ``t_D``, the mean human interval.
 
     ``recorded`` keeps each demo's recorded duration, so lengths differ; ``samples`` keeps LASA's
-    1000 index-aligned samples (DESIGN.md 1). Velocities are central differences at ``t_D``. A
-    coupled pair's robot is warped on these samples (``coupled_robot``).
+    1000 index-aligned samples (DESIGN.md 1). Velocities are central differences at ``t_D``.
+    ``period`` overrides ``t_D`` (to put several pairs in one database). A coupled pair's robot is
+    warped on these samples (``coupled_robot``).
     """
     if timing not in TIMINGS:
         raise DemonstrationError(f"LASA pair {spec!r}: unknown timing {timing!r}; valid timings: {', '.join(TIMINGS)}")
@@ -189,7 +206,8 @@ def load_pair(spec: str, timing: str = "recorded") -> list[Demonstration]:
         raise DemonstrationError(
             f"LASA pair {spec!r}: {human_name} has {len(humans)} demos but {robot_name} has {len(robots)}"
         )
-    period = float(np.mean([demo.sample_interval for demo in humans]))
+    period = pair_period(spec) if period is None else float(period)
+    label = f"{human_name}:{robot_name}" + (f"@{COUPLED}" if coupled else "")
     pair = []
     for index, (human, robot) in enumerate(zip(humans, robots, strict=True)):
         if timing == "samples":
@@ -203,12 +221,13 @@ def load_pair(spec: str, timing: str = "recorded") -> list[Demonstration]:
             robot_positions = coupled_robot(human_positions, robot_positions)
         pair.append(
             Demonstration.from_positions(
-                name=f"{human_name}:{robot_name}{'@' + COUPLED if coupled else ''}#{index}",
+                name=f"{label}#{index}",
                 human_positions=human_positions,
                 robot_positions=robot_positions,
                 period=period,
                 human_axes=HUMAN_AXES,
                 joint_names=JOINT_NAMES,
+                task=label,
             )
         )
     return pair

@@ -2,12 +2,30 @@
 
 from __future__ import annotations
 
-from hdb_collab.core.demonstrations import Demonstration
+from collections.abc import Sequence
+
+from hdb_collab.core.demonstrations import Demonstration, DemonstrationError
 from hdb_collab.datasets import handover, lasa
+
+
+def _is_handover(spec: str) -> bool:
+    return isinstance(spec, str) and spec.startswith(handover.PREFIX)
 
 
 def load_pair(spec: str, timing: str = "recorded") -> list[Demonstration]:
     """LASA ``"H:R"`` or ``"H:R@coupled"``, or ``"handover:FAMILY"`` / ``"handover:all"``, in ``timing``."""
-    if isinstance(spec, str) and spec.startswith(handover.PREFIX):
+    if _is_handover(spec):
         return handover.load_spec(spec, timing)
     return lasa.load_pair(spec, timing)
+
+
+def load_tasks(specs: Sequence[str], timing: str = "recorded") -> list[Demonstration]:
+    """Several specs (each a task) at one period, for one database; handovers and LASA pairs do not mix."""
+    kinds = {_is_handover(spec) for spec in specs}
+    if len(kinds) > 1:
+        raise DemonstrationError(
+            f"specs {list(specs)}: handovers (3-D, six joints) and LASA pairs do not share a database"
+        )
+    if kinds == {True}:
+        return [demo for spec in specs for demo in load_pair(spec, timing)]  # one tracker period already
+    return lasa.load_tasks(specs, timing)

@@ -96,3 +96,14 @@ def test_unknown_family_and_timing():
         load_pair("handover:kitchen")
     with pytest.raises(DemonstrationError, match="unknown timing"):
         load_handover("chest", timing="wall")
+
+
+def test_each_family_is_a_task_and_load_tasks_joins_them():
+    from hdb_collab.datasets import load_tasks
+
+    demos = load_tasks(["handover:chest", "handover:shelf"])
+    assert {d.task for d in demos} == {"handover:chest", "handover:shelf"}
+    assert [d.task for d in load_pair("handover:bin", "samples")] == ["handover:bin"] * 24
+    with pytest.raises(DemonstrationError, match="do not share a database"):
+        load_tasks(["handover:chest", "GShape:JShape"])
+    assert {d.task for d in load_tasks(["GShape:JShape@coupled"])} == {"GShape:JShape@coupled"}

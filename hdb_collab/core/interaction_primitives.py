@@ -12,11 +12,12 @@ current phase and the robot's current state to the end.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
+import scipy.linalg
 
-from hdb_collab.core.demonstrations import Demonstration, check_consistent
+from hdb_collab.core.demonstrations import Demonstration, DemonstrationError, check_consistent
 from hdb_collab.core.dmp import DMP, DMPConfig
 from hdb_collab.core.methods import Prediction
 
@@ -65,6 +66,11 @@ def position_responses(config: DMPConfig, n: int) -> np.ndarray:
     start = np.zeros(k + 2)
     start[k + 1] = 1.0
     return unit.rollout(start, 1.0 / (n - 1), goal=goal).positions[:n]
+
+
+def sample_stride(mean_duration: float, period: float, dtw_points: int) -> int:
+    """Every how many samples the observation is read: about one per DTW reference point."""
+    return max(1, int(round(mean_duration / (dtw_points - 1) / period)))
 
 
 def dtw_costs(observed: np.ndarray, reference: np.ndarray, low: np.ndarray, high: np.ndarray) -> np.ndarray:
@@ -123,14 +129,16 @@ class InteractionPrimitives:
         covariance = centred.T @ centred / max(len(demos) - 1, 1)
         variance = np.diag(covariance)
         jitter = 1e-9 * max(float(variance.mean()), 1e-300)
-        self.precision = np.linalg.inv(covariance + np.diag(cfg.ridge * variance + jitter))
+        precision = np.linalg.inv(covariance + np.diag(cfg.ridge * variance + jitter))
+        self.precision = (precision + precision.T) / 2  # exactly symmetric, for the Cholesky factors
+        self.log_det_precision = 2.0 * float(np.sum(np.log(np.diag(np.linalg.cholesky(self.precision)))))
         self.responses = position_responses(self.dmp_config, cfg.phase_grid)
 
         human = np.concatenate([d.human_positions for d in demos])
         self.human_scale = np.maximum(human.std(axis=0), 1e-12)
         phase = np.linspace(0.0, 1.0, cfg.dtw_points)
         self.reference = np.mean([_at_phases(d.human_positions, phase) for d in demos], axis=0) / self.human_scale
-        self.stride = max(1, int(round(self.mean_duration / (cfg.dtw_points - 1) / self.period)))
+        self.stride = sample_stride(self.mean_duration, self.period, cfg.dtw_points)
         return self
 
     def _parameters(self, demo: Demonstration) -> np.ndarray:
@@ -181,29 +189,56 @@ class InteractionPrimitives:
         return phase, float(np.clip(now / phase, shortest, longest))
 
     def condition(self, duration: float) -> np.ndarray:
-        """Posterior mean parameters given the observed human positions at their phases.
+        """Posterior mean parameters given the observed human positions at their phases."""
+        information, vector, _, _, _ = self._information(duration, self.stride)
+        return np.linalg.solve(information, vector)
+
+    def log_likelihood(self, duration: float, stride: int | None = None) -> float:
+        """Log marginal likelihood of the observed (subsampled) human positions at their phases.
+
+        ``y ~ N(Phi mu, Phi Sigma Phi^T + W^-1)``, computed in information form from the factor of
+        ``Lambda + Phi^T W Phi`` (``Lambda = Sigma^-1``): by the determinant lemma its log-determinant
+        less ``log|Lambda| + log|W|`` is that of the covariance, and the quadratic form equals the
+        posterior mean ``m``'s ``(y - Phi m)^T W (y - Phi m) + (m - mu)^T Lambda (m - mu)``.
+        ``stride`` (default the model's own) lets several models score the same samples.
+        """
+        information, vector, rows, observed, weights = self._information(duration, stride or self.stride)
+        factor = scipy.linalg.cho_factor(information)
+        theta = scipy.linalg.cho_solve(factor, vector)
+        q = self.config.n_basis + 2
+        residual = observed - rows @ theta[: self.d_h * q].reshape(self.d_h, q).T  # (n_obs, d_h)
+        shift = theta - self.mean
+        quadratic = float(np.sum(weights * residual**2) + shift @ self.precision @ shift)
+        n = observed.shape[0]
+        log_det = 2.0 * np.sum(np.log(np.diag(factor[0]))) - self.log_det_precision - n * np.sum(np.log(weights))
+        return -0.5 * (quadratic + log_det + observed.size * np.log(2.0 * np.pi))
+
+    def _information(
+        self, duration: float, stride: int
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Posterior information matrix and vector, with the responses, positions and noise precisions.
 
         Positions are linear in a dimension's ``[w, g, y0]`` at a phase, so the observations add
         ``rows^T rows / noise^2`` to that dimension's block of the information matrix.
         """
         cfg = self.config
-        index = self._subsampled(len(self._observed))
+        index = self._subsampled(len(self._observed), stride)
         rows = self._response_at(np.clip(index * self.period / duration, 0.0, 1.0))  # (n_obs, q)
         observed = np.array(self._observed)[index]  # (n_obs, d_h)
+        weights = 1.0 / (cfg.observation_noise * self.human_scale) ** 2  # (d_h,)
         q = cfg.n_basis + 2
         information = self.precision.copy()
         vector = self.precision @ self.mean
         gram = rows.T @ rows
         for dim in range(self.d_h):
             block = slice(dim * q, (dim + 1) * q)
-            weight = 1.0 / (cfg.observation_noise * self.human_scale[dim]) ** 2
-            information[block, block] += weight * gram
-            vector[block] += weight * rows.T @ observed[:, dim]
-        return np.linalg.solve(information, vector)
+            information[block, block] += weights[dim] * gram
+            vector[block] += weights[dim] * rows.T @ observed[:, dim]
+        return information, vector, rows, observed, weights
 
-    def _subsampled(self, k: int) -> np.ndarray:
+    def _subsampled(self, k: int, stride: int | None = None) -> np.ndarray:
         """Indices of the observed samples used: every ``stride``-th from the first, and the last."""
-        return np.unique(np.append(np.arange(0, k, self.stride), k - 1))
+        return np.unique(np.append(np.arange(0, k, stride or self.stride), k - 1))
 
     def _response_at(self, s: np.ndarray) -> np.ndarray:
         grid = np.linspace(0.0, 1.0, self.config.phase_grid)
@@ -217,10 +252,13 @@ class InteractionPrimitives:
 
     def predict(self, robot_state: np.ndarray) -> Prediction:
         self._check_fitted()
+        return self.answer(robot_state, *self.phase())
+
+    def answer(self, robot_state: np.ndarray, phase: float, duration: float) -> Prediction:
+        """The prediction at a phase estimate already made (``phase()``): the mixture reuses its own."""
         robot_state = np.asarray(robot_state, dtype=float)
         if robot_state.shape != (2 * self.d_r,):
             raise ValueError(f"robot state has shape {robot_state.shape}, the model expects ({2 * self.d_r},)")
-        phase, duration = self.phase()
         theta = self.condition(duration)
         trajectory = self.robot_dmp(theta, duration).rollout(
             robot_state[0::2], self.period, start_velocity=robot_state[1::2], start_time=phase * duration
@@ -230,6 +268,73 @@ class InteractionPrimitives:
             robot_path=trajectory.as_path(),
             human_path=self._response_at(np.linspace(phase, 1.0, 50)) @ human.T,
             info={"phase": phase, "duration": duration},
+        )
+
+
+class IPMixture:
+    """IP's multi-task form (Ewerton et al., Humanoids 2015): one IP per task, chosen by likelihood.
+
+    One Gaussian cannot hold diverse movements, so the demonstrations are grouped by ``task``
+    and each group gets its own IP. Every human state goes to all of them; at ``predict`` each
+    scores the observed positions by their marginal likelihood at its own phase estimate, all on
+    the same samples (one stride from the pooled mean duration: a count that differed per task
+    would bias the comparison). With a uniform prior the task posterior is the softmax of these;
+    the answer is the most probable task's IP's own prediction.
+    """
+
+    name = "ip_mixture"
+
+    def __init__(self, config: IPConfig | None = None) -> None:
+        self.config = config or IPConfig()
+        self.primitives: tuple[InteractionPrimitives, ...] = ()
+
+    def fit(self, demos: Sequence[Demonstration]) -> IPMixture:
+        check_consistent(demos)
+        groups: dict[str, list[Demonstration]] = {}
+        for demo in demos:
+            groups.setdefault(demo.task, []).append(demo)
+        for task, group in groups.items():
+            if len(group) < 2:
+                raise DemonstrationError(
+                    f"task {task!r} has {len(group)} demonstration(s); its IP needs at least 2 for a covariance"
+                )
+        self.tasks = tuple(groups)
+        self.primitives = tuple(InteractionPrimitives(self.config).fit(group) for group in groups.values())
+        mean_duration = float(np.mean([demo.duration for demo in demos]))
+        self.stride = sample_stride(mean_duration, demos[0].period, self.config.dtw_points)
+        return self
+
+    def _check_fitted(self) -> None:
+        if not self.primitives:
+            raise RuntimeError("the method is not fitted: call fit(demos)")
+
+    def reset(self) -> None:
+        for primitive in self.primitives:
+            primitive.reset()
+
+    def observe(self, human_state: np.ndarray) -> None:
+        self._check_fitted()
+        for primitive in self.primitives:
+            primitive.observe(human_state)
+
+    def predict(self, robot_state: np.ndarray) -> Prediction:
+        self._check_fitted()
+        estimates = [primitive.phase() for primitive in self.primitives]
+        log_likelihood = np.array(
+            [
+                primitive.log_likelihood(duration, self.stride)
+                for primitive, (_, duration) in zip(self.primitives, estimates, strict=True)
+            ]
+        )
+        posterior = np.exp(log_likelihood - log_likelihood.max())
+        posterior /= posterior.sum()
+        best = int(np.argmax(log_likelihood))
+        prediction = self.primitives[best].answer(robot_state, *estimates[best])
+        return replace(
+            prediction,
+            task=self.tasks[best],
+            task_confidence=float(posterior[best]),
+            info={**prediction.info, "task_log_likelihoods": log_likelihood.tolist()},
         )
 
 

@@ -140,6 +140,13 @@ def _interaction_primitives(**parameters) -> Method:
     return InteractionPrimitives(**parameters)
 
 
+def _ip_mixture(**parameters) -> Method:
+    """Imported on use, like ``ip``: one IP per task, the task chosen by likelihood."""
+    from hdb_collab.core.interaction_primitives import IPMixture
+
+    return IPMixture(**parameters)
+
+
 def _hdb_track(**parameters) -> Method:
     """Imported on use: the tracking module builds on ``Prediction`` defined here."""
     from hdb_collab.core.tracking import HDBTrackMethod
@@ -162,6 +169,7 @@ METHODS: dict[str, Callable[[], Method]] = {
     "hdb_track": _hdb_track,
     "hdb_track_no_human": _hdb_track_no_human,
     "ip": _interaction_primitives,
+    "ip_mixture": _ip_mixture,
     "mean": MeanDemonstrationMethod,
 }
 

@@ -49,8 +49,7 @@ def draw_fold(pair: str, fold: int, methods: list[str], conditions: list[float],
             if k not in targets:
                 continue
             ax = axes[row, targets.index(k)]
-            prediction = method.predict(test.robot[k])
-            trajectory, _ = answer(method, test.robot[k], test.period, moving=False)
+            trajectory, _, prediction = answer(method, test.robot[k], test.period)
             mse = arc_length_mse(trajectory.positions, test.robot_positions[k:])
             for demo in training:
                 ax.plot(*demo.robot_positions.T, color="0.85", lw=0.8)

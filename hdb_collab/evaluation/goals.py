@@ -107,10 +107,10 @@ def fold_errors(spec: str, fold: int, methods: Sequence[str], update_every: int 
                     update_every=update_every,
                 )
                 if protocol == "paper":
-                    ((mse, _),) = run_paper(method, test, config)
+                    (score,) = run_paper(method, test, config)
                 else:
-                    ((mse, _),), executed = run_closed_loop(method, test, config)
-                scores[protocol] = (mse, method.goals[k + 1])
+                    (score,), executed = run_closed_loop(method, test, config)
+                scores[protocol] = (score.mse, method.goals[k + 1])
             rows.append(
                 {
                     "spec": spec,

@@ -8,11 +8,13 @@ from hdb_collab.core.ablations import ElapsedTimeHDB
 from hdb_collab.core.methods import METHODS, make_method
 
 PERSON_BLIND = {"mean"}  # methods that never read the human input
+# Blind to the person, a mixture has no likelihood to choose its task by: its ablation is ip_no_human.
+ABLATED_ELSEWHERE = {"ip_mixture"}
 
 
 def test_every_method_reading_the_person_has_its_ablation():
     for name in METHODS:
-        if not name.endswith("_no_human") and name not in PERSON_BLIND:
+        if not name.endswith("_no_human") and name not in PERSON_BLIND | ABLATED_ELSEWHERE:
             assert f"{name}_no_human" in METHODS, name
 
 

@@ -56,6 +56,6 @@ def test_unknown_methods_are_named():
     with pytest.raises(
         ValueError,
         match="unknown method 'magic'; registered methods: hdb, hdb_no_human, hdb_track, hdb_track_no_human, ip, "
-        "ip_no_human, mean",
+        "ip_mixture, ip_no_human, mean",
     ):
         make_method("magic")

@@ -25,7 +25,7 @@ def test_the_recorded_goal_is_where_the_answer_ends():
     method = GoalRecorder(make_method("ip")).fit(demos[1:])
     for state in demos[0].human[:80]:
         method.observe(state)
-    trajectory, _ = answer(method, demos[0].robot[79], demos[0].period)
+    trajectory, _, _ = answer(method, demos[0].robot[79], demos[0].period)
     np.testing.assert_array_equal(method.goals[80], trajectory.positions[-1])
 
 

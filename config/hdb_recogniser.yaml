@@ -11,8 +11,8 @@ hdb_recogniser:
     hold_duration: 0.5
     # on low confidence: hold (send a stop path once) or none
     low_confidence_action: "hold"
-    # recognition cost per window state above which no path is sent (0: off)
-    max_cost: 2.5
+    # recognition cost above which no path is sent, in units of the demos' own (0: off)
+    max_cost: 3.0
     # a gap longer than this many periods restarts the window
     max_gap: 5.0
     # registered method: hdb, or any other fitted on the model's demos

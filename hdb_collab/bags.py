@@ -403,7 +403,18 @@ def resample(recorded: RecordedDemonstration, period: float) -> Demonstration:
     else:
         robot = np.empty((grid.shape[0], 2 * len(recorded.joint_names)))
         robot[:, 0::2], robot[:, 1::2] = on_grid(recorded.robot), on_grid(recorded.robot_velocities)
-    return Demonstration(recorded.name, human, robot, period, recorded.human_axes, recorded.joint_names)
+    return Demonstration(
+        recorded.name, human, robot, period, recorded.human_axes, recorded.joint_names, task=task_of(recorded.source)
+    )
+
+
+def task_of(bag: Path) -> str:
+    """The task a demonstration bag shows: the name of the folder holding it (``bags/<task>/demo_00``).
+
+    A model built from several such folders holds several tasks; the recogniser reports which one
+    the person is doing.
+    """
+    return Path(bag).absolute().parent.name
 
 
 @dataclass(frozen=True, eq=False)

@@ -51,6 +51,7 @@ class PipelineResult:
     latency_median_ms: float = float("nan")
     latency_p99_ms: float = float("nan")
     latency_max_ms: float = float("nan")
+    tasks_announced: list[str] = field(default_factory=list)  # hdb/task, in order: the recognised task's changes
     seconds: float = 0.0
 
 
@@ -155,6 +156,7 @@ def run_live(
         latency_median_ms=float(np.median(latencies)) if latencies.size else float("nan"),
         latency_p99_ms=float(np.percentile(latencies, 99)) if latencies.size else float("nan"),
         latency_max_ms=float(np.max(latencies)) if latencies.size else float("nan"),
+        tasks_announced=run.tasks,
         seconds=time.monotonic() - started,
     )
     return LiveRun(result, run, truth, executed, offline.positions, db)

@@ -144,6 +144,8 @@ def main(argv: list[str] | None = None) -> int:
         f"  tool ends {100 * summary['live_final_tool_error_m']:.1f} cm from the handover point"
         f" (offline {100 * summary['offline_final_tool_error_m']:.1f} cm)"
     )
+    if result.tasks_announced:
+        print(f"  recognised task {result.tasks_announced[-1]!r} (announced on hdb/task: {result.tasks_announced})")
     print(f"  pose-to-trajectory latency median {result.latency_median_ms:.1f} ms, p99 {result.latency_p99_ms:.1f} ms")
     print(f"wrote {args.out / 'handover.png'}, {args.out / 'handover.json'} and the run bag {args.out / 'run'}")
     return 0

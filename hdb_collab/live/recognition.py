@@ -15,16 +15,18 @@ the person is far from anything demonstrated.
 from __future__ import annotations
 
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from hdb_collab.core.database import HierarchicalDatabase
+from hdb_collab.core.demonstrations import Demonstration
 from hdb_collab.core.methods import METHODS, HDBMethod, Method, Prediction, make_method
 from hdb_collab.core.recognition import RecognitionConfig
 from hdb_collab.core.stream import HumanStream, StreamError
 
 NS = 1_000_000_000
+CALIBRATION_WINDOWS = 300  # windows of the training demonstrations that set a model's cost scale
 
 
 def method_for(db: HierarchicalDatabase, name: str, recognition: RecognitionConfig) -> Method:
@@ -51,11 +53,12 @@ class LiveModel:
     scaler_mean: np.ndarray | None = None  # (d_h,) to standardise states for the novelty measure
     scaler_scale: np.ndarray | None = None
     node_means: np.ndarray | None = None  # (K, d_h) standardised means of the deepest level's nodes
+    cost_scale: float = 1.0  # the raw cost per state the demonstrations themselves reach (its 99th percentile)
 
     @classmethod
     def of(cls, db: HierarchicalDatabase, method: str, recognition: RecognitionConfig, label: str = "") -> LiveModel:
         starts = db.robot[db.offsets[:-1]]
-        return cls(
+        model = cls(
             method=method_for(db, method, recognition),
             period=db.t_D,
             human_axes=tuple(db.human_axes),
@@ -68,21 +71,56 @@ class LiveModel:
             scaler_scale=db.scaler.scale,
             node_means=db.levels[-1].human_mean_std,
         )
+        return replace(model, cost_scale=model.calibrate(db.demonstrations()))
 
     def cost_per_state(self, prediction: Prediction, recent_states: np.ndarray) -> float:
-        """The recognition cost per window state (lower: closer to the demonstrations).
+        """The recognition cost per window state, in units of what the demonstrations reach (``cost_scale``).
 
-        The method's own cost divided by the window length where it reports one (HDB: the
-        sequence cost ``C(s)``); else the mean distance of the recent raw states ``(n, d_h)`` to the
-        nearest node mean of the deepest level, in standardised units.
+        1 is the 99th percentile of the cost of windows of the training demonstrations streamed as
+        poses, so a threshold means the same on any data set (a cost per state in standardised
+        units does not: on the 3-D handovers most in-distribution windows cost more than on LASA).
         """
-        if prediction.cost is not None:
-            return float(prediction.cost) / max(self.window, 1)
+        return self._raw_cost(prediction.cost, recent_states) / self.cost_scale
+
+    def _raw_cost(self, method_cost: float | None, recent_states: np.ndarray) -> float:
+        """The method's own cost over the window length where it reports one (HDB: ``C(s)``), else the
+        mean distance of the recent raw states ``(n, d_h)`` to the nearest deepest-level node mean,
+        in standardised units."""
+        if method_cost is not None:
+            return float(method_cost) / max(self.window, 1)
         if self.node_means is None or len(recent_states) == 0:
             return 0.0
         z = (np.asarray(recent_states) - self.scaler_mean) / self.scaler_scale
         distances = np.linalg.norm(z[:, None, :] - self.node_means[None, :, :], axis=2)
         return float(np.mean(distances.min(axis=1)))
+
+    def calibrate(self, demos: list[Demonstration], windows: int = CALIBRATION_WINDOWS) -> float:
+        """The 99th percentile of the raw cost per state over ``windows`` windows of ``demos``.
+
+        Each demonstration's positions go through a ``HumanStream`` as live poses would (causal
+        velocities, not the model's central differences), the windows spread evenly over them.
+        """
+        states = []
+        for demo in demos:
+            stream = HumanStream(self.period, len(self.human_axes))
+            pushed = [stream.push(k * self.period, p).states for k, p in enumerate(demo.human_positions)]
+            states.append(np.concatenate([s for s in pushed if len(s)]))
+        ends = [(d, k) for d, run in enumerate(states) for k in range(self.window, len(run) + 1)]
+        picked = [ends[i] for i in np.linspace(0, len(ends) - 1, min(windows, len(ends))).astype(int)]
+        costs = []
+        reports_cost = True  # until the first prediction says otherwise: then no method call is needed
+        for d, k in picked:
+            window, method_cost = states[d][k - self.window : k], None
+            if reports_cost:
+                self.method.reset()
+                for state in window:
+                    self.method.observe(state)
+                method_cost = self.method.predict(demos[d].robot[min(k - 1, len(demos[d]) - 1)]).cost
+                reports_cost = method_cost is not None
+            costs.append(self._raw_cost(method_cost, window))
+        self.method.reset()
+        scale = float(np.percentile(costs, 99)) if costs else 1.0
+        return scale if np.isfinite(scale) and scale > 0 else 1.0
 
 
 @dataclass(frozen=True, eq=False)

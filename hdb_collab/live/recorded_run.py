@@ -16,7 +16,7 @@ from hdb_collab.live.controller import check_joint_trajectory
 from hdb_collab.live.conversions import NS, joint_trajectory_arrays, pose_position, stamp_ns
 from hdb_collab.live.recognition import expected_updates
 
-TOPICS = ("/human/pose", "/hdb/robot_path", "/hdb/human_path", "/joint_trajectory", "/joint_states")
+TOPICS = ("/human/pose", "/hdb/robot_path", "/hdb/human_path", "/hdb/task", "/joint_trajectory", "/joint_states")
 
 
 @dataclass(frozen=True, eq=False)
@@ -31,6 +31,7 @@ class RecordedRun:
     trajectories: list[tuple[list[str], np.ndarray, np.ndarray, np.ndarray | None]]
     joint_stamps: np.ndarray  # (S,)
     joint_positions: np.ndarray  # (S, J)
+    tasks: list[str]  # the tasks announced on hdb/task, in order (each a change of the recognised task)
 
     @classmethod
     def read(cls, bag: str | Path, axes: tuple[str, ...], joints: tuple[str, ...]) -> RecordedRun:
@@ -53,6 +54,7 @@ class RecordedRun:
             trajectories=[joint_trajectory_arrays(m) for _, m in trajectories],
             joint_stamps=np.array([stamp_ns(m.header.stamp) for _, m in states], dtype=np.int64),
             joint_positions=np.array([list(m.position) for _, m in states]).reshape(-1, len(joints)),
+            tasks=[m.data for _, m in by_topic["/hdb/task"]],
         )
 
     def latencies(self) -> np.ndarray:

@@ -12,6 +12,10 @@ poses with fresh answers instead of queueing stale ones. Poses in another frame 
 with NaN, going backwards, and answers whose recognition cost says the person is far from every
 demonstration are not used (a hold is sent instead of a wild path); all is counted on
 ``/diagnostics``.
+
+A model of several tasks (demonstrations from several folders, ``bags/<task>/...``): the task the
+method recognises is announced on ``hdb/task`` whenever it changes (latched, so a late joiner
+hears the current one), and it and its confidence are on ``/diagnostics``.
 """
 
 from __future__ import annotations
@@ -138,7 +142,9 @@ class RecogniserNode(Node):
         declare(self, "solver", "dp", "dp (dynamic programming) or exhaustive")
         self.max_gap = declare(self, "max_gap", 5.0, "a gap longer than this many periods restarts the window")
         depth = declare(self, "pose_queue_depth", 200, "poses queued by the middleware (best effort)")
-        declare(self, "max_cost", 2.5, "recognition cost per window state above which no path is sent (0: off)")
+        declare(
+            self, "max_cost", 3.0, "recognition cost above which no path is sent, in units of the demos' own (0: off)"
+        )
         declare(self, "low_confidence_action", "hold", "on low confidence: hold (send a stop path once) or none")
         declare(self, "hold_duration", 0.5, "seconds of the hold path sent on low confidence")
         declare(self, "frame_id", "", "frame the poses must be in (empty: the model's frame)")
@@ -149,6 +155,7 @@ class RecogniserNode(Node):
 
         self.path_pub = self.create_publisher(JointTrajectory, "hdb/robot_path", STREAM_QOS)
         self.human_pub = self.create_publisher(Path, "hdb/human_path", STREAM_QOS)
+        self.task_pub = self.create_publisher(String, "hdb/task", MODEL_QOS)
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
         self.create_subscription(PoseStamped, "human/pose", self.on_pose, sensor_qos(depth))
         self.create_subscription(JointState, "joint_states", self.on_joint_state, sensor_qos())
@@ -164,12 +171,16 @@ class RecogniserNode(Node):
         self.loading: Future | None = None
         self.inbox = PoseInbox()
         self.counts = dict.fromkeys(
-            ("published", "superseded", "withheld", "holds", "failed", "no_model", "wrong_frame", "repeated"), 0
+            ("published", "superseded", "withheld", "holds", "failed", "unsent", "no_model", "wrong_frame", "repeated"),
+            0,
         )
         self.rejected: dict[str, int] = {}
         self.last_stamp: int | None = None
         self.last_refusal = ""
         self.last_level = OK
+        self.task: str | None = None  # the recognised task, and the method's confidence in it
+        self.task_confidence: float | None = None
+        self.task_changes = 0
         self.worker = RecognitionWorker(
             self.inbox, lambda: self.live, self.robot_state, self.on_batch, before_batch=self.take_loaded
         )
@@ -359,12 +370,34 @@ class RecogniserNode(Node):
             self.publish_diagnostics()
         path = prediction.robot_path
         times, points = path_points(path.times, path.points, path.duration)
-        self.path_pub.publish(encode_joint_trajectory(batch.newest.stamp_ns, "", live.model.joint_names, times, points))
+        try:
+            self.path_pub.publish(
+                encode_joint_trajectory(batch.newest.stamp_ns, "", live.model.joint_names, times, points)
+            )
+        except Exception:  # rclpy's RCLError is not public
+            if self.context.ok():
+                raise
+            self.counts["unsent"] += 1  # Ctrl-C shut the context down while this answer was being made
+            return
         if prediction.human_path is not None:
             self.human_pub.publish(
                 encode_path(batch.newest.stamp_ns, batch.newest.frame_id, live.model.human_axes, prediction.human_path)
             )
         self.counts["published"] += 1
+        self.announce_task(prediction.task, prediction.task_confidence)
+
+    def announce_task(self, task: str | None, confidence: float | None) -> None:
+        """Publish the recognised task on ``hdb/task`` when it changes (methods that name none: never)."""
+        self.task_confidence = confidence
+        if task is None or task == self.task:
+            return
+        self.task = task
+        self.task_changes += 1
+        self.task_pub.publish(String(data=task))
+        self.get_logger().info(
+            f"task recognised: {task!r}" + (f" (confidence {confidence:.2f})" if confidence is not None else ""),
+            throttle_duration_sec=THROTTLE,
+        )
 
     def hold(self, sample: Sample) -> None:
         """On losing confidence: a path that stays where the robot is (once), if the robot's joints are known."""
@@ -428,6 +461,9 @@ class RecogniserNode(Node):
             "last_cost_per_state": f"{self.gate.last_cost:.4g}",
             "max_cost": self.gate.max_cost,
             "last_refusal": self.last_refusal,
+            "task": self.task or "",
+            "task_confidence": "" if self.task_confidence is None else f"{self.task_confidence:.3f}",
+            "task_changes": self.task_changes,
             "worker_failures": len(self.worker.failures),
             "batches": self.worker.batches,
             "busy_seconds": f"{self.worker.busy:.3f}",
@@ -441,7 +477,8 @@ class RecogniserNode(Node):
         c = self.counts
         self.get_logger().info(
             f"{updates} window updates, {c['published']} paths published, {c['superseded']} superseded "
-            f"(newest wins), {c['withheld']} withheld (low confidence), {c['failed']} failed; "
+            f"(newest wins), {c['withheld']} withheld (low confidence), {c['failed']} failed, "
+            f"{c['unsent']} unsent (shutting down); "
             f"{self.inbox.overflowed} poses overflowed"
         )
         for failure in self.worker.failures:

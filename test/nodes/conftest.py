@@ -35,16 +35,20 @@ def log_count(group: ProcessGroup, name: str, pattern: str) -> int:
 
 
 def recogniser_counts(log: str) -> dict[str, int]:
-    """The recogniser's closing line: updates = published + superseded + withheld + failed (nothing lost)."""
+    """The recogniser's closing line: updates = published + superseded + withheld + failed + unsent (nothing lost)."""
     found = re.search(
         r"(\d+) window updates, (\d+) paths published, (\d+) superseded \(newest wins\), "
-        r"(\d+) withheld \(low confidence\), (\d+) failed",
+        r"(\d+) withheld \(low confidence\), (\d+) failed, (\d+) unsent \(shutting down\)",
         log,
     )
     assert found, log[-2000:]
-    return dict(
-        zip(("updates", "published", "superseded", "withheld", "failed"), map(int, found.groups()), strict=True)
-    )
+    names = ("updates", "published", "superseded", "withheld", "failed", "unsent")
+    return dict(zip(names, map(int, found.groups()), strict=True))
+
+
+def unaccounted(counts: dict[str, int]) -> int:
+    """Window updates neither answered, superseded, withheld, failed nor caught by the shutdown: lost."""
+    return counts["updates"] - sum(counts[k] for k in ("published", "superseded", "withheld", "failed", "unsent"))
 
 
 def synthesiser_counts(log: str) -> dict[str, int]:

@@ -9,7 +9,7 @@ from pathlib import Path
 from hdb_collab.bags import bag_folders, demonstrations_from_bags, read_messages
 from hdb_collab.core import DatabaseConfig, HierarchicalDatabase
 from hdb_collab.live.processes import node_command
-from test.nodes.conftest import BAGS, REPO, recogniser_counts, wait_for_log
+from test.nodes.conftest import BAGS, REPO, recogniser_counts, unaccounted, wait_for_log
 
 EXECUTABLES = (
     "hdb_builder",
@@ -68,5 +68,5 @@ def test_colcon_build_installs_the_nodes_and_the_installed_recogniser_publishes(
     assert group.stop("hdb_recogniser") == 0
     counts = recogniser_counts(group.log_path("hdb_recogniser").read_text())
     paths = read_messages(tmp_path / "run", ["/hdb/robot_path"])
-    assert counts["published"] + counts["superseded"] == counts["updates"] > 1000
+    assert unaccounted(counts) == counts["withheld"] == counts["failed"] == 0 and counts["updates"] > 1000, counts
     assert len(paths) > 500  # what the recorder got of them once it had matched the recogniser

@@ -1,11 +1,9 @@
 """The handover bags through the real nodes (as ``make demo-handover``): 3-D poses in, six UR5 joints out."""
 
-import re
-
 import pytest
 
 from hdb_collab.demo_handover import run_handover
-from test.nodes.conftest import BAGS
+from test.nodes.conftest import BAGS, recogniser_counts, unaccounted
 
 
 # As the LASA pipeline test: a run starved by other load can miss the MSE bound, so it is tried once more.
@@ -13,17 +11,21 @@ from test.nodes.conftest import BAGS
 def test_an_unseen_handover_runs_through_builder_recogniser_synthesiser_and_robot(domain, tmp_path):
     families = tmp_path / "bags"
     families.mkdir()
-    (families / "chest").symlink_to(BAGS / "handover" / "chest")
+    for family in ("chest", "shelf"):  # a model of two tasks: the recogniser must say which it sees
+        (families / family).symlink_to(BAGS / "handover" / family)
     live, summary = run_handover(families, "chest", "hdb", tmp_path / "out", domain)
     result = live.result
     log = (tmp_path / "out" / "logs" / "hdb_recogniser.log").read_text()
-    updates, published = map(int, re.search(r"(\d+) window updates, (\d+) paths published", log).groups())
-    assert summary["training_bags"] == 24 and live.db.human_axes == ("x", "y", "z")
+    counts = recogniser_counts(log)
+    assert summary["training_bags"] == 48 and live.db.human_axes == ("x", "y", "z")
     assert len(live.db.joint_names) == 6 and live.executed.shape[1] == 6
-    assert updates == published == result.paths
-    assert result.missing_trajectories == 0 and result.trajectories == result.paths
-    assert result.paths >= 0.97 * result.window_updates
+    # Every update answered or superseded by a newer one (newest wins), every answer recorded.
+    assert unaccounted(counts) == counts["withheld"] + counts["failed"] == 0, counts
+    assert counts["published"] == result.paths
+    assert result.paths + counts["superseded"] >= 0.97 * result.window_updates
     assert result.invalid == []
+    # The task is announced on hdb/task as it is recognised; by the end it is the one shown.
+    assert result.tasks_announced and result.tasks_announced[-1] == "chest", result.tasks_announced
     assert result.live_mse <= 2.0 * result.offline_mse, result
     # The tool ends where the same loop run offline puts it.
     assert abs(summary["live_final_tool_error_m"] - summary["offline_final_tool_error_m"]) < 0.02, summary

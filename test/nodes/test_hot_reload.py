@@ -6,7 +6,7 @@ from hdb_collab.bags import bag_folders, demonstrations_from_bags
 from hdb_collab.core import DatabaseConfig, HierarchicalDatabase
 from hdb_collab.live.processes import node_command
 from hdb_collab.live.recorded_run import RecordedRun
-from test.nodes.conftest import BAGS, log_count, recogniser_counts, wait_for_log
+from test.nodes.conftest import BAGS, log_count, recogniser_counts, unaccounted, wait_for_log
 
 QUICK = ["-p", "max_levels:=5", "-p", "kmeans_restarts:=1"]
 
@@ -38,6 +38,9 @@ def test_a_new_model_is_swapped_in_between_updates(group, tmp_path):
         node_command("replay", str(gshape[6]), "--topics", "/human/pose", "--restamp", "--loop", "--subscribers", "2"),
     )
     wait_for_log(group, "hdb_record", "recording /hdb/robot_path")
+    # A whole round of the bag is answered by A before B is built (a quick build could otherwise
+    # land before A's first recorded answer on a busy machine).
+    wait_for_log(group, "hdb_replay", "played", timeout=60)
     # Model B (another pair, another period) is built and announced while the poses stream.
     training = str(BAGS / "Trapezoid_Worm")
     group.run(
@@ -62,7 +65,7 @@ def test_a_new_model_is_swapped_in_between_updates(group, tmp_path):
     assert group.stop("hdb_recogniser") == 0
     counts = recogniser_counts(group.log_path("hdb_recogniser").read_text())
     published = counts["published"]
-    assert counts["updates"] == published + counts["superseded"] and counts["withheld"] == counts["failed"] == 0
+    assert unaccounted(counts) == counts["withheld"] == counts["failed"] == 0, counts
 
     a, b = HierarchicalDatabase.load(tmp_path / "a.hdb"), HierarchicalDatabase.load(tmp_path / "b.hdb")
     run = RecordedRun.read(tmp_path / "run", ("x", "y"), ("joint_1", "joint_2"))

@@ -3,7 +3,7 @@
 import pytest
 
 from hdb_collab.demo import run_pipeline
-from test.nodes.conftest import BAGS, recogniser_counts, synthesiser_counts
+from test.nodes.conftest import BAGS, recogniser_counts, synthesiser_counts, unaccounted
 
 
 # The MSE bound needs the 2-core machine to keep up with a 170-270 Hz stream; a run starved by other
@@ -16,8 +16,7 @@ def test_the_live_pipeline_follows_the_left_out_demonstration(pair, domain, tmp_
     synthesiser = synthesiser_counts((tmp_path / "logs" / "hdb_synthesiser.log").read_text())
     # Every window update of the recogniser gave a path, or was superseded by a newer one when the
     # recogniser fell behind (newest wins); every path gave a trajectory or was superseded likewise.
-    lost = recogniser["updates"] - recogniser["published"] - recogniser["superseded"]
-    assert lost == recogniser["withheld"] + recogniser["failed"] == 0, recogniser
+    assert unaccounted(recogniser) == recogniser["withheld"] + recogniser["failed"] == 0, recogniser
     assert recogniser["published"] == result.paths
     assert synthesiser["rejected"] == synthesiser["no_start"] == 0, synthesiser
     assert result.missing_trajectories == synthesiser["superseded"] and synthesiser["published"] == result.trajectories

@@ -20,7 +20,7 @@ from hdb_collab.core import DatabaseConfig, HierarchicalDatabase
 from hdb_collab.core.model_file import file_sha256
 from hdb_collab.live.controller import check_joint_trajectory
 from hdb_collab.live.processes import ProcessGroup, node_command, ros_domain
-from test.nodes.conftest import recogniser_counts
+from test.nodes.conftest import recogniser_counts, unaccounted
 from test.reliability.conftest import BAGS, log_time, wait_for_log
 from test.reliability.driver import Driver
 
@@ -213,7 +213,7 @@ def test_nodes_killed_and_restarted_while_poses_stream_resume_and_the_others_kee
         for name in nodes:
             assert group.stop(name) == 0, group.log(name)
         counts = recogniser_counts(group.log("hdb_recogniser", 40))
-    unaccounted = counts["updates"] - counts["published"] - counts["superseded"] - counts["withheld"] - counts["failed"]
+    lost = unaccounted(counts)
     for victim, (from_ready, from_start) in resume.items():
         tally.figure(
             f"{victim} restart: output resumed", f"{from_ready:.2f} s after ready, {from_start:.2f} s after launch"
@@ -225,7 +225,7 @@ def test_nodes_killed_and_restarted_while_poses_stream_resume_and_the_others_kee
         if np.abs(velocities).max() > 200.0 * (1 + 1e-6):
             invalid.append("over the speed limit")
     assert invalid == []
-    tally.lost("updates of the restarted recogniser neither answered nor superseded", unaccounted)
+    tally.lost("updates of the restarted recogniser neither answered nor superseded", lost)
     for victim, (from_ready, _) in resume.items():
         assert from_ready <= 1.0, f"{victim} resumed {from_ready:.2f} s after it was ready"
         tally.fault(f"{victim} SIGKILL and restart while poses stream")
@@ -276,7 +276,7 @@ def test_models_announced_while_the_recogniser_is_busy_swap_between_updates(gsha
     assert [sources[0]] + [sources[k] for k in switches] == ["a", "b", "a", "b"], switches
     tally.lost(
         "updates around the swaps neither answered nor superseded",
-        counts["updates"] - counts["published"] - counts["superseded"] - counts["withheld"] - counts["failed"],
+        unaccounted(counts),
     )
     tally.figure("swaps while streaming 1 kHz poses", f"{len(switches)} swaps, {counts['superseded']} superseded")
     for _ in switches:

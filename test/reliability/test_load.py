@@ -23,7 +23,7 @@ from hdb_collab.bags import bag_folders, demonstrations_from_bags
 from hdb_collab.core import DatabaseConfig, HierarchicalDatabase
 from hdb_collab.live.controller import check_joint_trajectory
 from hdb_collab.live.processes import ProcessGroup, node_command, ros_domain
-from test.nodes.conftest import recogniser_counts, synthesiser_counts
+from test.nodes.conftest import recogniser_counts, synthesiser_counts, unaccounted
 from test.reliability.conftest import BAGS, wait_for_log
 from test.reliability.driver import Driver
 
@@ -155,14 +155,7 @@ def test_1khz_poses_for_60_seconds(gshape, tmp_path, tally):
         ),
     )
     tally.figure("load CPU", ", ".join(f"{name} {value:.0f} %" for name, value in cpu.items()))
-    unaccounted = (
-        recogniser["updates"]
-        - recogniser["published"]
-        - recogniser["superseded"]
-        - recogniser["withheld"]
-        - recogniser["failed"]
-    )
-    tally.lost("window updates under load neither answered nor superseded", unaccounted)
+    tally.lost("window updates under load neither answered nor superseded", unaccounted(recogniser))
     assert len(sent) == int(SECONDS * RATE)
     assert recogniser["failed"] == 0 and synthesiser["rejected"] == 0
     assert figures["inbox_overflowed"] == 0 and figures["inbox_largest"] < RATE  # under a second of poses queued
@@ -211,8 +204,8 @@ def test_a_recogniser_slower_than_the_stream_answers_the_newest_pose(gshape, tmp
         f" {counts['superseded']} superseded; inbox at most {diagnostics.get('inbox_largest')};"
         f" pose-to-path median {latency['median']:.1f} ms, p99 {latency['p99']:.1f} ms, max {latency['max']:.1f} ms",
     )
-    unaccounted = counts["updates"] - counts["published"] - counts["superseded"] - counts["withheld"] - counts["failed"]
-    tally.lost("window updates of a recogniser slower than the stream, unaccounted", unaccounted)
+    lost = unaccounted(counts)
+    tally.lost("window updates of a recogniser slower than the stream, unaccounted", lost)
     if busy > 0.7:  # saturated: it must have answered only the newest poses
         assert counts["superseded"] > 0.1 * counts["updates"], counts
     assert latency["p99"] < 1000.0, latency  # its answers stay fresh: no queue builds up

@@ -17,7 +17,7 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from hdb_collab.live.conversions import NS
 from hdb_collab.live.processes import ProcessGroup, node_command, ros_domain
 from hdb_collab.live.recognition import expected_updates
-from test.nodes.conftest import recogniser_counts
+from test.nodes.conftest import recogniser_counts, unaccounted
 from test.reliability.conftest import wait_for_log
 from test.reliability.driver import Driver
 
@@ -181,6 +181,6 @@ def test_nothing_was_lost_and_the_node_stayed_up(rig, tally):
     assert group.alive("hdb_recogniser")
     assert group.stop("hdb_recogniser") == 0
     counts = recogniser_counts(group.log("hdb_recogniser", 50))
-    unaccounted = counts["updates"] - counts["published"] - counts["superseded"] - counts["withheld"] - counts["failed"]
-    tally.lost("recogniser window updates neither answered, superseded nor withheld", unaccounted)
+    lost = unaccounted(counts)
+    tally.lost("recogniser window updates neither answered, superseded nor withheld", lost)
     assert counts["failed"] == 0

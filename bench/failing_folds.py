@@ -24,12 +24,14 @@ from hdb_collab.datasets import load_pair  # noqa: E402
 from hdb_collab.evaluation.runner import StreamFeed, answer, condition_samples  # noqa: E402
 
 
-def worst_folds(document: dict, method: str, count: int) -> list[tuple[str, int, float]]:
-    """``(pair, fold, mean MSE)`` of the ``count`` folds where ``method`` is worst."""
+def worst_folds(document: dict, method: str, count: int, against: str | None = None) -> list[tuple[str, int, float]]:
+    """``(pair, fold, score)`` of the ``count`` folds where ``method`` is worst: by its mean MSE over the
+    conditions, or with ``against`` by how much it loses to that method on average."""
     scores: dict[tuple[str, int], list[float]] = {}
     for run in document["runs"]:
-        if run["method"] == method:
-            scores.setdefault((run["pair"], run["fold"]), []).append(run["mse"])
+        sign = 1.0 if run["method"] == method else -1.0 if run["method"] == against else 0.0
+        if sign:
+            scores.setdefault((run["pair"], run["fold"]), []).append(sign * run["mse"])
     ranked = sorted(((pair, fold, float(np.mean(v))) for (pair, fold), v in scores.items()), key=lambda r: -r[2])
     return ranked[:count]
 
@@ -72,16 +74,19 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("results", type=Path, help="results.json of a paper-protocol run")
     parser.add_argument("--method", default="hdb")
+    parser.add_argument("--against", help="rank folds by how much --method loses to this method")
+    parser.add_argument("--draw", nargs="+", help="methods drawn (default: every method of the run)")
     parser.add_argument("--count", type=int, default=2)
     parser.add_argument("--conditions", nargs="+", type=float, default=[5, 15, 25, 50, 75])
     parser.add_argument("--out", type=Path, default=Path("docs"))
     args = parser.parse_args(argv)
     document = json.loads(args.results.read_text())
     args.out.mkdir(parents=True, exist_ok=True)
-    for pair, fold, score in worst_folds(document, args.method, args.count):
+    what = f"{args.method} MSE" + (f" minus {args.against}'s" if args.against else "")
+    for pair, fold, score in worst_folds(document, args.method, args.count, args.against):
         path = args.out / f"fold_{document['timing']}_{pair.replace(':', '-')}_{fold}.png"
-        draw_fold(pair, fold, document["methods"], args.conditions, document["timing"], path)
-        print(f"{pair} fold {fold}: mean {args.method} MSE {score:.1f} -> {path}")
+        draw_fold(pair, fold, args.draw or document["methods"], args.conditions, document["timing"], path)
+        print(f"{pair} fold {fold}: mean {what} {score:.1f} -> {path}")
     return 0
 
 

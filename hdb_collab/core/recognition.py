@@ -9,6 +9,8 @@ min-sum forward and backward passes in ``O(n K^2)``.
 
 from __future__ import annotations
 
+import functools
+import math
 from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -65,29 +67,44 @@ def _threshold(best: float, cut_off: float) -> float:
 
 
 def solve_dp(distances: np.ndarray, weights: np.ndarray, cut_off: float) -> LevelSolution | None:
-    """Min-sum forward/backward passes: ``distances (n, K)``, ``weights (K, K)`` (inf = forbidden)."""
+    """Min-sum forward/backward passes: ``distances (n, K)``, ``weights (K, K)`` (inf = forbidden).
+
+    ``alpha[i, k]`` is the best cost of a sequence ending in node k at position i, ``beta[i, k]``
+    the best cost of its continuation; ``alpha + beta`` is the best cost of any sequence through
+    (i, k). ``O(n K^2)`` arithmetic in about ``4 n`` numpy calls: the backward pass is the forward
+    one on the transposed costs, so both advance in one stacked step per position; reductions call
+    the ufunc directly (``np.min`` goes through two Python wrappers) and the backtrack runs on ints.
+    """
     n, k = distances.shape
-    alpha = np.empty((n, k))
-    back = np.empty((n, k), dtype=np.int64)
-    alpha[0] = distances[0]
-    columns = np.arange(k)
+    alpha, beta = np.empty((n, k)), np.empty((n, k))
+    alpha[0], beta[-1] = distances[0], 0.0
+    steps = np.empty((2, k, k))
+    steps[0], steps[1] = weights, weights.T  # steps[1][j, i] = weights[i, j]: one step backwards
+    ahead = np.empty((n, 2, k))  # ahead[i]: the distances added at step i of either pass
+    ahead[:, 0], ahead[:, 1] = distances, distances[::-1]
+    back = np.empty((n, k), dtype=np.intp)
+    current = ahead[0]  # [alpha[i - 1], distances[n - i] + beta[n - i]]
     for i in range(1, n):
-        candidates = alpha[i - 1][:, None] + weights
-        back[i] = np.argmin(candidates, axis=0)
-        alpha[i] = candidates[back[i], columns] + distances[i]
-    last = int(np.argmin(alpha[-1]))
+        candidates = current[:, :, None] + steps
+        back[i] = candidates[0].argmin(axis=0)
+        minima = _minimum(candidates, axis=1)  # [alpha[i] - distances[i], beta[n - 1 - i]]
+        current = minima + ahead[i]
+        alpha[i], beta[n - 1 - i] = current[0], minima[1]
+    last = int(alpha[-1].argmin())
     best = float(alpha[-1, last])
-    if not np.isfinite(best):
+    if not math.isfinite(best):
         return None
-    sequence = np.empty(n, dtype=np.int64)
-    sequence[-1] = last
+    sequence = [last]
+    rows = back.tolist()
     for i in range(n - 1, 0, -1):
-        sequence[i - 1] = back[i, sequence[i]]
-    beta = np.zeros((n, k))
-    for i in range(n - 2, -1, -1):
-        beta[i] = np.min(weights + (distances[i + 1] + beta[i + 1])[None, :], axis=1)
-    through = (alpha + beta).min(axis=0)
-    return LevelSolution(sequence=sequence, cost=best, kept=through <= _threshold(best, cut_off))
+        sequence.append(rows[i][sequence[-1]])
+    through = _minimum(alpha + beta, axis=0)
+    return LevelSolution(
+        sequence=np.array(sequence[::-1], dtype=np.int64), cost=best, kept=through <= _threshold(best, cut_off)
+    )
+
+
+_minimum = np.minimum.reduce
 
 
 def solve_exhaustive(
@@ -130,51 +147,91 @@ def transition_weights(log_p: np.ndarray, weight: float) -> np.ndarray:
     return np.where(seen, -weight * np.where(seen, log_p, 0.0), np.inf)
 
 
+class SearchTables:
+    """What the search reads from the model for one configuration, prepared once (a ``Recogniser``
+    holds one): transition costs per level, each level's parents, and the standardised means of
+    every level searched stacked in one array, so one window's distances to all of them are a
+    single vectorised expression instead of one per level.
+
+    ``max_stacked`` bounds the stacked nodes: a deeper tree than that computes distances per level,
+    for the considered nodes only.
+    """
+
+    def __init__(
+        self,
+        db: HierarchicalDatabase,
+        config: RecognitionConfig,
+        weights: Sequence[np.ndarray] | None = None,
+        max_stacked: int = 4096,
+    ) -> None:
+        self.db, self.config = db, config
+        levels = db.levels
+        if weights is None:
+            weights = [transition_weights(level.log_transitions, config.transition_weight) for level in levels]
+        self.weights = tuple(weights)
+        self.first = min(config.start_level, db.depth) - 1
+        self.parents = tuple(level.parent for level in levels)
+        self.means = tuple(level.human_mean_std for level in levels)
+        sizes = [level.size for level in levels[self.first :]]
+        self.offsets = tuple([0] * self.first + np.concatenate([[0], np.cumsum(sizes)[:-1]]).tolist())
+        self.stacked = np.concatenate(self.means[self.first :]) if sum(sizes) <= max_stacked else None
+        if config.solver == "dp":
+            self.solver: Callable[[np.ndarray, np.ndarray, float], LevelSolution | None] = solve_dp
+        else:
+            self.solver = functools.partial(_exhaustive_solver, max_sequences=config.max_sequences)
+
+
+def _exhaustive_solver(d: np.ndarray, w: np.ndarray, c: float, max_sequences: int) -> LevelSolution | None:
+    return solve_exhaustive(d, w, c, max_sequences)
+
+
+def _distances(window: np.ndarray, means: np.ndarray) -> np.ndarray:
+    """``(n, K)`` Euclidean distances of the window's states to node means ``(K, d)``."""
+    difference = window[:, None, :] - means[None, :, :]
+    return np.sqrt(np.einsum("nkd,nkd->nk", difference, difference))
+
+
 def hierarchical_search(
     db: HierarchicalDatabase,
     window: np.ndarray,
     config: RecognitionConfig,
     weights: Sequence[np.ndarray] | None = None,
+    *,
+    tables: SearchTables | None = None,
 ) -> list[SearchStep]:
     """Search from ``start_level`` down to the deepest level; ``window`` is standardised ``(n, d_h)``.
 
-    ``weights[l]`` are level ``l``'s transition costs for ``config.transition_weight`` (computed
-    here when not given; a ``Recogniser`` computes them once). Returns one step per level
+    ``weights[l]`` are level ``l``'s transition costs for ``config.transition_weight``; ``tables``
+    (made for this ``db`` and ``config``) hold them with everything else the search reads (a
+    ``Recogniser`` makes them once; computed here when not given). Returns one step per level
     searched; the last is the recognised sequence. The search stops early, keeping the deepest
     answer, if a level allows no sequence among the kept nodes' children.
     """
-    if weights is None:
-        weights = [transition_weights(level.log_transitions, config.transition_weight) for level in db.levels]
-    solver: Callable[..., LevelSolution | None]
-    if config.solver == "dp":
-        solver = solve_dp
-    else:
-
-        def solver(d: np.ndarray, w: np.ndarray, c: float) -> LevelSolution | None:
-            return solve_exhaustive(d, w, c, config.max_sequences)
-
-    level = min(config.start_level, db.depth) - 1
-    considered = np.arange(db.levels[level].size)
+    if tables is None:
+        tables = SearchTables(db, config, weights)
+    solver, cut_off, last_level = tables.solver, config.cut_off, db.depth - 1
+    level = tables.first
+    considered = np.arange(tables.means[level].shape[0])
+    stacked = None if tables.stacked is None else _distances(window, tables.stacked)
     steps: list[SearchStep] = []
     while True:
-        difference = window[:, None, :] - db.levels[level].human_mean_std[considered][None, :, :]
-        distances = np.sqrt(np.einsum("nkd,nkd->nk", difference, difference))
-        solution = solver(distances, weights[level][np.ix_(considered, considered)], config.cut_off)
+        if stacked is None:
+            distances = _distances(window, tables.means[level][considered])
+        else:
+            distances = stacked[:, considered + tables.offsets[level]]
+        solution = solver(distances, tables.weights[level][considered[:, None], considered], cut_off)
         if solution is None:
             break
-        steps.append(
-            SearchStep(
-                level=level + 1,
-                considered=considered,
-                sequence=considered[solution.sequence],
-                cost=solution.cost,
-                kept=considered[solution.kept],
-            )
-        )
-        if level == db.depth - 1:
+        kept = considered[solution.kept]
+        steps.append(SearchStep(level + 1, considered, considered[solution.sequence], solution.cost, kept))
+        if level == last_level:
             break
-        considered = db.children_of(level, steps[-1].kept)
         level += 1
+        # Children of the kept nodes, in order: the next level's nodes whose parent is kept (a
+        # level's nodes are ordered by parent).
+        is_kept = np.zeros(tables.means[level - 1].shape[0], dtype=bool)
+        is_kept[kept] = True
+        considered = is_kept[tables.parents[level]].nonzero()[0]
     return steps
 
 
@@ -236,9 +293,7 @@ class Recogniser:
         self.config = config or RecognitionConfig()
         self._window: deque[np.ndarray] = deque(maxlen=self.config.window)
         self._paths: dict[tuple[int, int], tuple[np.ndarray, TimedPath]] = {}
-        self._weights = [
-            transition_weights(level.log_transitions, self.config.transition_weight) for level in db.levels
-        ]
+        self._tables = SearchTables(db, self.config)
 
     def reset(self) -> None:
         """Forget the window (the person was lost, or a new movement starts)."""
@@ -263,7 +318,7 @@ class Recogniser:
         """Search the tree with the current window and predict the human and robot paths."""
         if not self._window:
             raise RecognitionError("no human state observed yet")
-        steps = hierarchical_search(self.db, self.window, self.config, self._weights)
+        steps = hierarchical_search(self.db, self.window, self.config, tables=self._tables)
         if not steps:
             raise RecognitionError(f"no allowed node sequence at level {self.config.start_level} for this window")
         last = steps[-1]

@@ -1,0 +1,165 @@
+"""The optimised recognition gives exactly the answers of the straightforward code it replaced.
+
+``reference_solve_dp`` and ``reference_search`` are the solver and the search as they were before
+the fast paths (per-level distances, ``np.ix_`` sub-matrices, ``children_of``, argmin-indexed
+costs); they are kept here only to pin the fast code to them, bit for bit.
+"""
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from hdb_collab.core import DatabaseConfig, HierarchicalDatabase, Recogniser, RecognitionConfig
+from hdb_collab.core.recognition import (
+    LevelSolution,
+    SearchTables,
+    _threshold,
+    hierarchical_search,
+    solve_dp,
+    solve_exhaustive,
+    transition_weights,
+)
+from test.conftest import synthetic_demos
+from test.core.test_solvers import random_problem
+
+
+def reference_solve_dp(distances, weights, cut_off):
+    n, k = distances.shape
+    alpha = np.empty((n, k))
+    back = np.empty((n, k), dtype=np.int64)
+    alpha[0] = distances[0]
+    columns = np.arange(k)
+    for i in range(1, n):
+        candidates = alpha[i - 1][:, None] + weights
+        back[i] = np.argmin(candidates, axis=0)
+        alpha[i] = candidates[back[i], columns] + distances[i]
+    last = int(np.argmin(alpha[-1]))
+    best = float(alpha[-1, last])
+    if not np.isfinite(best):
+        return None
+    sequence = np.empty(n, dtype=np.int64)
+    sequence[-1] = last
+    for i in range(n - 1, 0, -1):
+        sequence[i - 1] = back[i, sequence[i]]
+    beta = np.zeros((n, k))
+    for i in range(n - 2, -1, -1):
+        beta[i] = np.min(weights + (distances[i + 1] + beta[i + 1])[None, :], axis=1)
+    through = (alpha + beta).min(axis=0)
+    return LevelSolution(sequence=sequence, cost=best, kept=through <= _threshold(best, cut_off))
+
+
+def reference_search(db, window, config):
+    """Returns ``(level, considered, sequence, cost, kept)`` per level searched."""
+    weights = [transition_weights(level.log_transitions, config.transition_weight) for level in db.levels]
+    if config.solver == "dp":
+        solver = reference_solve_dp
+    else:
+
+        def solver(d, w, c):
+            return solve_exhaustive(d, w, c, config.max_sequences)
+
+    level = min(config.start_level, db.depth) - 1
+    considered = np.arange(db.levels[level].size)
+    steps = []
+    while True:
+        difference = window[:, None, :] - db.levels[level].human_mean_std[considered][None, :, :]
+        distances = np.sqrt(np.einsum("nkd,nkd->nk", difference, difference))
+        solution = solver(distances, weights[level][np.ix_(considered, considered)], config.cut_off)
+        if solution is None:
+            break
+        steps.append((level + 1, considered, considered[solution.sequence], solution.cost, considered[solution.kept]))
+        if level == db.depth - 1:
+            break
+        considered = db.children_of(level, considered[solution.kept])
+        level += 1
+    return steps
+
+
+def assert_same_steps(fast, reference):
+    assert len(fast) == len(reference)
+    for step, (level, considered, sequence, cost, kept) in zip(fast, reference, strict=True):
+        assert step.level == level
+        np.testing.assert_array_equal(step.considered, considered)
+        np.testing.assert_array_equal(step.sequence, sequence)
+        assert step.cost == cost  # bit for bit, not approximately
+        np.testing.assert_array_equal(step.kept, kept)
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    k=st.integers(1, 40),
+    n=st.integers(1, 16),
+    sparsity=st.sampled_from([0.0, 0.3, 0.6, 0.9]),
+    weight=st.sampled_from([0.0, 0.5, 1.0, 3.0]),
+    cut_off=st.sampled_from([0.0, 0.5, 2.0, 10.0]),
+)
+def test_fast_dp_equals_the_reference_dp(seed, k, n, sparsity, weight, cut_off):
+    distances, weights = random_problem(seed, k, n, sparsity, weight)
+    fast, reference = solve_dp(distances, weights, cut_off), reference_solve_dp(distances, weights, cut_off)
+    if reference is None:
+        assert fast is None
+        return
+    np.testing.assert_array_equal(fast.sequence, reference.sequence)
+    assert fast.sequence.dtype == reference.sequence.dtype
+    assert fast.cost == reference.cost
+    np.testing.assert_array_equal(fast.kept, reference.kept)
+
+
+def test_fast_dp_equals_exhaustive_on_a_large_flat_level():
+    """K = 30 nodes, window 4: 810 000 sequences enumerated, the DP's answer the same."""
+    for seed in range(5):
+        distances, weights = random_problem(seed, 30, 4, 0.5, 1.0)
+        dp, ex = solve_dp(distances, weights, 2.0), solve_exhaustive(distances, weights, 2.0)
+        np.testing.assert_array_equal(dp.sequence, ex.sequence)
+        assert dp.cost == ex.cost
+        np.testing.assert_array_equal(dp.kept, ex.kept)
+
+
+_DATABASES: dict[int, HierarchicalDatabase] = {}
+
+
+def _database(seed: int) -> HierarchicalDatabase:
+    if seed not in _DATABASES:
+        _DATABASES[seed] = HierarchicalDatabase(DatabaseConfig(min_node_size=20, max_levels=6)).fit(
+            synthetic_demos(n_demos=4, seed=seed)
+        )
+    return _DATABASES[seed]
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    seed=st.integers(0, 1000),
+    window=st.integers(1, 16),
+    cut_off=st.sampled_from([0.0, 0.3, 1.0, 3.0]),
+    weight=st.sampled_from([0.0, 1.0, 2.0]),
+    start_level=st.integers(1, 7),
+    solver=st.sampled_from(["dp", "exhaustive"]),
+    max_stacked=st.sampled_from([0, 4096]),
+)
+def test_fast_search_equals_the_reference_search(seed, window, cut_off, weight, start_level, solver, max_stacked):
+    if solver == "exhaustive":
+        window = min(window, 4)
+    db = _database(seed % 4)
+    rng = np.random.default_rng(seed)
+    demo = synthetic_demos(n_demos=4, seed=seed % 4)[rng.integers(4)]
+    start = rng.integers(0, len(demo) - window)
+    observed = db.scaler.transform(demo.human[start : start + window] + rng.normal(scale=0.2, size=(window, 4)))
+    config = RecognitionConfig(
+        window=window, cut_off=cut_off, transition_weight=weight, solver=solver, start_level=start_level
+    )
+    tables = SearchTables(db, config, max_stacked=max_stacked)
+    assert_same_steps(hierarchical_search(db, observed, config, tables=tables), reference_search(db, observed, config))
+    assert_same_steps(hierarchical_search(db, observed, config), reference_search(db, observed, config))
+
+
+def test_recogniser_streams_the_reference_answers():
+    """A whole left-out demonstration streamed through a Recogniser, window 4 and 16."""
+    demos = synthetic_demos(n_demos=5, seed=3)
+    db = HierarchicalDatabase(DatabaseConfig(min_node_size=15, max_levels=7)).fit(demos[:4])
+    for window in (4, 16):
+        config = RecognitionConfig(window=window)
+        recogniser = Recogniser(db, config)
+        for state in demos[4].human:
+            recogniser.observe(state)
+            assert_same_steps(recogniser.recognise().steps, reference_search(db, recogniser.window, config))

@@ -244,7 +244,7 @@ class HierarchicalDatabase:
 
     def _split(self, z: np.ndarray) -> np.ndarray | None:
         """2-means labels (0/1) of one node's samples, or None when it cannot be split in two."""
-        if np.unique(z, axis=0).shape[0] < 2:
+        if not (z != z[0]).any():  # fewer than two distinct states (O(N); np.unique sorts the rows)
             return None
         # One thread: scikit-learn's OpenMP pool costs far more than it saves on a node of a few
         # thousand samples, and on a loaded machine it made builds 40 times slower.
@@ -253,7 +253,7 @@ class HierarchicalDatabase:
             halves = KMeans(
                 n_clusters=2, n_init=self.config.kmeans_restarts, random_state=self.config.seed
             ).fit_predict(z)
-        if np.unique(halves).shape[0] < 2:
+        if halves.min() == halves.max():
             return None
         return halves.astype(np.int64)
 

@@ -2,7 +2,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 LINT_PATHS := hdb_collab test bench
 
-.PHONY: test demo demo-handover bench-core bench-live bench-reliability lint clean
+.PHONY: test demo demo-handover bench bench-core bench-scale bench-live bench-reliability lint clean
 
 # One stamp for the whole environment: rebuilt when the pins or the build definition change.
 $(VENV)/.installed: requirements.txt setup.py
@@ -20,8 +20,15 @@ demo: $(VENV)/.installed
 demo-handover: $(VENV)/.installed
 	$(PY) -m hdb_collab.demo_handover
 
+# Every benchmark: bench/results/{core,scale,live}.json and bench/results/scaling.png (not tests:
+# the figures depend on the machine and its load; nothing here fails because the machine is slow).
+bench: bench-core bench-scale bench-live
+
 bench-core: $(VENV)/.installed
 	$(PY) bench/core.py
+
+bench-scale: $(VENV)/.installed
+	$(PY) bench/scale.py
 
 bench-live: $(VENV)/.installed
 	$(PY) bench/live.py

@@ -1,11 +1,13 @@
-"""Benchmark of the live pipeline: human poses at 100 Hz and 500 Hz through recogniser and synthesiser.
+"""Benchmark of the live pipeline: human poses at 100 Hz, 500 Hz and 1 kHz through recogniser and synthesiser.
 
 hdb_recogniser, hdb_synthesiser and hdb_sim_robot (for joint_states) run as processes on a ROS
 domain of their own; this process publishes the GShape:JShape left-out human demonstration as
 poses (looped, stamped with the send time) for 20 s per rate and receives ``hdb/robot_path`` and
 ``joint_trajectory``. Latency is receive time minus the pose's stamp (one clock). An update is
 dropped when a pose that moved the window on (``expected_updates``) got no trajectory. CPU is the
-share of one core over the run (from /proc), memory the resident set at its end and its peak.
+share of one core over the run (from /proc), memory the resident set at its end and its peak. The
+recogniser's own counts per rate (window updates, published, superseded by a newer pose: newest
+wins) are read from its ``/diagnostics``, one status a second.
 Writes ``bench/results/live.json``. Not a test: the figures depend on the machine and its load.
 """
 
@@ -22,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -65,6 +68,8 @@ class Driver:
             self.node.create_subscription(
                 JointTrajectory, topic, lambda data, t=topic: self.on_message(t, data), 100, raw=True
             )
+        self.recogniser_status: dict[str, str] = {}
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", self.on_diagnostics, 10)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.thread = threading.Thread(target=self.executor.spin, daemon=True)
@@ -74,6 +79,21 @@ class Driver:
         now = self.node.get_clock().now().nanoseconds
         stamp = int.from_bytes(data[4:8], "little", signed=True) * NS + int.from_bytes(data[8:12], "little")
         self.received[topic].append((stamp, now))
+
+    def on_diagnostics(self, msg: DiagnosticArray) -> None:
+        for status in msg.status:
+            if status.name == "hdb_recogniser":
+                self.recogniser_status = {kv.key: kv.value for kv in status.values}
+
+    def recogniser_counts(self) -> dict[str, int]:
+        keys = (
+            "window_updates",
+            "paths_published",
+            "superseded_newest_wins",
+            "withheld_low_confidence",
+            "prediction_failures",
+        )
+        return {key: int(self.recogniser_status.get(key, -1)) for key in keys}
 
     def stream(self, positions: np.ndarray, period: float, rate: float, seconds: float) -> np.ndarray:
         """Send ``positions`` (sampled every ``period``, looped) at ``rate`` Hz; returns the stamps sent."""
@@ -117,7 +137,7 @@ def latency_ms(pairs: list[tuple[int, int]], sent: set[int]) -> dict[str, float]
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--bags", type=Path, default=Path(__file__).parents[1] / "bags" / "GShape_JShape")
-    parser.add_argument("--rates", type=float, nargs="+", default=[100.0, 500.0])
+    parser.add_argument("--rates", type=float, nargs="+", default=[100.0, 500.0, 1000.0])
     parser.add_argument("--seconds", type=float, default=20.0)
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "live.json")
     args = parser.parse_args(argv)
@@ -150,9 +170,10 @@ def main(argv: list[str] | None = None) -> int:
                 for values in driver.received.values():
                     values.clear()
                 cpu_before = {name: cpu_seconds(pid) for name, pid in pids.items()}
+                counts_before = driver.recogniser_counts()
                 began = time.monotonic()
                 stamps = driver.stream(truth.human, db.t_D, rate, args.seconds)
-                time.sleep(1.0)  # answers in flight arrive; then a gap restarts the stream for the next rate
+                time.sleep(2.5)  # answers in flight and a diagnostics status arrive; the gap restarts the stream
                 elapsed = time.monotonic() - began
                 updates = stamps[expected_updates(stamps, db.t_D, window)]
                 sent = set(updates.tolist())
@@ -172,6 +193,9 @@ def main(argv: list[str] | None = None) -> int:
                         "pose_to_path": latency_ms(driver.received["/hdb/robot_path"], sent),
                     },
                     "nodes": {},
+                    "recogniser_counts": {
+                        key: value - counts_before[key] for key, value in driver.recogniser_counts().items()
+                    },
                 }
                 for name, pid in pids.items():
                     rss, peak = memory_mb(pid)
@@ -185,7 +209,8 @@ def main(argv: list[str] | None = None) -> int:
                 print(
                     f"{rate:5.0f} Hz: {run['window_updates']} updates, {run['updates_dropped']} dropped, "
                     f"pose-to-trajectory median {trajectory['median']:.1f} ms, p99 {trajectory['p99']:.1f} ms, "
-                    f"max {trajectory['max']:.1f} ms; CPU "
+                    f"max {trajectory['max']:.1f} ms; superseded "
+                    f"{run['recogniser_counts']['superseded_newest_wins']}; CPU "
                     + ", ".join(f"{n} {v['cpu_percent_of_one_core']:.0f} %" for n, v in run["nodes"].items())
                 )
         finally:

@@ -117,6 +117,7 @@ def plot(runs: list[dict], path: Path) -> None:
         ax.set_ylabel(label)
         ax.grid(True, which="both", alpha=0.3)
         ax.legend()
+    axes[1].set_ylim(0.05, 5.0)  # a constant update looks constant, not like noise magnified
     if synthetic:
         n = np.array([r["states"] for r in synthetic], dtype=float)
         axes[0].loglog(n, synthetic[0]["build_seconds"] * n / n[0], ":", color="gray", label="linear")
@@ -133,7 +134,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--one", nargs=2, metavar=("KIND", "STATES"), help="measure one database, print JSON")
     parser.add_argument("--out", type=Path, default=RESULTS / "scale.json")
     parser.add_argument("--plot", type=Path, default=RESULTS / "scaling.png")
+    parser.add_argument("--replot", action="store_true", help="only redraw the plot from --out")
     args = parser.parse_args(argv)
+    if args.replot:
+        plot(json.loads(args.out.read_text())["runs"], args.plot)
+        return 0
     if args.one:
         print(json.dumps(measure_one(args.one[0], int(args.one[1]))))
         return 0

@@ -74,19 +74,28 @@ def _banded_basis(config: DMPConfig, s: np.ndarray) -> tuple[np.ndarray, np.ndar
 def basis(config: DMPConfig, s: np.ndarray) -> np.ndarray:
     """Normalised, phase-scaled basis ``(len(s), n_basis)`` at normalised times ``s = t / tau``."""
     values, columns, reach = _banded_basis(config, s)
-    padded = np.zeros((values.shape[0], config.n_basis + 2 * reach))
-    np.put_along_axis(padded, columns, values, axis=1)
+    width = config.n_basis + 2 * reach
+    padded = np.zeros((values.shape[0], width))
+    # One flat scatter (a row's columns are distinct); put_along_axis is several times slower.
+    padded.ravel()[(np.arange(values.shape[0]) * width)[:, None] + columns] = values
     return padded[:, reach : reach + config.n_basis]
 
 
 @lru_cache(maxsize=256)
-def _regression(config: DMPConfig, n_samples: int) -> np.ndarray:
-    """Ridge solution operator ``(n_basis, n_samples)`` for a demonstration of ``n_samples``."""
+def _regression(config: DMPConfig, n_samples: int) -> tuple[np.ndarray, np.ndarray]:
+    """``phi.T (n_basis, n_samples)`` and the ridge Gram matrix ``(n_basis, n_basis)`` of a
+    demonstration of ``n_samples``: the weights solve ``gram w = phi.T target``.
+
+    Solving for the weights of each fit (``n_basis`` squared, a few right-hand sides) rather than
+    for the solution operator once (``n_samples`` right-hand sides) makes a length not seen
+    before cheap: a method whose paths vary in length (``hdb_track``) rarely hits this cache.
+    """
     phi = basis(config, np.linspace(0.0, 1.0, n_samples))
-    gram = phi.T @ phi + config.ridge * np.eye(config.n_basis)
-    operator = np.linalg.solve(gram, phi.T)
-    operator.setflags(write=False)
-    return operator
+    phi_t = np.ascontiguousarray(phi.T)
+    gram = phi_t @ phi + config.ridge * np.eye(config.n_basis)
+    phi_t.setflags(write=False)
+    gram.setflags(write=False)
+    return phi_t, gram
 
 
 @dataclass(frozen=True, eq=False)
@@ -110,14 +119,14 @@ class DMP:
         ddy = np.gradient(dy, period, axis=0)
         goal = y[-1]
         target = tau**2 * ddy - config.alpha_z * (config.beta_z * (goal - y) - tau * dy)
-        weights = _regression(config, y.shape[0]) @ target
+        phi_t, gram = _regression(config, y.shape[0])
+        weights = np.linalg.solve(gram, phi_t @ target)
         return cls(config=config, weights=weights, goal=goal.copy(), tau=float(tau))
 
     def forcing(self, s: np.ndarray) -> np.ndarray:
-        """Forcing term ``(len(s), d)`` at normalised times ``s``."""
-        values, columns, reach = _banded_basis(self.config, s)
-        padded = np.pad(self.weights, ((reach, reach), (0, 0)))
-        return np.einsum("nb,nbd->nd", values, padded[columns])
+        """Forcing term ``(len(s), d)`` at normalised times ``s``: the sparse basis, scattered into a
+        dense matrix, times the weights (one BLAS product; gathering the weights per band is slower)."""
+        return basis(self.config, s) @ self.weights
 
     def rollout(
         self,

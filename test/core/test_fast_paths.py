@@ -1,4 +1,5 @@
-"""The optimised recognition gives exactly the answers of the straightforward code it replaced.
+"""The optimised recognition gives exactly the answers of the straightforward code it replaced,
+and the optimised DMP fit and forcing term the same values up to rounding.
 
 ``reference_solve_dp`` and ``reference_search`` are the solver and the search as they were before
 the fast paths (per-level distances, ``np.ix_`` sub-matrices, ``children_of``, argmin-indexed
@@ -10,6 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from hdb_collab.core import DatabaseConfig, HierarchicalDatabase, Recogniser, RecognitionConfig
+from hdb_collab.core.dmp import DMP, DMPConfig, _banded_basis, basis
 from hdb_collab.core.recognition import (
     LevelSolution,
     SearchTables,
@@ -163,3 +165,37 @@ def test_recogniser_streams_the_reference_answers():
         for state in demos[4].human:
             recogniser.observe(state)
             assert_same_steps(recogniser.recognise().steps, reference_search(db, recogniser.window, config))
+
+
+def reference_forcing(dmp, s):
+    """The banded forcing term as it was: the weights gathered per band, summed with einsum."""
+    values, columns, reach = _banded_basis(dmp.config, s)
+    padded = np.pad(dmp.weights, ((reach, reach), (0, 0)))
+    return np.einsum("nb,nbd->nd", values, padded[columns])
+
+
+def reference_weights(config, positions, period):
+    """DMP weights as they were: the ridge solution operator ``(n_basis, M)`` applied to the target."""
+    y = np.asarray(positions, dtype=float)
+    tau = (y.shape[0] - 1) * period
+    dy = np.gradient(y, period, axis=0)
+    ddy = np.gradient(dy, period, axis=0)
+    target = tau**2 * ddy - config.alpha_z * (config.beta_z * (y[-1] - y) - tau * dy)
+    phi = basis(config, np.linspace(0.0, 1.0, y.shape[0]))
+    operator = np.linalg.solve(phi.T @ phi + config.ridge * np.eye(config.n_basis), phi.T)
+    return operator @ target
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), samples=st.integers(3, 1500), n_basis=st.sampled_from([1, 5, 30, 60]))
+def test_dmp_fit_and_forcing_equal_the_reference_to_rounding(seed, samples, n_basis):
+    """Not bit for bit (BLAS sums in another order, the weights are solved for directly): to 1e-9."""
+    rng = np.random.default_rng(seed)
+    config = DMPConfig(n_basis=n_basis)
+    positions = np.cumsum(rng.normal(size=(samples, 3)), axis=0)
+    dmp = DMP.fit(positions, 0.01, config)
+    expected = reference_weights(config, positions, 0.01)
+    np.testing.assert_allclose(dmp.weights, expected, rtol=1e-9, atol=1e-9 * np.abs(expected).max())
+    s = np.sort(rng.random(2 * samples))
+    expected = reference_forcing(dmp, s)
+    np.testing.assert_allclose(dmp.forcing(s), expected, rtol=1e-12, atol=1e-12 * np.abs(expected).max())

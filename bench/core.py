@@ -11,7 +11,9 @@
   ``sys.setprofile``.
 - Answers: ``runner.answer`` (predict + DMP synthesis from the robot's state) of ``hdb``,
   ``hdb_track`` and ``ip``, side by side on the same fold, after 10, 50 and 90 % of the left-out
-  human demonstration was observed (warm: the median of repeated answers; the first one too).
+  human demonstration was observed (warm: the median of repeated answers; the first one too), and
+  ``streamed``: one answer after every observed state of the whole demonstration, as live, where
+  paths of a new length miss the DMP regression cache (medians within 5 % of each fraction).
 
 Writes ``bench/results/core.json``. Not a test: the figures depend on the machine and its load.
 """
@@ -131,6 +133,27 @@ def answers(training, test, fractions, repeats: int) -> dict:
     return out
 
 
+def streamed_answers(training, test, fractions) -> dict:
+    """``answer`` after every observed state; medians around each fraction and over the stream."""
+    out = {}
+    for name in ("hdb", "hdb_track", "ip"):
+        method = make_method(name).fit(training)
+        method.reset()
+        seconds = np.full(len(test), np.nan)
+        for i, state in enumerate(test.human):
+            method.observe(state)
+            if i >= 4:
+                seconds[i] = answer(method, test.robot[i], test.period)[1]
+        out[name] = {
+            "median_ms": float(np.nanmedian(seconds) * 1e3),
+            "p99_ms": float(np.nanpercentile(seconds, 99) * 1e3),
+        }
+        for fraction in fractions:
+            band = seconds[int((fraction - 0.05) * len(test)) : int((fraction + 0.05) * len(test))]
+            out[name][f"{round(fraction * 100)}%_median_ms"] = float(np.nanmedian(band) * 1e3)
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--pair", default="GShape:JShape")
@@ -203,9 +226,16 @@ def main(argv: list[str] | None = None) -> int:
     ip50 = results["answers"]["ip"]["50%"]["answer_median_ms"]
     for name in ("hdb", "hdb_track"):
         results["ratios"][f"ip_over_{name}_answer_50"] = ip50 / results["answers"][name]["50%"]["answer_median_ms"]
+    results["streamed_answers"] = streamed = streamed_answers(training, test, (0.1, 0.5, 0.9))
+    for name, figures in streamed.items():
+        results["ratios"][f"{name}_streamed_90_over_10"] = figures["90%_median_ms"] / figures["10%_median_ms"]
+    for name in ("hdb", "hdb_track"):
+        results["ratios"][f"ip_over_{name}_streamed_50"] = (
+            streamed["ip"]["50%_median_ms"] / streamed[name]["50%_median_ms"]
+        )
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(results, indent=2) + "\n")
-    print(json.dumps({"ratios": results["ratios"], "answers": results["answers"]}, indent=2))
+    print(json.dumps({key: results[key] for key in ("ratios", "answers", "streamed_answers")}, indent=2))
     return 0
 
 

@@ -161,6 +161,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--windows", type=int, nargs="+", default=list(range(1, 17)))
     parser.add_argument("--exhaustive-windows", type=int, nargs="+", default=[1, 2, 3, 4, 5, 6])
     parser.add_argument("--flat-updates", type=int, default=40)
+    parser.add_argument("--passes", type=int, default=3, help="streams of the demonstration per update figure")
     parser.add_argument("--repeats", type=int, default=50)
     parser.add_argument("--out", type=Path, default=RESULTS / "core.json")
     args = parser.parse_args(argv)
@@ -183,14 +184,21 @@ def main(argv: list[str] | None = None) -> int:
         "machine": {"python": platform.python_version(), "processor": platform.processor() or platform.machine()},
     }
 
-    hierarchical: dict = {"dp": {}, "exhaustive": {}, "identical": {}, "calls": {}}
+    hierarchical: dict = {"dp": {}, "exhaustive": {}, "identical": {}, "calls": {}, "passes": args.passes}
+    # Every configuration streams the demonstration once per pass, the configurations interleaved:
+    # a burst of load from elsewhere on the machine is shared out instead of landing on one of them.
+    configs = [("dp", w, RecognitionConfig(window=w)) for w in args.windows] + [
+        ("exhaustive", w, RecognitionConfig(window=w, solver="exhaustive")) for w in args.exhaustive_windows
+    ]
+    seconds: dict = {(solver, window): [] for solver, window, _ in configs}
+    for _ in range(args.passes):
+        for solver, window, config in configs:
+            seconds[solver, window].append(time_updates(db, test.human, config, limit=len(test)))
+    for (solver, window), runs in seconds.items():
+        hierarchical[solver][window] = summary(np.concatenate(runs))
     for window in args.windows:
-        config = RecognitionConfig(window=window)
-        hierarchical["dp"][window] = summary(time_updates(db, test.human, config, limit=len(test)))
         print(f"hierarchical dp window {window}: {hierarchical['dp'][window]['median_ms']:.3f} ms median")
     for window in args.exhaustive_windows:
-        config = RecognitionConfig(window=window, solver="exhaustive")
-        hierarchical["exhaustive"][window] = summary(time_updates(db, test.human, config, limit=len(test)))
         hierarchical["identical"][window] = identical_searches(db, test.human, window, 3, limit=len(test))
     for window in (4, 16):
         hierarchical["calls"][window] = calls_per_update(db, test.human, RecognitionConfig(window=window))

@@ -193,16 +193,17 @@ class InteractionPrimitives:
         information, vector, _, _, _ = self._information(duration, self.stride)
         return np.linalg.solve(information, vector)
 
-    def log_likelihood(self, duration: float, stride: int | None = None) -> float:
+    def log_likelihood(self, duration: float, stride: int | None = None, noise: np.ndarray | None = None) -> float:
         """Log marginal likelihood of the observed (subsampled) human positions at their phases.
 
         ``y ~ N(Phi mu, Phi Sigma Phi^T + W^-1)``, computed in information form from the factor of
         ``Lambda + Phi^T W Phi`` (``Lambda = Sigma^-1``): by the determinant lemma its log-determinant
         less ``log|Lambda| + log|W|`` is that of the covariance, and the quadratic form equals the
         posterior mean ``m``'s ``(y - Phi m)^T W (y - Phi m) + (m - mu)^T Lambda (m - mu)``.
-        ``stride`` (default the model's own) lets several models score the same samples.
+        ``stride`` (default the model's own) lets several models score the same samples, and
+        ``noise`` (the std per human dimension; default the model's own) with the same noise.
         """
-        information, vector, rows, observed, weights = self._information(duration, stride or self.stride)
+        information, vector, rows, observed, weights = self._information(duration, stride or self.stride, noise)
         factor = scipy.linalg.cho_factor(information)
         theta = scipy.linalg.cho_solve(factor, vector)
         q = self.config.n_basis + 2
@@ -214,7 +215,7 @@ class InteractionPrimitives:
         return -0.5 * (quadratic + log_det + observed.size * np.log(2.0 * np.pi))
 
     def _information(
-        self, duration: float, stride: int
+        self, duration: float, stride: int, noise: np.ndarray | None = None
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Posterior information matrix and vector, with the responses, positions and noise precisions.
 
@@ -225,7 +226,7 @@ class InteractionPrimitives:
         index = self._subsampled(len(self._observed), stride)
         rows = self._response_at(np.clip(index * self.period / duration, 0.0, 1.0))  # (n_obs, q)
         observed = np.array(self._observed)[index]  # (n_obs, d_h)
-        weights = 1.0 / (cfg.observation_noise * self.human_scale) ** 2  # (d_h,)
+        weights = 1.0 / (cfg.observation_noise * self.human_scale if noise is None else noise) ** 2  # (d_h,)
         q = cfg.n_basis + 2
         information = self.precision.copy()
         vector = self.precision @ self.mean
@@ -271,6 +272,9 @@ class InteractionPrimitives:
         )
 
 
+SELECTION_NOISE = 0.1  # the mixture's task-scoring noise, a fraction of the pooled human std (README)
+
+
 class IPMixture:
     """IP's multi-task form (Ewerton et al., Humanoids 2015): one IP per task, chosen by likelihood.
 
@@ -278,14 +282,20 @@ class IPMixture:
     and each group gets its own IP. Every human state goes to all of them; at ``predict`` each
     scores the observed positions by their marginal likelihood at its own phase estimate, all on
     the same samples (one stride from the pooled mean duration: a count that differed per task
-    would bias the comparison). With a uniform prior the task posterior is the softmax of these;
-    the answer is the most probable task's IP's own prediction.
+    would bias the comparison) and with the same observation noise, ``selection_noise`` times the
+    std of all tasks' human positions (each IP's own noise is a fraction of *its* task's spread:
+    scored with it, the task of the smallest spread explains every observation near the common
+    start best). With a uniform prior the task posterior is the softmax of these; the answer is
+    the most probable task's IP's own prediction.
     """
 
     name = "ip_mixture"
 
-    def __init__(self, config: IPConfig | None = None) -> None:
+    def __init__(self, config: IPConfig | None = None, selection_noise: float = SELECTION_NOISE) -> None:
+        if not (np.isfinite(selection_noise) and selection_noise > 0):
+            raise ValueError(f"selection_noise must be positive, got {selection_noise}")
         self.config = config or IPConfig()
+        self.selection_noise = float(selection_noise)
         self.primitives: tuple[InteractionPrimitives, ...] = ()
 
     def fit(self, demos: Sequence[Demonstration]) -> IPMixture:
@@ -302,6 +312,8 @@ class IPMixture:
         self.primitives = tuple(InteractionPrimitives(self.config).fit(group) for group in groups.values())
         mean_duration = float(np.mean([demo.duration for demo in demos]))
         self.stride = sample_stride(mean_duration, demos[0].period, self.config.dtw_points)
+        pooled = np.concatenate([demo.human_positions for demo in demos]).std(axis=0)
+        self.noise = self.selection_noise * np.maximum(pooled, 1e-12)
         return self
 
     def _check_fitted(self) -> None:
@@ -322,7 +334,7 @@ class IPMixture:
         estimates = [primitive.phase() for primitive in self.primitives]
         log_likelihood = np.array(
             [
-                primitive.log_likelihood(duration, self.stride)
+                primitive.log_likelihood(duration, self.stride, self.noise)
                 for primitive, (_, duration) in zip(self.primitives, estimates, strict=True)
             ]
         )

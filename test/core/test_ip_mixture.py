@@ -77,3 +77,17 @@ def test_misuse_is_named(two_tasks):
     mixture = IPMixture().fit(two_tasks)
     with pytest.raises(RuntimeError, match="no human state"):
         mixture.predict(two_tasks[0].robot[0])
+
+
+def test_tasks_are_scored_with_one_noise_whatever_their_spread(two_tasks):
+    """Scored with each IP's own noise (a fraction of its task's spread), the task of the smaller
+    spread explains an observation near the common start best; with the mixture's common noise,
+    the likelihoods of one observation differ between tasks only by how well each explains it."""
+    mixture = IPMixture().fit(two_tasks[1:7] + two_tasks[8:])
+    pooled = np.concatenate([d.human_positions for d in two_tasks[1:7] + two_tasks[8:]]).std(axis=0)
+    np.testing.assert_allclose(mixture.noise, mixture.selection_noise * pooled)
+    for test in (two_tasks[0], two_tasks[7]):
+        observe(mixture, test, len(test) // 10)
+        assert mixture.predict(test.robot[len(test) // 10 - 1]).task == test.task
+    with pytest.raises(ValueError, match="selection_noise"):
+        IPMixture(selection_noise=0.0)

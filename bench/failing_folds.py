@@ -84,7 +84,7 @@ def main(argv: list[str] | None = None) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     what = f"{args.method} MSE" + (f" minus {args.against}'s" if args.against else "")
     for pair, fold, score in worst_folds(document, args.method, args.count, args.against):
-        path = args.out / f"fold_{document['timing']}_{pair.replace(':', '-')}_{fold}.png"
+        path = args.out / f"fold_{document['timing']}_{pair.replace(':', '-')}_{fold}_{args.method}.png"
         draw_fold(pair, fold, args.draw or document["methods"], args.conditions, document["timing"], path)
         print(f"{pair} fold {fold}: mean {what} {score:.1f} -> {path}")
     return 0

@@ -1,4 +1,4 @@
-"""The handover bags through the real nodes (as ``make demo-handover``): 3-D poses in, six UR5 joints out."""
+"""The handover bags through the real nodes (as ``make demo-handover``, method hdb_track): 3-D poses in, six UR5 joints out."""
 
 import pytest
 
@@ -13,7 +13,7 @@ def test_an_unseen_handover_runs_through_builder_recogniser_synthesiser_and_robo
     families.mkdir()
     for family in ("chest", "shelf"):  # a model of two tasks: the recogniser must say which it sees
         (families / family).symlink_to(BAGS / "handover" / family)
-    live, summary = run_handover(families, "chest", "hdb", tmp_path / "out", domain)
+    live, summary = run_handover(families, "chest", "hdb_track", tmp_path / "out", domain)
     result = live.result
     log = (tmp_path / "out" / "logs" / "hdb_recogniser.log").read_text()
     counts = recogniser_counts(log)

@@ -1,4 +1,4 @@
-"""The handover bags through the real nodes (as ``make demo-handover``, method hdb_track): 3-D poses in, six UR5 joints out."""
+"""The handover bags through the real nodes (as ``make demo-handover``, hdb_track): 3-D poses in, six joints out."""
 
 import pytest
 

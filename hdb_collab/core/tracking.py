@@ -47,7 +47,10 @@ class TrackingConfig:
     phase_uncertainty: float = 0.1  # along-path noise: this fraction of the remaining duration at robot speed
     state_beam: float = 30.0  # nats below its demonstration's best at which an alignment state is dropped
     demo_beam: float = 12.0  # tempered log-weight below its task's best at which a demonstration is dropped
-    task_beam: float = 50.0  # log-likelihood below the best task's at which a task is dropped
+    # log-likelihood below the best task's at which a task is dropped. Off by default: a dropped task
+    # never comes back, and early evidence can be wrong by far more than any useful beam (LASA
+    # JShape_2:Khamesh demo 5 trails NShape:PShape by over 50 nats at 25 % observed and leads from 50 %).
+    task_beam: float = np.inf
     use_human: bool = True  # False: the ablation, the elapsed time alone drives the alignment
 
     def __post_init__(self) -> None:

@@ -181,3 +181,23 @@ def test_default_beams_keep_the_answer_of_the_exact_recursion(database, demos):
     a, b = exact.predict(demos[1].robot[89]).robot_path, pruned.predict(demos[1].robot[89]).robot_path
     np.testing.assert_allclose(a.points, b.points, atol=1e-3 * np.ptp(a.points))
     assert a.duration == pytest.approx(b.duration, rel=1e-3)
+
+
+def test_a_task_that_trails_early_can_still_win():
+    """In one database of the ten default pairs, LASA JShape_2:Khamesh demo 5 looks like
+    NShape:PShape up to a quarter of its movement (by over 50 nats) and like itself from half of
+    it: no task may be pruned for good on early evidence."""
+    from hdb_collab.datasets import load_tasks
+    from hdb_collab.evaluation.runner import DEFAULT_PAIRS
+
+    demos = load_tasks(list(DEFAULT_PAIRS))
+    index = [k for k, demo in enumerate(demos) if demo.task == "JShape_2:Khamesh"][5]
+    test = demos[index]
+    method = HDBTrackMethod().fit(demos[:index] + demos[index + 1 :])
+    quarter, half = len(test) // 4, len(test) // 2
+    observe(method, test, quarter)
+    assert method.predict(test.robot[quarter - 1]).task == "NShape:PShape"
+    for state in test.human[quarter:half]:
+        method.observe(state)
+    prediction = method.predict(test.robot[half - 1])
+    assert prediction.task == "JShape_2:Khamesh" and prediction.task_confidence > 0.99

@@ -281,7 +281,9 @@ def run_fold(task: FoldTask) -> tuple[list[dict], list[dict]]:
     """
     config = task.config
     demos = _demonstrations(config.pairs, config.timing, config.multi, task.pair)
-    test = [d for d in demos if d.task == task.pair][task.fold]
+    # A spec's own demonstrations may hold several tasks (``handover:all``): only multi-task mode
+    # picks the fold among the demonstrations of the fold's pair.
+    test = [d for d in demos if d.task == task.pair][task.fold] if config.multi else demos[task.fold]
     training = [d for d in demos if d is not test]
     same_task = [d for d in training if d.task == test.task]
     runs, executed = [], []

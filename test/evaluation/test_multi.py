@@ -45,3 +45,12 @@ def test_the_multi_mode_writes_the_task_fields_and_figures(tmp_path):
     assert header.endswith("task_true,task_recognised,mse_oracle")
     for figure in ("fig7_task_accuracy.png", "fig8_confusion.png"):
         assert (tmp_path / figure).stat().st_size > 5_000
+
+
+def test_a_spec_holding_several_tasks_is_one_pair_outside_multi_mode():
+    """``handover:all`` holds the three families as tasks; evaluated as one spec, every one of its
+    72 demonstrations is a fold of it."""
+    from hdb_collab.evaluation.runner import EvaluationConfig, evaluate
+
+    results = evaluate(EvaluationConfig(pairs=("handover:all",), conditions=(50,), methods=("mean",)), progress=False)
+    assert sorted({run["fold"] for run in results.runs}) == list(range(72))

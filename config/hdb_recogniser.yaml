@@ -27,6 +27,8 @@ hdb_recogniser:
     solver: "dp"
     # first tree level searched (1 = root)
     start_level: 3
+    # announce a new task on hdb/task once this confident (0: at once)
+    task_min_confidence: 0.9
     # lambda: weight of -log P(transition)
     transition_weight: 1.0
     # sliding window length n_W, in database periods

@@ -84,6 +84,7 @@ PARAMETERS = (
     "frame_id",
     "robot_joint_names",
     "diagnostics_period",
+    "task_min_confidence",
 )
 STATIC = ("pose_queue_depth", "diagnostics_period")
 
@@ -122,6 +123,8 @@ def check_parameters(values: dict[str, object]) -> RecognitionConfig:
         raise ValueError(f"low_confidence_action must be one of {list(LOW_CONFIDENCE_ACTIONS)}, got {action!r}")
     if not (np.isfinite(values["hold_duration"]) and values["hold_duration"] > 0):
         raise ValueError(f"hold_duration must be positive, got {values['hold_duration']}")
+    if not 0 <= values["task_min_confidence"] <= 1:
+        raise ValueError(f"task_min_confidence must be in [0, 1], got {values['task_min_confidence']}")
     if not (np.isfinite(values["diagnostics_period"]) and values["diagnostics_period"] > 0):
         raise ValueError(f"diagnostics_period must be positive, got {values['diagnostics_period']}")
     joints = [j for j in values["robot_joint_names"] if j]
@@ -150,6 +153,7 @@ class RecogniserNode(Node):
         declare(self, "frame_id", "", "frame the poses must be in (empty: the model's frame)")
         declare(self, "robot_joint_names", [""], "the robot's joints (empty: those on joint_states)")
         diagnostics_period = declare(self, "diagnostics_period", 1.0, "seconds between /diagnostics messages")
+        declare(self, "task_min_confidence", 0.9, "announce a new task on hdb/task once this confident (0: at once)")
         self.config = guard_parameters(self, PARAMETERS, check_parameters, self.apply_parameters, STATIC)
         self.gate = ConfidenceGate(self.get_parameter("max_cost").value)
 
@@ -180,6 +184,7 @@ class RecogniserNode(Node):
         self.last_level = OK
         self.task: str | None = None  # the recognised task, and the method's confidence in it
         self.task_confidence: float | None = None
+        self.latest_task: str | None = None  # the newest answer's task, announced or not
         self.task_changes = 0
         self.worker = RecognitionWorker(
             self.inbox, lambda: self.live, self.robot_state, self.on_batch, before_batch=self.take_loaded
@@ -387,9 +392,16 @@ class RecogniserNode(Node):
         self.announce_task(prediction.task, prediction.task_confidence)
 
     def announce_task(self, task: str | None, confidence: float | None) -> None:
-        """Publish the recognised task on ``hdb/task`` when it changes (methods that name none: never)."""
-        self.task_confidence = confidence
+        """Publish the recognised task on ``hdb/task`` when it changes to one the method is sure of.
+
+        At a person's rest pose, shared by every task, the most probable task flickers; an
+        application reacting to ``hdb/task`` hears a change only at ``task_min_confidence``
+        (methods that give no confidence: at every change; methods that name no task: never).
+        """
+        self.latest_task, self.task_confidence = task, confidence
         if task is None or task == self.task:
+            return
+        if confidence is not None and confidence < self.get_parameter("task_min_confidence").value:
             return
         self.task = task
         self.task_changes += 1
@@ -462,6 +474,7 @@ class RecogniserNode(Node):
             "max_cost": self.gate.max_cost,
             "last_refusal": self.last_refusal,
             "task": self.task or "",
+            "task_latest": self.latest_task or "",
             "task_confidence": "" if self.task_confidence is None else f"{self.task_confidence:.3f}",
             "task_changes": self.task_changes,
             "worker_failures": len(self.worker.failures),

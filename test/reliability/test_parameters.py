@@ -17,6 +17,11 @@ AT_START = {
     "recogniser max_gap under a period": ("recogniser", ["max_gap:=0.5"], "max_gap must be at least one period"),
     "recogniser unknown method": ("recogniser", ["method:=nope"], "method 'nope' is not registered"),
     "recogniser negative max_cost": ("recogniser", ["max_cost:=-1.0"], "max_cost must be non-negative"),
+    "recogniser task confidence over 1": (
+        "recogniser",
+        ["task_min_confidence:=1.5"],
+        "task_min_confidence must be in [0, 1]",
+    ),
     "recogniser wrong type": ("recogniser", ["window:=four"], "'window' to 'four' of type 'STRING', expecting type"),
     "synthesiser unparseable value": (
         "synthesiser",

@@ -115,7 +115,10 @@ class LiveModel:
                 self.method.reset()
                 for state in window:
                     self.method.observe(state)
-                method_cost = self.method.predict(demos[d].robot[min(k - 1, len(demos[d]) - 1)]).cost
+                try:
+                    method_cost = self.method.predict(demos[d].robot[min(k - 1, len(demos[d]) - 1)]).cost
+                except (RuntimeError, ValueError):  # a window the method refuses (live: a failed update)
+                    continue
                 reports_cost = method_cost is not None
             costs.append(self._raw_cost(method_cost, window))
         self.method.reset()

@@ -190,3 +190,29 @@ def test_the_latest_slot_keeps_the_newest_and_counts_the_rest():
         slot.put(k)
     assert worker.step() and handled == [4] and slot.superseded == 4
     assert not worker.step()
+
+
+def test_the_cost_scale_skips_windows_the_method_refuses(database, demos):
+    """A window the method cannot answer (an exhaustive search too large) is no evidence of the
+    demonstrations' cost: calibration skips it instead of refusing the model."""
+    from dataclasses import replace
+
+    model = LiveModel.of(database, "hdb", RecognitionConfig())
+
+    class RefusesEveryOther:
+        def __init__(self, method):
+            self.method, self.calls = method, 0
+
+        def __getattr__(self, name):
+            return getattr(self.method, name)
+
+        def predict(self, robot_state):
+            self.calls += 1
+            if self.calls % 2:
+                raise ValueError("exhaustive search over too many sequences")
+            return self.method.predict(robot_state)
+
+    refusing = replace(model, method=RefusesEveryOther(model.method))
+    scale = refusing.calibrate(database.demonstrations())
+    assert np.isfinite(scale) and scale > 0
+    assert 0.5 < scale / model.cost_scale < 2.0

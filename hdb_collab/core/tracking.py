@@ -36,7 +36,10 @@ class TrackingConfig:
     step_log_probs: tuple[float, float, float] = (-1.0, 0.0, -1.0)  # stay, advance one sample, skip one
     start_spread: float = 0.05  # prior: the observation starts within this fraction of a demonstration
     sharpness: float = 3.0  # demo weights ~ exp(sharpness * mean log-likelihood per observed sample)
-    pace_prior: float = 20.0  # samples of prior belief in the demonstrated pace
+    # Samples of prior belief in the demonstrated pace. Strong: the alignment already follows the
+    # person's phase, and extrapolating a pace measured on a few hundred samples rushed the robot in
+    # closed loop (LOOCV on the ten default pairs, 20 / 100 / 400 / 1000 / 3000; README).
+    pace_prior: float = 1000.0
     pace_bounds: tuple[float, float] = (0.5, 2.0)  # the person's pace relative to a demonstration
     path_points: int = 100
     condition_ridge: float = 0.1  # shrinkage of the demonstrations' covariances (fraction of the diagonal)

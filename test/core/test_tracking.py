@@ -65,7 +65,9 @@ def test_the_answer_moves_with_the_robot_and_ends_near_the_demonstrated_goals(me
     assert np.all(path.goal >= goals.min(axis=0) - 0.05) and np.all(path.goal <= goals.max(axis=0) + 0.05)
 
 
-def test_the_pace_of_the_person_sets_the_remaining_duration(method, demos):
+def test_the_pace_of_the_person_sets_the_remaining_duration(database, demos):
+    """With a weak pace prior (the default is strong: LASA is best served by the demonstrated pace)."""
+    method = HDBTrackMethod(TrackingConfig(pace_prior=20.0)).use(database)
     demo = demos[2]
     k = len(demo) // 2
     observe(method, demo, k)

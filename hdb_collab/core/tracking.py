@@ -47,7 +47,9 @@ class TrackingConfig:
     human_features: int = 10  # observed human positions (evenly over the observation) conditioned on
     robot_noise_levels: tuple[float, ...] = (0.001, 0.005, 0.02, 0.1, 0.5, 1e3)  # fractions of robot variance
     noise_phases: int = 20  # phases at which the robot noise level is chosen by leave-one-out
-    phase_uncertainty: float = 0.1  # along-path noise: this fraction of the remaining duration at robot speed
+    # Along-path noise: this fraction of the remaining duration at robot speed (LOOCV on the ten
+    # default pairs over 0 / 0.1 / 0.2 / 0.3 / 0.5 by the mean MSE over conditions, both protocols; README).
+    phase_uncertainty: float = 0.2
     state_beam: float = 30.0  # nats below its demonstration's best at which an alignment state is dropped
     demo_beam: float = 12.0  # tempered log-weight below its task's best at which a demonstration is dropped
     # log-likelihood below the best task's at which a task is dropped. Off by default: a dropped task

@@ -59,8 +59,14 @@ def test_the_answer_moves_with_the_robot_and_ends_near_the_demonstrated_goals(me
     path = method.predict(shifted).robot_path
     assert isinstance(path, TimedPath)
     moved = path.points[0] - here.points[0]
-    # Towards the robot, never past it; joints along which the demos never vary stay put (noise).
-    assert np.all(moved >= -1e-9) and np.all(moved <= 0.05 + 1e-9) and moved.max() > 0.01
+    shift = shifted[0::2] - demo.robot[59][0::2]
+    # Towards the robot, never past it: the start's move along the shift is positive and at most the
+    # shift, and the start ends closer to the robot. Joints along which the demos hardly vary stay
+    # (nearly) put, and the along-path noise couples the joints a little.
+    along = moved @ shift / np.linalg.norm(shift)
+    assert 0.005 < along <= np.linalg.norm(shift) + 1e-9
+    assert np.linalg.norm(path.points[0] - shifted[0::2]) < np.linalg.norm(here.points[0] - shifted[0::2]) - 0.005
+    assert np.all(moved >= -1e-3) and np.all(moved <= shift + 1e-9)
     goals = np.array([d.robot_positions[-1] for d in demos])
     assert np.all(path.goal >= goals.min(axis=0) - 0.05) and np.all(path.goal <= goals.max(axis=0) + 0.05)
 

@@ -123,7 +123,43 @@ def process_batch(live: LiveRecognition, samples: list[Sample], robot_state: Cal
     return batch
 
 
-class RecognitionWorker:
+class SurvivingThread:
+    """A daemon thread calling ``step()`` until stopped, surviving (and keeping the last ten of) any
+    exception a step raises: one bad input must not end a node's processing."""
+
+    def __init__(self, name: str, wake: Callable[[], None]) -> None:
+        self._stop = threading.Event()
+        self._wake = wake
+        self.failures: list[str] = []  # exceptions the loop survived (a bug, not bad input), newest last
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+
+    def start(self) -> SurvivingThread:
+        self._thread.start()
+        return self
+
+    def stop(self, timeout: float = 5.0) -> None:
+        self._stop.set()
+        self._wake()
+        if self._thread.is_alive():
+            self._thread.join(timeout)
+
+    @property
+    def alive(self) -> bool:
+        return self._thread.is_alive()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                self.step()
+            except Exception as error:  # noqa: BLE001 - the worker must outlive any one bad input
+                self.failures = [*self.failures[-9:], f"{type(error).__name__}: {error}"]
+                self._stop.wait(0.01)  # a fault that repeats must not spin the CPU
+
+    def step(self) -> object:
+        raise NotImplementedError
+
+
+class RecognitionWorker(SurvivingThread):
     """The thread that drains the inbox into ``live`` batch by batch (see the module docstring).
 
     ``live()`` gives the current ``LiveRecognition`` (None: no model yet; samples are then
@@ -141,36 +177,12 @@ class RecognitionWorker:
         before_batch: Callable[[], None] = lambda: None,
         idle: float = 0.05,
     ) -> None:
+        super().__init__("recognition_worker", inbox.wake)
         self.inbox, self._live, self._robot_state = inbox, live, robot_state
         self._on_batch, self._before_batch, self.idle = on_batch, before_batch, idle
-        self._stop = threading.Event()
         self.batches = 0
         self.busy = 0.0  # seconds spent processing batches
         self.without_model = 0  # samples that arrived while no model was loaded
-        self.failures: list[str] = []  # exceptions the loop survived (a bug, not bad input), newest last
-        self._thread = threading.Thread(target=self._run, name="recognition_worker", daemon=True)
-
-    def start(self) -> RecognitionWorker:
-        self._thread.start()
-        return self
-
-    def stop(self, timeout: float = 5.0) -> None:
-        self._stop.set()
-        self.inbox.wake()
-        if self._thread.is_alive():
-            self._thread.join(timeout)
-
-    @property
-    def alive(self) -> bool:
-        return self._thread.is_alive()
-
-    def _run(self) -> None:
-        while not self._stop.is_set():
-            try:
-                self.step()
-            except Exception as error:  # noqa: BLE001 - the worker must outlive any one bad batch
-                self.failures = [*self.failures[-9:], f"{type(error).__name__}: {error}"]
-                self._stop.wait(0.01)  # a fault that repeats must not spin the CPU
 
     def step(self) -> Batch | None:
         """One round: apply what waits (``before_batch``), take every queued sample, process them."""
@@ -223,7 +235,7 @@ class LatestSlot:
             self._ready.notify_all()
 
 
-class LatestWorker:
+class LatestWorker(SurvivingThread):
     """A thread that hands the newest item of a ``LatestSlot`` to ``handle``, at most one per ``min_period()``."""
 
     def __init__(
@@ -233,34 +245,10 @@ class LatestWorker:
         min_period: Callable[[], float] = lambda: 0.0,
         idle: float = 0.05,
     ) -> None:
+        super().__init__("latest_worker", slot.wake)
         self.slot, self._handle, self._min_period, self.idle = slot, handle, min_period, idle
-        self._stop = threading.Event()
         self._last = -np.inf
         self.handled = 0
-        self.failures: list[str] = []
-        self._thread = threading.Thread(target=self._run, name="latest_worker", daemon=True)
-
-    def start(self) -> LatestWorker:
-        self._thread.start()
-        return self
-
-    def stop(self, timeout: float = 5.0) -> None:
-        self._stop.set()
-        self.slot.wake()
-        if self._thread.is_alive():
-            self._thread.join(timeout)
-
-    @property
-    def alive(self) -> bool:
-        return self._thread.is_alive()
-
-    def _run(self) -> None:
-        while not self._stop.is_set():
-            try:
-                self.step()
-            except Exception as error:  # noqa: BLE001 - the worker must outlive any one bad input
-                self.failures = [*self.failures[-9:], f"{type(error).__name__}: {error}"]
-                self._stop.wait(0.01)  # a fault that repeats must not spin the CPU
 
     def step(self) -> bool:
         """Wait out ``min_period`` since the last one, then handle the newest item; False if none came."""

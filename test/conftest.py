@@ -1,4 +1,4 @@
-"""Shared fixtures: small synthetic demonstrations that build in milliseconds."""
+"""Shared fixtures: small synthetic demonstrations that build in milliseconds, and node processes."""
 
 from __future__ import annotations
 
@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from hdb_collab.core import DatabaseConfig, Demonstration, HierarchicalDatabase
+from hdb_collab.live.processes import ProcessGroup, ros_domain
 
 
 def synthetic_demos(n_demos: int = 5, seed: int = 0, period: float = 0.01) -> list[Demonstration]:
@@ -32,3 +33,17 @@ def demos() -> list[Demonstration]:
 @pytest.fixture(scope="session")
 def database(demos) -> HierarchicalDatabase:
     return HierarchicalDatabase(DatabaseConfig(min_node_size=10, max_levels=6)).fit(demos)
+
+
+@pytest.fixture
+def domain():
+    """A ROS domain of this test's own (nodes of other tests do not hear it)."""
+    with ros_domain() as reserved:
+        yield reserved
+
+
+@pytest.fixture
+def group(domain, tmp_path):
+    """Child processes (nodes) on the test's domain, stopped at its end, logs in ``tmp_path/logs``."""
+    with ProcessGroup(domain, tmp_path / "logs") as processes:
+        yield processes

@@ -136,7 +136,7 @@ class ProcessGroup:
             if not self.alive(name):
                 break
             time.sleep(0.05)
-        raise ProcessError(f"{name} logged no {pattern!r}:\n{self.log(name)}")
+        raise ProcessError(f"{name} logged no {pattern!r} (x{count}):\n{self.log(name)}")
 
     def alive(self, name: str) -> bool:
         return self.children[name].poll() is None

@@ -5,24 +5,10 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
-import pytest
-
-from hdb_collab.live.processes import ProcessGroup, ros_domain
+from hdb_collab.live.processes import ProcessGroup
 
 REPO = Path(__file__).parents[2]
 BAGS = REPO / "bags"
-
-
-@pytest.fixture
-def domain():
-    with ros_domain() as reserved:
-        yield reserved
-
-
-@pytest.fixture
-def group(domain, tmp_path):
-    with ProcessGroup(domain, tmp_path / "logs") as processes:
-        yield processes
 
 
 def wait_for_log(group: ProcessGroup, name: str, pattern: str, timeout: float = 60.0, count: int = 1) -> None:

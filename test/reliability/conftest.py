@@ -9,7 +9,6 @@ lost (stored files damaged, window updates neither answered nor reported superse
 from __future__ import annotations
 
 import re
-import time
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -19,7 +18,7 @@ import pytest
 
 from hdb_collab.bags import bag_folders, read_demonstration, read_demonstration_bags
 from hdb_collab.core import DatabaseConfig, HierarchicalDatabase
-from hdb_collab.live.processes import ProcessGroup, ros_domain, use_discovery_profile
+from hdb_collab.live.processes import ProcessGroup, use_discovery_profile
 
 BAGS = Path(__file__).parents[2] / "bags"
 # The test's own participants announce themselves as often as the nodes do (set at collection,
@@ -95,38 +94,13 @@ def gshape(tmp_path_factory) -> Pair:
     return Pair(path, db, human, robot, db.t_D)
 
 
-def wait_for_log(group: ProcessGroup, name: str, pattern: str, timeout: float = 60.0, count: int = 1) -> str:
-    """Wait until a child's log has ``count`` lines matching ``pattern``; returns the last match."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        found = re.findall(pattern, group.log_path(name).read_text(errors="replace"))
-        if len(found) >= count:
-            return found[-1]
-        if not group.alive(name):
-            break
-        time.sleep(0.05)
-    raise AssertionError(f"{name} logged no {pattern!r} (x{count}):\n{group.log(name, 60)}")
-
-
 def log_time(group: ProcessGroup, name: str, pattern: str, timeout: float = 60.0) -> int:
     """The time (ns, the node's own log stamp) of the first log line of ``name`` matching ``pattern``."""
-    wait_for_log(group, name, pattern, timeout)
+    group.wait_for_log(name, pattern, timeout)
     for line in group.log_path(name).read_text(errors="replace").splitlines():
         if re.search(pattern, line) and (stamp := re.search(r"\[(\d+)\.(\d{9})\]", line)):
             return int(stamp.group(1)) * 1_000_000_000 + int(stamp.group(2))
     raise AssertionError(f"{name}: no time stamp on the line matching {pattern!r}")
-
-
-@pytest.fixture
-def domain():
-    with ros_domain() as reserved:
-        yield reserved
-
-
-@pytest.fixture
-def group(domain, tmp_path):
-    with ProcessGroup(domain, tmp_path / "logs") as processes:
-        yield processes
 
 
 def pytest_terminal_summary(terminalreporter, exitstatus, config):

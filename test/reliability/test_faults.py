@@ -20,8 +20,8 @@ from hdb_collab.core import DatabaseConfig, HierarchicalDatabase
 from hdb_collab.core.model_file import file_sha256
 from hdb_collab.live.controller import check_joint_trajectory
 from hdb_collab.live.processes import ProcessGroup, node_command, ros_domain
-from test.nodes.conftest import recogniser_counts, unaccounted
-from test.reliability.conftest import BAGS, log_time, wait_for_log
+from test.nodes.conftest import recogniser_counts, unaccounted, wait_for_log
+from test.reliability.conftest import BAGS, log_time
 from test.reliability.driver import Driver
 
 IN_CREATE = 0x100

@@ -23,7 +23,7 @@ from hdb_collab.core.model_file import file_sha256
 from hdb_collab.live.processes import ProcessGroup, node_command, ros_domain
 from test.conftest import synthetic_demos
 from test.core.test_model_file import header_of, npy_bytes, rewrite, set_header
-from test.reliability.conftest import wait_for_log
+from test.nodes.conftest import wait_for_log
 from test.reliability.driver import Driver
 
 JOINTS = ["joint_1", "joint_2"]

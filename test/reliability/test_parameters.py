@@ -5,8 +5,7 @@ from __future__ import annotations
 import pytest
 
 from hdb_collab.live.processes import ProcessGroup, node_command, ros_domain
-from test.nodes.conftest import BAGS
-from test.reliability.conftest import wait_for_log
+from test.nodes.conftest import BAGS, wait_for_log
 from test.reliability.driver import Driver
 
 AT_START = {

@@ -155,13 +155,21 @@ def test_a_pose_far_outside_the_demonstrations_sends_one_hold_and_reports_low_co
     far = segment(gshape, 640, 100) + 3 * span
     driver.joints(JOINTS, [1.5, -2.5])
     began = driver.now_ns()
-    stamps = driver.stream(far, gshape.period)
+    # Stamped one period apart, not at the send time: a sender stalled by a busy machine would
+    # otherwise look like a lost person (a gap restarts the window and re-arms the hold).
+    period_ns = round(gshape.period * NS)
+    stamps = driver.stream(far, gshape.period, stamps=lambda k, now: began + k * period_ns)
     driver.wait_for(lambda: level(driver, began) == DiagnosticStatus.WARN, 10, "a low-confidence warning")
     assert "low confidence" in driver.status("hdb_recogniser", began).message
     after = counters(driver, settled(driver))
-    withheld = int(after["withheld_low_confidence"]) - int(before["withheld_low_confidence"])
-    superseded = int(after["superseded_newest_wins"]) - int(before["superseded_newest_wins"])
-    assert withheld + superseded >= 90 and int(after["holds_sent"]) - int(before["holds_sent"]) == 1
+    delta = {k: int(after[k]) - int(before[k]) for k in before if before[k].lstrip("-").isdigit()}
+    # One restart (the pause before the stream), then every window update withheld, superseded or
+    # answered while the window still held states near the demonstrations; none lost.
+    assert delta["poses_received"] >= 90 and delta["window_restarts"] == 1, delta
+    assert delta["window_updates"] == delta["withheld_low_confidence"] + delta["superseded_newest_wins"] + delta[
+        "paths_published"
+    ], delta
+    assert delta["paths_published"] <= 4 and delta["holds_sent"] == 1, delta
     answered = paths_for(driver, stamps)
     holds = [r for r in answered if np.ptp(r.trajectory()[2], axis=0).max() == 0]
     assert len(holds) == 1 and np.allclose(holds[0].trajectory()[2][0], [1.5, -2.5])

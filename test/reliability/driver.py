@@ -112,12 +112,16 @@ class Driver:
         stamps: Callable[[int, int], int] | None = None,
         frame_id: str = "world",
         rate: float | None = None,
+        steady: bool = False,
     ) -> list[int]:
         """Send ``positions`` ``(N, 2)`` one every ``period`` s of wall time (or at ``rate`` Hz); returns the stamps.
 
-        ``stamps(k, now_ns)`` gives pose k's stamp (default: the send time).
+        ``stamps(k, now_ns)`` gives pose k's stamp (default: the send time). ``steady`` stamps pose k
+        at the first send time plus k intervals, as a tracker's clock would: a sender stalled by a
+        busy machine then does not look like a gap in the person's movement.
         """
         interval = 1.0 / rate if rate else period
+        first, step = self.now_ns(), round(interval * 1e9)
         sent = []
         began = time.monotonic()
         for k, (x, y) in enumerate(np.asarray(positions, dtype=float)):
@@ -125,7 +129,7 @@ class Driver:
             if delay > 0:
                 time.sleep(delay)
             now = self.now_ns()
-            stamp = now if stamps is None else stamps(k, now)
+            stamp = first + k * step if steady else now if stamps is None else stamps(k, now)
             self.pose(stamp, x, y, frame_id)
             sent.append(stamp)
         return sent

@@ -133,7 +133,7 @@ def test_a_gap_restarts_the_window_instead_of_bridging_it(rig, gshape, tally):
     driver.stream(segment(gshape, 460, 60), gshape.period)
     before = counters(driver, settled(driver))
     time.sleep(20 * gshape.period)  # the tracker lost the person for 20 periods (max_gap is 5)
-    stamps = driver.stream(segment(gshape, 540, 60), gshape.period)
+    stamps = driver.stream(segment(gshape, 540, 60), gshape.period, steady=True)
     after = counters(driver, settled(driver))
     assert int(after["window_restarts"]) - int(before["window_restarts"]) == 1
     # The window refills from the first pose after the gap: that pose only starts the stream (a bridged
@@ -155,10 +155,7 @@ def test_a_pose_far_outside_the_demonstrations_sends_one_hold_and_reports_low_co
     far = segment(gshape, 640, 100) + 3 * span
     driver.joints(JOINTS, [1.5, -2.5])
     began = driver.now_ns()
-    # Stamped one period apart, not at the send time: a sender stalled by a busy machine would
-    # otherwise look like a lost person (a gap restarts the window and re-arms the hold).
-    period_ns = round(gshape.period * NS)
-    stamps = driver.stream(far, gshape.period, stamps=lambda k, now: began + k * period_ns)
+    stamps = driver.stream(far, gshape.period, steady=True)  # one restart only: the pause before
     driver.wait_for(lambda: level(driver, began) == DiagnosticStatus.WARN, 10, "a low-confidence warning")
     assert "low confidence" in driver.status("hdb_recogniser", began).message
     after = counters(driver, settled(driver))
@@ -166,9 +163,10 @@ def test_a_pose_far_outside_the_demonstrations_sends_one_hold_and_reports_low_co
     # One restart (the pause before the stream), then every window update withheld, superseded or
     # answered while the window still held states near the demonstrations; none lost.
     assert delta["poses_received"] >= 90 and delta["window_restarts"] == 1, delta
-    assert delta["window_updates"] == delta["withheld_low_confidence"] + delta["superseded_newest_wins"] + delta[
-        "paths_published"
-    ], delta
+    assert (
+        delta["window_updates"]
+        == delta["withheld_low_confidence"] + delta["superseded_newest_wins"] + delta["paths_published"]
+    ), delta
     assert delta["paths_published"] <= 4 and delta["holds_sent"] == 1, delta
     answered = paths_for(driver, stamps)
     holds = [r for r in answered if np.ptp(r.trajectory()[2], axis=0).max() == 0]

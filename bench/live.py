@@ -40,6 +40,7 @@ from hdb_collab.nodes.probe import GraphProbe
 
 NODES = ("hdb_recogniser", "hdb_synthesiser", "hdb_sim_robot")
 TICKS = os.sysconf("SC_CLK_TCK")
+REPEAT_PAUSE = 20  # periods between repetitions of the movement (the recogniser's max_gap is 5)
 
 
 def cpu_seconds(pid: int) -> float:
@@ -96,19 +97,26 @@ class Driver:
         return {key: int(self.recogniser_status.get(key, -1)) for key in keys}
 
     def stream(self, positions: np.ndarray, period: float, rate: float, seconds: float) -> np.ndarray:
-        """Send ``positions`` (sampled every ``period``, looped) at ``rate`` Hz; returns the stamps sent."""
+        """Send ``positions`` (sampled every ``period``) at ``rate`` Hz; returns the stamps sent.
+
+        The movement repeats with a pause of ``REPEAT_PAUSE`` periods in between, as a person
+        doing the task again: the pause restarts the recogniser's window (longer than its
+        ``max_gap``), where a loop without one would jump from the end to the start.
+        """
         duration = (len(positions) - 1) * period
+        cycle = duration + REPEAT_PAUSE * period
         grid = np.arange(len(positions)) * period
-        count = int(seconds * rate)
-        stamps = np.empty(count, dtype=np.int64)
+        moments = np.arange(int(seconds * rate)) / rate
+        moments = moments[moments % cycle <= duration]
+        stamps = np.empty(moments.size, dtype=np.int64)
         start = time.monotonic()
         msg = PoseStamped()
         msg.header.frame_id = "world"
-        for k in range(count):
-            delay = start + k / rate - time.monotonic()
+        for k, moment in enumerate(moments):
+            delay = start + moment - time.monotonic()
             if delay > 0:
                 time.sleep(delay)
-            t = (k / rate) % duration
+            t = moment % cycle
             msg.pose.position.x = float(np.interp(t, grid, positions[:, 0]))
             msg.pose.position.y = float(np.interp(t, grid, positions[:, 1]))
             now = self.node.get_clock().now()
@@ -210,7 +218,8 @@ def main(argv: list[str] | None = None) -> int:
                     f"{rate:5.0f} Hz: {run['window_updates']} updates, {run['updates_dropped']} dropped, "
                     f"pose-to-trajectory median {trajectory['median']:.1f} ms, p99 {trajectory['p99']:.1f} ms, "
                     f"max {trajectory['max']:.1f} ms; superseded "
-                    f"{run['recogniser_counts']['superseded_newest_wins']}; CPU "
+                    f"{run['recogniser_counts']['superseded_newest_wins']}, withheld "
+                    f"{run['recogniser_counts']['withheld_low_confidence']}; CPU "
                     + ", ".join(f"{n} {v['cpu_percent_of_one_core']:.0f} %" for n, v in run["nodes"].items())
                 )
         finally:

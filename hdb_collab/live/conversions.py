@@ -9,6 +9,7 @@ saves building a Python object per point; this module never imports a message pa
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -217,6 +218,155 @@ def _encode_points_one_by_one(cdr: _Cdr, ns: np.ndarray, positions: np.ndarray, 
         cdr.int32(int(ns[k]) // NS)
         cdr.uint32(int(ns[k]) % NS)
     return bytes(cdr.data)
+
+
+@dataclass(frozen=True)
+class DecodedTrajectory:
+    """A ``trajectory_msgs/JointTrajectory`` read from CDR bytes: header, names and point arrays."""
+
+    stamp_ns: int
+    frame_id: str
+    joint_names: list[str]
+    times: np.ndarray  # (K,) seconds from start
+    positions: np.ndarray  # (K, J)
+    velocities: np.ndarray | None  # (K, J), None unless every point has one per joint
+
+
+class _CdrReader:
+    """Reads what ``_Cdr`` writes; every read is bounds-checked (``ConversionError``)."""
+
+    def __init__(self, data: bytes) -> None:
+        self.data = data
+        if len(data) < 4 or data[1] != 1:
+            raise ConversionError("not a little-endian CDR message")
+        self.offset = 4
+
+    def align(self, size: int) -> None:
+        self.offset += -(self.offset - 4) % size
+
+    def _take(self, size: int) -> int:
+        at = self.offset
+        if at + size > len(self.data):
+            raise ConversionError(f"the message ends at byte {len(self.data)}, {at + size} needed")
+        self.offset = at + size
+        return at
+
+    def uint32(self) -> int:
+        self.align(4)
+        at = self._take(4)
+        return int.from_bytes(self.data[at : at + 4], "little", signed=False)
+
+    def int32(self) -> int:
+        self.align(4)
+        at = self._take(4)
+        return int.from_bytes(self.data[at : at + 4], "little", signed=True)
+
+    def string(self) -> str:
+        size = self.uint32()
+        at = self._take(size)
+        if size == 0 or self.data[at + size - 1] != 0:
+            raise ConversionError("a string is not NUL-terminated")
+        return self.data[at : at + size - 1].decode(errors="replace")
+
+    def doubles(self) -> tuple[int, int]:
+        """A float64 sequence: its element count and the byte offset of its first element."""
+        count = self.uint32()
+        if count:
+            self.align(8)
+        return count, self._take(8 * count)
+
+    def point(self) -> tuple[tuple[int, ...], tuple[int, int, int]]:
+        """One ``JointTrajectoryPoint``: its four sequence lengths and the offsets of positions,
+        velocities and time_from_start."""
+        (n_p, at_p), (n_v, at_v), (n_a, _), (n_e, _) = (self.doubles() for _ in range(4))
+        self.align(4)
+        at_t = self._take(8)
+        return (n_p, n_v, n_a, n_e), (at_p, at_v, at_t)
+
+
+def decode_joint_trajectory(data: bytes) -> DecodedTrajectory:
+    """CDR bytes of a ``trajectory_msgs/JointTrajectory`` (a raw subscription's) as arrays.
+
+    Deserialising into message objects costs rclpy a Python object per point (5 ms for the
+    1000 points of a synthesised trajectory); here the points are read with numpy: the first
+    few one by one, which fixes their layout (it repeats every one or two points), then every
+    point's four sequence lengths are checked where that layout puts them and the values
+    gathered at once. Points that break the pattern are read one by one.
+    """
+    data = data if isinstance(data, bytes) else bytes(data)
+    reader = _CdrReader(data)
+    sec = reader.int32()
+    nanosec = reader.uint32()
+    frame_id = reader.string()
+    names = [reader.string() for _ in range(reader.uint32())]
+    count = reader.uint32()
+    if count == 0:
+        raise ConversionError("the trajectory has no points")
+    if count > len(data):
+        raise ConversionError(f"the trajectory claims {count} points in {len(data)} bytes")
+    starts, lengths, slots = [], [], []
+    for _ in range(min(count, 3)):
+        starts.append(reader.offset)
+        found_lengths, found_slots = reader.point()
+        lengths.append(found_lengths)
+        slots.append(found_slots)
+    if count > 3:
+        lengths, slots = _repeated_points(reader, data, count, starts, lengths, slots)
+    lengths, slots = np.asarray(lengths), np.asarray(slots)
+    joints = len(names)
+    if np.any(lengths[:, 0] != joints):
+        raise ConversionError(f"trajectory points do not all have {joints} positions")
+    buffer = np.frombuffer(data, dtype=np.uint8)
+    span = np.arange(8 * joints)
+
+    def gathered(column: int) -> np.ndarray:
+        return buffer[slots[:, column, None] + span].view("<f8").reshape(count, joints)
+
+    time_bytes = buffer[slots[:, 2, None] + np.arange(8)]
+    seconds = np.ascontiguousarray(time_bytes[:, :4]).view("<i4")[:, 0].astype(np.int64)
+    nanoseconds = np.ascontiguousarray(time_bytes[:, 4:]).view("<u4")[:, 0].astype(np.int64)
+    times = (seconds * NS + nanoseconds) / NS
+    velocities = gathered(1).copy() if np.all(lengths[:, 1] == joints) else None
+    return DecodedTrajectory(sec * NS + nanosec, frame_id, names, times, gathered(0).copy(), velocities)
+
+
+def _repeated_points(
+    reader: _CdrReader, data: bytes, count: int, starts: list, lengths: list, slots: list
+) -> tuple[np.ndarray, np.ndarray]:
+    """Every point's lengths ``(K, 4)`` and slots ``(K, 3)``, assuming the layout of the first two
+    points repeats (checked)."""
+    stride = starts[2] - starts[0]  # two points: back at the same alignment
+    first = starts[0]
+    k = np.arange(count)
+    group, phase = k // 2, k % 2
+    base = first + group * stride + np.where(phase == 1, starts[1] - first, 0)
+    relative_slots = np.array([np.array(slots[i]) - starts[i] for i in (0, 1)])
+    predicted_slots = base[:, None] + relative_slots[phase]
+    # Where the layout puts each point's four length fields (counted from the point's start).
+    fields = []
+    for i in (0, 1):
+        probe, at = _CdrReader(data), []
+        probe.offset = starts[i]
+        for _ in range(4):
+            probe.align(4)
+            at.append(probe.offset - starts[i])
+            probe.doubles()
+        fields.append(at)
+    field_at = base[:, None] + np.array(fields)[phase]
+    end = int(base[-1]) + (starts[2] - starts[1] if phase[-1] == 1 else starts[1] - starts[0])
+    buffer = np.frombuffer(data, dtype=np.uint8)
+    if end <= len(data) and stride % 8 == 0:
+        found = buffer[field_at[:, :, None] + np.arange(4)].view("<u4")[..., 0]
+        expected = np.array(lengths[:2])[phase]
+        if np.array_equal(found, expected):
+            reader.offset = end
+            return expected, predicted_slots
+    for _ in range(count - 3):  # the pattern broke: one by one
+        starts.append(reader.offset)
+        found_lengths, found_slots = reader.point()
+        lengths.append(found_lengths)
+        slots.append(found_slots)
+    return np.array(lengths), np.array(slots)
 
 
 def encode_path(stamp: int, frame_id: str, axes: Sequence[str], positions: np.ndarray) -> bytes:

@@ -13,7 +13,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
-from hdb_collab.live.conversions import NS, ConversionError, joint_trajectory_arrays, stamp_ns
+from hdb_collab.live.conversions import NS, ConversionError, decode_joint_trajectory
 from hdb_collab.live.follower import FollowerError, TrajectoryFollower
 from hdb_collab.nodes.common import COMMAND_QOS, STATE_QOS, THROTTLE, declare, guard_parameters, now_ns, spin
 
@@ -44,7 +44,8 @@ class SimRobotNode(Node):
         names, initial, rate = guard_parameters(self, PARAMETERS, check_parameters, self.apply_parameters, STATIC)
         self.follower = TrajectoryFollower(names, initial)
         self.publisher = self.create_publisher(JointState, "joint_states", STATE_QOS)
-        self.create_subscription(JointTrajectory, "joint_trajectory", self.on_trajectory, COMMAND_QOS)
+        # Raw: a synthesised trajectory has a point per output period, read with numpy, not as objects.
+        self.create_subscription(JointTrajectory, "joint_trajectory", self.on_trajectory, COMMAND_QOS, raw=True)
         self.timer = self.create_timer(1.0 / rate, self.tick)
         self.rejected = 0
         self.get_logger().info(f"ready: joints {names} at {initial}, {rate} Hz")
@@ -56,11 +57,11 @@ class SimRobotNode(Node):
             self.timer = self.create_timer(1.0 / checked[2], self.tick)
             self.get_logger().info(f"publishing joint_states at {checked[2]} Hz")
 
-    def on_trajectory(self, msg: JointTrajectory) -> None:
+    def on_trajectory(self, data: bytes) -> None:
         now = now_ns(self) / NS
         try:
-            names, times, positions, velocities = joint_trajectory_arrays(msg)
-            self.follower.accept(names, times, positions, velocities, stamp=stamp_ns(msg.header.stamp) / NS, now=now)
+            t = decode_joint_trajectory(data)
+            self.follower.accept(t.joint_names, t.times, t.positions, t.velocities, stamp=t.stamp_ns / NS, now=now)
         except (ConversionError, FollowerError) as error:
             self.rejected += 1
             self.get_logger().error(f"joint_trajectory rejected: {error}", throttle_duration_sec=THROTTLE)

@@ -2,7 +2,8 @@
 
 The joints are read from ``joint_states`` by name and moved on to the path's stamp with their
 velocities (the state is up to one joint-state period old). No trajectory is made from an unknown
-start: without joint states, with a stale one (older than ``max_joint_state_age`` on arrival) or
+start: without joint states, with a stale one (older than ``max_joint_state_age`` since it arrived,
+or since its stamp when that reads this node's clock) or
 one lacking the path's joints, the path is dropped and the reason logged (throttled) and counted
 on ``/diagnostics``. Every trajectory is made safe (``live.safety``: within the joint limits,
 clamped or refused by ``limit_mode``; no NaN; strictly increasing time; at rest at the end; a first
@@ -28,9 +29,9 @@ from hdb_collab.live.controller import JointLimits
 from hdb_collab.live.conversions import (
     NS,
     ConversionError,
+    decode_joint_trajectory,
     encode_joint_trajectory,
     joint_state_arrays,
-    joint_trajectory_arrays,
     stamp_ns,
 )
 from hdb_collab.live.planning import DEFAULT_OUTPUT_PERIOD, PlanningError, plan_trajectory
@@ -52,6 +53,9 @@ from hdb_collab.nodes.common import (
 )
 
 HOLD = 0.2  # seconds a late trajectory is held at its goal beyond now, so it does not end in the past
+# Seconds within which a joint state's stamp and its arrival agree when both read one clock; stamps
+# further off (a bag replayed without --restamp, another machine's clock) are not used for its age.
+CLOCK_AGREEMENT = 10.0
 PARAMETERS = (
     "output_period",
     "min_publish_period",
@@ -117,7 +121,7 @@ class SynthesiserNode(Node):
 
         self.publisher = self.create_publisher(JointTrajectory, "joint_trajectory", STREAM_QOS)
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
-        self.create_subscription(JointTrajectory, "hdb/robot_path", self.on_path, STREAM_QOS)
+        self.create_subscription(JointTrajectory, "hdb/robot_path", self.on_path, STREAM_QOS, raw=True)
         self.create_subscription(JointState, "joint_states", self.on_joint_state, sensor_qos(10))
         self.create_timer(diagnostics_period, self.publish_diagnostics)
         self.joint_state: tuple[JointState, int] | None = None  # the newest, with its receive time
@@ -151,8 +155,8 @@ class SynthesiserNode(Node):
     def on_joint_state(self, msg: JointState) -> None:
         self.joint_state = (msg, now_ns(self))
 
-    def on_path(self, msg: JointTrajectory) -> None:
-        self.slot.put(msg)  # the worker takes the newest
+    def on_path(self, data: bytes) -> None:
+        self.slot.put(data)  # the worker takes the newest (decoded there: the executor only queues)
 
     def current_joints(self, names: list[str], stamp: int) -> tuple[np.ndarray, np.ndarray | None]:
         """The robot's joints at ``stamp``: the newest joint state moved on with its velocities.
@@ -162,11 +166,16 @@ class SynthesiserNode(Node):
         if self.joint_state is None:
             raise NoStart("missing", "no joint_states received yet")
         msg, received = self.joint_state
-        age = (now_ns(self) - received) / NS
+        now, state_stamp = now_ns(self), stamp_ns(msg.header.stamp)
+        age, since = (now - received) / NS, "arrived"
+        # A state measured long ago is stale however late it arrived (a stalled process hands it on
+        # late): judged by its stamp too, when the stamp is on this node's clock.
+        if state_stamp and abs(received - state_stamp) <= CLOCK_AGREEMENT * NS and now - state_stamp > now - received:
+            age, since = (now - state_stamp) / NS, "was stamped"
         if age > self.max_age:
             raise NoStart(
                 "stale",
-                f"joint_states is stale: the newest arrived {age:.2f} s ago (max_joint_state_age {self.max_age})",
+                f"joint_states is stale: the newest {since} {age:.2f} s ago (max_joint_state_age {self.max_age})",
             )
         try:
             positions, velocities = joint_state_arrays(msg, names)
@@ -176,7 +185,6 @@ class SynthesiserNode(Node):
             raise NoStart("not finite", f"joint_states has non-finite positions {positions.tolist()} for {names}")
         if velocities is not None and not np.all(np.isfinite(velocities)):
             velocities = None
-        state_stamp = stamp_ns(msg.header.stamp)
         if velocities is not None and state_stamp != 0 and stamp != 0:
             ahead = np.clip((stamp - state_stamp) / NS, -self.max_extrapolation, self.max_extrapolation)
             positions = positions + velocities * ahead
@@ -187,19 +195,20 @@ class SynthesiserNode(Node):
         self.last_problem = reason
         self.get_logger().warning(f"hdb/robot_path not synthesised: {reason}", throttle_duration_sec=THROTTLE)
 
-    def synthesise(self, msg: JointTrajectory) -> None:
-        """One path to one trajectory, or a logged reason why not (the worker thread)."""
+    def synthesise(self, data: bytes) -> None:
+        """One path (CDR bytes) to one trajectory, or a logged reason why not (the worker thread)."""
         log = self.get_logger()
         safety = self.safety
         try:
-            names, times, points, _ = joint_trajectory_arrays(msg)
+            msg = decode_joint_trajectory(data)
+            names, times, points = msg.joint_names, msg.times, msg.positions
             path = TimedPath(times - times[0], points, duration=float(times[-1] - times[0]))
         except (ConversionError, ValueError) as error:
             self.malformed += 1
             self.last_problem = f"the path is malformed: {error}"
             log.warning(f"hdb/robot_path not synthesised: {self.last_problem}", throttle_duration_sec=THROTTLE)
             return
-        stamp = stamp_ns(msg.header.stamp)
+        stamp = msg.stamp_ns
         try:
             current, velocity = self.current_joints(names, stamp)
         except NoStart as error:
@@ -225,7 +234,7 @@ class SynthesiserNode(Node):
             log.error(f"trajectory not sent, it is unsafe: {problems}", throttle_duration_sec=THROTTLE)
             return
         self.publisher.publish(  # serialised directly: no Python object per point
-            encode_joint_trajectory(stamp, msg.header.frame_id, names, times, positions, velocities)
+            encode_joint_trajectory(stamp, msg.frame_id, names, times, positions, velocities)
         )
         self.published += 1
 

@@ -107,3 +107,86 @@ def test_encoded_trajectories_decode_as_jazzy_messages(joints, with_velocities):
         np.testing.assert_array_equal(v, velocities)
     else:
         assert all(len(point.velocities) == 0 for point in message.points)
+
+
+def irregular_trajectory(rng: np.random.Generator, points: int, joints: int) -> bytes:
+    """A JointTrajectory as another publisher might send it: points with and without velocities,
+    accelerations and efforts of any length (serialised by rosbags, not by our encoder)."""
+    from hdb_collab.bags import typestore
+
+    store = typestore()
+    types = {name.rsplit("/", 1)[1]: cls for name, cls in store.types.items()}
+    point = types["JointTrajectoryPoint"]
+    duration, time, header = types["Duration"], types["Time"], types["Header"]
+
+    def values(count):
+        return rng.normal(size=count)
+
+    msg = types["JointTrajectory"](
+        header=header(stamp=time(sec=int(rng.integers(0, 2**31)), nanosec=int(rng.integers(0, 10**9))), frame_id="w"),
+        joint_names=[f"j{'x' * int(rng.integers(0, 5))}{i}" for i in range(joints)],
+        points=[
+            point(
+                positions=values(joints),
+                velocities=values(joints if rng.random() < 0.8 else 0),
+                accelerations=values(int(rng.integers(0, 3)) if rng.random() < 0.3 else 0),
+                effort=values(int(rng.integers(0, 3)) if rng.random() < 0.3 else 0),
+                time_from_start=duration(sec=int(rng.integers(-2, 50)), nanosec=int(rng.integers(0, 10**9))),
+            )
+            for _ in range(points)
+        ],
+    )
+    return bytes(store.serialize_cdr(msg, "trajectory_msgs/msg/JointTrajectory"))
+
+
+def assert_decodes_as_the_message(data: bytes) -> None:
+    from hdb_collab.bags import typestore
+    from hdb_collab.live.conversions import decode_joint_trajectory
+
+    message = typestore().deserialize_cdr(data, "trajectory_msgs/msg/JointTrajectory")
+    names, times, positions, velocities = joint_trajectory_arrays(message)
+    decoded = decode_joint_trajectory(data)
+    assert decoded.stamp_ns == stamp_ns(message.header.stamp) and decoded.frame_id == message.header.frame_id
+    assert decoded.joint_names == names
+    np.testing.assert_array_equal(decoded.times, times)
+    np.testing.assert_array_equal(decoded.positions, positions)
+    if velocities is None:
+        assert decoded.velocities is None
+    else:
+        np.testing.assert_array_equal(decoded.velocities, velocities)
+
+
+@pytest.mark.parametrize("seed", range(40))
+def test_raw_trajectories_decode_to_what_the_message_holds(seed):
+    from hdb_collab.live.conversions import encode_joint_trajectory
+
+    rng = np.random.default_rng(seed)
+    points, joints = int(rng.integers(1, 60)), int(rng.integers(1, 8))
+    names = [f"joint_{'n' * int(rng.integers(0, 6))}{i}" for i in range(joints)]
+    times = np.cumsum(rng.uniform(0.0, 0.1, points))
+    velocities = rng.normal(size=(points, joints)) if seed % 2 else None
+    assert_decodes_as_the_message(
+        encode_joint_trajectory(
+            int(rng.integers(0, 2**60)), "f" * (seed % 5), names, times, rng.normal(size=(points, joints)), velocities
+        )
+    )
+    assert_decodes_as_the_message(irregular_trajectory(rng, points, joints))
+
+
+def test_a_damaged_raw_trajectory_is_a_conversion_error_never_a_crash():
+    from hdb_collab.live.conversions import decode_joint_trajectory, encode_joint_trajectory
+
+    rng = np.random.default_rng(3)
+    data = encode_joint_trajectory(5, "world", ["a", "b"], np.arange(50) * 0.01, rng.normal(size=(50, 2)))
+    for cut in range(len(data)):
+        with pytest.raises(ConversionError):
+            decode_joint_trajectory(data[:cut])
+    for _ in range(500):  # flipped bytes: read as some trajectory, or refused
+        damaged = bytearray(data)
+        damaged[int(rng.integers(4, len(data)))] ^= int(rng.integers(1, 256))
+        try:
+            decode_joint_trajectory(bytes(damaged))
+        except ConversionError:
+            pass
+    with pytest.raises(ConversionError, match="no points"):
+        decode_joint_trajectory(encode_joint_trajectory(5, "", ["a"], np.zeros(0), np.zeros((0, 1))))

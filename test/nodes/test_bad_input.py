@@ -8,6 +8,7 @@ import pytest
 import rclpy
 from geometry_msgs.msg import PoseStamped
 from rclpy.parameter import Parameter
+from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
@@ -72,7 +73,8 @@ def test_the_recogniser_survives_a_missing_model_nan_poses_and_bad_announcements
         node.destroy_node()
 
 
-def trajectory(names, times, positions, velocities=None, sec=0):
+def trajectory(names, times, positions, velocities=None, sec=0) -> bytes:
+    """Serialised, as the nodes' raw subscriptions receive it."""
     msg = JointTrajectory()
     msg.header.stamp.sec = sec
     msg.joint_names = names
@@ -82,7 +84,7 @@ def trajectory(names, times, positions, velocities=None, sec=0):
     ]
     for point, t in zip(msg.points, times, strict=True):
         point.time_from_start.sec, point.time_from_start.nanosec = int(t), int((t % 1) * 1e9)
-    return msg
+    return serialize_message(msg)
 
 
 def test_the_synthesiser_and_the_robot_skip_what_they_cannot_use(context):
@@ -100,7 +102,8 @@ def test_the_synthesiser_and_the_robot_skip_what_they_cannot_use(context):
         on_path(path)  # joint_2 missing: logged
         synthesiser.on_joint_state(JointState(name=["joint_2", "joint_1"], position=[0.0, 0.0]))
         on_path(trajectory(["joint_1", "joint_2"], [], np.zeros((0, 2))))  # no points: logged
-        assert synthesiser.published == 0
+        on_path(path[: len(path) // 2])  # truncated bytes: logged
+        assert synthesiser.published == 0 and synthesiser.malformed == 2
         assert synthesiser.no_start == {"missing": 1, "joints missing": 1}
         on_path(path)
         assert synthesiser.published == 1
@@ -108,9 +111,36 @@ def test_the_synthesiser_and_the_robot_skip_what_they_cannot_use(context):
         robot.on_trajectory(trajectory(["joint_1"], [0.0, 1.0], np.zeros((2, 1))))
         robot.on_trajectory(trajectory(["joint_1", "joint_2"], [0.0, 0.0], np.zeros((2, 2))))
         robot.on_trajectory(trajectory(["joint_1", "joint_2"], [0.0, 1.0], np.zeros((2, 2)), np.ones((2, 2))))
-        assert robot.rejected == 3 and robot.follower.accepted == 0
+        robot.on_trajectory(b"\x00\x01\x00\x00garbage")
+        assert robot.rejected == 4 and robot.follower.accepted == 0
         robot.on_trajectory(trajectory(["joint_2", "joint_1"], [0.0, 1.0], np.array([[0.0, 0.0], [1.0, 2.0]])))
         assert robot.follower.accepted == 1
     finally:
         synthesiser.destroy_node()
         robot.destroy_node()
+
+
+def test_a_joint_state_measured_long_ago_is_stale_however_late_it_arrives(context):
+    synthesiser = SynthesiserNode(start_worker=False, context=context)
+    path = trajectory(["joint_1", "joint_2"], [0.0, 0.5, 1.0], np.array([[0.0, 0.0], [1.0, 1.0], [2.0, 0.0]]))
+
+    def joint_state(seconds_ago: float) -> JointState:
+        msg = JointState(name=["joint_1", "joint_2"], position=[0.0, 0.0])
+        sec, nanosec = divmod(synthesiser.get_clock().now().nanoseconds - int(seconds_ago * 1e9), 10**9)
+        msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
+        return msg
+
+    try:
+        synthesiser.on_joint_state(joint_state(2.0))  # handed on late by a stalled process
+        synthesiser.on_path(path)
+        assert synthesiser.worker.step()
+        assert synthesiser.published == 0 and synthesiser.no_start == {"stale": 1}
+        assert "was stamped 2.0" in synthesiser.last_problem
+        synthesiser.on_joint_state(joint_state(0.01))
+        synthesiser.on_path(path)
+        assert synthesiser.worker.step() and synthesiser.published == 1
+        synthesiser.on_joint_state(joint_state(86400.0))  # another clock (a bag replayed as recorded): arrival counts
+        synthesiser.on_path(path)
+        assert synthesiser.worker.step() and synthesiser.published == 2
+    finally:
+        synthesiser.destroy_node()

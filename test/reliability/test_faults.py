@@ -197,7 +197,10 @@ def test_nodes_killed_and_restarted_while_poses_stream_resume_and_the_others_kee
                 if victim != "hdb_sim_robot":
                     assert len(driver.since("/joint_states", killed + 500_000_000)) > 20, "joint_states stopped"
                 if victim == "hdb_sim_robot":  # no trajectory from an unknown start, and it says why
-                    assert not driver.since("/joint_trajectory", killed + 1_000_000_000)
+                    # The last joint state was measured before the kill: no trajectory answers a pose
+                    # later than max_joint_state_age (0.5 s) after it, however late anything arrives.
+                    late = [r for r in driver.since("/joint_trajectory", killed) if r.stamp_ns > killed + 600_000_000]
+                    assert not late, f"{len(late)} trajectories answer poses sent after the robot died"
                     wait_for_log(group, "hdb_synthesiser", "joint_states is stale", timeout=10)
                 group.start(victim, nodes[victim])
                 started = driver.now_ns()

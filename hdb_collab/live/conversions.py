@@ -305,12 +305,12 @@ def decode_joint_trajectory(data: bytes) -> DecodedTrajectory:
     if count > len(data):
         raise ConversionError(f"the trajectory claims {count} points in {len(data)} bytes")
     starts, lengths, slots = [], [], []
-    for _ in range(min(count, 3)):
+    for _ in range(min(count, 4)):
         starts.append(reader.offset)
         found_lengths, found_slots = reader.point()
         lengths.append(found_lengths)
         slots.append(found_slots)
-    if count > 3:
+    if count > 4:
         lengths, slots = _repeated_points(reader, data, count, starts, lengths, slots)
     lengths, slots = np.asarray(lengths), np.asarray(slots)
     joints = len(names)
@@ -333,18 +333,20 @@ def decode_joint_trajectory(data: bytes) -> DecodedTrajectory:
 def _repeated_points(
     reader: _CdrReader, data: bytes, count: int, starts: list, lengths: list, slots: list
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Every point's lengths ``(K, 4)`` and slots ``(K, 3)``, assuming the layout of the first two
-    points repeats (checked)."""
-    stride = starts[2] - starts[0]  # two points: back at the same alignment
-    first = starts[0]
-    k = np.arange(count)
-    group, phase = k // 2, k % 2
-    base = first + group * stride + np.where(phase == 1, starts[1] - first, 0)
-    relative_slots = np.array([np.array(slots[i]) - starts[i] for i in (0, 1)])
-    predicted_slots = base[:, None] + relative_slots[phase]
-    # Where the layout puts each point's four length fields (counted from the point's start).
-    fields = []
-    for i in (0, 1):
+    """Every point's lengths ``(K, 4)`` and slots ``(K, 3)`` from the first four read one by one.
+
+    A point's layout depends only on its lengths and on whether it starts 8-aligned; that
+    alignment settles into a cycle of one or two points from the second point on, so points
+    1 and 2 give the layout of all later ones if their lengths repeat, which is checked where
+    that layout puts every point's four length fields.
+    """
+    first, stride = starts[1], starts[3] - starts[1]
+    k = np.arange(count - 1)  # points 1 ..
+    phase = k % 2
+    base = first + (k // 2) * stride + np.where(phase == 1, starts[2] - first, 0)
+    relative_slots = np.array([np.array(slots[i]) - starts[i] for i in (1, 2)])
+    fields = []  # the offsets of the four length fields from a point's start, by phase
+    for i in (1, 2):
         probe, at = _CdrReader(data), []
         probe.offset = starts[i]
         for _ in range(4):
@@ -352,16 +354,18 @@ def _repeated_points(
             at.append(probe.offset - starts[i])
             probe.doubles()
         fields.append(at)
-    field_at = base[:, None] + np.array(fields)[phase]
-    end = int(base[-1]) + (starts[2] - starts[1] if phase[-1] == 1 else starts[1] - starts[0])
-    buffer = np.frombuffer(data, dtype=np.uint8)
+    sizes = (starts[2] - starts[1], starts[3] - starts[2])
+    end = int(base[-1]) + sizes[phase[-1]]
     if end <= len(data) and stride % 8 == 0:
+        buffer = np.frombuffer(data, dtype=np.uint8)
+        field_at = base[:, None] + np.array(fields)[phase]
         found = buffer[field_at[:, :, None] + np.arange(4)].view("<u4")[..., 0]
-        expected = np.array(lengths[:2])[phase]
+        expected = np.array(lengths[1:3])[phase]
         if np.array_equal(found, expected):
             reader.offset = end
-            return expected, predicted_slots
-    for _ in range(count - 3):  # the pattern broke: one by one
+            all_lengths = np.vstack([lengths[:1], expected])
+            return all_lengths, np.vstack([slots[:1], base[:, None] + relative_slots[phase]])
+    for _ in range(count - len(starts)):  # the pattern broke: one by one
         starts.append(reader.offset)
         found_lengths, found_slots = reader.point()
         lengths.append(found_lengths)

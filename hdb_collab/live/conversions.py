@@ -305,11 +305,7 @@ def decode_joint_trajectory(data: bytes) -> DecodedTrajectory:
     if count > len(data):
         raise ConversionError(f"the trajectory claims {count} points in {len(data)} bytes")
     starts, lengths, slots = [], [], []
-    for _ in range(min(count, 4)):
-        starts.append(reader.offset)
-        found_lengths, found_slots = reader.point()
-        lengths.append(found_lengths)
-        slots.append(found_slots)
+    _read_points(reader, min(count, 4), starts, lengths, slots)
     if count > 4:
         lengths, slots = _repeated_points(reader, data, count, starts, lengths, slots)
     lengths, slots = np.asarray(lengths), np.asarray(slots)
@@ -326,8 +322,8 @@ def decode_joint_trajectory(data: bytes) -> DecodedTrajectory:
     seconds = np.ascontiguousarray(time_bytes[:, :4]).view("<i4")[:, 0].astype(np.int64)
     nanoseconds = np.ascontiguousarray(time_bytes[:, 4:]).view("<u4")[:, 0].astype(np.int64)
     times = (seconds * NS + nanoseconds) / NS
-    velocities = gathered(1).copy() if np.all(lengths[:, 1] == joints) else None
-    return DecodedTrajectory(sec * NS + nanosec, frame_id, names, times, gathered(0).copy(), velocities)
+    velocities = gathered(1) if np.all(lengths[:, 1] == joints) else None
+    return DecodedTrajectory(sec * NS + nanosec, frame_id, names, times, gathered(0), velocities)
 
 
 def _repeated_points(
@@ -365,12 +361,17 @@ def _repeated_points(
             reader.offset = end
             all_lengths = np.vstack([lengths[:1], expected])
             return all_lengths, np.vstack([slots[:1], base[:, None] + relative_slots[phase]])
-    for _ in range(count - len(starts)):  # the pattern broke: one by one
+    _read_points(reader, count - len(starts), starts, lengths, slots)  # the pattern broke: one by one
+    return np.array(lengths), np.array(slots)
+
+
+def _read_points(reader: _CdrReader, count: int, starts: list, lengths: list, slots: list) -> None:
+    """Read ``count`` points one by one, appending their starts, lengths and slots."""
+    for _ in range(count):
         starts.append(reader.offset)
         found_lengths, found_slots = reader.point()
         lengths.append(found_lengths)
         slots.append(found_slots)
-    return np.array(lengths), np.array(slots)
 
 
 def encode_path(stamp: int, frame_id: str, axes: Sequence[str], positions: np.ndarray) -> bytes:

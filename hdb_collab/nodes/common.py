@@ -114,10 +114,25 @@ def diagnostic_status(name: str, level: bytes, message: str, values: dict[str, o
     )
 
 
+def published(node: Node, publisher: object, message: object) -> bool:
+    """Publish ``message``; False if it could not be because the node is shutting down.
+
+    A worker thread may be publishing when Ctrl-C invalidates the context: that message is simply
+    not sent (the caller counts it); any other failure is raised.
+    """
+    try:
+        publisher.publish(message)
+    except Exception:  # rclpy's RCLError is not public
+        if node.context.ok():
+            raise
+        return False
+    return True
+
+
 def publish_diagnostics(node: Node, publisher: object, statuses: list[DiagnosticStatus]) -> None:
     array = DiagnosticArray(status=statuses)
     array.header.stamp = node.get_clock().now().to_msg()
-    publisher.publish(array)
+    published(node, publisher, array)
 
 
 def now_ns(node: Node) -> int:

@@ -61,6 +61,7 @@ from hdb_collab.nodes.common import (
     guard_parameters,
     now_ns,
     publish_diagnostics,
+    published,
     sensor_qos,
     spin,
 )
@@ -375,20 +376,16 @@ class RecogniserNode(Node):
             self.publish_diagnostics()
         path = prediction.robot_path
         times, points = path_points(path.times, path.points, path.duration)
-        try:
-            self.path_pub.publish(
-                encode_joint_trajectory(batch.newest.stamp_ns, "", live.model.joint_names, times, points)
-            )
-        except Exception:  # rclpy's RCLError is not public
-            if self.context.ok():
-                raise
+        answer = encode_joint_trajectory(batch.newest.stamp_ns, "", live.model.joint_names, times, points)
+        if not published(self, self.path_pub, answer):
             self.counts["unsent"] += 1  # Ctrl-C shut the context down while this answer was being made
             return
-        if prediction.human_path is not None:
-            self.human_pub.publish(
-                encode_path(batch.newest.stamp_ns, batch.newest.frame_id, live.model.human_axes, prediction.human_path)
-            )
         self.counts["published"] += 1
+        if prediction.human_path is not None:
+            human = encode_path(
+                batch.newest.stamp_ns, batch.newest.frame_id, live.model.human_axes, prediction.human_path
+            )
+            published(self, self.human_pub, human)
         self.announce_task(prediction.task, prediction.task_confidence)
 
     def announce_task(self, task: str | None, confidence: float | None) -> None:
@@ -405,7 +402,7 @@ class RecogniserNode(Node):
             return
         self.task = task
         self.task_changes += 1
-        self.task_pub.publish(String(data=task))
+        published(self, self.task_pub, String(data=task))
         self.get_logger().info(
             f"task recognised: {task!r}" + (f" (confidence {confidence:.2f})" if confidence is not None else ""),
             throttle_duration_sec=THROTTLE,
@@ -421,11 +418,11 @@ class RecogniserNode(Node):
             return
         here = state[0::2]
         duration = float(self.get_parameter("hold_duration").value)
-        self.path_pub.publish(
-            encode_joint_trajectory(
-                sample.stamp_ns, "", self.live.model.joint_names, np.array([0.0, duration]), np.vstack([here, here])
-            )
+        still = encode_joint_trajectory(
+            sample.stamp_ns, "", self.live.model.joint_names, np.array([0.0, duration]), np.vstack([here, here])
         )
+        if not published(self, self.path_pub, still):
+            return
         self.counts["holds"] += 1
         self.get_logger().warning(f"low confidence: hold sent at {here.tolist()}")
 

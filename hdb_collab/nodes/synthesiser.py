@@ -48,6 +48,7 @@ from hdb_collab.nodes.common import (
     guard_parameters,
     now_ns,
     publish_diagnostics,
+    published,
     sensor_qos,
     spin,
 )
@@ -233,10 +234,11 @@ class SynthesiserNode(Node):
             self.last_problem = "; ".join(problems)
             log.error(f"trajectory not sent, it is unsafe: {problems}", throttle_duration_sec=THROTTLE)
             return
-        self.publisher.publish(  # serialised directly: no Python object per point
-            encode_joint_trajectory(stamp, msg.frame_id, names, times, positions, velocities)
-        )
-        self.published += 1
+        # Serialised directly: no Python object per point.
+        if published(
+            self, self.publisher, encode_joint_trajectory(stamp, msg.frame_id, names, times, positions, velocities)
+        ):
+            self.published += 1
 
     def publish_diagnostics(self) -> None:
         state = "no joint_states yet"

@@ -144,3 +144,40 @@ def test_a_joint_state_measured_long_ago_is_stale_however_late_it_arrives(contex
         assert synthesiser.worker.step() and synthesiser.published == 2
     finally:
         synthesiser.destroy_node()
+
+
+def test_an_answer_made_while_the_context_shuts_down_is_counted_unsent(tmp_path):
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=0)
+    HierarchicalDatabase(DatabaseConfig(min_node_size=10, max_levels=4)).fit(synthetic_demos(3)).save(
+        tmp_path / "m.hdb"
+    )
+    node = RecogniserNode(
+        start_worker=False,
+        context=context,
+        parameter_overrides=[Parameter("model_path", value=str(tmp_path / "m.hdb")), Parameter("max_cost", value=0.0)],
+    )
+    try:
+        for k in range(10):
+            node.on_pose(pose(0.01 * k, 0.1 * k, 0.0))
+            node.worker.step()
+        assert node.counts["published"] > 0 and node.counts["unsent"] == 0
+        published = node.counts["published"]
+
+        class ShutDownAfterSending:  # Ctrl-C right after the answer went out, before the human path
+            def __init__(self, publisher):
+                self.publisher = publisher
+
+            def publish(self, message):
+                self.publisher.publish(message)
+                rclpy.try_shutdown(context=context)
+
+        node.path_pub = ShutDownAfterSending(node.path_pub)
+        node.on_pose(pose(0.1, 1.0, 0.0))
+        node.worker.step()  # the human path and the diagnostics fail to publish: not sent, no error
+        assert node.counts["published"] == published + 1 and node.counts["unsent"] == 0
+        node.on_pose(pose(0.11, 1.1, 0.0))
+        node.worker.step()  # the next answer cannot go out at all: counted unsent
+        assert node.counts["published"] == published + 1 and node.counts["unsent"] == 1
+    finally:
+        node.destroy_node()

@@ -287,8 +287,8 @@ class _CdrReader:
 def decode_joint_trajectory(data: bytes) -> DecodedTrajectory:
     """CDR bytes of a ``trajectory_msgs/JointTrajectory`` (a raw subscription's) as arrays.
 
-    Deserialising into message objects costs rclpy a Python object per point (5 ms for the
-    1000 points of a synthesised trajectory); here the points are read with numpy: the first
+    Deserialising into message objects costs rclpy a Python object per point (0.6 ms for a
+    100-point path, 6 ms for 1000 points); here the points are read with numpy: the first
     few one by one, which fixes their layout (it repeats every one or two points), then every
     point's four sequence lengths are checked where that layout puts them and the values
     gathered at once. Points that break the pattern are read one by one.

@@ -2,12 +2,14 @@
 
 hdb_recogniser, hdb_synthesiser and hdb_sim_robot (for joint_states) run as processes on a ROS
 domain of their own; this process publishes the GShape:JShape left-out human demonstration as
-poses (looped, stamped with the send time) for 20 s per rate and receives ``hdb/robot_path`` and
+poses (repeated after a pause, stamped with the send time) for 20 s per rate and receives ``hdb/robot_path`` and
 ``joint_trajectory``. Latency is receive time minus the pose's stamp (one clock). An update is
 dropped when a pose that moved the window on (``expected_updates``) got no trajectory. CPU is the
 share of one core over the run (from /proc), memory the resident set at its end and its peak. The
 recogniser's own counts per rate (window updates, published, superseded by a newer pose: newest
-wins) are read from its ``/diagnostics``, one status a second.
+wins) are read from its ``/diagnostics``, one status a second. In process, before the runs: the
+time to turn a trajectory message's bytes into arrays through rclpy's message objects and with
+``decode_joint_trajectory`` (what the synthesiser and the sim robot do with every message).
 Writes ``bench/results/live.json``. Not a test: the figures depend on the machine and its load.
 """
 
@@ -29,11 +31,12 @@ from geometry_msgs.msg import PoseStamped
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
 from trajectory_msgs.msg import JointTrajectory
 
 from hdb_collab.bags import bag_folders, demonstrations_from_bags, read_demonstration
 from hdb_collab.core import HierarchicalDatabase, RecognitionConfig
-from hdb_collab.live.conversions import NS
+from hdb_collab.live.conversions import NS, decode_joint_trajectory, encode_joint_trajectory, joint_trajectory_arrays
 from hdb_collab.live.processes import ProcessGroup, node_command, ros_domain
 from hdb_collab.live.recognition import expected_updates
 from hdb_collab.nodes.probe import GraphProbe
@@ -142,6 +145,26 @@ def latency_ms(pairs: list[tuple[int, int]], sent: set[int]) -> dict[str, float]
     }
 
 
+def decoding_ms(points: int, repeats: int = 200) -> dict[str, float]:
+    """Median ms to turn a trajectory's CDR bytes into arrays: rclpy's message objects, and numpy."""
+    times = np.arange(points) * 0.05
+    positions = np.random.default_rng(0).normal(size=(points, 2))
+    data = encode_joint_trajectory(0, "", ["joint_1", "joint_2"], times, positions, positions)
+    ways = {
+        "rclpy_message_ms": lambda: joint_trajectory_arrays(deserialize_message(data, JointTrajectory)),
+        "numpy_raw_ms": lambda: decode_joint_trajectory(data),
+    }
+    medians = {}
+    for name, way in ways.items():
+        spent = []
+        for _ in range(repeats):
+            began = time.perf_counter()
+            way()
+            spent.append(time.perf_counter() - began)
+        medians[name] = float(np.median(spent) * 1e3)
+    return medians
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--bags", type=Path, default=Path(__file__).parents[1] / "bags" / "GShape_JShape")
@@ -159,7 +182,10 @@ def main(argv: list[str] | None = None) -> int:
         "machine": {"platform": platform.platform(), "cpus": os.cpu_count(), "load_before": os.getloadavg()},
         "model": {"bags": str(args.bags), "period_ms": db.t_D * 1e3, "levels": db.depth},
         "runs": [],
+        # What the synthesiser (a path) and the sim robot (a trajectory) do with every message.
+        "trajectory_decoding": {f"{points}_points": decoding_ms(points) for points in (100, 1000)},
     }
+    print(f"trajectory decoding: {results['trajectory_decoding']}")
     with tempfile.TemporaryDirectory() as tmp, ros_domain() as domain, ProcessGroup(domain, Path(tmp)) as group:
         model = db.save(Path(tmp) / "model.hdb")
         start = ", ".join(repr(float(p)) for p in truth.robot[0])

@@ -162,6 +162,11 @@ def spin(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
     except (ValueError, ParameterException) as error:  # a bad parameter: said once, clearly
         rclpy.logging.get_logger("hdb_collab").fatal(str(error))
         return 1
+    except Exception:
+        if rclpy.ok():
+            raise
+        # Ctrl-C shut the context down while the executor was taking a message (rclpy then raises
+        # from inside the take, e.g. "Unable to convert call argument"): a normal stop.
     finally:
         if node is not None:
             node.destroy_node()

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 import rclpy
 from geometry_msgs.msg import PoseStamped
+from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
@@ -14,6 +15,7 @@ from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from hdb_collab.core import DatabaseConfig, HierarchicalDatabase
+from hdb_collab.nodes.common import spin
 from hdb_collab.nodes.recogniser import RecogniserNode
 from hdb_collab.nodes.sim_robot import SimRobotNode
 from hdb_collab.nodes.synthesiser import SynthesiserNode
@@ -181,3 +183,23 @@ def test_an_answer_made_while_the_context_shuts_down_is_counted_unsent(tmp_path)
         assert node.counts["published"] == published + 1 and node.counts["unsent"] == 1
     finally:
         node.destroy_node()
+
+
+class FailingNode(Node):
+    """A node whose timer raises as rclpy does when the context is shut down during a take."""
+
+    def __init__(self, shut_down_first: bool) -> None:
+        super().__init__("hdb_failing")
+        self.shut_down_first = shut_down_first
+        self.create_timer(0.001, self.fail)
+
+    def fail(self) -> None:
+        if self.shut_down_first:
+            rclpy.try_shutdown()  # Ctrl-C, in the middle of the executor's work
+        raise RuntimeError("Unable to convert call argument '0' to Python object")
+
+
+def test_spin_stops_cleanly_when_the_context_shuts_down_under_the_executor():
+    assert spin(lambda: FailingNode(shut_down_first=True)) == 0
+    with pytest.raises(RuntimeError, match="Unable to convert"):  # the same error while running: a bug, raised
+        spin(lambda: FailingNode(shut_down_first=False))

@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+import signal
 from collections.abc import Callable, Iterable
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import (
     DurabilityPolicy,
@@ -17,8 +18,10 @@ from rclpy.qos import (
     ReliabilityPolicy,
     qos_profile_sensor_data,
 )
+from rclpy.signals import SignalHandlerOptions
 
 THROTTLE = 2.0  # seconds between repeats of a per-message warning
+SPIN_TIMEOUT = 0.2  # seconds: the longest a node's main loop waits before it looks for a signal
 
 # State a late joiner needs (the model in use): like /tf_static.
 MODEL_QOS = QoSProfile(
@@ -139,24 +142,46 @@ def now_ns(node: Node) -> int:
     return node.get_clock().now().nanoseconds
 
 
-def init(args: list[str] | None, name: str) -> bool:
+def init(args: list[str] | None, name: str, signals: SignalHandlerOptions | None = None) -> bool:
     """``rclpy.init``; False (the reason logged as fatal, no traceback) for arguments rcl cannot parse."""
     try:
-        rclpy.init(args=args)
+        rclpy.init(args=args, signal_handler_options=signals)
     except Exception as error:  # noqa: BLE001 - rcl's RCLError is not public; any failure here ends the node
         rclpy.logging.get_logger(name).fatal(f"cannot start: {error}")
         return False
     return True
 
 
+def shut_down_on_signals() -> dict[int, object]:
+    """SIGINT and SIGTERM shut the context down, which ends ``spin``; returns the handlers replaced.
+
+    rclpy's own handler lets a ``KeyboardInterrupt`` fire wherever the main thread is; inside
+    rclpy's taking of a message it surfaces as "Unable to convert call argument" and the node
+    exited with a traceback. Shutting the context down from the handler stops at a clean point.
+    """
+
+    def stop(signum: int, frame: object) -> None:
+        rclpy.try_shutdown()
+
+    return {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+
+
 def spin(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
-    """The Jazzy main idiom: init, make the node, spin until Ctrl-C or shutdown, clean up."""
-    if not init(args, "hdb_collab"):
+    """The Jazzy main idiom: init, make the node, spin until Ctrl-C, SIGTERM or shutdown, clean up.
+
+    The executor wakes at least every ``SPIN_TIMEOUT`` s, so a signal (whose Python handler runs
+    only between the main thread's bytecodes) is acted on promptly even when nothing arrives.
+    """
+    if not init(args, "hdb_collab", SignalHandlerOptions.NO):
         return 1
+    replaced = shut_down_on_signals()
     node = None
     try:
         node = make_node()
-        rclpy.spin(node)
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=SPIN_TIMEOUT)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ValueError, ParameterException) as error:  # a bad parameter: said once, clearly
@@ -165,10 +190,12 @@ def spin(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
     except Exception:
         if rclpy.ok():
             raise
-        # Ctrl-C shut the context down while the executor was taking a message (rclpy then raises
-        # from inside the take, e.g. "Unable to convert call argument"): a normal stop.
+        # A signal shut the context down while a callback was running (its publish then fails): a
+        # normal stop.
     finally:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+        for sig, handler in replaced.items():
+            signal.signal(sig, handler)
     return 0

@@ -234,6 +234,28 @@ def test_nodes_killed_and_restarted_while_poses_stream_resume_and_the_others_kee
         tally.fault(f"{victim} SIGKILL and restart while poses stream")
 
 
+def test_nodes_stopped_by_sigint_or_sigterm_while_poses_stream_exit_cleanly(gshape, tmp_path, tally):
+    """A stop signal can land anywhere, also inside rclpy taking a message: exit code 0, counts said."""
+    nodes = {name: command for name, command in commands(gshape).items() if name != "hdb_sim_robot"}
+    with ros_domain() as domain, ProcessGroup(domain, tmp_path / "logs") as group, Driver(domain) as driver:
+        for round_, sig in enumerate((signal.SIGINT, signal.SIGTERM, signal.SIGINT, signal.SIGTERM)):
+            for name, command in nodes.items():
+                group.start(name, command)
+            for name in nodes:
+                wait_for_log(group, name, "ready", timeout=60)
+            driver.wait_for_subscribers(driver.pose_pub)
+            began = driver.now_ns()
+            with Streamer(driver, gshape.human, 0.001):
+                driver.wait_for(lambda s=began: len(driver.since("/hdb/robot_path", s)) > 50, 30, "paths")
+                for name in nodes:
+                    group.children[name].send_signal(sig)
+                codes = {name: group.children[name].wait(10) for name in nodes}
+            assert codes == dict.fromkeys(nodes, 0), (round_, sig, {n: group.log(n, 20) for n in nodes})
+            assert unaccounted(recogniser_counts(group.log("hdb_recogniser", 40))) == 0
+            assert "trajectories published" in group.log("hdb_synthesiser", 20)
+            tally.fault(f"{signal.Signals(sig).name} while 1 kHz poses stream (clean exit)")
+
+
 # --- models announced while the recogniser is busy -------------------------------------------
 
 
@@ -260,16 +282,12 @@ def test_models_announced_while_the_recogniser_is_busy_swap_between_updates(gsha
     with Driver(domain) as driver:
         driver.wait_for_subscribers(driver.pose_pub)
         driver.wait_for_subscribers(driver.model_pub)
-        stream = threading.Thread(
-            target=lambda: driver.stream(np.tile(gshape.human, (4, 1))[:6000], gshape.period, rate=1000.0), daemon=True
-        )
-        stream.start()  # 1 kHz for 6 s
-        driver.wait_for(lambda: driver.count("/hdb/robot_path") > 100, 30, "paths")
-        for k, path in enumerate(announcements):
-            driver.announce(str(path))
-            wait_for_log(group, "hdb_recogniser", "using model", timeout=30, count=k + 2)
-            time.sleep(0.8)
-        stream.join()
+        with Streamer(driver, gshape.human, 0.001):  # 1 kHz until every announced model has answered
+            driver.wait_for(lambda: driver.count("/hdb/robot_path") > 100, 30, "paths")
+            for k, path in enumerate(announcements):
+                driver.announce(str(path))
+                wait_for_log(group, "hdb_recogniser", "using model", timeout=30, count=k + 2)
+                time.sleep(0.8)
         time.sleep(0.5)
         sources = [source_of(r.trajectory()[2], models) for r in driver.since("/hdb/robot_path", 0)]
     assert group.stop("hdb_recogniser") == 0

@@ -9,7 +9,7 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import (
     DurabilityPolicy,
@@ -21,7 +21,7 @@ from rclpy.qos import (
 from rclpy.signals import SignalHandlerOptions
 
 THROTTLE = 2.0  # seconds between repeats of a per-message warning
-SPIN_TIMEOUT = 0.2  # seconds: the longest a node's main loop waits before it looks for a signal
+SIGNAL_CHECK = 0.2  # seconds: the longest a spinning node takes to act on SIGINT or SIGTERM
 
 # State a late joiner needs (the model in use): like /tf_static.
 MODEL_QOS = QoSProfile(
@@ -169,8 +169,8 @@ def shut_down_on_signals() -> dict[int, object]:
 def spin(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
     """The Jazzy main idiom: init, make the node, spin until Ctrl-C, SIGTERM or shutdown, clean up.
 
-    The executor wakes at least every ``SPIN_TIMEOUT`` s, so a signal (whose Python handler runs
-    only between the main thread's bytecodes) is acted on promptly even when nothing arrives.
+    A signal's Python handler runs only when the executor next wakes: a timer of ``SIGNAL_CHECK``
+    s wakes it even when nothing arrives.
     """
     if not init(args, "hdb_collab", SignalHandlerOptions.NO):
         return 1
@@ -178,10 +178,8 @@ def spin(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
     node = None
     try:
         node = make_node()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        while rclpy.ok():
-            executor.spin_once(timeout_sec=SPIN_TIMEOUT)
+        node.create_timer(SIGNAL_CHECK, lambda: None)  # wakes the executor, so a signal's handler runs
+        rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ValueError, ParameterException) as error:  # a bad parameter: said once, clearly

@@ -4,9 +4,11 @@
 
   A restarted node is found by the others when they next announce themselves: with Fast DDS's
   default announcement period (3 s) a node killed and restarted could wait up to 3 s to be matched
-  again. Announcing every 0.25 s brings that under a second; a 5 s lease forgets a killed node's
-  endpoints after 5 s instead of 20 s. The extra traffic is one small message per participant per
-  0.25 s. hdb_collab's process helper (live.processes) sets this file for every node it starts.
+  again. Announcing every 0.1 s, and a new participant ten times at 50 ms as it starts, brings that
+  well under a second (at 0.25 s and Fast DDS's 5 initial announcements at 0.1 s, a synthesiser,
+  which must find three peers, took up to 1.5 s); a 5 s lease forgets a killed node's endpoints
+  after 5 s instead of 20 s. The extra traffic is one small message per participant per 0.1 s.
+  hdb_collab's process helper (live.processes) sets this file for every node it starts.
 -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <participant profile_name="hdb_collab_localhost" is_default_profile="true">
@@ -14,7 +16,11 @@
       <builtin>
         <discovery_config>
           <leaseDuration><sec>5</sec></leaseDuration>
-          <leaseAnnouncement><sec>0</sec><nanosec>250000000</nanosec></leaseAnnouncement>
+          <leaseAnnouncement><sec>0</sec><nanosec>100000000</nanosec></leaseAnnouncement>
+          <initialAnnouncements>
+            <count>10</count>
+            <period><sec>0</sec><nanosec>50000000</nanosec></period>
+          </initialAnnouncements>
         </discovery_config>
       </builtin>
     </rtps>

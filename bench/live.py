@@ -2,8 +2,8 @@
 
 hdb_recogniser, hdb_synthesiser and hdb_sim_robot (for joint_states) run as processes on a ROS
 domain of their own; this process publishes the GShape:JShape left-out human demonstration as
-poses (repeated after a pause, stamped with the send time) for 20 s per rate and receives ``hdb/robot_path`` and
-``joint_trajectory``. Latency is receive time minus the pose's stamp (one clock). An update is
+poses (repeated after a pause, stamped with the send time) for 20 s per rate and receives
+``hdb/robot_path`` and ``joint_trajectory``. Latency is receive time minus the pose's stamp (one clock). An update is
 dropped when a pose that moved the window on (``expected_updates``) got no trajectory. CPU is the
 share of one core over the run (from /proc), memory the resident set at its end and its peak. The
 recogniser's own counts per rate (window updates, published, superseded by a newer pose: newest

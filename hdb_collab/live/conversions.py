@@ -268,20 +268,23 @@ class _CdrReader:
             raise ConversionError("a string is not NUL-terminated")
         return self.data[at : at + size - 1].decode(errors="replace")
 
-    def doubles(self) -> tuple[int, int]:
-        """A float64 sequence: its element count and the byte offset of its first element."""
+    def doubles(self) -> tuple[int, int, int]:
+        """A float64 sequence: its element count, the byte offset of that count and of its first element."""
+        self.align(4)
+        counted_at = self.offset
         count = self.uint32()
         if count:
             self.align(8)
-        return count, self._take(8 * count)
+        return count, counted_at, self._take(8 * count)
 
-    def point(self) -> tuple[tuple[int, ...], tuple[int, int, int]]:
-        """One ``JointTrajectoryPoint``: its four sequence lengths and the offsets of positions,
-        velocities and time_from_start."""
-        (n_p, at_p), (n_v, at_v), (n_a, _), (n_e, _) = (self.doubles() for _ in range(4))
+    def point(self) -> tuple[tuple[int, ...], tuple[int, ...], tuple[int, int, int]]:
+        """One ``JointTrajectoryPoint``: its four sequence lengths, the offsets of those lengths
+        (the first is where the point starts) and the offsets of positions, velocities and
+        time_from_start."""
+        (n_p, c_p, at_p), (n_v, c_v, at_v), (n_a, c_a, _), (n_e, c_e, _) = (self.doubles() for _ in range(4))
         self.align(4)
         at_t = self._take(8)
-        return (n_p, n_v, n_a, n_e), (at_p, at_v, at_t)
+        return (n_p, n_v, n_a, n_e), (c_p, c_v, c_a, c_e), (at_p, at_v, at_t)
 
 
 def decode_joint_trajectory(data: bytes) -> DecodedTrajectory:
@@ -304,10 +307,10 @@ def decode_joint_trajectory(data: bytes) -> DecodedTrajectory:
         raise ConversionError("the trajectory has no points")
     if count > len(data):
         raise ConversionError(f"the trajectory claims {count} points in {len(data)} bytes")
-    starts, lengths, slots = [], [], []
-    _read_points(reader, min(count, 4), starts, lengths, slots)
+    lengths, fields, slots = [], [], []
+    _read_points(reader, min(count, 4), lengths, fields, slots)
     if count > 4:
-        lengths, slots = _repeated_points(reader, data, count, starts, lengths, slots)
+        lengths, slots = _repeated_points(reader, data, count, lengths, fields, slots)
     lengths, slots = np.asarray(lengths), np.asarray(slots)
     joints = len(names)
     if np.any(lengths[:, 0] != joints):
@@ -327,7 +330,7 @@ def decode_joint_trajectory(data: bytes) -> DecodedTrajectory:
 
 
 def _repeated_points(
-    reader: _CdrReader, data: bytes, count: int, starts: list, lengths: list, slots: list
+    reader: _CdrReader, data: bytes, count: int, lengths: list, fields: list, slots: list
 ) -> tuple[np.ndarray, np.ndarray]:
     """Every point's lengths ``(K, 4)`` and slots ``(K, 3)`` from the first four read one by one.
 
@@ -336,41 +339,34 @@ def _repeated_points(
     1 and 2 give the layout of all later ones if their lengths repeat, which is checked where
     that layout puts every point's four length fields.
     """
+    starts = [point_fields[0] for point_fields in fields]  # a point starts with its positions' length
     first, stride = starts[1], starts[3] - starts[1]
     k = np.arange(count - 1)  # points 1 ..
     phase = k % 2
     base = first + (k // 2) * stride + np.where(phase == 1, starts[2] - first, 0)
+    relative_fields = np.array([np.array(fields[i]) - starts[i] for i in (1, 2)])
     relative_slots = np.array([np.array(slots[i]) - starts[i] for i in (1, 2)])
-    fields = []  # the offsets of the four length fields from a point's start, by phase
-    for i in (1, 2):
-        probe, at = _CdrReader(data), []
-        probe.offset = starts[i]
-        for _ in range(4):
-            probe.align(4)
-            at.append(probe.offset - starts[i])
-            probe.doubles()
-        fields.append(at)
     sizes = (starts[2] - starts[1], starts[3] - starts[2])
     end = int(base[-1]) + sizes[phase[-1]]
     if end <= len(data) and stride % 8 == 0:
         buffer = np.frombuffer(data, dtype=np.uint8)
-        field_at = base[:, None] + np.array(fields)[phase]
+        field_at = base[:, None] + relative_fields[phase]
         found = buffer[field_at[:, :, None] + np.arange(4)].view("<u4")[..., 0]
         expected = np.array(lengths[1:3])[phase]
         if np.array_equal(found, expected):
             reader.offset = end
             all_lengths = np.vstack([lengths[:1], expected])
             return all_lengths, np.vstack([slots[:1], base[:, None] + relative_slots[phase]])
-    _read_points(reader, count - len(starts), starts, lengths, slots)  # the pattern broke: one by one
+    _read_points(reader, count - len(lengths), lengths, fields, slots)  # the pattern broke: one by one
     return np.array(lengths), np.array(slots)
 
 
-def _read_points(reader: _CdrReader, count: int, starts: list, lengths: list, slots: list) -> None:
-    """Read ``count`` points one by one, appending their starts, lengths and slots."""
+def _read_points(reader: _CdrReader, count: int, lengths: list, fields: list, slots: list) -> None:
+    """Read ``count`` points one by one, appending their lengths, length offsets and slots."""
     for _ in range(count):
-        starts.append(reader.offset)
-        found_lengths, found_slots = reader.point()
+        found_lengths, found_fields, found_slots = reader.point()
         lengths.append(found_lengths)
+        fields.append(found_fields)
         slots.append(found_slots)
 
 

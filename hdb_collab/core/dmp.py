@@ -52,50 +52,79 @@ _BAND = 8.0  # Gaussians are evaluated within this many standard deviations (exp
 
 
 def _banded_basis(config: DMPConfig, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
-    """Basis values ``(len(s), 2 r + 1)`` of the Gaussians near each time, their columns in a
+    """Basis values ``(2 r + 1, len(s))`` of the Gaussians near each time, their columns in a
     basis padded by ``r`` on either side, and ``r``.
 
     Only the Gaussians within ``_BAND`` standard deviations of each time are evaluated: the
-    others are below ``exp(-32)`` of the peak, and skipping them makes the basis cheap.
+    others are below ``exp(-32)`` of the peak, and skipping them makes the basis cheap. The
+    times run along the rows, so every elementwise step is one long loop.
     """
     s = np.asarray(s, dtype=float)
     n = config.n_basis
-    spacing = 1.0 / max(n - 1, 1)
-    sigma = config.width * spacing
-    reach = min(n, int(np.ceil(_BAND * sigma / spacing)))
-    nearest = np.clip(np.rint(s / spacing).astype(np.int64), 0, n - 1)
-    columns = nearest[:, None] + np.arange(-reach, reach + 1)[None, :]  # distinct within a row
-    inside = (columns >= 0) & (columns < n)
-    psi = np.where(inside, np.exp(-0.5 * ((s[:, None] - columns * spacing) / sigma) ** 2), 0.0)
-    x = np.exp(-config.alpha_x * s)
-    return psi * (x / np.maximum(psi.sum(axis=1), 1e-300))[:, None], columns + reach, reach
+    reach = min(n, int(np.ceil(_BAND * config.width)))
+    offsets = np.arange(-reach, reach + 1)[:, None]
+    u = s * max(n - 1, 1)  # times in spacings between centres
+    nearest = np.rint(u).clip(0, n - 1)
+    psi = (u - nearest) - offsets  # distances to the nearby centres, in spacings
+    psi *= psi
+    psi *= -0.5 / config.width**2
+    np.exp(psi, out=psi)
+    columns = offsets + nearest.astype(np.int64)  # distinct within a time
+    psi *= (columns >= 0) & (columns < n)
+    psi *= np.exp(-config.alpha_x * s) / np.maximum(psi.sum(axis=0), 1e-300)
+    return psi, columns + reach, reach
 
 
 def basis(config: DMPConfig, s: np.ndarray) -> np.ndarray:
     """Normalised, phase-scaled basis ``(len(s), n_basis)`` at normalised times ``s = t / tau``."""
     values, columns, reach = _banded_basis(config, s)
     width = config.n_basis + 2 * reach
-    padded = np.zeros((values.shape[0], width))
-    # One flat scatter (a row's columns are distinct); put_along_axis is several times slower.
-    padded.ravel()[(np.arange(values.shape[0]) * width)[:, None] + columns] = values
+    padded = np.zeros((values.shape[1], width))
+    # One flat scatter (a time's columns are distinct); put_along_axis is several times slower.
+    padded.ravel()[columns + np.arange(values.shape[1]) * width] = values
     return padded[:, reach : reach + config.n_basis]
 
 
-@lru_cache(maxsize=256)
-def _regression(config: DMPConfig, n_samples: int) -> tuple[np.ndarray, np.ndarray]:
-    """``phi.T (n_basis, n_samples)`` and the ridge Gram matrix ``(n_basis, n_basis)`` of a
-    demonstration of ``n_samples``: the weights solve ``gram w = phi.T target``.
+def _derivative(y: np.ndarray, period: float) -> np.ndarray:
+    """``np.gradient(y, period, axis=0)`` (central inside, one-sided at the ends), without its
+    argument handling: for a path of a few hundred samples that was most of its cost."""
+    out = np.empty_like(y)
+    np.subtract(y[2:], y[:-2], out=out[1:-1])
+    out[1:-1] /= 2.0 * period
+    out[0] = (y[1] - y[0]) / period
+    out[-1] = (y[-1] - y[-2]) / period
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class _SampleGrid:
+    """The basis of a movement of ``steps`` periods, at its samples and at its steps' midpoints.
+
+    A DMP fitted on a path sampled every ``period`` and rolled out over the whole movement at the
+    same period (what ``synthesise`` does) needs the basis at exactly these times twice: for the
+    regression and for the rollout's forcing term. It is evaluated once, for both.
+    """
+
+    rollout: np.ndarray  # (2 steps + 1, n_basis): the midpoints, then the samples
+    phi_t: np.ndarray  # (n_basis, steps + 1): the basis at the samples, transposed
+    gram: np.ndarray  # (n_basis, n_basis): phi.T phi + ridge I; the weights solve gram w = phi.T target
+
+
+@lru_cache(maxsize=64)
+def _grid(config: DMPConfig, steps: int) -> _SampleGrid:
+    """The regression and rollout matrices of a movement of ``steps`` periods (cached by length).
 
     Solving for the weights of each fit (``n_basis`` squared, a few right-hand sides) rather than
-    for the solution operator once (``n_samples`` right-hand sides) makes a length not seen
-    before cheap: a method whose paths vary in length (``hdb_track``) rarely hits this cache.
+    for the solution operator once (``steps + 1`` right-hand sides) makes a length not seen before
+    cheap: a method whose paths vary in length (``hdb_track``) rarely hits this cache.
     """
-    phi = basis(config, np.linspace(0.0, 1.0, n_samples))
-    phi_t = np.ascontiguousarray(phi.T)
-    gram = phi_t @ phi + config.ridge * np.eye(config.n_basis)
-    phi_t.setflags(write=False)
-    gram.setflags(write=False)
-    return phi_t, gram
+    k = np.arange(steps + 1)
+    rollout = basis(config, np.concatenate([(k[:-1] + 0.5) / steps, k / steps]))
+    phi_t = np.ascontiguousarray(rollout[steps:].T)
+    gram = phi_t @ rollout[steps:] + config.ridge * np.eye(config.n_basis)
+    for array in (rollout, phi_t, gram):
+        array.setflags(write=False)
+    return _SampleGrid(rollout=rollout, phi_t=phi_t, gram=gram)
 
 
 @dataclass(frozen=True, eq=False)
@@ -115,12 +144,12 @@ class DMP:
         if y.ndim != 2 or y.shape[0] < 3:
             raise ValueError(f"a DMP needs positions (M >= 3, d), got shape {y.shape}")
         tau = (y.shape[0] - 1) * period
-        dy = np.gradient(y, period, axis=0)
-        ddy = np.gradient(dy, period, axis=0)
+        dy = _derivative(y, period)
+        ddy = _derivative(dy, period)
         goal = y[-1]
         target = tau**2 * ddy - config.alpha_z * (config.beta_z * (goal - y) - tau * dy)
-        phi_t, gram = _regression(config, y.shape[0])
-        weights = np.linalg.solve(gram, phi_t @ target)
+        grid = _grid(config, y.shape[0] - 1)
+        weights = np.linalg.solve(grid.gram, grid.phi_t @ target)
         return cls(config=config, weights=weights, goal=goal.copy(), tau=float(tau))
 
     def forcing(self, s: np.ndarray) -> np.ndarray:
@@ -167,8 +196,13 @@ class DMP:
         y_hom = decay * (y0 + t * (omega * y0 + z0 / tau))
         z_hom = decay * (z0 + t * (-(omega**2) * tau * y0 - omega * z0))
 
-        # Forcing at each step's midpoint (the held input) and at the samples (for accelerations).
-        forcing = self.forcing(np.concatenate([(start_time + (k[:-1] + 0.5) * h) / tau, (start_time + times) / tau]))
+        # Forcing at each step's midpoint (the held input) and at the samples (for accelerations);
+        # over the whole movement at the fitting period, the basis is the fit's own.
+        if start_time == 0.0 and abs(steps * h - tau) <= 1e-9 * tau:
+            forcing = _grid(cfg, steps).rollout @ self.weights
+        else:
+            midpoints = start_time + (k[:-1] + 0.5) * h
+            forcing = self.forcing(np.concatenate([midpoints / tau, (start_time + times) / tau]))
         u = cfg.alpha_z * cfg.beta_z * goal + forcing[:steps]  # (steps, d)
         # Forced response: the impulse response p^m (a + b m) of the double pole p is a
         # second-order recursive filter, run in O(steps) by lfilter (one step of delay).

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -170,6 +171,14 @@ class DemonstrationTracker:
         return log_likelihood, index
 
 
+@lru_cache(maxsize=16)
+def _unit_steps(points: int) -> np.ndarray:
+    """``linspace(0, 1, points)``, made once per count (read-only)."""
+    u = np.linspace(0.0, 1.0, points)
+    u.setflags(write=False)
+    return u
+
+
 def _groups(labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Distinct labels of a sorted array and where each run of them starts."""
     first = np.flatnonzero(np.concatenate([[True], labels[1:] != labels[:-1]]))
@@ -283,7 +292,7 @@ class HDBTrackMethod:
         self, series: np.ndarray, demos: np.ndarray, first: np.ndarray, last: np.ndarray, points: int
     ) -> np.ndarray:
         """Rows ``first .. last`` of each of ``demos``' part of ``series``, at ``points`` even steps."""
-        u = np.linspace(0.0, 1.0, points)
+        u = _unit_steps(points)
         fractional = first[:, None] + u[None, :] * (last - first)[:, None]
         low = np.minimum(np.floor(fractional).astype(np.int64), last[:, None])
         high = np.minimum(low + 1, last[:, None])

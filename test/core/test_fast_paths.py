@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from hdb_collab.core import DatabaseConfig, HierarchicalDatabase, Recogniser, RecognitionConfig
-from hdb_collab.core.dmp import DMP, DMPConfig, _banded_basis, basis
+from hdb_collab.core.dmp import DMP, DMPConfig, _banded_basis, _derivative, _grid, basis
 from hdb_collab.core.recognition import (
     LevelSolution,
     SearchTables,
@@ -171,7 +171,7 @@ def reference_forcing(dmp, s):
     """The banded forcing term as it was: the weights gathered per band, summed with einsum."""
     values, columns, reach = _banded_basis(dmp.config, s)
     padded = np.pad(dmp.weights, ((reach, reach), (0, 0)))
-    return np.einsum("nb,nbd->nd", values, padded[columns])
+    return np.einsum("bn,bnd->nd", values, padded[columns])
 
 
 def reference_weights(config, positions, period):
@@ -199,3 +199,27 @@ def test_dmp_fit_and_forcing_equal_the_reference_to_rounding(seed, samples, n_ba
     s = np.sort(rng.random(2 * samples))
     expected = reference_forcing(dmp, s)
     np.testing.assert_allclose(dmp.forcing(s), expected, rtol=1e-12, atol=1e-12 * np.abs(expected).max())
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), samples=st.integers(3, 1500), period=st.floats(1e-4, 1.0))
+def test_the_dmp_derivative_is_numpys_gradient_bit_for_bit(seed, samples, period):
+    positions = np.cumsum(np.random.default_rng(seed).normal(size=(samples, 3)), axis=0)
+    once = _derivative(positions, period)
+    np.testing.assert_array_equal(once, np.gradient(positions, period, axis=0))
+    np.testing.assert_array_equal(_derivative(once, period), np.gradient(once, period, axis=0))
+
+
+def test_a_whole_movement_rollout_uses_the_fits_basis_and_gives_the_general_rollouts_answer():
+    """The rollout over the fitting grid reads the cached basis; a rollout that is not over it computes it."""
+    rng = np.random.default_rng(5)
+    positions = np.cumsum(rng.normal(size=(400, 2)), axis=0)
+    dmp = DMP.fit(positions, 0.01)
+    start = positions[0] + 1.0
+    hits = _grid.cache_info().hits
+    cached = dmp.rollout(start, 0.01)
+    assert _grid.cache_info().hits == hits + 1
+    # The same movement rolled out from a start time a hair above 0 takes the general path.
+    general = dmp.rollout(start, 0.01, start_time=1e-300)
+    for name in ("positions", "velocities", "accelerations"):
+        np.testing.assert_allclose(getattr(cached, name), getattr(general, name), rtol=1e-12, atol=1e-9)

@@ -43,3 +43,19 @@ def plan_trajectory(
         if not np.all(np.isfinite(getattr(trajectory, field))):
             raise PlanningError(f"the synthesised trajectory has non-finite {field}")
     return trajectory
+
+
+def held_until(trajectory: Trajectory, end: float) -> Trajectory:
+    """The trajectory with its goal held at rest until ``end`` seconds, if it ends before then.
+
+    A path answered late would end in the past, which a trajectory controller refuses.
+    """
+    if trajectory.times[-1] >= end:
+        return trajectory
+    joints = trajectory.positions.shape[1]
+    return Trajectory(
+        np.append(trajectory.times, end),
+        np.vstack([trajectory.positions, trajectory.positions[-1]]),
+        np.vstack([trajectory.velocities, np.zeros(joints)]),
+        np.vstack([trajectory.accelerations, np.zeros(joints)]),
+    )

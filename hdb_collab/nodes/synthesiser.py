@@ -34,8 +34,8 @@ from hdb_collab.live.conversions import (
     joint_state_arrays,
     stamp_ns,
 )
-from hdb_collab.live.planning import DEFAULT_OUTPUT_PERIOD, PlanningError, plan_trajectory
-from hdb_collab.live.safety import SafetyConfig, UnsafeTrajectory, make_safe, safety_problems
+from hdb_collab.live.planning import DEFAULT_OUTPUT_PERIOD, PlanningError, held_until, plan_trajectory
+from hdb_collab.live.safety import SafetyConfig, UnsafeTrajectory, make_safe
 from hdb_collab.live.worker import LatestSlot, LatestWorker
 from hdb_collab.nodes.common import (
     DIAGNOSTICS_QOS,
@@ -217,6 +217,8 @@ class SynthesiserNode(Node):
             return
         try:
             trajectory = plan_trajectory(path, names, current, velocity, self.period)
+            if stamp != 0:  # held long enough not to end in the past; make_safe checks the hold too
+                trajectory = held_until(trajectory, (now_ns(self) - stamp) / NS + HOLD)
             trajectory = make_safe(trajectory, names, current, safety)
         except (PlanningError, UnsafeTrajectory) as error:
             self.rejected += 1
@@ -224,16 +226,6 @@ class SynthesiserNode(Node):
             log.error(f"trajectory not sent: {error}", throttle_duration_sec=THROTTLE)
             return
         times, positions, velocities = trajectory.times, trajectory.positions, trajectory.velocities
-        late = (now_ns(self) - stamp) / NS + HOLD - times[-1]
-        if stamp != 0 and late > 0:  # a path answered late would end in the past: hold the goal a little longer
-            times = np.append(times, times[-1] + late)
-            positions, velocities = np.vstack([positions, positions[-1]]), np.vstack([velocities, velocities[-1]])
-        problems = safety_problems(names, times, positions, velocities, current, safety)
-        if problems:
-            self.rejected += 1
-            self.last_problem = "; ".join(problems)
-            log.error(f"trajectory not sent, it is unsafe: {problems}", throttle_duration_sec=THROTTLE)
-            return
         # Serialised directly: no Python object per point.
         if published(
             self, self.publisher, encode_joint_trajectory(stamp, msg.frame_id, names, times, positions, velocities)

@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 
 from hdb_collab.core.trajectory import TimedPath, Trajectory
 from hdb_collab.live.controller import JointLimits
-from hdb_collab.live.planning import plan_trajectory
+from hdb_collab.live.planning import held_until, plan_trajectory
 from hdb_collab.live.safety import SafetyConfig, UnsafeTrajectory, make_safe, safety_problems
 
 NAMES = ["joint_1", "joint_2"]
@@ -99,3 +99,21 @@ def test_invalid_safety_settings_are_refused():
         SafetyConfig(max_start_step=0.0)
     with pytest.raises(ValueError, match="position_min has 1 values for 2"):
         JointLimits(("a", "b"), (0.0,), (1.0, 1.0), (1.0, 1.0))
+
+
+@settings(max_examples=100, deadline=None)
+@given(cases(), st.floats(0.0, 5.0))
+def test_a_trajectory_held_until_later_ends_then_at_rest_on_its_goal_and_stays_safe(case, end):
+    path, current, velocity, config, inside = case
+    trajectory = plan_trajectory(path, NAMES, current, velocity, 0.05)
+    held = held_until(trajectory, end)
+    assert held.times[-1] == max(end, trajectory.times[-1])
+    np.testing.assert_array_equal(held.positions[-1], trajectory.positions[-1])
+    assert np.all(held.velocities[-1] == 0.0) and np.all(held.accelerations[-1] == 0.0)
+    np.testing.assert_array_equal(held.positions[: len(trajectory.times)], trajectory.positions)
+    try:
+        safe = make_safe(held, NAMES, current, config)
+    except UnsafeTrajectory:
+        return
+    assert_safe(safe, current, config)
+    assert safe.times[-1] >= held.times[-1]  # time scaling only ever ends later

@@ -6,8 +6,11 @@ poses (repeated after a pause, stamped with the send time) for 20 s per rate and
 ``hdb/robot_path`` and ``joint_trajectory``. Latency is receive time minus the pose's stamp (one clock). An update is
 dropped when a pose that moved the window on (``expected_updates``) got no trajectory. CPU is the
 share of one core over the run (from /proc), memory the resident set at its end and its peak. The
-recogniser's own counts per rate (window updates, published, superseded by a newer pose: newest
-wins) are read from its ``/diagnostics``, one status a second. In process, before the runs: the
+nodes' own counts per rate (recogniser: poses received, window updates, paths published,
+superseded by a newer pose, withheld, holds; synthesiser: paths received, trajectories published)
+are read from their ``/diagnostics``, one status a second, and say where every missing answer was
+lost (``lost``: poses on the way in, updates not made, paths not sent, paths not answered,
+trajectories on the way out). In process, before the runs: the
 time to turn a trajectory message's bytes into arrays through rclpy's message objects and with
 ``decode_joint_trajectory`` (what the synthesiser and the sim robot do with every message).
 Writes ``bench/results/live.json``. Not a test: the figures depend on the machine and its load.
@@ -43,6 +46,18 @@ from hdb_collab.nodes.probe import GraphProbe
 
 NODES = ("hdb_recogniser", "hdb_synthesiser", "hdb_sim_robot")
 TICKS = os.sysconf("SC_CLK_TCK")
+NODE_COUNTS = {
+    "hdb_recogniser": (
+        "poses_received",
+        "window_updates",
+        "paths_published",
+        "superseded_newest_wins",
+        "withheld_low_confidence",
+        "holds_sent",
+        "prediction_failures",
+    ),
+    "hdb_synthesiser": ("paths_received", "trajectories_published", "superseded_newest_wins", "refused_unsafe"),
+}
 REPEAT_PAUSE = 20  # periods between repetitions of the movement (the recogniser's max_gap is 5)
 
 
@@ -72,7 +87,7 @@ class Driver:
             self.node.create_subscription(
                 JointTrajectory, topic, lambda data, t=topic: self.on_message(t, data), 100, raw=True
             )
-        self.recogniser_status: dict[str, str] = {}
+        self.status: dict[str, dict[str, str]] = {"hdb_recogniser": {}, "hdb_synthesiser": {}}
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self.on_diagnostics, 10)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
@@ -86,18 +101,12 @@ class Driver:
 
     def on_diagnostics(self, msg: DiagnosticArray) -> None:
         for status in msg.status:
-            if status.name == "hdb_recogniser":
-                self.recogniser_status = {kv.key: kv.value for kv in status.values}
+            if status.name in self.status:
+                self.status[status.name] = {kv.key: kv.value for kv in status.values}
 
-    def recogniser_counts(self) -> dict[str, int]:
-        keys = (
-            "window_updates",
-            "paths_published",
-            "superseded_newest_wins",
-            "withheld_low_confidence",
-            "prediction_failures",
-        )
-        return {key: int(self.recogniser_status.get(key, -1)) for key in keys}
+    def counts(self) -> dict[str, dict[str, int]]:
+        """The nodes' own running counts, from their newest ``/diagnostics`` status."""
+        return {node: {key: int(self.status[node].get(key, -1)) for key in keys} for node, keys in NODE_COUNTS.items()}
 
     def stream(self, positions: np.ndarray, period: float, rate: float, seconds: float) -> np.ndarray:
         """Send ``positions`` (sampled every ``period``) at ``rate`` Hz; returns the stamps sent.
@@ -199,12 +208,15 @@ def main(argv: list[str] | None = None) -> int:
                 probe.wait_for_subscribers("/hdb/robot_path", 2)
                 probe.wait_for_subscribers("/joint_trajectory", 2)
                 probe.wait_for_subscribers("/joint_states", 2)
+            waited = time.monotonic() + 10.0
+            while not all(driver.status.values()) and time.monotonic() < waited:
+                time.sleep(0.1)  # the nodes' first counts, to take the runs' counts from
             pids = {name: group.children[name].pid for name in NODES}
             for rate in args.rates:
                 for values in driver.received.values():
                     values.clear()
                 cpu_before = {name: cpu_seconds(pid) for name, pid in pids.items()}
-                counts_before = driver.recogniser_counts()
+                counts_before = driver.counts()
                 began = time.monotonic()
                 stamps = driver.stream(truth.human, db.t_D, rate, args.seconds)
                 time.sleep(2.5)  # answers in flight and a diagnostics status arrive; the gap restarts the stream
@@ -227,9 +239,25 @@ def main(argv: list[str] | None = None) -> int:
                         "pose_to_path": latency_ms(driver.received["/hdb/robot_path"], sent),
                     },
                     "nodes": {},
-                    "recogniser_counts": {
-                        key: value - counts_before[key] for key, value in driver.recogniser_counts().items()
+                    "node_counts": {
+                        node: {key: value - counts_before[node][key] for key, value in counts.items()}
+                        for node, counts in driver.counts().items()
                     },
+                }
+                recogniser, synthesiser = (run["node_counts"][n] for n in ("hdb_recogniser", "hdb_synthesiser"))
+                # Where the missing answers were lost: poses on the way in (best effort), window
+                # updates the recogniser did not make of the poses it got, paths it did not send
+                # (superseded, withheld), paths the synthesiser did not answer, trajectories that
+                # did not reach this process.
+                run["lost"] = {
+                    "poses_in_transport": run["poses_sent"] - recogniser["poses_received"],
+                    "updates_not_made": run["window_updates"] - recogniser["window_updates"],
+                    "paths_not_sent": recogniser["window_updates"] - recogniser["paths_published"],
+                    "paths_not_answered": recogniser["paths_published"]
+                    + recogniser["holds_sent"]
+                    - synthesiser["trajectories_published"],
+                    "trajectories_in_transport": synthesiser["trajectories_published"]
+                    - len(driver.received["/joint_trajectory"]),
                 }
                 for name, pid in pids.items():
                     rss, peak = memory_mb(pid)
@@ -243,9 +271,9 @@ def main(argv: list[str] | None = None) -> int:
                 print(
                     f"{rate:5.0f} Hz: {run['window_updates']} updates, {run['updates_dropped']} dropped, "
                     f"pose-to-trajectory median {trajectory['median']:.1f} ms, p99 {trajectory['p99']:.1f} ms, "
-                    f"max {trajectory['max']:.1f} ms; superseded "
-                    f"{run['recogniser_counts']['superseded_newest_wins']}, withheld "
-                    f"{run['recogniser_counts']['withheld_low_confidence']}; CPU "
+                    f"max {trajectory['max']:.1f} ms; lost: "
+                    + ", ".join(f"{k} {v}" for k, v in run["lost"].items())
+                    + "; CPU "
                     + ", ".join(f"{n} {v['cpu_percent_of_one_core']:.0f} %" for n, v in run["nodes"].items())
                 )
         finally:

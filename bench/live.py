@@ -10,7 +10,8 @@ nodes' own counts per rate (recogniser: poses received, window updates, paths pu
 superseded by a newer pose, withheld, holds; synthesiser: paths received, trajectories published)
 are read from their ``/diagnostics``, one status a second, and say where every missing answer was
 lost (``lost``: poses on the way in, updates not made, paths not sent, paths not answered,
-trajectories on the way out). In process, before the runs: the
+trajectories on the way out); so are their queue wait, compute time and time in the node over
+their last 1000 answers (``in_node_ms``). In process, before the runs: the
 time to turn a trajectory message's bytes into arrays through rclpy's message objects and with
 ``decode_joint_trajectory`` (what the synthesiser and the sim robot do with every message).
 Writes ``bench/results/live.json``. Not a test: the figures depend on the machine and its load.
@@ -103,6 +104,14 @@ class Driver:
         for status in msg.status:
             if status.name in self.status:
                 self.status[status.name] = {kv.key: kv.value for kv in status.values}
+
+    def stage_ms(self) -> dict[str, dict[str, float]]:
+        """Each node's queue wait, compute and time in the node (ms: median, p99, max) over its
+        recent answers (``hdb_collab.live.latency``), from its newest status."""
+        return {
+            node: {key: float(value) for key, value in status.items() if "_ms_" in key}
+            for node, status in self.status.items()
+        }
 
     def counts(self) -> dict[str, dict[str, int]]:
         """The nodes' own running counts, from their newest ``/diagnostics`` status."""
@@ -244,6 +253,7 @@ def main(argv: list[str] | None = None) -> int:
                         for node, counts in driver.counts().items()
                     },
                 }
+                run["in_node_ms"] = driver.stage_ms()
                 recogniser, synthesiser = (run["node_counts"][n] for n in ("hdb_recogniser", "hdb_synthesiser"))
                 # Where the missing answers were lost: poses on the way in (best effort), window
                 # updates the recogniser did not make of the poses it got, paths it did not send
@@ -276,6 +286,16 @@ def main(argv: list[str] | None = None) -> int:
                     + "; CPU "
                     + ", ".join(f"{n} {v['cpu_percent_of_one_core']:.0f} %" for n, v in run["nodes"].items())
                 )
+                for node, stages in run["in_node_ms"].items():
+                    print(
+                        f"        {node}: "
+                        + ", ".join(
+                            f"{stage} {stages.get(f'{stage}_ms_median', float('nan')):.2f} / "
+                            f"{stages.get(f'{stage}_ms_p99', float('nan')):.2f} ms"
+                            for stage in ("queue_wait", "compute", "in_node")
+                        )
+                        + " (median / p99)"
+                    )
         finally:
             driver.close()
     results["machine"]["load_after"] = os.getloadavg()

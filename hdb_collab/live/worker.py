@@ -37,7 +37,7 @@ class Sample:
     stamp_ns: int
     position: np.ndarray
     frame_id: str = ""
-    received_ns: int = 0  # receive time on the node's clock (for latency figures)
+    arrived_ns: int = 0  # arrival in the node, on the monotonic clock (for the queue wait)
 
 
 class PoseInbox:
@@ -96,13 +96,14 @@ class Batch:
     newest: Sample | None = None  # the sample of the newest update
     prediction: Prediction | None = None
     error: str | None = None  # the prediction failed (the reason)
+    started_ns: int = 0  # when the worker began the batch (monotonic clock)
     seconds: float = 0.0  # time spent on the batch
 
 
 def process_batch(live: LiveRecognition, samples: list[Sample], robot_state: Callable[[], np.ndarray | None]) -> Batch:
     """Observe every sample, then predict once for the newest window update among them."""
     started = time.perf_counter()
-    batch = Batch(samples=len(samples))
+    batch = Batch(samples=len(samples), started_ns=time.monotonic_ns())
     for sample in samples:
         try:
             observation = live.observe(sample.stamp_ns, sample.position)
@@ -210,15 +211,17 @@ class LatestSlot:
 
     def __init__(self) -> None:
         self._item: object | None = None
+        self._put_ns = 0
         self._ready = threading.Condition()
         self.received = 0
         self.superseded = 0
+        self.waited = 0.0  # seconds the item last taken waited in the slot
 
     def put(self, item: object) -> None:
         with self._ready:
             if self._item is not None:
                 self.superseded += 1
-            self._item = item
+            self._item, self._put_ns = item, time.monotonic_ns()
             self.received += 1
             self._ready.notify()
 
@@ -228,6 +231,8 @@ class LatestSlot:
             if self._item is None:
                 self._ready.wait(timeout)
             item, self._item = self._item, None
+            if item is not None:
+                self.waited = (time.monotonic_ns() - self._put_ns) / 1e9
         return item
 
     def wake(self) -> None:

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import sys
 import threading
+import time
 from concurrent.futures import Future, ThreadPoolExecutor, wait
 
 import numpy as np
@@ -46,6 +47,7 @@ from hdb_collab.live.conversions import (
     pose_position,
     stamp_ns,
 )
+from hdb_collab.live.latency import StageTimes
 from hdb_collab.live.recognition import ConfidenceGate, LiveModel, LiveRecognition
 from hdb_collab.live.worker import Batch, PoseInbox, RecognitionWorker, Sample
 from hdb_collab.nodes.common import (
@@ -180,6 +182,7 @@ class RecogniserNode(Node):
             0,
         )
         self.rejected: dict[str, int] = {}
+        self.stage_times = StageTimes()  # of the answers published
         self.last_stamp: int | None = None
         self.last_refusal = ""
         self.last_level = OK
@@ -338,7 +341,7 @@ class RecogniserNode(Node):
             self.counts["repeated"] += 1  # the stream takes it as no new instant
         self.last_stamp = stamp
         position = pose_position(msg, live.model.human_axes)
-        self.inbox.put(Sample(stamp, position, msg.header.frame_id, now_ns(self)))
+        self.inbox.put(Sample(stamp, position, msg.header.frame_id, time.monotonic_ns()))
 
     # --- output -------------------------------------------------------------------------------
 
@@ -381,6 +384,12 @@ class RecogniserNode(Node):
             self.counts["unsent"] += 1  # Ctrl-C shut the context down while this answer was being made
             return
         self.counts["published"] += 1
+        newest = batch.newest
+        self.stage_times.add(
+            queue_wait=(batch.started_ns - newest.arrived_ns) / 1e9,
+            compute=batch.seconds,
+            in_node=(time.monotonic_ns() - newest.arrived_ns) / 1e9,
+        )
         if prediction.human_path is not None:
             human = encode_path(
                 batch.newest.stamp_ns, batch.newest.frame_id, live.model.human_axes, prediction.human_path
@@ -477,6 +486,7 @@ class RecogniserNode(Node):
             "worker_failures": len(self.worker.failures),
             "batches": self.worker.batches,
             "busy_seconds": f"{self.worker.busy:.3f}",
+            **self.stage_times.summary(),
         }
         publish_diagnostics(self, self.diagnostics_pub, [diagnostic_status("hdb_recogniser", level, message, values)])
 

@@ -17,6 +17,7 @@ behind the paths in between are superseded (counted) instead of queueing up late
 from __future__ import annotations
 
 import sys
+import time
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
@@ -34,6 +35,7 @@ from hdb_collab.live.conversions import (
     joint_state_arrays,
     stamp_ns,
 )
+from hdb_collab.live.latency import StageTimes
 from hdb_collab.live.planning import DEFAULT_OUTPUT_PERIOD, PlanningError, held_until, plan_trajectory
 from hdb_collab.live.safety import SafetyConfig, UnsafeTrajectory, make_safe
 from hdb_collab.live.worker import LatestSlot, LatestWorker
@@ -130,6 +132,7 @@ class SynthesiserNode(Node):
         self.no_start: dict[str, int] = {}
         self.last_problem = ""
         self.slot = LatestSlot()
+        self.stage_times = StageTimes()  # of the trajectories published
         self.worker = LatestWorker(self.slot, self.synthesise, lambda: self.min_period)
         if start_worker:
             self.worker.start()
@@ -198,6 +201,8 @@ class SynthesiserNode(Node):
 
     def synthesise(self, data: bytes) -> None:
         """One path (CDR bytes) to one trajectory, or a logged reason why not (the worker thread)."""
+        started = time.monotonic_ns()
+        waited = self.slot.waited
         log = self.get_logger()
         safety = self.safety
         try:
@@ -231,6 +236,8 @@ class SynthesiserNode(Node):
             self, self.publisher, encode_joint_trajectory(stamp, msg.frame_id, names, times, positions, velocities)
         ):
             self.published += 1
+            computed = (time.monotonic_ns() - started) / 1e9
+            self.stage_times.add(queue_wait=waited, compute=computed, in_node=waited + computed)
 
     def publish_diagnostics(self) -> None:
         state = "no joint_states yet"
@@ -250,6 +257,7 @@ class SynthesiserNode(Node):
             "max_start_step": self.safety.max_start_step,
             "last_problem": self.last_problem,
             "worker_failures": len(self.worker.failures),
+            **self.stage_times.summary(),
         }
         publish_diagnostics(self, self.diagnostics_pub, [diagnostic_status("hdb_synthesiser", level, message, values)])
 

@@ -32,6 +32,7 @@ bench-scale: $(VENV)/.installed
 
 bench-live: $(VENV)/.installed
 	$(PY) bench/live.py
+	$(PY) bench/node_compute.py
 
 # The reliability suite's load tests alone (they also run in make test), figures in bench/results/.
 bench-reliability: $(VENV)/.installed

@@ -1,0 +1,95 @@
+"""The nodes' compute per answer in process, to set beside what they report live (``bench-live``).
+
+A recogniser and a synthesiser are made in this process (worker threads not started, nothing
+spun, publishers replaced by lists) on the GShape:JShape model; the left-out demonstration is
+fed pose by pose to the recogniser (``process_batch`` and ``on_batch``, one pose a batch, as the
+live node does when it keeps up), and every path it published to the synthesiser
+(``synthesise``: decode, DMP, limits, encode). Writes ``bench/results/node_compute.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import rclpy
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+
+from hdb_collab.bags import bag_folders, demonstrations_from_bags, read_demonstration
+from hdb_collab.core import HierarchicalDatabase
+from hdb_collab.live.worker import Sample, process_batch
+from hdb_collab.nodes.recogniser import RecogniserNode
+from hdb_collab.nodes.synthesiser import SynthesiserNode
+
+NS = 1_000_000_000
+
+
+def summary(seconds: list[float]) -> dict[str, float]:
+    ms = np.array(seconds) * 1e3
+    return {"median_ms": float(np.median(ms)), "p99_ms": float(np.percentile(ms, 99)), "count": int(ms.size)}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--bags", type=Path, default=Path(__file__).parents[1] / "bags" / "GShape_JShape")
+    parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "node_compute.json")
+    args = parser.parse_args(argv)
+    bags = bag_folders([args.bags])
+    demos, _ = demonstrations_from_bags(bags[:6])
+    truth = read_demonstration(bags[6])
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=0)  # nothing is spun: no message goes on the wire
+    with tempfile.TemporaryDirectory() as tmp:
+        model = HierarchicalDatabase().fit(demos).save(Path(tmp) / "model.hdb")
+        recogniser = RecogniserNode(
+            start_worker=False, context=context, parameter_overrides=[Parameter("model_path", value=str(model))]
+        )
+    synthesiser = SynthesiserNode(start_worker=False, context=context)
+    paths: list[bytes] = []
+    recogniser.path_pub.publish = paths.append
+    recogniser.human_pub.publish = lambda message: None
+    synthesiser.publisher.publish = lambda message: None
+    state = JointState(name=list(recogniser.live.model.joint_names))
+    batch_seconds, send_seconds, synthesis_seconds = [], [], []
+    try:
+        start = time.time_ns()
+        for k, position in enumerate(truth.human):
+            stamp = start + int(k * recogniser.live.model.period * NS)
+            state.position, state.velocity = [float(v) for v in truth.robot[k]], [0.0] * truth.robot.shape[1]
+            recogniser.joint_state = (state, time.time_ns())
+            began = time.perf_counter()
+            batch = process_batch(
+                recogniser.live, [Sample(stamp, position, "world", time.monotonic_ns())], recogniser.robot_state
+            )
+            batch_seconds.append(time.perf_counter() - began)
+            began = time.perf_counter()
+            recogniser.on_batch(batch)
+            send_seconds.append(time.perf_counter() - began)
+        for data in paths:
+            synthesiser.on_joint_state(state)  # fresh, stamped 0: judged by its arrival
+            began = time.perf_counter()
+            synthesiser.synthesise(data)
+            synthesis_seconds.append(time.perf_counter() - began)
+    finally:
+        recogniser.destroy_node()
+        synthesiser.destroy_node()
+        rclpy.try_shutdown(context=context)
+    results = {
+        "recogniser_process_batch": summary(batch_seconds),
+        "recogniser_on_batch": summary(send_seconds),
+        "synthesiser_synthesise": summary(synthesis_seconds),
+        "trajectories_published": synthesiser.published,
+    }
+    print(json.dumps(results, indent=2))
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(results, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -3,8 +3,10 @@
 A recogniser and a synthesiser are made in this process (worker threads not started, nothing
 spun, publishers replaced by lists) on the GShape:JShape model; the left-out demonstration is
 fed pose by pose to the recogniser (``process_batch`` and ``on_batch``, one pose a batch, as the
-live node does when it keeps up), and every path it published to the synthesiser
-(``synthesise``: decode, DMP, limits, encode). Writes ``bench/results/node_compute.json``.
+live node does when it keeps up), and the paths it gave to the synthesiser (``synthesise``:
+decode, DMP, limits, encode). Each is done twice: back to back, then paced, sleeping one database
+period before each input as a live node waits for its next one (its caches go cold meanwhile).
+Writes ``bench/results/node_compute.json``.
 """
 
 from __future__ import annotations
@@ -55,34 +57,45 @@ def main(argv: list[str] | None = None) -> int:
     recogniser.human_pub.publish = lambda message: None
     synthesiser.publisher.publish = lambda message: None
     state = JointState(name=list(recogniser.live.model.joint_names))
-    batch_seconds, send_seconds, synthesis_seconds = [], [], []
+    pacings = ("back_to_back", "paced")
+    batch_seconds: dict[str, list[float]] = {pacing: [] for pacing in pacings}
+    send_seconds: dict[str, list[float]] = {pacing: [] for pacing in pacings}
+    synthesis_seconds: dict[str, list[float]] = {pacing: [] for pacing in pacings}
+    period = recogniser.live.model.period
     try:
         start = time.time_ns()
-        for k, position in enumerate(truth.human):
-            stamp = start + int(k * recogniser.live.model.period * NS)
-            state.position, state.velocity = [float(v) for v in truth.robot[k]], [0.0] * truth.robot.shape[1]
-            recogniser.joint_state = (state, time.time_ns())
-            began = time.perf_counter()
-            batch = process_batch(
-                recogniser.live, [Sample(stamp, position, "world", time.monotonic_ns())], recogniser.robot_state
-            )
-            batch_seconds.append(time.perf_counter() - began)
-            began = time.perf_counter()
-            recogniser.on_batch(batch)
-            send_seconds.append(time.perf_counter() - began)
-        for data in paths:
-            synthesiser.on_joint_state(state)  # fresh, stamped 0: judged by its arrival
-            began = time.perf_counter()
-            synthesiser.synthesise(data)
-            synthesis_seconds.append(time.perf_counter() - began)
+        for pass_number, pacing in enumerate(pacings):
+            first = len(truth.human) + 10  # the second pass after a gap that restarts the window
+            for k, position in enumerate(truth.human):
+                if pacing == "paced":
+                    time.sleep(period)
+                stamp = start + int((pass_number * first + k) * period * NS)
+                state.position, state.velocity = [float(v) for v in truth.robot[k]], [0.0] * truth.robot.shape[1]
+                recogniser.joint_state = (state, time.time_ns())
+                began = time.perf_counter()
+                sample = Sample(stamp, position, "world", time.monotonic_ns())
+                batch = process_batch(recogniser.live, [sample], recogniser.robot_state)
+                batch_seconds[pacing].append(time.perf_counter() - began)
+                began = time.perf_counter()
+                recogniser.on_batch(batch)
+                send_seconds[pacing].append(time.perf_counter() - began)
+        paths = paths[: len(paths) // 2]  # the first pass's
+        for pacing, seconds in synthesis_seconds.items():
+            for data in paths:
+                if pacing == "paced":
+                    time.sleep(period)
+                synthesiser.on_joint_state(state)  # fresh, stamped 0: judged by its arrival
+                began = time.perf_counter()
+                synthesiser.synthesise(data)
+                seconds.append(time.perf_counter() - began)
     finally:
         recogniser.destroy_node()
         synthesiser.destroy_node()
         rclpy.try_shutdown(context=context)
     results = {
-        "recogniser_process_batch": summary(batch_seconds),
-        "recogniser_on_batch": summary(send_seconds),
-        "synthesiser_synthesise": summary(synthesis_seconds),
+        **{f"recogniser_process_batch_{pacing}": summary(seconds) for pacing, seconds in batch_seconds.items()},
+        **{f"recogniser_on_batch_{pacing}": summary(seconds) for pacing, seconds in send_seconds.items()},
+        **{f"synthesiser_synthesise_{pacing}": summary(seconds) for pacing, seconds in synthesis_seconds.items()},
         "trajectories_published": synthesiser.published,
     }
     print(json.dumps(results, indent=2))

@@ -90,7 +90,7 @@ class Batch:
 
     samples: int = 0
     updates: int = 0  # window updates observed in the batch
-    superseded: int = 0  # updates not predicted: a newer one was in the same batch
+    superseded: int = 0  # updates not predicted: a newer one, or a gap that restarted the window, followed
     restarted: int = 0  # gaps that restarted the window
     rejected: list[tuple[Sample, str]] = field(default_factory=list)  # samples the stream refused, with why
     newest: Sample | None = None  # the sample of the newest update
@@ -104,18 +104,23 @@ def process_batch(live: LiveRecognition, samples: list[Sample], robot_state: Cal
     """Observe every sample, then predict once for the newest window update among them."""
     started = time.perf_counter()
     batch = Batch(samples=len(samples), started_ns=time.monotonic_ns())
+    pending = 0  # updates of the current window not answered yet
     for sample in samples:
         try:
             observation = live.observe(sample.stamp_ns, sample.position)
         except StreamError as error:
             batch.rejected.append((sample, str(error)))
             continue
-        batch.restarted += int(observation.restarted)
+        if observation.restarted:  # a gap ended the window: its updates can no longer be answered
+            batch.restarted += 1
+            batch.superseded += pending
+            pending, batch.newest = 0, None
         if observation.update:
             batch.updates += 1
+            pending += 1
             batch.newest = sample
     if batch.newest is not None:
-        batch.superseded = batch.updates - 1
+        batch.superseded += pending - 1
         try:
             batch.prediction = live.predict(robot_state())
         except (RuntimeError, ValueError) as error:  # RecognitionError, a method refusing the window

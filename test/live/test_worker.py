@@ -64,6 +64,21 @@ def test_a_batch_observes_every_sample_and_predicts_once_for_the_newest(database
     np.testing.assert_array_equal(batch.prediction.robot_path.points, answers[39].prediction.robot_path.points)
 
 
+def test_a_batch_whose_last_pose_restarts_the_window_supersedes_its_updates_instead_of_failing(database, demos):
+    """Poses of a window, then one after a gap (a stalled tracker): the window they updated is gone."""
+    samples = samples_of(demos[0])[:30]
+    after_gap = Sample(samples[-1].stamp_ns + int(20 * database.t_D * NS), samples[-1].position)
+    live = LiveRecognition(LiveModel.of(database, "hdb", RecognitionConfig()))
+    batch = process_batch(live, samples + [after_gap], lambda: None)
+    assert batch.error is None and batch.prediction is None and batch.newest is None
+    assert batch.restarted == 1 and batch.updates > 0 and batch.superseded == batch.updates
+    # Poses after the gap are answered again, in the same batch or the next.
+    more = [Sample(after_gap.stamp_ns + int(k * database.t_D * NS), s.position) for k, s in enumerate(samples, 1)]
+    batch = process_batch(live, more, lambda: None)
+    assert batch.error is None and batch.prediction is not None
+    assert batch.superseded == batch.updates - 1
+
+
 def test_rejected_samples_are_reported_and_the_rest_observed(database, demos):
     samples = samples_of(demos[0])[:20]
     bad = [Sample(samples[5].stamp_ns + 1, np.array([np.nan, 0.0])), Sample(samples[3].stamp_ns, np.zeros(2))]

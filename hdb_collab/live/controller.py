@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -106,15 +107,32 @@ class JointLimits:
             raise ValueError("max_velocity must be positive (inf for no limit)")
 
     def for_joints(self, joints: Sequence[str]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(low, high, max_velocity)`` arrays ``(J,)`` for ``joints`` (unlimited where nothing applies)."""
-        index = {name: i for i, name in enumerate(self.joint_names)}
-        default = index.get(ANY_JOINT)
-        rows = [index.get(name, default) for name in joints]
+        """``(low, high, max_velocity)`` read-only arrays ``(J,)`` for ``joints`` (unlimited where
+        nothing applies); made once per joint list."""
+        return _limits_for(self, tuple(joints))
 
-        def pick(values: tuple[float, ...], fallback: float) -> np.ndarray:
-            return np.array([fallback if row is None else values[row] for row in rows])
+    def bounds_positions(self, joints: Sequence[str]) -> bool:
+        """Whether any of ``joints`` has a finite position bound."""
+        low, high, _ = self.for_joints(joints)
+        return bool(np.isfinite(low).any() or np.isfinite(high).any())
 
-        return pick(self.position_min, -np.inf), pick(self.position_max, np.inf), pick(self.max_velocity, np.inf)
+    def bounds_speed(self, joints: Sequence[str]) -> bool:
+        """Whether any of ``joints`` has a finite speed limit."""
+        return bool(np.isfinite(self.for_joints(joints)[2]).any())
+
+
+@lru_cache(maxsize=64)
+def _limits_for(limits: JointLimits, joints: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    index = {name: i for i, name in enumerate(limits.joint_names)}
+    default = index.get(ANY_JOINT)
+    rows = [index.get(name, default) for name in joints]
+
+    def pick(values: tuple[float, ...], fallback: float) -> np.ndarray:
+        picked = np.array([fallback if row is None else values[row] for row in rows], dtype=float)
+        picked.setflags(write=False)
+        return picked
+
+    return pick(limits.position_min, -np.inf), pick(limits.position_max, np.inf), pick(limits.max_velocity, np.inf)
 
 
 def implied_speed(times: np.ndarray, positions: np.ndarray) -> np.ndarray:
@@ -134,6 +152,8 @@ def limit_trajectory(trajectory: Trajectory, joints: Sequence[str], limits: Join
     points. Time scaling keeps the path and divides velocities by the factor (accelerations by its
     square); a clipped sample is held at the bound with zero velocity.
     """
+    if not (limits.bounds_positions(joints) or limits.bounds_speed(joints)):
+        return trajectory  # nothing to slow down or clip
     low, high, speed = limits.for_joints(joints)
     times = trajectory.times
     velocities, accelerations = trajectory.velocities, trajectory.accelerations

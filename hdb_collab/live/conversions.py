@@ -308,7 +308,7 @@ def decode_joint_trajectory(data: bytes) -> DecodedTrajectory:
     if count > len(data):
         raise ConversionError(f"the trajectory claims {count} points in {len(data)} bytes")
     lengths, fields, slots = [], [], []
-    _read_points(reader, min(count, 4), lengths, fields, slots)
+    _read_points(reader, 1 if count > 4 else count, lengths, fields, slots)
     if count > 4:
         lengths, slots = _repeated_points(reader, data, count, lengths, fields, slots)
     lengths, slots = np.asarray(lengths), np.asarray(slots)
@@ -332,13 +332,20 @@ def decode_joint_trajectory(data: bytes) -> DecodedTrajectory:
 def _repeated_points(
     reader: _CdrReader, data: bytes, count: int, lengths: list, fields: list, slots: list
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Every point's lengths ``(K, 4)`` and slots ``(K, 3)`` from the first four read one by one.
+    """Every point's lengths ``(K, 4)`` and slots ``(K, 3)``, from the first point read.
 
     A point's layout depends only on its lengths and on whether it starts 8-aligned; that
-    alignment settles into a cycle of one or two points from the second point on, so points
-    1 and 2 give the layout of all later ones if their lengths repeat, which is checked where
-    that layout puts every point's four length fields.
+    alignment settles into a cycle of one or two points from the second point on. Points 1-3
+    are laid out as if they had the first point's lengths (no reading), and points 1 and 2 then
+    give the layout of all later ones, which is checked where it puts every point's four length
+    fields. Points that break it are read one by one.
     """
+    at = reader.offset
+    for _ in range(3):
+        point_fields, point_slots, at = _point_at(at, lengths[0])
+        lengths.append(lengths[0])
+        fields.append(point_fields)
+        slots.append(point_slots)
     starts = [point_fields[0] for point_fields in fields]  # a point starts with its positions' length
     first, stride = starts[1], starts[3] - starts[1]
     k = np.arange(count - 1)  # points 1 ..
@@ -352,13 +359,29 @@ def _repeated_points(
         buffer = np.frombuffer(data, dtype=np.uint8)
         field_at = base[:, None] + relative_fields[phase]
         found = buffer[field_at[:, :, None] + np.arange(4)].view("<u4")[..., 0]
-        expected = np.array(lengths[1:3])[phase]
-        if np.array_equal(found, expected):
+        if np.all(found == lengths[0]):
             reader.offset = end
-            all_lengths = np.vstack([lengths[:1], expected])
-            return all_lengths, np.vstack([slots[:1], base[:, None] + relative_slots[phase]])
-    _read_points(reader, count - len(lengths), lengths, fields, slots)  # the pattern broke: one by one
+            every = np.broadcast_to(np.array(lengths[0]), (count, 4))
+            return every, np.vstack([slots[:1], base[:, None] + relative_slots[phase]])
+    del lengths[1:], fields[1:], slots[1:]
+    _read_points(reader, count - 1, lengths, fields, slots)  # the pattern broke: one by one
     return np.array(lengths), np.array(slots)
+
+
+def _point_at(at: int, lengths: tuple[int, ...]) -> tuple[tuple[int, ...], tuple[int, int, int], int]:
+    """Where ``_CdrReader.point`` would find a point's length fields and slots, and where the point
+    ends, for a point with ``lengths`` starting at byte ``at``."""
+    counted, elements = [], []
+    for n in lengths:
+        at += -(at - 4) % 4
+        counted.append(at)
+        at += 4
+        if n:
+            at += -(at - 4) % 8
+        elements.append(at)
+        at += 8 * n
+    at += -(at - 4) % 4
+    return tuple(counted), (elements[0], elements[1], at), at + 8
 
 
 def _read_points(reader: _CdrReader, count: int, lengths: list, fields: list, slots: list) -> None:

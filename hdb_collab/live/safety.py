@@ -60,16 +60,18 @@ def safety_problems(
         return problems
     times, positions = np.asarray(times, dtype=float), np.asarray(positions, dtype=float)
     low, high, speed = config.limits.for_joints(joint_names)
-    below, above = positions < low - TOLERANCE, positions > high + TOLERANCE  # clipping is exact
-    for joint, name in enumerate(joint_names):
-        if below[:, joint].any() or above[:, joint].any():
-            worst = positions[:, joint].min() if below[:, joint].any() else positions[:, joint].max()
-            problems.append(f"{name} position {worst:.6g} outside [{low[joint]:.6g}, {high[joint]:.6g}]")
-    declared = np.max(np.abs(velocities), axis=0) if velocities is not None else np.zeros(len(joint_names))
-    peak = np.maximum(declared, implied_speed(times, positions))
-    for joint, name in enumerate(joint_names):
-        if peak[joint] > speed[joint] * (1 + 1e-6) + FLOAT_EPSILON:  # time scaling rounds
-            problems.append(f"{name} speed {peak[joint]:.6g} over its limit {speed[joint]:.6g}")
+    if config.limits.bounds_positions(joint_names):
+        below, above = positions < low - TOLERANCE, positions > high + TOLERANCE  # clipping is exact
+        for joint, name in enumerate(joint_names):
+            if below[:, joint].any() or above[:, joint].any():
+                worst = positions[:, joint].min() if below[:, joint].any() else positions[:, joint].max()
+                problems.append(f"{name} position {worst:.6g} outside [{low[joint]:.6g}, {high[joint]:.6g}]")
+    if config.limits.bounds_speed(joint_names):  # finite times and positions: no speed exceeds infinity
+        declared = np.max(np.abs(velocities), axis=0) if velocities is not None else np.zeros(len(joint_names))
+        peak = np.maximum(declared, implied_speed(times, positions))
+        for joint, name in enumerate(joint_names):
+            if peak[joint] > speed[joint] * (1 + 1e-6) + FLOAT_EPSILON:  # time scaling rounds
+                problems.append(f"{name} speed {peak[joint]:.6g} over its limit {speed[joint]:.6g}")
     current = np.asarray(current, dtype=float)
     if current.shape != (len(joint_names),) or not np.all(np.isfinite(current)):
         problems.append(f"the current joints {current.tolist()} are not one finite value per joint")

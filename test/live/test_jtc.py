@@ -60,3 +60,15 @@ def test_bad_limits_are_refused():
         JointLimits(("a",), (2.0,), (1.0,), (1.0,))
     with pytest.raises(ValueError, match="positive"):
         JointLimits(("a",), (0.0,), (1.0,), (0.0,))
+
+
+def test_limits_say_which_joints_they_bound_and_leave_an_unbounded_trajectory_as_it_is():
+    limits = JointLimits(("a", "*"), (-1.0, -np.inf), (1.0, np.inf), (np.inf, 2.0))
+    assert limits.bounds_positions(["a"]) and not limits.bounds_speed(["a"])
+    assert limits.bounds_speed(["b"]) and not limits.bounds_positions(["b"])
+    low, high, speed = limits.for_joints(["b", "a"])
+    np.testing.assert_array_equal(np.stack([low, high, speed]), [[-np.inf, -1.0], [np.inf, 1.0], [2.0, np.inf]])
+    assert limits.for_joints(("b", "a"))[0] is low and not low.flags.writeable  # made once, shared read-only
+    fast = Trajectory(np.array([0.0, 0.1]), np.array([[0.0], [100.0]]), np.array([[0.0], [0.0]]), np.zeros((2, 1)))
+    assert limit_trajectory(fast, ["c"], JointLimits()) is fast  # nothing to slow down or clip
+    assert limit_trajectory(fast, ["b"], limits).times[-1] > 0.1  # a finite speed limit slows it down

@@ -340,19 +340,18 @@ def _repeated_points(
     give the layout of all later ones, which is checked where it puts every point's four length
     fields. Points that break it are read one by one.
     """
-    at = reader.offset
-    for _ in range(3):
+    laid_fields, laid_slots, at = [fields[0]], [slots[0]], reader.offset
+    for _ in range(3):  # points 1-3
         point_fields, point_slots, at = _point_at(at, lengths[0])
-        lengths.append(lengths[0])
-        fields.append(point_fields)
-        slots.append(point_slots)
-    starts = [point_fields[0] for point_fields in fields]  # a point starts with its positions' length
+        laid_fields.append(point_fields)
+        laid_slots.append(point_slots)
+    starts = [point_fields[0] for point_fields in laid_fields]  # a point starts with its positions' length
     first, stride = starts[1], starts[3] - starts[1]
     k = np.arange(count - 1)  # points 1 ..
     phase = k % 2
     base = first + (k // 2) * stride + np.where(phase == 1, starts[2] - first, 0)
-    relative_fields = np.array([np.array(fields[i]) - starts[i] for i in (1, 2)])
-    relative_slots = np.array([np.array(slots[i]) - starts[i] for i in (1, 2)])
+    relative_fields = np.array([np.array(laid_fields[i]) - starts[i] for i in (1, 2)])
+    relative_slots = np.array([np.array(laid_slots[i]) - starts[i] for i in (1, 2)])
     sizes = (starts[2] - starts[1], starts[3] - starts[2])
     end = int(base[-1]) + sizes[phase[-1]]
     if end <= len(data) and stride % 8 == 0:
@@ -363,7 +362,6 @@ def _repeated_points(
             reader.offset = end
             every = np.broadcast_to(np.array(lengths[0]), (count, 4))
             return every, np.vstack([slots[:1], base[:, None] + relative_slots[phase]])
-    del lengths[1:], fields[1:], slots[1:]
     _read_points(reader, count - 1, lengths, fields, slots)  # the pattern broke: one by one
     return np.array(lengths), np.array(slots)
 

@@ -148,17 +148,23 @@ def test_a_joint_state_measured_long_ago_is_stale_however_late_it_arrives(contex
         synthesiser.destroy_node()
 
 
-def test_an_answer_made_while_the_context_shuts_down_is_counted_unsent(tmp_path):
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=0)
+def answering_recogniser(context, tmp_path) -> RecogniserNode:
+    """A recogniser (worker not started) with a small model and no confidence check: every
+    window update is answered."""
     HierarchicalDatabase(DatabaseConfig(min_node_size=10, max_levels=4)).fit(synthetic_demos(3)).save(
         tmp_path / "m.hdb"
     )
-    node = RecogniserNode(
+    return RecogniserNode(
         start_worker=False,
         context=context,
         parameter_overrides=[Parameter("model_path", value=str(tmp_path / "m.hdb")), Parameter("max_cost", value=0.0)],
     )
+
+
+def test_an_answer_made_while_the_context_shuts_down_is_counted_unsent(tmp_path):
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=0)
+    node = answering_recogniser(context, tmp_path)
     try:
         for k in range(10):
             node.on_pose(pose(0.01 * k, 0.1 * k, 0.0))

@@ -2,14 +2,10 @@
 
 import numpy as np
 import rclpy
-from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 
-from hdb_collab.core import DatabaseConfig, HierarchicalDatabase
-from hdb_collab.nodes.recogniser import RecogniserNode
 from hdb_collab.nodes.synthesiser import SynthesiserNode
-from test.conftest import synthetic_demos
-from test.nodes.test_bad_input import pose
+from test.nodes.test_bad_input import answering_recogniser, pose
 
 
 class Recorded:
@@ -47,14 +43,7 @@ def assert_consistent(values):
 def test_the_recogniser_and_the_synthesiser_report_queue_wait_compute_and_time_in_node(tmp_path):
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=0)  # nothing is spun: no message goes on the wire
-    HierarchicalDatabase(DatabaseConfig(min_node_size=10, max_levels=4)).fit(synthetic_demos(3)).save(
-        tmp_path / "m.hdb"
-    )
-    recogniser = RecogniserNode(
-        start_worker=False,
-        context=context,
-        parameter_overrides=[Parameter("model_path", value=str(tmp_path / "m.hdb")), Parameter("max_cost", value=0.0)],
-    )
+    recogniser = answering_recogniser(context, tmp_path)
     synthesiser = SynthesiserNode(start_worker=False, context=context)
     try:
         assert stage_values(recogniser, "hdb_recogniser") == {}  # nothing answered yet

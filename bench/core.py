@@ -29,14 +29,13 @@ from collections import Counter
 from pathlib import Path
 
 import numpy as np
+from output import RESULTS, write_json
 
 from hdb_collab.core import DatabaseConfig, HierarchicalDatabase, Recogniser, RecognitionConfig
 from hdb_collab.core.methods import make_method
 from hdb_collab.core.recognition import hierarchical_search
 from hdb_collab.datasets import load_pair
 from hdb_collab.evaluation.runner import answer
-
-RESULTS = Path(__file__).parent / "results"
 
 
 def time_updates(db: HierarchicalDatabase, states: np.ndarray, config: RecognitionConfig, limit: int) -> np.ndarray:
@@ -241,8 +240,7 @@ def main(argv: list[str] | None = None) -> int:
         results["ratios"][f"ip_over_{name}_streamed_50"] = (
             streamed["ip"]["50%_median_ms"] / streamed[name]["50%_median_ms"]
         )
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(results, indent=2) + "\n")
+    write_json(args.out, results)
     print(json.dumps({key: results[key] for key in ("ratios", "answers", "streamed_answers")}, indent=2))
     return 0
 

@@ -20,7 +20,6 @@ Writes ``bench/results/live.json``. Not a test: the figures depend on the machin
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import tempfile
@@ -32,6 +31,7 @@ import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
+from output import RESULTS, write_json
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -188,7 +188,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--bags", type=Path, default=Path(__file__).parents[1] / "bags" / "GShape_JShape")
     parser.add_argument("--rates", type=float, nargs="+", default=[100.0, 500.0, 1000.0])
     parser.add_argument("--seconds", type=float, default=20.0)
-    parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "live.json")
+    parser.add_argument("--out", type=Path, default=RESULTS / "live.json")
     args = parser.parse_args(argv)
 
     bags = bag_folders([args.bags])
@@ -299,8 +299,7 @@ def main(argv: list[str] | None = None) -> int:
         finally:
             driver.close()
     results["machine"]["load_after"] = os.getloadavg()
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(results, indent=2) + "\n")
+    write_json(args.out, results)
     print(f"wrote {args.out}")
     return 0
 

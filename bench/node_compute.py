@@ -19,16 +19,16 @@ from pathlib import Path
 
 import numpy as np
 import rclpy
+from output import RESULTS, write_json
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 
 from hdb_collab.bags import bag_folders, demonstrations_from_bags, read_demonstration
 from hdb_collab.core import HierarchicalDatabase
+from hdb_collab.live.conversions import NS
 from hdb_collab.live.worker import Sample, process_batch
 from hdb_collab.nodes.recogniser import RecogniserNode
 from hdb_collab.nodes.synthesiser import SynthesiserNode
-
-NS = 1_000_000_000
 
 
 def summary(seconds: list[float]) -> dict[str, float]:
@@ -39,7 +39,7 @@ def summary(seconds: list[float]) -> dict[str, float]:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--bags", type=Path, default=Path(__file__).parents[1] / "bags" / "GShape_JShape")
-    parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "node_compute.json")
+    parser.add_argument("--out", type=Path, default=RESULTS / "node_compute.json")
     args = parser.parse_args(argv)
     bags = bag_folders([args.bags])
     demos, _ = demonstrations_from_bags(bags[:6])
@@ -99,8 +99,7 @@ def main(argv: list[str] | None = None) -> int:
         "trajectories_published": synthesiser.published,
     }
     print(json.dumps(results, indent=2))
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(results, indent=2) + "\n")
+    write_json(args.out, results)
     return 0
 
 

@@ -27,10 +27,10 @@ import time
 from pathlib import Path
 
 import numpy as np
+from output import RESULTS, write_json
 
 from hdb_collab.core import DatabaseConfig, Demonstration, HierarchicalDatabase, Recogniser, RecognitionConfig
 
-RESULTS = Path(__file__).parent / "results"
 SIZES = (10_000, 30_000, 100_000, 300_000, 1_000_000)
 DEMO_LENGTH = 1000
 
@@ -155,8 +155,7 @@ def main(argv: list[str] | None = None) -> int:
             f"update median {r['update_median_ms']:.3f} ms, p99 {r['update_p99_ms']:.3f} ms"
         )
     results = {"machine": {"python": platform.python_version(), "processor": platform.processor()}, "runs": runs}
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(results, indent=2) + "\n")
+    write_json(args.out, results)
     plot(runs, args.plot)
     print(f"wrote {args.out} and {args.plot}")
     return 0

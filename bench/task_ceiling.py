@@ -12,10 +12,10 @@ it already uses the data well. Writes ``bench/results/task_ceiling.json``.
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 import numpy as np
+from output import RESULTS, write_json
 
 from hdb_collab.datasets.lasa import DEFAULT_PAIRS, load_tasks
 from hdb_collab.evaluation.runner import condition_samples
@@ -59,7 +59,7 @@ def accuracy(demos, features: str, condition: float) -> float:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--conditions", type=float, nargs="+", default=[5, 10, 15, 25, 50])
-    parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "task_ceiling.json")
+    parser.add_argument("--out", type=Path, default=RESULTS / "task_ceiling.json")
     args = parser.parse_args(argv)
     demos = load_tasks(DEFAULT_PAIRS)
     results = {"pairs": list(DEFAULT_PAIRS), "demonstrations": len(demos), "accuracy_percent": {}}
@@ -69,8 +69,7 @@ def main(argv: list[str] | None = None) -> int:
             value = accuracy(demos, features, condition)
             results["accuracy_percent"][features][f"{condition:g}%"] = value
             print(f"1-NN on {features}, {condition:g} % observed: {value:.1f} % of the tasks right", flush=True)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(results, indent=2) + "\n")
+    write_json(args.out, results)
     print(f"wrote {args.out}")
     return 0
 

@@ -46,6 +46,10 @@ class TrackingConfig:
     condition_ridge: float = 0.1  # shrinkage of the demonstrations' covariances (fraction of the diagonal)
     human_noise: float = 0.3  # observed human positions' noise, fraction of their variance
     human_features: int = 10  # observed human positions (evenly over the observation) conditioned on
+    # The person's current position is conditioned on too, with its noise (fractions of the human
+    # position variance) chosen per phase by leave-one-out over the demonstrations: late in a reach
+    # the hand's position tells where the robot must go, early it tells little.
+    current_noise_levels: tuple[float, ...] = (1e-4, 3e-4, 1e-3, 3e-3, 0.01, 0.03, 0.1, 0.3, 1.0, 1e3)
     robot_noise_levels: tuple[float, ...] = (0.001, 0.005, 0.02, 0.1, 0.5, 1e3)  # fractions of robot variance
     noise_phases: int = 20  # phases at which the robot noise level is chosen by leave-one-out
     # Along-path noise: this fraction of the remaining duration at robot speed (LOOCV on the ten
@@ -71,7 +75,13 @@ class TrackingConfig:
             raise ValueError(f"invalid tracking configuration {self}")
         if self.condition_ridge < 0 or self.human_noise <= 0 or self.human_features < 1 or self.noise_phases < 2:
             raise ValueError(f"invalid conditioning parameters in {self}")
-        if not self.robot_noise_levels or min(self.robot_noise_levels) <= 0 or self.phase_uncertainty < 0:
+        levels = (*self.robot_noise_levels, *self.current_noise_levels)
+        if (
+            not self.robot_noise_levels
+            or not self.current_noise_levels
+            or min(levels) <= 0
+            or self.phase_uncertainty < 0
+        ):
             raise ValueError(f"invalid conditioning parameters in {self}")
         if not min(self.state_beam, self.demo_beam, self.task_beam) > 0:
             raise ValueError(f"beams must be positive (inf: no pruning), got {self}")
@@ -206,11 +216,12 @@ class HDBTrackMethod:
         self._tracker = DemonstrationTracker(db, self.config)
         self._robot_positions = db.robot[:, 0::2]
         self._human_positions = db.human[:, 0::2]
-        self._human_noise = self.config.human_noise * float(self._human_positions.var(axis=0).mean())
+        self._human_variance = float(self._human_positions.var(axis=0).mean())
+        self._human_noise = self.config.human_noise * self._human_variance
         task_of_demo = self._tracker.task_of_demo
-        self._robot_noise = [
-            self._robot_noise_by_phase(np.flatnonzero(task_of_demo == t)) for t in range(len(db.tasks))
-        ]
+        tasks = [np.flatnonzero(task_of_demo == t) for t in range(len(db.tasks))]
+        self._robot_noise = [self._robot_noise_by_phase(demos) for demos in tasks]
+        self._current_noise = [self._current_noise_by_phase(demos) for demos in tasks] if self.config.use_human else []
         self.reset()
         return self
 
@@ -255,20 +266,17 @@ class HDBTrackMethod:
         flat = remainders.reshape(demos.shape[0], -1)
         blend = weights @ flat  # (M * d_r,)
 
+        phase = float(weights @ (index / (lengths - 1)))
         if cfg.use_human:
-            features = self._resampled(self._human_positions, demos, np.zeros_like(index), index, cfg.human_features)
-            features = features.reshape(demos.shape[0], -1)
+            features = self._human_features(demos, index)
             observed = self._observed[np.linspace(0, self._count - 1, cfg.human_features).round().astype(int)]
-            noise = self._human_noise * np.eye(features.shape[1])
-            blend = blend + _correction(
-                features, flat, observed.ravel() - weights @ features, noise, cfg.condition_ridge
-            )
+            observed = np.append(observed.ravel(), self._observed[self._count - 1])
+            noise = np.diag(self._human_feature_noise(_at_phase(self._current_noise[task], phase)))
+            blend = blend + _correction(features, flat, observed - weights @ features, noise, cfg.condition_ridge)
 
         state = np.asarray(robot_state, dtype=float)
         along = state[1::2] * cfg.phase_uncertainty * duration
-        phase = float(weights @ (index / (lengths - 1)))
-        noise_by_phase = self._robot_noise[task]
-        level = noise_by_phase[int(round(phase * (noise_by_phase.shape[0] - 1)))]
+        level = _at_phase(self._robot_noise[task], phase)
         d_r = state.shape[0] // 2
         noise = level * np.eye(d_r) + np.outer(along, along)
         blend = blend + _correction(flat[:, :d_r], flat, state[0::2] - blend[:d_r], noise, cfg.condition_ridge)
@@ -300,6 +308,18 @@ class HDBTrackMethod:
         start = self.db.offsets[demos, None]
         return series[start + low] * (1 - frac) + series[start + high] * frac
 
+    def _human_features(self, demos: np.ndarray, index: np.ndarray) -> np.ndarray:
+        """Per demonstration ``(D, k)``: its human positions at ``human_features`` even steps up to
+        ``index``, then its current one (the observation's counterparts, in the same order)."""
+        evenly = self._resampled(self._human_positions, demos, np.zeros_like(index), index, self.config.human_features)
+        current = self._human_positions[self.db.offsets[demos] + index]
+        return np.hstack([evenly.reshape(demos.shape[0], -1), current])
+
+    def _human_feature_noise(self, current_level: float) -> np.ndarray:
+        """Noise variance of each human feature: fixed for the evenly spaced, ``current_level`` for the current."""
+        d_h = self._human_positions.shape[1]
+        return np.append(np.full(self.config.human_features * d_h, self._human_noise), np.full(d_h, current_level))
+
     def _robot_noise_by_phase(self, demos: np.ndarray) -> np.ndarray:
         """Robot position noise per phase for one task's ``demos``, chosen by leave-one-out over them.
 
@@ -307,27 +327,64 @@ class HDBTrackMethod:
         conditioning follows noise; late it says nearly everything. Which level predicts a held-out
         demonstration's remainder from its position best is decided on the demonstrations alone.
         """
+        d_r = self._robot_positions.shape[1]
+        levels = np.array(self.config.robot_noise_levels) * float(self._robot_positions.var(axis=0).mean())
+        return self._noise_by_phase(
+            demos,
+            lambda index, remainders: remainders[:, :d_r],
+            lambda level: level * np.eye(d_r),
+            levels,
+        )
+
+    def _current_noise_by_phase(self, demos: np.ndarray) -> np.ndarray:
+        """Noise of the person's current position per phase for one task's ``demos``, by leave-one-out.
+
+        Where the hand is going decides the robot's goal (a handover), the current position says
+        ever more as the reach goes on; where it does not (LASA pairs made by index), the
+        leave-one-out keeps it weak.
+        """
+        levels = np.array(self.config.current_noise_levels) * self._human_variance
+        return self._noise_by_phase(
+            demos,
+            lambda index, remainders: self._human_features(demos, index),
+            lambda level: np.diag(self._human_feature_noise(level)),
+            levels,
+        )
+
+    def _noise_by_phase(self, demos: np.ndarray, features_at, noise_of, levels: np.ndarray) -> np.ndarray:
+        """The level of ``levels`` that best predicts a held-out demonstration's robot remainder, per phase.
+
+        At each of ``noise_phases`` phases every demonstration of ``demos`` is held out in turn and
+        its remainder predicted by conditioning the others' on its ``features_at(index, remainders)``
+        (rows per demonstration) with noise ``noise_of(level)``; with fewer than three
+        demonstrations there is nothing to hold out and the weakest level is used.
+        """
         cfg = self.config
         lengths = self.tracker.lengths[demos]
-        levels = np.array(cfg.robot_noise_levels) * float(self._robot_positions.var(axis=0).mean())
-        d, d_r = demos.shape[0], self._robot_positions.shape[1]
+        d = demos.shape[0]
         if d < 3:
             return np.full(cfg.noise_phases, levels.max())
+        noises = [noise_of(level) for level in levels]
         chosen = np.empty(cfg.noise_phases)
         for g, phase in enumerate(np.linspace(0.0, 1.0, cfg.noise_phases)):
             index = np.round(phase * (lengths - 1)).astype(np.int64)
             flat = self._resampled(self._robot_positions, demos, index, lengths - 1, cfg.path_points).reshape(d, -1)
+            features = features_at(index, flat)
             errors = np.zeros(levels.shape[0])
             for held in range(d):
-                others = np.delete(flat, held, axis=0)
+                others, others_features = np.delete(flat, held, axis=0), np.delete(features, held, axis=0)
                 prior = others.mean(axis=0)
-                for k, level in enumerate(levels):
-                    noise = level * np.eye(d_r)
-                    offset = flat[held, :d_r] - prior[:d_r]
-                    predicted = prior + _correction(others[:, :d_r], others, offset, noise, cfg.condition_ridge)
+                offset = features[held] - others_features.mean(axis=0)
+                for k, noise in enumerate(noises):
+                    predicted = prior + _correction(others_features, others, offset, noise, cfg.condition_ridge)
                     errors[k] += np.mean((predicted - flat[held]) ** 2)
             chosen[g] = levels[int(np.argmin(errors))]
         return chosen
+
+
+def _at_phase(by_phase: np.ndarray, phase: float) -> float:
+    """The value of a per-phase table ``(G,)`` (phases evenly over [0, 1]) nearest ``phase``."""
+    return float(by_phase[int(round(phase * (by_phase.shape[0] - 1)))])
 
 
 def _correction(

@@ -209,3 +209,63 @@ def test_a_task_that_trails_early_can_still_win():
         method.observe(state)
     prediction = method.predict(test.robot[half - 1])
     assert prediction.task == "JShape_2:Khamesh" and prediction.task_confidence > 0.99
+
+
+def _reaches(count: int, seed: int = 3):
+    """Demonstrations where the person decides the robot's goal: the hand reaches a point and holds,
+    then the robot moves to that point mirrored (a handover in 2-D). ``(demos, robot goals)``."""
+    from hdb_collab.core.demonstrations import Demonstration
+    from hdb_collab.datasets.series import min_jerk
+
+    rng = np.random.default_rng(seed)
+    t = np.arange(150)
+    hand, robot = min_jerk(t / 50.0)[:, None], min_jerk((t - 70) / 60.0)[:, None]
+    demos, goals = [], []
+    for i in range(count):
+        point = rng.uniform([0.3, -0.2], [0.6, 0.2])
+        goal = np.array([-point[1], point[0]])
+        human = hand * point + rng.normal(scale=1e-3, size=(t.size, 2))
+        demos.append(Demonstration.from_positions(f"reach#{i}", human, robot * goal, 0.01, ("x", "y"), ("j1", "j2")))
+        goals.append(goal)
+    return demos, np.array(goals)
+
+
+def test_the_persons_current_position_carries_the_goal_where_it_decides_it():
+    """The hand has arrived, the robot not yet started: only the person can tell where it must go.
+
+    Left out in turn, each reach is answered from its robot's true (home) state; conditioning on
+    the current hand position (its noise chosen by leave-one-out) finds the goal far better than
+    the same method without it. (Medians over the folds: a reach beyond all the others' range is
+    missed by both, as every answer stays within the demonstrations' range.)
+    """
+    demos, goals = _reaches(12)
+    spread = np.linalg.norm(goals - goals.mean(axis=0), axis=1).mean()
+    misses = {}
+    for name, config in (("current", TrackingConfig()), ("without", TrackingConfig(current_noise_levels=(1e3,)))):
+        misses[name] = []
+        for i, demo in enumerate(demos):
+            method = HDBTrackMethod(config).fit([d for j, d in enumerate(demos) if j != i])
+            observe(method, demo, 65)
+            misses[name].append(np.linalg.norm(method.predict(demo.robot[64]).robot_path.goal - goals[i]))
+    assert np.median(misses["current"]) < 0.1 * spread
+    assert np.median(misses["current"]) < 0.6 * np.median(misses["without"])
+
+
+def test_the_leave_one_out_trusts_the_current_position_only_where_it_tells_the_robots_answer():
+    from hdb_collab.core.demonstrations import Demonstration
+
+    demos, _ = _reaches(12)
+    decided = HDBTrackMethod().fit(demos)
+    late = decided._current_noise[0][decided.config.noise_phases // 2 :]
+    assert np.all(late <= 1e-2 * decided._human_variance)
+    # The same reaches, each robot movement given to another person's reach: the hand tells nothing.
+    order = np.random.default_rng(0).permutation(len(demos))
+    unrelated = [
+        Demonstration.from_positions(
+            d.name, d.human_positions, demos[k].robot_positions, d.period, d.human_axes, d.joint_names
+        )
+        for d, k in zip(demos, order, strict=True)
+    ]
+    ignored = HDBTrackMethod().fit(unrelated)
+    weakest = max(ignored.config.current_noise_levels) * ignored._human_variance
+    np.testing.assert_allclose(ignored._current_noise[0], weakest)

@@ -125,8 +125,8 @@ def _uniform(rng: np.random.Generator, bounds: tuple[float, float]) -> float:
     return float(rng.uniform(*bounds))
 
 
-def _draw(config: HandoverConfig, family: Family, rng: np.random.Generator) -> dict:
-    """The random parameters of one demonstration."""
+def draw_reach(config: HandoverConfig, family: Family, rng: np.random.Generator) -> dict:
+    """The random parameters of one demonstration (the reach, its timing and the robot's delays)."""
     rest = np.asarray(config.rest) + rng.normal(scale=config.rest_spread, size=3)
     point = rng.uniform(family.low, family.high)
     distance = float(np.linalg.norm(point - rest))
@@ -146,7 +146,7 @@ def _draw(config: HandoverConfig, family: Family, rng: np.random.Generator) -> d
     }
 
 
-def _hand(p: dict, times: np.ndarray) -> np.ndarray:
+def hand_positions(p: dict, times: np.ndarray) -> np.ndarray:
     """Noise-free wrist positions ``(T, 3)``: rest, curved minimum-jerk reach, hold."""
     v = np.clip((times - p["pre_rest"]) / p["duration"], 0.0, 1.0)
     s = min_jerk(v + p["asymmetry"] * v * (1.0 - v))
@@ -180,7 +180,9 @@ def generate(config: HandoverConfig | None = None, seed: int = DEFAULT_SEED) -> 
     home = np.asarray(config.home, dtype=float)
     home_pose = robot.tool(home)
     rng = np.random.default_rng(seed)
-    drawn = [(family, _draw(config, family, rng)) for family in config.families for _ in range(config.demos_per_family)]
+    drawn = [
+        (family, draw_reach(config, family, rng)) for family in config.families for _ in range(config.demos_per_family)
+    ]
     hand_arrival = np.array([p["pre_rest"] + p["duration"] for _, p in drawn])
     start = np.array([p["pre_rest"] + p["reaction"] for _, p in drawn])
     arrival = hand_arrival + np.array([p["meet_delay"] for _, p in drawn])
@@ -204,7 +206,7 @@ def generate(config: HandoverConfig | None = None, seed: int = DEFAULT_SEED) -> 
         length = int(np.ceil((arrival[b] + config.hold) / config.period)) + 1
         q = joints[b, :length]
         check_joints(robot, q, config.period, name)
-        hand = _hand(p, times[:length])
+        hand = hand_positions(p, times[:length])
         noisy = hand + rng.normal(scale=config.tracker_noise, size=hand.shape)
         demos.append(
             HandoverDemo(

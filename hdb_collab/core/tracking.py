@@ -341,7 +341,10 @@ class HDBTrackMethod:
 
         Where the hand is going decides the robot's goal (a handover), the current position says
         ever more as the reach goes on; where it does not (LASA pairs made by index), the
-        leave-one-out keeps it weak.
+        leave-one-out keeps it weak. Unlike the robot's position, which measures the very quantity
+        predicted, the person's is evidence only where the task makes it so: the level is chosen by
+        the one-standard-error rule (on the ten LASA pairs, six demonstrations each, the plain
+        minimum made the answers worse at 5-15 % observed; README).
         """
         levels = np.array(self.config.current_noise_levels) * self._human_variance
         return self._noise_by_phase(
@@ -349,15 +352,21 @@ class HDBTrackMethod:
             lambda index, remainders: self._human_features(demos, index),
             lambda level: np.diag(self._human_feature_noise(level)),
             levels,
+            one_standard_error=True,
         )
 
-    def _noise_by_phase(self, demos: np.ndarray, features_at, noise_of, levels: np.ndarray) -> np.ndarray:
+    def _noise_by_phase(
+        self, demos: np.ndarray, features_at, noise_of, levels: np.ndarray, one_standard_error: bool = False
+    ) -> np.ndarray:
         """The level of ``levels`` that best predicts a held-out demonstration's robot remainder, per phase.
 
         At each of ``noise_phases`` phases every demonstration of ``demos`` is held out in turn and
         its remainder predicted by conditioning the others' on its ``features_at(index, remainders)``
         (rows per demonstration) with noise ``noise_of(level)``; with fewer than three
-        demonstrations there is nothing to hold out and the weakest level is used.
+        demonstrations there is nothing to hold out and the weakest level is used. With
+        ``one_standard_error`` the weakest level within one standard error of the best mean error
+        is taken (the one-standard-error rule): on a handful of demonstrations a strong level often
+        wins the leave-one-out by chance.
         """
         cfg = self.config
         lengths = self.tracker.lengths[demos]
@@ -370,15 +379,20 @@ class HDBTrackMethod:
             index = np.round(phase * (lengths - 1)).astype(np.int64)
             flat = self._resampled(self._robot_positions, demos, index, lengths - 1, cfg.path_points).reshape(d, -1)
             features = features_at(index, flat)
-            errors = np.zeros(levels.shape[0])
+            errors = np.zeros((d, levels.shape[0]))
             for held in range(d):
                 others, others_features = np.delete(flat, held, axis=0), np.delete(features, held, axis=0)
                 prior = others.mean(axis=0)
                 offset = features[held] - others_features.mean(axis=0)
                 for k, noise in enumerate(noises):
                     predicted = prior + _correction(others_features, others, offset, noise, cfg.condition_ridge)
-                    errors[k] += np.mean((predicted - flat[held]) ** 2)
-            chosen[g] = levels[int(np.argmin(errors))]
+                    errors[held, k] = np.mean((predicted - flat[held]) ** 2)
+            mean = errors.mean(axis=0)
+            best = int(np.argmin(mean))
+            if one_standard_error:
+                bound = mean[best] + errors[:, best].std(ddof=1) / np.sqrt(d)
+                best = int(np.flatnonzero(mean <= bound)[np.argmax(levels[mean <= bound])])
+            chosen[g] = levels[best]
         return chosen
 
 

@@ -9,10 +9,12 @@ movement goes on, at a cost per update that does not depend on how much has been
 The answer blends the tracked demonstrations' robot remainders (aligned at their recognised
 phases, timed by the person's pace), then conditions the blend, treating the demonstrations as
 samples of a Gaussian, first on the human movement observed so far (weakly: what varies with the
-person's movement in the demonstrations) and then on the robot's current position (how strongly is
-chosen per phase by leave-one-out over the demonstrations), so it starts where the robot is and
-carries the deviations that the demonstrations show persisting to the end. The answer stays
-within the range of the demonstrations.
+person's movement in the demonstrations) together with the person's current position (as strongly
+as a leave-one-out over the demonstrations finds it tells the robot's remainder, per phase: where
+the hand is going decides a handover's goal), and then on the robot's current position (how
+strongly is chosen per phase the same way), so it starts where the robot is and carries the
+deviations that the demonstrations show persisting to the end. The answer stays within the range
+of the demonstrations.
 """
 
 from __future__ import annotations

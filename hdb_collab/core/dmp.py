@@ -106,8 +106,12 @@ class _SampleGrid:
     """
 
     rollout: np.ndarray  # (2 steps + 1, n_basis): the midpoints, then the samples
-    phi_t: np.ndarray  # (n_basis, steps + 1): the basis at the samples, transposed
     gram: np.ndarray  # (n_basis, n_basis): phi.T phi + ridge I; the weights solve gram w = phi.T target
+
+    @property
+    def phi(self) -> np.ndarray:
+        """The basis at the samples ``(steps + 1, n_basis)``: the rollout's last rows (a view, no copy)."""
+        return self.rollout[self.rollout.shape[0] // 2 :]
 
 
 @lru_cache(maxsize=64)
@@ -120,11 +124,11 @@ def _grid(config: DMPConfig, steps: int) -> _SampleGrid:
     """
     k = np.arange(steps + 1)
     rollout = basis(config, np.concatenate([(k[:-1] + 0.5) / steps, k / steps]))
-    phi_t = np.ascontiguousarray(rollout[steps:].T)
-    gram = phi_t @ rollout[steps:] + config.ridge * np.eye(config.n_basis)
-    for array in (rollout, phi_t, gram):
+    phi = rollout[steps:]
+    gram = phi.T @ phi + config.ridge * np.eye(config.n_basis)
+    for array in (rollout, gram):
         array.setflags(write=False)
-    return _SampleGrid(rollout=rollout, phi_t=phi_t, gram=gram)
+    return _SampleGrid(rollout=rollout, gram=gram)
 
 
 @dataclass(frozen=True, eq=False)
@@ -149,7 +153,7 @@ class DMP:
         goal = y[-1]
         target = tau**2 * ddy - config.alpha_z * (config.beta_z * (goal - y) - tau * dy)
         grid = _grid(config, y.shape[0] - 1)
-        weights = np.linalg.solve(grid.gram, grid.phi_t @ target)
+        weights = np.linalg.solve(grid.gram, (target.T @ grid.phi).T)
         return cls(config=config, weights=weights, goal=goal.copy(), tau=float(tau))
 
     def forcing(self, s: np.ndarray) -> np.ndarray:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import signal
 from collections.abc import Callable, Iterable
 
@@ -170,7 +171,10 @@ def spin(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
     """The Jazzy main idiom: init, make the node, spin until Ctrl-C, SIGTERM or shutdown, clean up.
 
     A signal's Python handler runs only when the executor next wakes: a timer of ``SIGNAL_CHECK``
-    s wakes it even when nothing arrives.
+    s wakes it even when nothing arrives. What start-up made (imports, the node, its model: some
+    110 000 objects) is frozen out of the garbage collector, whose full collections over it
+    stalled a node for 40-90 ms now and then (``bench/live.py``: a 51 and an 82 ms latency
+    maximum in two runs without, 10-20 ms in three with).
     """
     if not init(args, "hdb_collab", SignalHandlerOptions.NO):
         return 1
@@ -178,6 +182,8 @@ def spin(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
     node = None
     try:
         node = make_node()
+        gc.collect()
+        gc.freeze()  # start-up's objects are never garbage: no collection need walk them again
         node.create_timer(SIGNAL_CHECK, lambda: None)  # wakes the executor, so a signal's handler runs
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):

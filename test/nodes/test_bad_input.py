@@ -3,6 +3,8 @@
 The nodes' worker threads are not started: each test steps them by hand, one input at a time.
 """
 
+import gc
+
 import numpy as np
 import pytest
 import rclpy
@@ -203,6 +205,35 @@ class FailingNode(Node):
         if self.shut_down_first:
             rclpy.try_shutdown()  # Ctrl-C, in the middle of the executor's work
         raise RuntimeError("Unable to convert call argument '0' to Python object")
+
+
+class FreezeProbe(Node):
+    """A node that records, once spinning, whether what it made at start-up was frozen."""
+
+    def __init__(self) -> None:
+        super().__init__("hdb_freeze_probe")
+        self.made_at_start = [object() for _ in range(3)]  # tracked: a list
+        self.frozen = None
+        self.create_timer(0.001, self.look)
+
+    def look(self) -> None:
+        self.frozen = gc.get_freeze_count()
+        rclpy.try_shutdown()
+
+
+def test_spin_freezes_what_start_up_made_out_of_the_garbage_collector():
+    nodes = []
+
+    def make():
+        nodes.append(FreezeProbe())
+        return nodes[0]
+
+    try:
+        assert spin(make) == 0
+        assert nodes[0].frozen is not None and nodes[0].frozen > 1000  # the imports and the node, not a handful
+        assert not any(o is nodes[0].made_at_start for o in gc.get_objects())  # frozen: out of every generation
+    finally:
+        gc.unfreeze()
 
 
 def test_spin_stops_cleanly_when_the_context_shuts_down_under_the_executor():

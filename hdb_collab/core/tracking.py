@@ -392,8 +392,8 @@ class HDBTrackMethod:
             mean = errors.mean(axis=0)
             best = int(np.argmin(mean))
             if one_standard_error:
-                bound = mean[best] + errors[:, best].std(ddof=1) / np.sqrt(d)
-                best = int(np.flatnonzero(mean <= bound)[np.argmax(levels[mean <= bound])])
+                within = mean <= mean[best] + errors[:, best].std(ddof=1) / np.sqrt(d)
+                best = int(np.flatnonzero(within)[np.argmax(levels[within])])  # the weakest of them
             chosen[g] = levels[best]
         return chosen
 

@@ -113,12 +113,11 @@ class JointLimits:
 
     def bounds_positions(self, joints: Sequence[str]) -> bool:
         """Whether any of ``joints`` has a finite position bound."""
-        low, high, _ = self.for_joints(joints)
-        return bool(np.isfinite(low).any() or np.isfinite(high).any())
+        return _bounded(self, tuple(joints))[0]
 
     def bounds_speed(self, joints: Sequence[str]) -> bool:
         """Whether any of ``joints`` has a finite speed limit."""
-        return bool(np.isfinite(self.for_joints(joints)[2]).any())
+        return _bounded(self, tuple(joints))[1]
 
 
 @lru_cache(maxsize=64)
@@ -133,6 +132,13 @@ def _limits_for(limits: JointLimits, joints: tuple[str, ...]) -> tuple[np.ndarra
         return picked
 
     return pick(limits.position_min, -np.inf), pick(limits.position_max, np.inf), pick(limits.max_velocity, np.inf)
+
+
+@lru_cache(maxsize=64)
+def _bounded(limits: JointLimits, joints: tuple[str, ...]) -> tuple[bool, bool]:
+    """Whether any of ``joints`` has a finite position bound, and a finite speed limit (once per joint list)."""
+    low, high, speed = _limits_for(limits, joints)
+    return bool(np.isfinite(low).any() or np.isfinite(high).any()), bool(np.isfinite(speed).any())
 
 
 def implied_speed(times: np.ndarray, positions: np.ndarray) -> np.ndarray:

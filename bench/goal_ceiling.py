@@ -122,9 +122,11 @@ def detected_onset(observed: np.ndarray) -> int:
 def demonstrations(demos, period: float) -> dict:
     """Leave-one-out ridge maps over the family's other demonstrations; every grid point and the best."""
     truth = np.array([d.handover_point for d in demos])
+    observed = [observed_half(d) for d in demos]
+    onsets = [detected_onset(o) for o in observed]
     grid = {}
     for points, ridge in itertools.product(GRID["points"], GRID["ridge"]):
-        x = np.array([features(observed_half(d), detected_onset(observed_half(d)), period, points) for d in demos])
+        x = np.array([features(o, onset, period, points) for o, onset in zip(observed, onsets, strict=True)])
         predicted = np.empty_like(truth)
         for i in range(len(demos)):
             train = np.arange(len(demos)) != i

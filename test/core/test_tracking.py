@@ -4,9 +4,11 @@ import numpy as np
 import pytest
 
 from hdb_collab.core import TimedPath, synthesise
+from hdb_collab.core.demonstrations import Demonstration
 from hdb_collab.core.methods import make_method
 from hdb_collab.core.metrics import arc_length_mse
 from hdb_collab.core.tracking import HDBTrackMethod, TrackingConfig
+from hdb_collab.datasets.series import min_jerk
 
 
 @pytest.fixture
@@ -214,9 +216,6 @@ def test_a_task_that_trails_early_can_still_win():
 def _reaches(count: int, seed: int = 3):
     """Demonstrations where the person decides the robot's goal: the hand reaches a point and holds,
     then the robot moves to that point mirrored (a handover in 2-D). ``(demos, robot goals)``."""
-    from hdb_collab.core.demonstrations import Demonstration
-    from hdb_collab.datasets.series import min_jerk
-
     rng = np.random.default_rng(seed)
     t = np.arange(150)
     hand, robot = min_jerk(t / 50.0)[:, None], min_jerk((t - 70) / 60.0)[:, None]
@@ -252,8 +251,6 @@ def test_the_persons_current_position_carries_the_goal_where_it_decides_it():
 
 
 def test_the_leave_one_out_trusts_the_current_position_only_where_it_tells_the_robots_answer():
-    from hdb_collab.core.demonstrations import Demonstration
-
     demos, _ = _reaches(12)
     decided = HDBTrackMethod().fit(demos)
     late = decided._current_noise[0][decided.config.noise_phases // 2 :]

@@ -14,7 +14,10 @@ trajectories on the way out); so are their queue wait, compute time and time in 
 their last 1000 answers (``in_node_ms``). In process, before the runs: the
 time to turn a trajectory message's bytes into arrays through rclpy's message objects and with
 ``decode_joint_trajectory`` (what the synthesiser and the sim robot do with every message).
-Writes ``bench/results/live.json``. Not a test: the figures depend on the machine and its load.
+``--realtime-priority N`` runs every process of the pipeline, this one too, under ``SCHED_FIFO``
+(the nodes' ``realtime_priority`` parameter), as a robot cell runs its control path.
+Writes ``bench/results/live.json`` (``make bench-live`` also ``live_realtime.json``, at priority 20).
+Not a test: the figures depend on the machine and its load.
 """
 
 from __future__ import annotations
@@ -43,6 +46,7 @@ from hdb_collab.core import HierarchicalDatabase, RecognitionConfig
 from hdb_collab.live.conversions import NS, decode_joint_trajectory, encode_joint_trajectory, joint_trajectory_arrays
 from hdb_collab.live.processes import ProcessGroup, node_command, ros_domain
 from hdb_collab.live.recognition import expected_updates
+from hdb_collab.live.scheduling import check_priority, use_realtime_priority
 from hdb_collab.nodes.probe import GraphProbe
 
 NODES = ("hdb_recogniser", "hdb_synthesiser", "hdb_sim_robot")
@@ -189,7 +193,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--rates", type=float, nargs="+", default=[100.0, 500.0, 1000.0])
     parser.add_argument("--seconds", type=float, default=20.0)
     parser.add_argument("--out", type=Path, default=RESULTS / "live.json")
+    parser.add_argument(
+        "--realtime-priority",
+        type=int,
+        default=0,
+        help="SCHED_FIFO priority of every process of the pipeline, this driver's too (0: normal scheduling)",
+    )
     args = parser.parse_args(argv)
+    check_priority(args.realtime_priority)
 
     bags = bag_folders([args.bags])
     demos, _ = demonstrations_from_bags(bags[:6])
@@ -198,6 +209,7 @@ def main(argv: list[str] | None = None) -> int:
     window = RecognitionConfig().window
     results: dict = {
         "machine": {"platform": platform.platform(), "cpus": os.cpu_count(), "load_before": os.getloadavg()},
+        "realtime_priority": args.realtime_priority,
         "model": {"bags": str(args.bags), "period_ms": db.t_D * 1e3, "levels": db.depth},
         "runs": [],
         # What the synthesiser (a path) and the sim robot (a trajectory) do with every message.
@@ -207,10 +219,16 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory() as tmp, ros_domain() as domain, ProcessGroup(domain, Path(tmp)) as group:
         model = db.save(Path(tmp) / "model.hdb")
         start = ", ".join(repr(float(p)) for p in truth.robot[0])
-        group.start("hdb_recogniser", node_command("recogniser", "--ros-args", "-p", f"model_path:={model}"))
-        group.start("hdb_synthesiser", node_command("synthesiser"))
-        group.start("hdb_sim_robot", node_command("sim_robot", "--ros-args", "-p", f"initial_positions:=[{start}]"))
+        priority = ("-p", f"realtime_priority:={args.realtime_priority}")
+        group.start("hdb_recogniser", node_command("recogniser", "--ros-args", "-p", f"model_path:={model}", *priority))
+        group.start("hdb_synthesiser", node_command("synthesiser", "--ros-args", *priority))
+        group.start(
+            "hdb_sim_robot", node_command("sim_robot", "--ros-args", "-p", f"initial_positions:=[{start}]", *priority)
+        )
         driver = Driver(domain)
+        refused = use_realtime_priority(args.realtime_priority)  # the driver's threads, its executor's too
+        if refused:
+            print(f"realtime priority refused for the driver: {refused[0]}")
         try:
             with GraphProbe(domain) as probe:
                 probe.wait_for_subscribers("/human/pose", 1)

@@ -21,6 +21,8 @@ hdb_recogniser:
     model_path: ""
     # poses queued by the middleware (best effort)
     pose_queue_depth: 200
+    # SCHED_FIFO priority of all the node's threads (1-99; needs CAP_SYS_NICE); 0: normal scheduling
+    realtime_priority: 0
     # the robot's joints (empty: those on joint_states)
     robot_joint_names: [""]
     # dp (dynamic programming) or exhaustive

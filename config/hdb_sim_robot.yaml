@@ -7,3 +7,5 @@ hdb_sim_robot:
     joint_names: ["joint_1", "joint_2"]
     # joint_states per second
     rate: 100.0
+    # SCHED_FIFO priority of all the node's threads (1-99; needs CAP_SYS_NICE); 0: normal scheduling
+    realtime_priority: 0

@@ -23,5 +23,7 @@ hdb_synthesiser:
     position_max: [.inf]
     # lower position bound per limit joint
     position_min: [-.inf]
+    # SCHED_FIFO priority of all the node's threads (1-99; needs CAP_SYS_NICE); 0: normal scheduling
+    realtime_priority: 0
     # start the DMP at the robot's velocity
     use_joint_velocities: true

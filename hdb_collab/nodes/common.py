@@ -21,6 +21,8 @@ from rclpy.qos import (
 )
 from rclpy.signals import SignalHandlerOptions
 
+from hdb_collab.live.scheduling import check_priority, threads, use_realtime_priority
+
 THROTTLE = 2.0  # seconds between repeats of a per-message warning
 SIGNAL_CHECK = 0.2  # seconds: the longest a spinning node takes to act on SIGINT or SIGTERM
 
@@ -57,6 +59,29 @@ def sensor_qos(depth: int = 5) -> QoSProfile:
 def declare(node: Node, name: str, default: object, description: str) -> object:
     """Declare one parameter with its default and description; returns its value."""
     return node.declare_parameter(name, default, ParameterDescriptor(description=description)).value
+
+
+def declare_realtime_priority(node: Node) -> int:
+    """Declare the node's ``realtime_priority`` (read only: it is applied once, by ``spin``); returns it."""
+    descriptor = ParameterDescriptor(
+        description="SCHED_FIFO priority of all the node's threads (1-99; needs CAP_SYS_NICE); 0: normal scheduling",
+        read_only=True,
+    )
+    return check_priority(node.declare_parameter("realtime_priority", 0, descriptor).value)
+
+
+def apply_realtime_priority(node: Node) -> None:
+    """Put the node's threads under the real-time priority it was given; refused, say so and go on."""
+    if not node.has_parameter("realtime_priority") or (priority := node.get_parameter("realtime_priority").value) == 0:
+        return
+    problems, count = use_realtime_priority(priority), len(threads())
+    if problems:
+        node.get_logger().warning(
+            f"realtime_priority {priority} refused for {len(problems)} of {count} threads, which keep normal "
+            f"scheduling ({problems[0]}): it needs CAP_SYS_NICE or an rtprio limit"
+        )
+    else:
+        node.get_logger().info(f"SCHED_FIFO priority {priority} on all {count} threads")
 
 
 def guard_parameters(
@@ -182,6 +207,7 @@ def spin(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
     node = None
     try:
         node = make_node()
+        apply_realtime_priority(node)
         gc.collect()
         gc.freeze()  # start-up's objects are never garbage: no collection need walk them again
         node.create_timer(SIGNAL_CHECK, lambda: None)  # wakes the executor, so a signal's handler runs

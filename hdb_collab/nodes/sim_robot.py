@@ -15,7 +15,16 @@ from trajectory_msgs.msg import JointTrajectory
 
 from hdb_collab.live.conversions import NS, ConversionError, decode_joint_trajectory
 from hdb_collab.live.follower import FollowerError, TrajectoryFollower
-from hdb_collab.nodes.common import COMMAND_QOS, STATE_QOS, THROTTLE, declare, guard_parameters, now_ns, spin
+from hdb_collab.nodes.common import (
+    COMMAND_QOS,
+    STATE_QOS,
+    THROTTLE,
+    declare,
+    declare_realtime_priority,
+    guard_parameters,
+    now_ns,
+    spin,
+)
 
 PARAMETERS = ("joint_names", "initial_positions", "rate")
 STATIC = ("joint_names", "initial_positions")
@@ -38,6 +47,7 @@ def check_parameters(values: dict[str, object]) -> tuple[list[str], list[float],
 class SimRobotNode(Node):
     def __init__(self, **node_options: object) -> None:
         super().__init__("hdb_sim_robot", **node_options)
+        declare_realtime_priority(self)
         declare(self, "joint_names", ["joint_1", "joint_2"], "the robot's joints")
         declare(self, "initial_positions", [0.0], "start positions; one value: for every joint")
         declare(self, "rate", 100.0, "joint_states per second")

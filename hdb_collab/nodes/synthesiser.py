@@ -46,6 +46,7 @@ from hdb_collab.nodes.common import (
     THROTTLE,
     WARN,
     declare,
+    declare_realtime_priority,
     diagnostic_status,
     guard_parameters,
     now_ns,
@@ -107,6 +108,7 @@ def check_parameters(values: dict[str, object]) -> SafetyConfig:
 class SynthesiserNode(Node):
     def __init__(self, start_worker: bool = True, **node_options: object) -> None:
         super().__init__("hdb_synthesiser", **node_options)
+        declare_realtime_priority(self)
         declare(self, "output_period", DEFAULT_OUTPUT_PERIOD, "seconds between trajectory points")
         declare(self, "min_publish_period", 0.0, "at most one trajectory per this many seconds (0: one per path)")
         declare(self, "limit_joint_names", ["*"], "joints the limits apply to; * = any other")

@@ -32,7 +32,7 @@ bench-scale: $(VENV)/.installed
 
 bench-live: $(VENV)/.installed
 	$(PY) bench/live.py
-	$(PY) bench/live.py --realtime-priority 20 --out bench/results/live_realtime.json
+	$(PY) bench/live.py --realtime-priority 20 --cpu-dma-latency 0 --out bench/results/live_realtime.json
 	$(PY) bench/node_compute.py
 
 # The reliability suite's load tests alone (they also run in make test), figures in bench/results/.

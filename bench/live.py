@@ -15,8 +15,10 @@ their last 1000 answers (``in_node_ms``). In process, before the runs: the
 time to turn a trajectory message's bytes into arrays through rclpy's message objects and with
 ``decode_joint_trajectory`` (what the synthesiser and the sim robot do with every message).
 ``--realtime-priority N`` runs every process of the pipeline, this one too, under ``SCHED_FIFO``
-(the nodes' ``realtime_priority`` parameter), as a robot cell runs its control path.
-Writes ``bench/results/live.json`` (``make bench-live`` also ``live_realtime.json``, at priority 20).
+and ``--cpu-dma-latency US`` keeps the CPUs able to wake within US microseconds while the nodes
+run (the nodes' ``realtime_priority`` and ``cpu_dma_latency`` parameters), as a robot cell runs
+its control path. Writes ``bench/results/live.json`` (``make bench-live`` also
+``live_realtime.json``, at priority 20 and 0 us).
 Not a test: the figures depend on the machine and its load.
 """
 
@@ -46,7 +48,7 @@ from hdb_collab.core import HierarchicalDatabase, RecognitionConfig
 from hdb_collab.live.conversions import NS, decode_joint_trajectory, encode_joint_trajectory, joint_trajectory_arrays
 from hdb_collab.live.processes import ProcessGroup, node_command, ros_domain
 from hdb_collab.live.recognition import expected_updates
-from hdb_collab.live.scheduling import check_priority, use_realtime_priority
+from hdb_collab.live.scheduling import check_cpu_latency, check_priority, use_realtime_priority
 from hdb_collab.nodes.probe import GraphProbe
 
 NODES = ("hdb_recogniser", "hdb_synthesiser", "hdb_sim_robot")
@@ -199,8 +201,15 @@ def main(argv: list[str] | None = None) -> int:
         default=0,
         help="SCHED_FIFO priority of every process of the pipeline, this driver's too (0: normal scheduling)",
     )
+    parser.add_argument(
+        "--cpu-dma-latency",
+        type=int,
+        default=-1,
+        help="the nodes keep every CPU able to wake within this many microseconds (-1: the system's setting)",
+    )
     args = parser.parse_args(argv)
     check_priority(args.realtime_priority)
+    check_cpu_latency(args.cpu_dma_latency)
 
     bags = bag_folders([args.bags])
     demos, _ = demonstrations_from_bags(bags[:6])
@@ -210,6 +219,7 @@ def main(argv: list[str] | None = None) -> int:
     results: dict = {
         "machine": {"platform": platform.platform(), "cpus": os.cpu_count(), "load_before": os.getloadavg()},
         "realtime_priority": args.realtime_priority,
+        "cpu_dma_latency": args.cpu_dma_latency,
         "model": {"bags": str(args.bags), "period_ms": db.t_D * 1e3, "levels": db.depth},
         "runs": [],
         # What the synthesiser (a path) and the sim robot (a trajectory) do with every message.
@@ -219,11 +229,16 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory() as tmp, ros_domain() as domain, ProcessGroup(domain, Path(tmp)) as group:
         model = db.save(Path(tmp) / "model.hdb")
         start = ", ".join(repr(float(p)) for p in truth.robot[0])
-        priority = ("-p", f"realtime_priority:={args.realtime_priority}")
-        group.start("hdb_recogniser", node_command("recogniser", "--ros-args", "-p", f"model_path:={model}", *priority))
-        group.start("hdb_synthesiser", node_command("synthesiser", "--ros-args", *priority))
+        realtime = (
+            "-p",
+            f"realtime_priority:={args.realtime_priority}",
+            "-p",
+            f"cpu_dma_latency:={args.cpu_dma_latency}",
+        )
+        group.start("hdb_recogniser", node_command("recogniser", "--ros-args", "-p", f"model_path:={model}", *realtime))
+        group.start("hdb_synthesiser", node_command("synthesiser", "--ros-args", *realtime))
         group.start(
-            "hdb_sim_robot", node_command("sim_robot", "--ros-args", "-p", f"initial_positions:=[{start}]", *priority)
+            "hdb_sim_robot", node_command("sim_robot", "--ros-args", "-p", f"initial_positions:=[{start}]", *realtime)
         )
         driver = Driver(domain)
         refused = use_realtime_priority(args.realtime_priority)  # the driver's threads, its executor's too

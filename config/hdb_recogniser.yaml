@@ -1,6 +1,8 @@
 # Every parameter of hdb_recogniser with its default (ros2 run hdb_collab hdb_recogniser --ros-args --params-file ...).
 hdb_recogniser:
   ros__parameters:
+    # while the node runs, every CPU wakes within this many microseconds (0: polling idle; needs root); -1: the system's setting
+    cpu_dma_latency: -1
     # keep nodes in sequences costing at most best + cut_off
     cut_off: 2.0
     # seconds between /diagnostics messages

@@ -1,6 +1,8 @@
 # Every parameter of hdb_sim_robot with its default (ros2 run hdb_collab hdb_sim_robot --ros-args --params-file ...).
 hdb_sim_robot:
   ros__parameters:
+    # while the node runs, every CPU wakes within this many microseconds (0: polling idle; needs root); -1: the system's setting
+    cpu_dma_latency: -1
     # start positions; one value: for every joint
     initial_positions: [0.0]
     # the robot's joints

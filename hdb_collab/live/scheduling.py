@@ -1,16 +1,21 @@
-"""Real-time scheduling of a live process: every thread under ``SCHED_FIFO``.
+"""Real-time settings of a live process: every thread under ``SCHED_FIFO``; CPUs kept awake.
 
-On a loaded machine a node's answer waits in the kernel's run queue behind whatever else is
-running: the latency tails of the live pipeline were scheduling, not computing (README,
-Performance). A robot cell runs its control path at a real-time priority (ros2_control's loop is
-``SCHED_FIFO``); the nodes can do the same. Linux keeps 5 % of each second for normal processes
-(``/proc/sys/kernel/sched_rt_runtime_us``), so a busy real-time node cannot lock the machine up.
+The latency of the live pipeline was mostly waiting, not computing (README, Performance): in the
+kernel's run queue behind whatever else runs, and for a CPU to wake from idle at every message.
+A robot cell runs its control path at a real-time priority (ros2_control's loop is
+``SCHED_FIFO``) with the CPUs' wake-up latency bounded (a PM QoS request on
+``/dev/cpu_dma_latency``, what tuned's latency-performance profile makes); the nodes can do both.
+Linux keeps 5 % of each second for normal processes (``/proc/sys/kernel/sched_rt_runtime_us``),
+so a busy real-time node cannot lock the machine up.
 """
 
 from __future__ import annotations
 
 import os
+import struct
 from pathlib import Path
+
+CPU_LATENCY = Path("/dev/cpu_dma_latency")
 
 
 def check_priority(priority: int) -> int:
@@ -46,3 +51,28 @@ def use_realtime_priority(priority: int) -> list[str]:
         except OSError as error:
             problems.append(f"thread {tid}: {error.strerror or error}")
     return problems
+
+
+def check_cpu_latency(microseconds: int) -> int:
+    """``microseconds`` if it is -1 (the system's setting) or a wake-up latency bound; else ``ValueError``."""
+    if isinstance(microseconds, bool) or not isinstance(microseconds, int) or microseconds < -1:
+        raise ValueError(
+            f"cpu_dma_latency must be -1 (the system's setting) or microseconds >= 0, got {microseconds!r}"
+        )
+    return microseconds
+
+
+def hold_cpu_latency(microseconds: int, device: Path = CPU_LATENCY) -> int | None:
+    """Ask the kernel to keep every CPU able to wake within ``microseconds`` (0: never idle deeper
+    than polling), for as long as the returned descriptor stays open (the process's life, unless
+    closed). -1 asks nothing (``None``). Raises ``OSError`` when the request cannot be made (it
+    needs root: the device is the root's alone)."""
+    if check_cpu_latency(microseconds) == -1:
+        return None
+    descriptor = os.open(device, os.O_WRONLY)
+    try:
+        os.write(descriptor, struct.pack("i", microseconds))
+    except OSError:
+        os.close(descriptor)
+        raise
+    return descriptor

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import gc
+import os
 import signal
 from collections.abc import Callable, Iterable
 
@@ -21,7 +22,13 @@ from rclpy.qos import (
 )
 from rclpy.signals import SignalHandlerOptions
 
-from hdb_collab.live.scheduling import check_priority, threads, use_realtime_priority
+from hdb_collab.live.scheduling import (
+    check_cpu_latency,
+    check_priority,
+    hold_cpu_latency,
+    threads,
+    use_realtime_priority,
+)
 
 THROTTLE = 2.0  # seconds between repeats of a per-message warning
 SIGNAL_CHECK = 0.2  # seconds: the longest a spinning node takes to act on SIGINT or SIGTERM
@@ -61,27 +68,57 @@ def declare(node: Node, name: str, default: object, description: str) -> object:
     return node.declare_parameter(name, default, ParameterDescriptor(description=description)).value
 
 
-def declare_realtime_priority(node: Node) -> int:
-    """Declare the node's ``realtime_priority`` (read only: it is applied once, by ``spin``); returns it."""
-    descriptor = ParameterDescriptor(
-        description="SCHED_FIFO priority of all the node's threads (1-99; needs CAP_SYS_NICE); 0: normal scheduling",
-        read_only=True,
-    )
-    return check_priority(node.declare_parameter("realtime_priority", 0, descriptor).value)
+def declare_realtime_settings(node: Node) -> None:
+    """Declare ``realtime_priority`` and ``cpu_dma_latency`` (read only: ``spin`` applies them once)."""
+    priority = node.declare_parameter(
+        "realtime_priority",
+        0,
+        ParameterDescriptor(
+            description="SCHED_FIFO priority of the node's threads (1-99; needs CAP_SYS_NICE); 0: normal scheduling",
+            read_only=True,
+        ),
+    ).value
+    latency = node.declare_parameter(
+        "cpu_dma_latency",
+        -1,
+        ParameterDescriptor(
+            description="while the node runs, every CPU wakes within this many microseconds (0: CPUs never sleep "
+            "deeper than polling; /dev/cpu_dma_latency, needs root); -1: the system's setting",
+            read_only=True,
+        ),
+    ).value
+    check_priority(priority)
+    check_cpu_latency(latency)
 
 
-def apply_realtime_priority(node: Node) -> None:
-    """Put the node's threads under the real-time priority it was given; refused, say so and go on."""
-    if not node.has_parameter("realtime_priority") or (priority := node.get_parameter("realtime_priority").value) == 0:
-        return
-    problems, count = use_realtime_priority(priority), len(threads())
-    if problems:
-        node.get_logger().warning(
-            f"realtime_priority {priority} refused for {len(problems)} of {count} threads, which keep normal "
-            f"scheduling ({problems[0]}): it needs CAP_SYS_NICE or an rtprio limit"
+def apply_realtime_settings(node: Node) -> int | None:
+    """Apply the node's real-time settings; what is refused is said once, and the node goes on.
+
+    Returns the descriptor that holds the CPU wake-up request (close it to release it), if any.
+    """
+    if not node.has_parameter("realtime_priority"):
+        return None
+    log = node.get_logger()
+    priority, latency = (node.get_parameter(name).value for name in ("realtime_priority", "cpu_dma_latency"))
+    if priority:
+        problems, count = use_realtime_priority(priority), len(threads())
+        if problems:
+            log.warning(
+                f"realtime_priority {priority} refused for {len(problems)} of {count} threads, which keep normal "
+                f"scheduling ({problems[0]}): it needs CAP_SYS_NICE or an rtprio limit"
+            )
+        else:
+            log.info(f"SCHED_FIFO priority {priority} on all {count} threads")
+    try:
+        held = hold_cpu_latency(latency)
+    except OSError as error:
+        log.warning(
+            f"cpu_dma_latency {latency} refused ({error.strerror or error}): the CPUs keep the system's setting"
         )
-    else:
-        node.get_logger().info(f"SCHED_FIFO priority {priority} on all {count} threads")
+        return None
+    if held is not None:
+        log.info(f"every CPU wakes within {latency} us while the node runs")
+    return held
 
 
 def guard_parameters(
@@ -204,10 +241,10 @@ def spin(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
     if not init(args, "hdb_collab", SignalHandlerOptions.NO):
         return 1
     replaced = shut_down_on_signals()
-    node = None
+    node = held = None
     try:
         node = make_node()
-        apply_realtime_priority(node)
+        held = apply_realtime_settings(node)
         gc.collect()
         gc.freeze()  # start-up's objects are never garbage: no collection need walk them again
         node.create_timer(SIGNAL_CHECK, lambda: None)  # wakes the executor, so a signal's handler runs
@@ -225,6 +262,8 @@ def spin(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
     finally:
         if node is not None:
             node.destroy_node()
+        if held is not None:
+            os.close(held)  # the CPUs back to the system's setting
         rclpy.try_shutdown()
         for sig, handler in replaced.items():
             signal.signal(sig, handler)

@@ -59,7 +59,7 @@ from hdb_collab.nodes.common import (
     THROTTLE,
     WARN,
     declare,
-    declare_realtime_priority,
+    declare_realtime_settings,
     diagnostic_status,
     guard_parameters,
     now_ns,
@@ -140,7 +140,7 @@ def check_parameters(values: dict[str, object]) -> RecognitionConfig:
 class RecogniserNode(Node):
     def __init__(self, start_worker: bool = True, **node_options: object) -> None:
         super().__init__("hdb_recogniser", **node_options)
-        declare_realtime_priority(self)
+        declare_realtime_settings(self)
         self.model_path = declare(self, "model_path", "", "model file (.hdb) to load; empty: wait for hdb/model")
         self.method = declare(self, "method", "hdb", "registered method: hdb, or any other fitted on the model's demos")
         declare(self, "window", 4, "sliding window length n_W, in database periods")

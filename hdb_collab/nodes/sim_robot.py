@@ -20,7 +20,7 @@ from hdb_collab.nodes.common import (
     STATE_QOS,
     THROTTLE,
     declare,
-    declare_realtime_priority,
+    declare_realtime_settings,
     guard_parameters,
     now_ns,
     spin,
@@ -47,7 +47,7 @@ def check_parameters(values: dict[str, object]) -> tuple[list[str], list[float],
 class SimRobotNode(Node):
     def __init__(self, **node_options: object) -> None:
         super().__init__("hdb_sim_robot", **node_options)
-        declare_realtime_priority(self)
+        declare_realtime_settings(self)
         declare(self, "joint_names", ["joint_1", "joint_2"], "the robot's joints")
         declare(self, "initial_positions", [0.0], "start positions; one value: for every joint")
         declare(self, "rate", 100.0, "joint_states per second")

@@ -46,7 +46,7 @@ from hdb_collab.nodes.common import (
     THROTTLE,
     WARN,
     declare,
-    declare_realtime_priority,
+    declare_realtime_settings,
     diagnostic_status,
     guard_parameters,
     now_ns,
@@ -108,7 +108,7 @@ def check_parameters(values: dict[str, object]) -> SafetyConfig:
 class SynthesiserNode(Node):
     def __init__(self, start_worker: bool = True, **node_options: object) -> None:
         super().__init__("hdb_synthesiser", **node_options)
-        declare_realtime_priority(self)
+        declare_realtime_settings(self)
         declare(self, "output_period", DEFAULT_OUTPUT_PERIOD, "seconds between trajectory points")
         declare(self, "min_publish_period", 0.0, "at most one trajectory per this many seconds (0: one per path)")
         declare(self, "limit_joint_names", ["*"], "joints the limits apply to; * = any other")

@@ -1,14 +1,22 @@
-"""Real-time scheduling: every thread of the process, those started later too, or a clear refusal."""
+"""Real-time settings: every thread under SCHED_FIFO (those started later too) and the CPUs kept awake, or a
+clear refusal."""
 
 import json
 import os
+import struct
 import subprocess
 import sys
 
 import pytest
 
 from hdb_collab.live import scheduling
-from hdb_collab.live.scheduling import check_priority, use_realtime_priority
+from hdb_collab.live.scheduling import (
+    CPU_LATENCY,
+    check_cpu_latency,
+    check_priority,
+    hold_cpu_latency,
+    use_realtime_priority,
+)
 
 # Runs in a child process: a real-time pytest would outrank everything else on the machine.
 CHILD = """
@@ -62,3 +70,40 @@ def test_zero_leaves_the_scheduling_alone(monkeypatch):
 def test_a_priority_outside_fifo_s_range_is_refused_with_the_range(priority):
     with pytest.raises(ValueError, match=r"0 \(normal scheduling\) or 1-99"):
         check_priority(priority)
+
+
+def current_cpu_latency() -> int:
+    descriptor = os.open(CPU_LATENCY, os.O_RDONLY)
+    try:
+        return struct.unpack("i", os.read(descriptor, 4))[0]
+    finally:
+        os.close(descriptor)
+
+
+def test_the_cpu_wake_up_request_is_written_and_lasts_while_it_is_held(tmp_path):
+    device = tmp_path / "cpu_dma_latency"
+    device.write_bytes(b"")
+    held = hold_cpu_latency(7, device)
+    os.close(held)
+    assert struct.unpack("i", device.read_bytes()) == (7,)  # the kernel's format: one native int
+    if not os.access(CPU_LATENCY, os.W_OK):
+        with pytest.raises(OSError):
+            hold_cpu_latency(7)
+        return
+    before = current_cpu_latency()
+    held = hold_cpu_latency(7)
+    try:
+        assert current_cpu_latency() == min(before, 7)  # the kernel keeps the strictest request
+    finally:
+        os.close(held)
+    assert current_cpu_latency() == before  # released with its descriptor
+
+
+def test_minus_one_asks_the_kernel_nothing(tmp_path):
+    assert hold_cpu_latency(-1, tmp_path / "absent") is None
+
+
+@pytest.mark.parametrize("microseconds", [-2, 1.5, True, "0"])
+def test_a_cpu_latency_that_is_no_bound_is_refused(microseconds):
+    with pytest.raises(ValueError, match=r"-1 \(the system's setting\) or microseconds >= 0"):
+        check_cpu_latency(microseconds)

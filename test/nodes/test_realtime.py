@@ -1,4 +1,5 @@
-"""``realtime_priority``: the live nodes' threads under SCHED_FIFO, or a warning and normal scheduling."""
+"""``realtime_priority`` and ``cpu_dma_latency``: the live nodes' threads under SCHED_FIFO and the CPUs kept
+awake while they run, or a warning and the system's settings."""
 
 import os
 import re
@@ -9,6 +10,7 @@ from pathlib import Path
 import pytest
 
 from hdb_collab.live.processes import ProcessError, ProcessGroup, node_command, ros_domain
+from test.live.test_scheduling import current_cpu_latency
 from test.nodes.conftest import wait_for_log
 
 
@@ -34,6 +36,17 @@ def test_a_live_node_runs_every_thread_at_the_priority_it_is_given(module, tmp_p
         assert all(os.sched_getscheduler(tid) == os.SCHED_FIFO for tid in threads)
         assert all(os.sched_getparam(tid).sched_priority == 1 for tid in threads)
         assert group.alive(name)
+
+
+def test_the_cpu_request_ends_with_the_node(tmp_path):
+    if not privileged():
+        pytest.skip("holding /dev/cpu_dma_latency needs root")
+    before = current_cpu_latency()
+    with ros_domain() as domain, ProcessGroup(domain, tmp_path) as group:
+        group.start("hdb_sim_robot", node_command("sim_robot", "--ros-args", "-p", "cpu_dma_latency:=2"))
+        wait_for_log(group, "hdb_sim_robot", r"every CPU wakes within 2 us")
+        assert current_cpu_latency() <= 2
+    assert current_cpu_latency() == before
 
 
 def test_a_priority_outside_the_range_stops_the_node_with_the_reason(tmp_path):

@@ -29,7 +29,7 @@ from collections import Counter
 from pathlib import Path
 
 import numpy as np
-from output import RESULTS, write_json
+from output import RESULTS, timing_ms, write_json
 
 from hdb_collab.core import DatabaseConfig, HierarchicalDatabase, Recogniser, RecognitionConfig
 from hdb_collab.core.methods import make_method
@@ -50,15 +50,6 @@ def time_updates(db: HierarchicalDatabase, states: np.ndarray, config: Recogniti
         recogniser.recognise()
         seconds[i] = time.perf_counter() - start
     return seconds
-
-
-def summary(seconds: np.ndarray) -> dict[str, float]:
-    return {
-        "median_ms": float(np.median(seconds) * 1e3),
-        "p99_ms": float(np.percentile(seconds, 99) * 1e3),
-        "mean_ms": float(np.mean(seconds) * 1e3),
-        "updates": int(seconds.size),
-    }
 
 
 def calls_per_update(db: HierarchicalDatabase, states: np.ndarray, config: RecognitionConfig, count: int = 100) -> dict:
@@ -194,7 +185,7 @@ def main(argv: list[str] | None = None) -> int:
         for solver, window, config in configs:
             seconds[solver, window].append(time_updates(db, test.human, config, limit=len(test)))
     for (solver, window), runs in seconds.items():
-        hierarchical[solver][window] = summary(np.concatenate(runs))
+        hierarchical[solver][window] = timing_ms(np.concatenate(runs))
     for window in args.windows:
         print(f"hierarchical dp window {window}: {hierarchical['dp'][window]['median_ms']:.3f} ms median")
     for window in args.exhaustive_windows:
@@ -214,9 +205,9 @@ def main(argv: list[str] | None = None) -> int:
     flat: dict = {"considered_nodes": db.levels[-1].size, "dp": {}, "exhaustive": {}}
     for window in (1, 2, 4, 8, 16):
         config = RecognitionConfig(window=window, start_level=db.depth)
-        flat["dp"][window] = summary(time_updates(db, test.human, config, limit=len(test)))
+        flat["dp"][window] = timing_ms(time_updates(db, test.human, config, limit=len(test)))
     config = RecognitionConfig(window=4, start_level=db.depth, solver="exhaustive")
-    flat["exhaustive"][4] = summary(time_updates(db, test.human, config, limit=args.flat_updates))
+    flat["exhaustive"][4] = timing_ms(time_updates(db, test.human, config, limit=args.flat_updates))
     flat["identical_window_4"] = identical_searches(db, test.human, 4, db.depth, limit=args.flat_updates)
     results["flat"] = flat
     results["ratios"]["flat_exhaustive_over_dp_window_4"] = (

@@ -17,9 +17,8 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
 import rclpy
-from output import RESULTS, write_json
+from output import RESULTS, timing_ms, write_json
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 
@@ -29,11 +28,6 @@ from hdb_collab.live.conversions import NS
 from hdb_collab.live.worker import Sample, process_batch
 from hdb_collab.nodes.recogniser import RecogniserNode
 from hdb_collab.nodes.synthesiser import SynthesiserNode
-
-
-def summary(seconds: list[float]) -> dict[str, float]:
-    ms = np.array(seconds) * 1e3
-    return {"median_ms": float(np.median(ms)), "p99_ms": float(np.percentile(ms, 99)), "count": int(ms.size)}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -93,9 +87,9 @@ def main(argv: list[str] | None = None) -> int:
         synthesiser.destroy_node()
         rclpy.try_shutdown(context=context)
     results = {
-        **{f"recogniser_process_batch_{pacing}": summary(seconds) for pacing, seconds in batch_seconds.items()},
-        **{f"recogniser_on_batch_{pacing}": summary(seconds) for pacing, seconds in send_seconds.items()},
-        **{f"synthesiser_synthesise_{pacing}": summary(seconds) for pacing, seconds in synthesis_seconds.items()},
+        **{f"recogniser_process_batch_{pacing}": timing_ms(seconds) for pacing, seconds in batch_seconds.items()},
+        **{f"recogniser_on_batch_{pacing}": timing_ms(seconds) for pacing, seconds in send_seconds.items()},
+        **{f"synthesiser_synthesise_{pacing}": timing_ms(seconds) for pacing, seconds in synthesis_seconds.items()},
         "trajectories_published": synthesiser.published,
     }
     print(json.dumps(results, indent=2))

@@ -232,6 +232,9 @@ def shut_down_on_signals() -> dict[int, object]:
 def spin(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
     """The Jazzy main idiom: init, make the node, spin until Ctrl-C, SIGTERM or shutdown, clean up.
 
+    A live node's real-time settings (``declare_realtime_settings``) are applied once it is made,
+    when all its threads exist; its CPU wake-up request ends with it.
+
     A signal's Python handler runs only when the executor next wakes: a timer of ``SIGNAL_CHECK``
     s wakes it even when nothing arrives. What start-up made (imports, the node, its model: some
     110 000 objects) is frozen out of the garbage collector, whose full collections over it

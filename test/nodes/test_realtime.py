@@ -3,20 +3,13 @@ awake while they run, or a warning and the system's settings."""
 
 import os
 import re
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
 from hdb_collab.live.processes import ProcessError, ProcessGroup, node_command, ros_domain
-from test.live.test_scheduling import current_cpu_latency
+from test.live.test_scheduling import current_cpu_latency, privileged
 from test.nodes.conftest import wait_for_log
-
-
-def privileged() -> bool:
-    probe = "import os; os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))"
-    return subprocess.run([sys.executable, "-c", probe], capture_output=True).returncode == 0
 
 
 @pytest.mark.parametrize("module", ["recogniser", "synthesiser", "sim_robot"])

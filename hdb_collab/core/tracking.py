@@ -14,7 +14,8 @@ as a leave-one-out over the demonstrations finds it tells the robot's remainder,
 the hand is going decides a handover's goal), and then on the robot's current position (how
 strongly is chosen per phase the same way), so it starts where the robot is and carries the
 deviations that the demonstrations show persisting to the end. The answer stays within the range
-of the demonstrations.
+of the demonstrations. In a database of several tasks each of the most probable tasks answers so,
+and the answers are blended by the task posterior.
 """
 
 from __future__ import annotations
@@ -29,6 +30,8 @@ from hdb_collab.core.database import DatabaseConfig, HierarchicalDatabase
 from hdb_collab.core.demonstrations import Demonstration
 from hdb_collab.core.methods import Prediction
 from hdb_collab.core.trajectory import TimedPath
+
+_NEGLIGIBLE = 1e-3  # posterior, relative to the best task's, below which a task's answer is not blended
 
 
 @dataclass(frozen=True)
@@ -63,6 +66,10 @@ class TrackingConfig:
     # never comes back, and early evidence can be wrong by far more than any useful beam (LASA
     # JShape_2:Khamesh demo 5 trails NShape:PShape by over 50 nats at 25 % observed and leads from 50 %).
     task_beam: float = np.inf
+    # The answer blends the answers of this many most probable tasks by their posterior (1: the most
+    # probable task alone): under doubt between tasks the posterior mean has the least expected
+    # squared error (multi-task LOOCV, README), and the count bounds the cost of an update.
+    blend_tasks: int = 3
     use_human: bool = True  # False: the ablation, the elapsed time alone drives the alignment
 
     def __post_init__(self) -> None:
@@ -85,6 +92,8 @@ class TrackingConfig:
             or self.phase_uncertainty < 0
         ):
             raise ValueError(f"invalid conditioning parameters in {self}")
+        if self.blend_tasks < 1:
+            raise ValueError(f"blend_tasks must be at least 1, got {self.blend_tasks}")
         if not min(self.state_beam, self.demo_beam, self.task_beam) > 0:
             raise ValueError(f"beams must be positive (inf: no pruning), got {self}")
 
@@ -253,7 +262,35 @@ class HDBTrackMethod:
         np.logaddexp.at(task_likelihood, tracker.task_of_demo, log_likelihood)
         task_posterior = np.exp(task_likelihood - task_likelihood.max())
         task_posterior /= task_posterior.sum()
-        task = int(np.argmax(task_posterior))
+        ranked = np.argsort(-task_posterior, kind="stable")[: cfg.blend_tasks]
+        ranked = ranked[task_posterior[ranked] >= _NEGLIGIBLE * task_posterior[ranked[0]]]
+        state = np.asarray(robot_state, dtype=float)
+        answers = [self._task_answer(int(task), log_likelihood, index, state) for task in ranked]
+        share = task_posterior[ranked] / task_posterior[ranked].sum()
+        points = sum(w * points for w, (points, _, _) in zip(share, answers, strict=True))
+        duration = float(sum(w * duration for w, (_, duration, _) in zip(share, answers, strict=True)))
+        task = int(ranked[0])
+        return Prediction(
+            robot_path=TimedPath(np.linspace(0.0, duration, cfg.path_points), points, duration),
+            task=self.db.tasks[task],
+            task_confidence=float(task_posterior[task]),
+            info={
+                **answers[0][2],
+                "duration": duration,
+                "blended_tasks": [self.db.tasks[t] for t in ranked],
+                "task_shares": share.tolist(),
+                "live_states": int(tracker.active.shape[0]),
+            },
+        )
+
+    def _task_answer(
+        self, task: int, log_likelihood: np.ndarray, index: np.ndarray, state: np.ndarray
+    ) -> tuple[np.ndarray, float, dict]:
+        """One task's answer: its tracked demonstrations' robot remainders blended and conditioned.
+
+        Returns the path's points ``(path_points, d_r)``, its duration and what it was made of.
+        """
+        cfg, tracker = self.config, self.tracker
         demos = np.flatnonzero((tracker.task_of_demo == task) & np.isfinite(log_likelihood))
         log_likelihood, index = log_likelihood[demos], index[demos]
         n = max(tracker.observed, 1)
@@ -276,27 +313,18 @@ class HDBTrackMethod:
             noise = np.diag(self._human_feature_noise(_at_phase(self._current_noise[task], phase)))
             blend = blend + _correction(features, flat, observed - weights @ features, noise, cfg.condition_ridge)
 
-        state = np.asarray(robot_state, dtype=float)
         along = state[1::2] * cfg.phase_uncertainty * duration
         level = _at_phase(self._robot_noise[task], phase)
         d_r = state.shape[0] // 2
         noise = level * np.eye(d_r) + np.outer(along, along)
         blend = blend + _correction(flat[:, :d_r], flat, state[0::2] - blend[:d_r], noise, cfg.condition_ridge)
-
-        times = np.linspace(0.0, duration, cfg.path_points)
-        return Prediction(
-            robot_path=TimedPath(times, blend.reshape(cfg.path_points, d_r), duration),
-            task=self.db.tasks[task],
-            task_confidence=float(task_posterior[task]),
-            info={
-                "demonstrations": demos.tolist(),
-                "weights": weights.tolist(),
-                "indices": index.tolist(),
-                "duration": duration,
-                "phase": phase,
-                "live_states": int(tracker.active.shape[0]),
-            },
-        )
+        made_of = {
+            "demonstrations": demos.tolist(),
+            "weights": weights.tolist(),
+            "indices": index.tolist(),
+            "phase": phase,
+        }
+        return blend.reshape(cfg.path_points, d_r), duration, made_of
 
     def _resampled(
         self, series: np.ndarray, demos: np.ndarray, first: np.ndarray, last: np.ndarray, points: int

@@ -266,3 +266,59 @@ def test_the_leave_one_out_trusts_the_current_position_only_where_it_tells_the_r
     ignored = HDBTrackMethod().fit(unrelated)
     weakest = max(ignored.config.current_noise_levels) * ignored._human_variance
     np.testing.assert_allclose(ignored._current_noise[0], weakest)
+
+
+def _alike_tasks(count: int, seed: int = 5):
+    """Two tasks the person performs alike (the very same human movements) while the robot moves
+    oppositely: ``(demos, test human, robot movement of "up")``."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(120)
+    hand, robot = min_jerk(t / 60.0)[:, None], min_jerk((t - 20) / 80.0)[:, None]
+    noise = rng.normal(scale=1e-3, size=(count + 1, t.size, 2))
+    humans = [hand * rng.uniform([0.4, 0.1], [0.6, 0.3]) + noise[i] for i in range(count + 1)]
+    robots = [robot * rng.uniform([0.8, 0.2], [1.2, 0.4]) for _ in range(count)]
+    demos = [
+        Demonstration.from_positions(f"{task}#{i}", human, sign * moves, 0.01, ("x", "y"), ("j1", "j2"), task=task)
+        for task, sign in (("up", 1.0), ("down", -1.0))
+        for i, (human, moves) in enumerate(zip(humans[:count], robots, strict=True))
+    ]
+    return demos, humans[count], robot * np.array([1.0, 0.3])
+
+
+def test_under_doubt_between_tasks_the_answer_blends_them_by_their_posterior():
+    """Nothing the person does tells "up" from "down": the posterior stays even, and the blend of
+    both tasks' answers errs less, over the two possible truths, than committing to either."""
+    demos, human, up = _alike_tasks(6)
+    test = Demonstration.from_positions("test", human, up, 0.01, ("x", "y"), ("j1", "j2"))
+    k = 30
+    errors = {}
+    for blend in (1, 3):
+        method = HDBTrackMethod(TrackingConfig(blend_tasks=blend)).fit(demos)
+        observe(method, test, k)
+        prediction = method.predict(test.robot[k - 1])
+        assert prediction.task_confidence == pytest.approx(0.5)
+        assert len(prediction.info["blended_tasks"]) == min(blend, 2)
+        trajectory = synthesise(prediction.robot_path, test.robot[k - 1, 0::2], 0.01)
+        errors[blend] = [arc_length_mse(trajectory.positions, sign * up[k - 1 :], 100) for sign in (1.0, -1.0)]
+    assert np.mean(errors[3]) < 0.6 * np.mean(errors[1])
+    assert np.ptp(errors[3]) < 0.1 * np.ptp(errors[1])  # the blend favours neither truth
+
+
+def test_a_task_the_person_has_ruled_out_is_not_blended():
+    """Once the person's movement tells the tasks apart, the answer is the recognised task's alone."""
+    demos, human, up = _alike_tasks(6)
+    axes, joints = ("x", "y"), ("j1", "j2")
+    demos = [d for d in demos if d.task == "up"] + [
+        Demonstration.from_positions(d.name, -d.human_positions, d.robot_positions, 0.01, axes, joints, task=d.task)
+        for d in demos
+        if d.task == "down"
+    ]
+    test = Demonstration.from_positions("test", human, up, 0.01, ("x", "y"), ("j1", "j2"))
+    answers = []
+    for blend in (1, 3):
+        method = HDBTrackMethod(TrackingConfig(blend_tasks=blend)).fit(demos)
+        observe(method, test, 60)
+        prediction = method.predict(test.robot[59])
+        assert prediction.task == "up" and prediction.info["blended_tasks"] == ["up"]
+        answers.append(prediction.robot_path.points)
+    np.testing.assert_array_equal(answers[0], answers[1])

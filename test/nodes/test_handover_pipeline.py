@@ -7,13 +7,15 @@ from test.nodes.conftest import BAGS, recogniser_counts, unaccounted
 
 
 # As the LASA pipeline test: a run starved by other load can miss the MSE bound, so it is tried once more.
+# A model of two tasks: the recogniser must say which one each unseen handover is.
 @pytest.mark.flaky(reruns=1)
-def test_an_unseen_handover_runs_through_builder_recogniser_synthesiser_and_robot(domain, tmp_path):
+@pytest.mark.parametrize("family", ["chest", "shelf"])
+def test_an_unseen_handover_runs_through_builder_recogniser_synthesiser_and_robot(family, domain, tmp_path):
     families = tmp_path / "bags"
     families.mkdir()
-    for family in ("chest", "shelf"):  # a model of two tasks: the recogniser must say which it sees
-        (families / family).symlink_to(BAGS / "handover" / family)
-    live, summary = run_handover(families, "chest", "hdb_track", tmp_path / "out", domain)
+    for task in ("chest", "shelf"):
+        (families / task).symlink_to(BAGS / "handover" / task)
+    live, summary = run_handover(families, family, "hdb_track", tmp_path / "out", domain)
     result = live.result
     log = (tmp_path / "out" / "logs" / "hdb_recogniser.log").read_text()
     counts = recogniser_counts(log)
@@ -25,7 +27,7 @@ def test_an_unseen_handover_runs_through_builder_recogniser_synthesiser_and_robo
     assert result.paths + counts["superseded"] >= 0.97 * result.window_updates
     assert result.invalid == []
     # The task is announced on hdb/task as it is recognised; by the end it is the one shown.
-    assert result.tasks_announced and result.tasks_announced[-1] == "chest", result.tasks_announced
+    assert result.tasks_announced and result.tasks_announced[-1] == family, result.tasks_announced
     assert result.live_mse <= 2.0 * result.offline_mse, result
     # The tool ends where the same loop run offline puts it.
     assert abs(summary["live_final_tool_error_m"] - summary["offline_final_tool_error_m"]) < 0.02, summary

@@ -97,6 +97,11 @@ def path_points(times: np.ndarray, points: np.ndarray, duration: float) -> tuple
     return times, points
 
 
+def _padding(at: int, size: int) -> int:
+    """Bytes from offset ``at`` to the next multiple of ``size``, counted after the 4-byte CDR header."""
+    return -(at - 4) % size
+
+
 class _Cdr:
     """Little-endian CDR (XCDR1, as ROS 2 sends it): primitives aligned to their size from byte 4."""
 
@@ -104,7 +109,7 @@ class _Cdr:
         self.data = bytearray(b"\x00\x01\x00\x00")  # encapsulation: CDR, little endian
 
     def align(self, size: int) -> None:
-        self.data += b"\x00" * (-(len(self.data) - 4) % size)
+        self.data += b"\x00" * _padding(len(self.data), size)
 
     def uint32(self, value: int) -> None:
         self.align(4)
@@ -242,7 +247,7 @@ class _CdrReader:
         self.offset = 4
 
     def align(self, size: int) -> None:
-        self.offset += -(self.offset - 4) % size
+        self.offset += _padding(self.offset, size)
 
     def _take(self, size: int) -> int:
         at = self.offset
@@ -371,14 +376,14 @@ def _point_at(at: int, lengths: tuple[int, ...]) -> tuple[tuple[int, ...], tuple
     ends, for a point with ``lengths`` starting at byte ``at``."""
     counted, elements = [], []
     for n in lengths:
-        at += -(at - 4) % 4
+        at += _padding(at, 4)
         counted.append(at)
         at += 4
         if n:
-            at += -(at - 4) % 8
+            at += _padding(at, 8)
         elements.append(at)
         at += 8 * n
-    at += -(at - 4) % 4
+    at += _padding(at, 4)
     return tuple(counted), (elements[0], elements[1], at), at + 8
 
 

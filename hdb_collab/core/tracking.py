@@ -262,23 +262,26 @@ class HDBTrackMethod:
         np.logaddexp.at(task_likelihood, tracker.task_of_demo, log_likelihood)
         task_posterior = np.exp(task_likelihood - task_likelihood.max())
         task_posterior /= task_posterior.sum()
-        ranked = np.argsort(-task_posterior, kind="stable")[: cfg.blend_tasks]
-        ranked = ranked[task_posterior[ranked] >= _NEGLIGIBLE * task_posterior[ranked[0]]]
+        order = np.argsort(-task_posterior, kind="stable")[: cfg.blend_tasks]
+        ranked = [int(t) for t in order if task_posterior[t] >= _NEGLIGIBLE * task_posterior[order[0]]]
         state = np.asarray(robot_state, dtype=float)
-        answers = [self._task_answer(int(task), log_likelihood, index, state) for task in ranked]
-        share = task_posterior[ranked] / task_posterior[ranked].sum()
-        points = sum(w * points for w, (points, _, _) in zip(share, answers, strict=True))
-        duration = float(sum(w * duration for w, (_, duration, _) in zip(share, answers, strict=True)))
-        task = int(ranked[0])
+        answers = [self._task_answer(task, log_likelihood, index, state) for task in ranked]
+        points, duration, made_of = answers[0]
+        share = [1.0]
+        if len(answers) > 1:
+            share = (task_posterior[ranked] / task_posterior[ranked].sum()).tolist()
+            points = sum(w * points for w, (points, _, _) in zip(share, answers, strict=True))
+            duration = float(sum(w * duration for w, (_, duration, _) in zip(share, answers, strict=True)))
+        task = ranked[0]
         return Prediction(
             robot_path=TimedPath(np.linspace(0.0, duration, cfg.path_points), points, duration),
             task=self.db.tasks[task],
             task_confidence=float(task_posterior[task]),
             info={
-                **answers[0][2],
+                **made_of,
                 "duration": duration,
                 "blended_tasks": [self.db.tasks[t] for t in ranked],
-                "task_shares": share.tolist(),
+                "task_shares": share,
                 "live_states": int(tracker.active.shape[0]),
             },
         )

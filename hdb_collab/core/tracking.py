@@ -270,8 +270,8 @@ class HDBTrackMethod:
         share = [1.0]
         if len(answers) > 1:
             share = (task_posterior[ranked] / task_posterior[ranked].sum()).tolist()
-            points = sum(w * points for w, (points, _, _) in zip(share, answers, strict=True))
-            duration = float(sum(w * duration for w, (_, duration, _) in zip(share, answers, strict=True)))
+            points = sum(w * task_points for w, (task_points, _, _) in zip(share, answers, strict=True))
+            duration = float(sum(w * task_duration for w, (_, task_duration, _) in zip(share, answers, strict=True)))
         task = ranked[0]
         return Prediction(
             robot_path=TimedPath(np.linspace(0.0, duration, cfg.path_points), points, duration),

@@ -63,30 +63,29 @@ def sensor_qos(depth: int = 5) -> QoSProfile:
     )
 
 
-def declare(node: Node, name: str, default: object, description: str) -> object:
+def declare(node: Node, name: str, default: object, description: str, read_only: bool = False) -> object:
     """Declare one parameter with its default and description; returns its value."""
-    return node.declare_parameter(name, default, ParameterDescriptor(description=description)).value
+    descriptor = ParameterDescriptor(description=description, read_only=read_only)
+    return node.declare_parameter(name, default, descriptor).value
 
 
 def declare_realtime_settings(node: Node) -> None:
     """Declare ``realtime_priority`` and ``cpu_dma_latency`` (read only: ``spin`` applies them once)."""
-    priority = node.declare_parameter(
+    priority = declare(
+        node,
         "realtime_priority",
         0,
-        ParameterDescriptor(
-            description="SCHED_FIFO priority of the node's threads (1-99; needs CAP_SYS_NICE); 0: normal scheduling",
-            read_only=True,
-        ),
-    ).value
-    latency = node.declare_parameter(
+        "SCHED_FIFO priority of the node's threads (1-99; needs CAP_SYS_NICE); 0: normal scheduling",
+        read_only=True,
+    )
+    latency = declare(
+        node,
         "cpu_dma_latency",
         -1,
-        ParameterDescriptor(
-            description="while the node runs, every CPU wakes within this many microseconds (0: CPUs never sleep "
-            "deeper than polling; /dev/cpu_dma_latency, needs root); -1: the system's setting",
-            read_only=True,
-        ),
-    ).value
+        "while the node runs, every CPU wakes within this many microseconds (0: CPUs never sleep "
+        "deeper than polling; /dev/cpu_dma_latency, needs root); -1: the system's setting",
+        read_only=True,
+    )
     check_priority(priority)
     check_cpu_latency(latency)
 

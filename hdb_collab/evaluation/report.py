@@ -7,6 +7,7 @@ import csv
 import io
 import json
 import os
+import re
 import tempfile
 from pathlib import Path
 
@@ -100,12 +101,41 @@ def markdown_per_pair(results: Results, first: str, second: str) -> str:
     return "\n".join(lines)
 
 
+_BLOCK = re.compile(r"(<!-- results: (?P<args>[^>]*?) -->\n)(?P<body>.*?)(<!-- /results -->)", re.DOTALL)
+
+
+def _block_tables(args: str, root: Path) -> str:
+    """The tables a README block asks for: ``PATH`` (the summary) or ``PATH per-pair FIRST SECOND``."""
+    path, *rest = args.split()
+    results = Results.from_json(json.loads((root / path).read_text()))
+    if not rest:
+        return markdown_summary(results)
+    if rest[0] == "per-pair" and len(rest) == 3:
+        return markdown_per_pair(results, rest[1], rest[2])
+    raise ValueError(f"README block 'results: {args}': expected 'PATH' or 'PATH per-pair FIRST SECOND'")
+
+
+def render_readme(text: str, root: Path) -> str:
+    """``text`` with every ``<!-- results: ... -->`` block refilled from the results.json it names.
+
+    The README's result tables are generated, never typed: a copied table drifts from its file.
+    """
+    return _BLOCK.sub(lambda m: f"{m.group(1)}{_block_tables(m.group('args'), root)}\n{m.group(4)}", text)
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Print the README tables of one or more results.json files."""
+    """Print the README tables of one or more results.json files, or refill the README's blocks."""
     parser = argparse.ArgumentParser(description=main.__doc__)
-    parser.add_argument("results", nargs="+", type=Path)
+    parser.add_argument("results", nargs="*", type=Path)
     parser.add_argument("--per-pair", nargs=2, metavar=("FIRST", "SECOND"), help="also compare two methods per pair")
+    parser.add_argument("--readme", type=Path, help="refill this README's '<!-- results: ... -->' blocks in place")
     args = parser.parse_args(argv)
+    if args.readme:
+        text = args.readme.read_text()
+        rendered = render_readme(text, args.readme.parent)
+        if rendered != text:
+            _write_atomically(args.readme, rendered)
+        print(f"{args.readme}: {'refilled' if rendered != text else 'already current'}")
     for path in args.results:
         results = Results.from_json(json.loads(path.read_text()))
         print(f"### {path} ({results.config.protocol} protocol, {results.config.timing} timing)\n")

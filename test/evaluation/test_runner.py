@@ -1,5 +1,6 @@
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -91,6 +92,28 @@ def test_the_paper_protocol_writes_results_and_figures(tmp_path, capsys):
     assert Results.from_json(document).summary() == document["summary"]
     assert report.main([str(tmp_path / "results.json"), "--per-pair", "hdb", "ip"]) == 0
     assert f"| {PAIR} | " in capsys.readouterr().out
+    results = Results.from_json(document)
+    readme = tmp_path / "README.md"
+    readme.write_text(
+        "before\n<!-- results: results.json -->\n| stale |\n<!-- /results -->\n"
+        "<!-- results: results.json per-pair hdb ip -->\n<!-- /results -->\nafter\n"
+    )
+    assert report.main(["--readme", str(readme)]) == 0
+    assert readme.read_text() == (
+        f"before\n<!-- results: results.json -->\n{report.markdown_summary(results)}\n<!-- /results -->\n"
+        f"<!-- results: results.json per-pair hdb ip -->\n{report.markdown_per_pair(results, 'hdb', 'ip')}\n"
+        "<!-- /results -->\nafter\n"
+    )
+    with pytest.raises(ValueError, match="per-pair FIRST SECOND"):
+        report.render_readme("<!-- results: results.json per-pair hdb -->\n<!-- /results -->", tmp_path)
+
+
+def test_the_readme_tables_are_those_of_the_committed_results():
+    """Every README result table is generated from the docs/ results.json it names; a copy typed by hand drifts."""
+    root = Path(__file__).resolve().parents[2]
+    text = (root / "README.md").read_text()
+    assert text.count("<!-- results: ") >= 8
+    assert report.render_readme(text, root) == text, "run: python -m hdb_collab.evaluation.report --readme README.md"
 
 
 def test_the_closed_loop_protocol_writes_executed_errors(tmp_path):

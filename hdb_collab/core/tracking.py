@@ -57,6 +57,7 @@ class TrackingConfig:
     current_noise_levels: tuple[float, ...] = (1e-4, 3e-4, 1e-3, 3e-3, 0.01, 0.03, 0.1, 0.3, 1.0, 1e3)
     robot_noise_levels: tuple[float, ...] = (0.001, 0.005, 0.02, 0.1, 0.5, 1e3)  # fractions of robot variance
     noise_phases: int = 20  # phases at which the robot noise level is chosen by leave-one-out
+    noise_smoothing: int = 1  # neighbouring phases on either side whose leave-one-out errors a choice pools
     # Along-path noise: this fraction of the remaining duration at robot speed (LOOCV on the ten
     # default pairs over 0 / 0.1 / 0.2 / 0.3 / 0.5 by the mean MSE over conditions, both protocols; README).
     phase_uncertainty: float = 0.2
@@ -82,7 +83,13 @@ class TrackingConfig:
             raise ValueError(f"pace_bounds must satisfy 0 < low <= 1 <= high, got {self.pace_bounds}")
         if self.start_spread <= 0 or self.sharpness < 0 or self.pace_prior < 0 or self.path_points < 2:
             raise ValueError(f"invalid tracking configuration {self}")
-        if self.condition_ridge < 0 or self.human_noise <= 0 or self.human_features < 1 or self.noise_phases < 2:
+        if (
+            self.condition_ridge < 0
+            or self.human_noise <= 0
+            or self.human_features < 1
+            or self.noise_phases < 2
+            or self.noise_smoothing < 0
+        ):
             raise ValueError(f"invalid conditioning parameters in {self}")
         levels = (*self.robot_noise_levels, *self.current_noise_levels)
         if (
@@ -396,10 +403,12 @@ class HDBTrackMethod:
         At each of ``noise_phases`` phases every demonstration of ``demos`` is held out in turn and
         its remainder predicted by conditioning the others' on its ``features_at(index, remainders)``
         (rows per demonstration) with noise ``noise_of(level)``; with fewer than three
-        demonstrations there is nothing to hold out and the weakest level is used. With
+        demonstrations there is nothing to hold out and the weakest level is used. A phase's choice
+        pools the errors of its ``noise_smoothing`` neighbours on either side: on a handful of
+        demonstrations one phase's leave-one-out is noisy, and a level that wins it by chance (a
+        strong one, early, where the demonstrations barely differ) misleads the answer. With
         ``one_standard_error`` the weakest level within one standard error of the best mean error
-        is taken (the one-standard-error rule): on a handful of demonstrations a strong level often
-        wins the leave-one-out by chance.
+        is taken (the one-standard-error rule), for the same reason.
         """
         cfg = self.config
         lengths = self.tracker.lengths[demos]
@@ -407,23 +416,25 @@ class HDBTrackMethod:
         if d < 3:
             return np.full(cfg.noise_phases, levels.max())
         noises = [noise_of(level) for level in levels]
-        chosen = np.empty(cfg.noise_phases)
+        errors = np.zeros((cfg.noise_phases, d, levels.shape[0]))
         for g, phase in enumerate(np.linspace(0.0, 1.0, cfg.noise_phases)):
             index = np.round(phase * (lengths - 1)).astype(np.int64)
             flat = self._resampled(self._robot_positions, demos, index, lengths - 1, cfg.path_points).reshape(d, -1)
             features = features_at(index, flat)
-            errors = np.zeros((d, levels.shape[0]))
             for held in range(d):
                 others, others_features = np.delete(flat, held, axis=0), np.delete(features, held, axis=0)
                 prior = others.mean(axis=0)
                 offset = features[held] - others_features.mean(axis=0)
                 for k, noise in enumerate(noises):
                     predicted = prior + _correction(others_features, others, offset, noise, cfg.condition_ridge)
-                    errors[held, k] = np.mean((predicted - flat[held]) ** 2)
-            mean = errors.mean(axis=0)
+                    errors[g, held, k] = np.mean((predicted - flat[held]) ** 2)
+        chosen = np.empty(cfg.noise_phases)
+        for g in range(cfg.noise_phases):
+            pooled = errors[max(0, g - cfg.noise_smoothing) : g + cfg.noise_smoothing + 1].mean(axis=0)
+            mean = pooled.mean(axis=0)
             best = int(np.argmin(mean))
             if one_standard_error:
-                within = mean <= mean[best] + errors[:, best].std(ddof=1) / np.sqrt(d)
+                within = mean <= mean[best] + pooled[:, best].std(ddof=1) / np.sqrt(d)
                 best = int(np.flatnonzero(within)[np.argmax(levels[within])])  # the weakest of them
             chosen[g] = levels[best]
         return chosen

@@ -8,6 +8,7 @@ from hdb_collab.core.demonstrations import Demonstration
 from hdb_collab.core.methods import make_method
 from hdb_collab.core.metrics import arc_length_mse
 from hdb_collab.core.tracking import HDBTrackMethod, TrackingConfig
+from hdb_collab.datasets import load_pair
 from hdb_collab.datasets.series import min_jerk
 
 
@@ -266,6 +267,21 @@ def test_the_leave_one_out_trusts_the_current_position_only_where_it_tells_the_r
     ignored = HDBTrackMethod().fit(unrelated)
     weakest = max(ignored.config.current_noise_levels) * ignored._human_variance
     np.testing.assert_allclose(ignored._current_noise[0], weakest)
+
+
+def test_a_phases_noise_choice_pools_its_neighbours_leave_one_out():
+    """One phase's leave-one-out over six demonstrations is noisy; a choice pools its neighbours'.
+
+    Pooled over the whole table every phase gets one level. At the start, where every LASA robot
+    demonstration is at the origin and no level can predict anything, one phase alone picks the
+    strongest level by chance; pooled with its neighbours it does not.
+    """
+    demos = load_pair("GShape:JShape")[:6]
+    tables = {k: HDBTrackMethod(TrackingConfig(noise_smoothing=k)).fit(demos)._robot_noise[0] for k in (0, 1, 20)}
+    strongest = tables[0].min()
+    assert np.unique(tables[20]).size == 1
+    assert np.unique(tables[0]).size > 1
+    assert tables[0][0] == strongest and tables[1][0] > strongest
 
 
 def _alike_tasks(count: int, seed: int = 5):

@@ -19,6 +19,8 @@ hdb_recogniser:
     max_gap: 5.0
     # registered method: hdb, or any other fitted on the model's demos
     method: "hdb"
+    # the method's hyper-parameters as field=value, e.g. blend_tasks=1 (hdb: none)
+    method_options: [""]
     # model file (.hdb) to load; empty: wait for hdb/model
     model_path: ""
     # poses queued by the middleware (best effort)

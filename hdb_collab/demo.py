@@ -45,6 +45,7 @@ class PipelineResult:
     missing_paths: int  # window updates (after the first answer) with no robot path
     missing_trajectories: int  # robot paths with no joint trajectory
     method: str = "hdb"
+    method_options: list[str] = field(default_factory=list)  # the method's hyper-parameters set, field=value
     invalid: list[str] = field(default_factory=list)
     live_mse: float = float("nan")
     offline_mse: float = float("nan")
@@ -75,6 +76,7 @@ def run_live(
     *,
     human_axes: Sequence[str] = ("x", "y"),
     method: str = "hdb",
+    method_options: Sequence[str] = (),
     label: str = "",
     left_out: int = -1,
     timeout: float = 120.0,
@@ -103,9 +105,18 @@ def run_live(
         )
         db = HierarchicalDatabase.load(model_path)
         start = ", ".join(repr(float(p)) for p in truth.robot[0])
+        options = ", ".join("'" + o.replace("'", "''") + "'" for o in method_options)  # YAML strings
         group.start(
             "hdb_recogniser",
-            node_command("recogniser", "--ros-args", "-p", f"model_path:={model_path}", "-p", f"method:={method}"),
+            node_command(
+                "recogniser",
+                "--ros-args",
+                "-p",
+                f"model_path:={model_path}",
+                "-p",
+                f"method:={method}",
+                *(("-p", f"method_options:=[{options}]") if method_options else ()),
+            ),
         )
         group.start("hdb_synthesiser", node_command("synthesiser"))
         group.start(
@@ -138,7 +149,11 @@ def run_live(
     latencies = run.latencies() * 1e3
     executed = run.executed(int(run.pose_stamps[0]), int(run.pose_stamps[-1] + SETTLE * NS))
     offline = run_closed_loop(
-        LiveModel.of(db, method, RecognitionConfig()), truth.stamps, truth.human, truth.robot[0], DEFAULT_OUTPUT_PERIOD
+        LiveModel.of(db, method, RecognitionConfig(), options=method_options),
+        truth.stamps,
+        truth.human,
+        truth.robot[0],
+        DEFAULT_OUTPUT_PERIOD,
     )
     result = PipelineResult(
         pair=label or test_bag.parent.name,
@@ -150,6 +165,7 @@ def run_live(
         missing_paths=len(no_path),
         missing_trajectories=len(no_trajectory),
         method=method,
+        method_options=list(method_options),
         invalid=run.invalid_trajectories(tuple(db.joint_names))[:20],
         live_mse=arc_length_mse(executed, truth.robot) if len(executed) else float("nan"),
         offline_mse=arc_length_mse(offline.positions, truth.robot),

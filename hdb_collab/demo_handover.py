@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from collections.abc import Sequence
 from dataclasses import asdict
 from pathlib import Path
 
@@ -96,7 +97,13 @@ def _figure(live: LiveRun, demo: HandoverDemo, errors: dict[str, float], png: Pa
 
 
 def run_handover(
-    bags: Path, family: str, method: str, out: Path, domain: int, seed: int = UNSEEN_SEED
+    bags: Path,
+    family: str,
+    method: str,
+    out: Path,
+    domain: int,
+    seed: int = UNSEEN_SEED,
+    method_options: Sequence[str] = (),
 ) -> tuple[LiveRun, dict]:
     """Build from every family's bags under ``bags``, replay an unseen ``family`` handover, write figure and JSON."""
     demo = unseen_demonstration(family, seed)
@@ -105,7 +112,16 @@ def run_handover(
     if not test_bag.exists():
         write_demonstration_bag(test_bag, demo.demonstration, START * NS)
     training = bag_folders(sorted(p for p in bags.iterdir() if p.is_dir()))
-    live = run_live(training, test_bag, out, domain, human_axes=HUMAN_AXES, method=method, label=f"handover:{family}")
+    live = run_live(
+        training,
+        test_bag,
+        out,
+        domain,
+        human_axes=HUMAN_AXES,
+        method=method,
+        method_options=method_options,
+        label=f"handover:{family}",
+    )
     errors = tool_errors(live, demo)
     summary = {
         **asdict(live.result),
@@ -128,13 +144,24 @@ def main(argv: list[str] | None = None) -> int:
         default="hdb_track",
         help="registered method the recogniser runs (ip answers best offline but cannot keep up with 100 Hz live)",
     )
+    parser.add_argument(
+        "--option",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="a hyper-parameter of the method (repeatable), e.g. --option blend_tasks=1",
+    )
     parser.add_argument("--seed", type=int, default=UNSEEN_SEED, help="seed of the unseen demonstration")
     parser.add_argument("--out", type=Path, default=Path("results/demo_handover"))
     args = parser.parse_args(argv)
     with ros_domain() as domain:
-        live, summary = run_handover(args.bags, args.family, args.method, args.out, domain, args.seed)
+        live, summary = run_handover(args.bags, args.family, args.method, args.out, domain, args.seed, args.option)
     result = live.result
-    print(f"unseen {args.family} handover (seed {args.seed}) replayed as {result.poses} poses, method {result.method}")
+    options = f" ({', '.join(result.method_options)})" if result.method_options else ""
+    print(
+        f"unseen {args.family} handover (seed {args.seed}) replayed as {result.poses} poses,"
+        f" method {result.method}{options}"
+    )
     print(
         f"  {result.window_updates} window updates -> {result.paths} robot paths -> {result.trajectories} trajectories"
         f" ({result.missing_paths} updates without a path, {len(result.invalid)} invalid)"

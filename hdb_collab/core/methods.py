@@ -8,6 +8,10 @@ drive the very same objects, so what is measured offline is what runs live.
 
 from __future__ import annotations
 
+import ast
+import dataclasses
+import types
+import typing
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
@@ -211,3 +215,81 @@ def make_method(name: str, **parameters) -> Method:
     if name not in METHODS:
         raise ValueError(f"unknown method {name!r}; registered methods: {', '.join(sorted(METHODS))}")
     return METHODS[name](**parameters)
+
+
+def method_arguments(name: str, options: Sequence[str]) -> dict[str, object]:
+    """``make_method`` arguments of method ``name`` from ``field=value`` settings (``ValueError`` if unusable).
+
+    A field is one of the method's hyper-parameter dataclasses (``blend_tasks=1`` for hdb_track's
+    ``TrackingConfig``; ``tracking.blend_tasks=1`` where two of them have a field of that name)
+    or a plain constructor argument; unset fields keep the method's defaults. Values are Python
+    literals (a bare word is a string), type-checked against the field, then validated by the
+    dataclass itself: a node or a command line can choose hyper-parameters without code.
+    """
+    method = make_method(name)
+    hints = typing.get_type_hints(type(method).__init__)
+    defaults = {type(v): v for v in vars(method).values() if dataclasses.is_dataclass(v) and not isinstance(v, type)}
+    groups, plain = {}, {}  # argument -> its dataclass type, or its scalar type
+    for argument, hint in hints.items():
+        if argument == "return":
+            continue
+        kinds = (
+            [k for k in typing.get_args(hint) if k is not type(None)] if isinstance(hint, types.UnionType) else [hint]
+        )
+        if dataclasses.is_dataclass(kinds[0]):
+            groups[argument] = kinds[0]
+        else:
+            plain[argument] = kinds[0]
+    fields: dict[str, dict[str, object]] = {}
+    arguments: dict[str, object] = {}
+    for option in (o.strip() for o in options):
+        if not option:
+            continue
+        key, equals, text = option.partition("=")
+        key = key.strip()
+        if not equals or not key:
+            raise ValueError(f"{name} option {option!r}: expected field=value")
+        owners = _owners(key, groups)
+        if key in plain and not owners:
+            arguments[key] = _literal(name, option, text, plain[key])
+            continue
+        if len(owners) != 1:
+            known = sorted({f.name for g in groups.values() for f in dataclasses.fields(g)} | set(plain))
+            problem = "is ambiguous: prefix its group" if owners else "is not a setting of it"
+            raise ValueError(
+                f"{name} option {option!r}: {key.split('.')[-1]!r} {problem}; settings: {', '.join(known)}"
+            )
+        (group,) = owners
+        kind = typing.get_type_hints(groups[group])[key.split(".")[-1]]
+        fields.setdefault(group, {})[key.split(".")[-1]] = _literal(name, option, text, kind)
+    for group, values in fields.items():
+        try:
+            arguments[group] = dataclasses.replace(defaults.get(groups[group], groups[group]()), **values)
+        except (TypeError, ValueError) as error:
+            raise ValueError(f"{name} options {sorted(values)}: {error}") from None
+    return arguments
+
+
+def _owners(key: str, groups: dict[str, type]) -> list[str]:
+    """The hyper-parameter groups that have the field ``key`` (``group.field`` names one)."""
+    group, _, field_name = key.rpartition(".")
+    return [g for g, kind in groups.items() if (not group or g == group) and field_name in kind.__dataclass_fields__]
+
+
+def _literal(name: str, option: str, text: str, kind: object) -> object:
+    """``text`` as a value of type ``kind`` (a bare word reads as a string; lists become tuples)."""
+    try:
+        value = ast.literal_eval(text.strip())
+    except (ValueError, SyntaxError):
+        value = text.strip()
+    base = typing.get_origin(kind) or kind
+    if base is tuple and isinstance(value, list | tuple):
+        value = tuple(value)
+    if base is float and isinstance(value, int) and not isinstance(value, bool):
+        value = float(value)
+    accepted = (
+        isinstance(value, base) and not (base is int and isinstance(value, bool)) if isinstance(base, type) else True
+    )
+    if not accepted:
+        raise ValueError(f"{name} option {option!r}: expected a value of type {getattr(base, '__name__', base)}")
+    return value

@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import functools
 import time
 from pathlib import Path
 
-from hdb_collab.core.methods import METHODS
+from hdb_collab.core.methods import METHODS, make_method, method_arguments
 from hdb_collab.datasets import DEFAULT_PAIRS, TIMINGS, load_pair
 from hdb_collab.evaluation.runner import DEFAULT_CONDITIONS, DEFAULT_METHODS, PROTOCOLS, EvaluationConfig, evaluate
 
@@ -42,6 +43,14 @@ def parser() -> argparse.ArgumentParser:
         "--update-every", type=int, default=10, metavar="N", help="closed loop: the method answers every N samples"
     )
     p.add_argument(
+        "--option",
+        nargs=2,
+        action="append",
+        default=[],
+        metavar=("METHOD", "FIELD=VALUE"),
+        help="set a hyper-parameter of one method (repeatable), e.g. --option hdb_track blend_tasks=1",
+    )
+    p.add_argument(
         "--multi",
         action="store_true",
         help="one database of all the pairs' demonstrations: the method must recognise the task (pair)",
@@ -70,6 +79,15 @@ def main(argv: list[str] | None = None) -> int:
             raise ValueError(f"--jobs must be at least 1, got {args.jobs}")
         for pair in config.pairs:
             load_pair(pair, config.timing)  # DemonstrationError names an unknown shape
+        options: dict[str, list[str]] = {}
+        for name, setting in args.option:
+            if name not in config.methods:
+                raise ValueError(f"--option {name} {setting}: {name} is not among the methods run")
+            options.setdefault(name, []).append(setting)
+        factories = {
+            name: functools.partial(make_method, name, **method_arguments(name, options.get(name, ())))
+            for name in config.methods
+        }
     except ValueError as error:
         arguments.error(str(error))
 
@@ -77,7 +95,7 @@ def main(argv: list[str] | None = None) -> int:
     from hdb_collab.evaluation.report import markdown_summary, write_results
 
     start = time.perf_counter()
-    results = evaluate(config, jobs=args.jobs)
+    results = evaluate(config, factories, jobs=args.jobs)
     elapsed = time.perf_counter() - start
     json_path, _ = write_results(results, args.out)
     figures = write_figures(results, args.out)

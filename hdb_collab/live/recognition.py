@@ -15,13 +15,14 @@ the person is far from anything demonstrated.
 from __future__ import annotations
 
 from collections import deque
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
 
 from hdb_collab.core.database import HierarchicalDatabase
 from hdb_collab.core.demonstrations import Demonstration
-from hdb_collab.core.methods import METHODS, HDBMethod, Method, Prediction, make_method
+from hdb_collab.core.methods import METHODS, HDBMethod, Method, Prediction, make_method, method_arguments
 from hdb_collab.core.recognition import RecognitionConfig
 from hdb_collab.core.stream import HumanStream, StreamError
 
@@ -29,13 +30,31 @@ NS = 1_000_000_000
 CALIBRATION_WINDOWS = 300  # windows of the training demonstrations that set a model's cost scale
 
 
-def method_for(db: HierarchicalDatabase, name: str, recognition: RecognitionConfig) -> Method:
-    """The method ``name`` ready to observe: HDB uses the model's tree, any other is fitted on its demos."""
-    if name not in METHODS:
-        raise ValueError(f"unknown method {name!r}; registered methods: {', '.join(sorted(METHODS))}")
+def method_for(
+    db: HierarchicalDatabase, name: str, recognition: RecognitionConfig, options: Sequence[str] = ()
+) -> Method:
+    """The method ``name`` ready to observe: HDB uses the model's tree, any other is fitted on its demos
+    with its hyper-parameters set by ``options`` (``field=value``, ``method_arguments``)."""
+    arguments = check_method_options(name, options)
     if name == "hdb":
         return HDBMethod(recognition=recognition).use(db)
-    return make_method(name).fit(db.demonstrations())
+    return make_method(name, **arguments).fit(db.demonstrations())
+
+
+def check_method_options(name: str, options: Sequence[str]) -> dict[str, object]:
+    """The method's arguments from ``options`` (``ValueError`` says what is wrong).
+
+    HDB answers from the model's own tree with the recognition settings given apart (the nodes'
+    ``window``, ``cut_off`` ...), so it takes no options here.
+    """
+    if name not in METHODS:
+        raise ValueError(f"unknown method {name!r}; registered methods: {', '.join(sorted(METHODS))}")
+    if name == "hdb" and any(o.strip() for o in options):
+        raise ValueError(
+            "method hdb takes no method_options: it searches the model's tree with the window, start_level, "
+            "cut_off, transition_weight and solver parameters"
+        )
+    return method_arguments(name, options)
 
 
 @dataclass(frozen=True)
@@ -56,10 +75,17 @@ class LiveModel:
     cost_scale: float = 1.0  # the raw cost per state the demonstrations themselves reach (its 99th percentile)
 
     @classmethod
-    def of(cls, db: HierarchicalDatabase, method: str, recognition: RecognitionConfig, label: str = "") -> LiveModel:
+    def of(
+        cls,
+        db: HierarchicalDatabase,
+        method: str,
+        recognition: RecognitionConfig,
+        label: str = "",
+        options: Sequence[str] = (),
+    ) -> LiveModel:
         starts = db.robot[db.offsets[:-1]]
         model = cls(
-            method=method_for(db, method, recognition),
+            method=method_for(db, method, recognition, options),
             period=db.t_D,
             human_axes=tuple(db.human_axes),
             joint_names=tuple(db.joint_names),

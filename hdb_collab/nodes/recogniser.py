@@ -23,6 +23,7 @@ from __future__ import annotations
 import sys
 import threading
 import time
+from collections.abc import Sequence
 from concurrent.futures import Future, ThreadPoolExecutor, wait
 
 import numpy as np
@@ -48,7 +49,7 @@ from hdb_collab.live.conversions import (
     stamp_ns,
 )
 from hdb_collab.live.latency import StageTimes
-from hdb_collab.live.recognition import ConfidenceGate, LiveModel, LiveRecognition
+from hdb_collab.live.recognition import ConfidenceGate, LiveModel, LiveRecognition, check_method_options
 from hdb_collab.live.worker import Batch, PoseInbox, RecognitionWorker, Sample
 from hdb_collab.nodes.common import (
     DIAGNOSTICS_QOS,
@@ -71,10 +72,11 @@ from hdb_collab.nodes.common import (
 
 LOW_CONFIDENCE_ACTIONS = ("hold", "none")
 STALE_JOINT_STATE = 0.5  # seconds: an older joint state is not used as the robot's state
-RELOAD = {"method", "window", "start_level", "cut_off", "transition_weight", "solver", "max_gap"}
+RELOAD = {"method", "method_options", "window", "start_level", "cut_off", "transition_weight", "solver", "max_gap"}
 PARAMETERS = (
     "model_path",
     "method",
+    "method_options",
     "window",
     "start_level",
     "cut_off",
@@ -93,20 +95,21 @@ PARAMETERS = (
 STATIC = ("pose_queue_depth", "diagnostics_period")
 
 
-def load_model(path: str, method: str, config: RecognitionConfig) -> tuple[LiveModel, str]:
-    """Read a model file and make the live model of ``method`` (runs in the loader thread)."""
+def load_model(path: str, method: str, config: RecognitionConfig, options: Sequence[str] = ()) -> tuple[LiveModel, str]:
+    """Read a model file and make the live model of ``method`` set by ``options`` (runs in the loader thread)."""
     try:
         sha = file_sha256(path)
     except OSError as error:
         raise ModelFileError(f"model file {path} cannot be read: {error}") from None
     db = HierarchicalDatabase.load(path)
-    return LiveModel.of(db, method, config, label=path), sha
+    return LiveModel.of(db, method, config, label=path, options=options), sha
 
 
 def check_parameters(values: dict[str, object]) -> RecognitionConfig:
     """The recognition configuration, once every parameter is usable (``ValueError`` says which is not)."""
     if values["method"] not in METHODS:
         raise ValueError(f"method {values['method']!r} is not registered; choose one of {sorted(METHODS)}")
+    check_method_options(values["method"], values["method_options"])
     try:
         config = RecognitionConfig(
             window=values["window"],
@@ -143,6 +146,9 @@ class RecogniserNode(Node):
         declare_realtime_settings(self)
         self.model_path = declare(self, "model_path", "", "model file (.hdb) to load; empty: wait for hdb/model")
         self.method = declare(self, "method", "hdb", "registered method: hdb, or any other fitted on the model's demos")
+        self.method_options = declare(
+            self, "method_options", [""], "the method's hyper-parameters as field=value, e.g. blend_tasks=1 (hdb: none)"
+        )
         declare(self, "window", 4, "sliding window length n_W, in database periods")
         declare(self, "start_level", 3, "first tree level searched (1 = root)")
         declare(self, "cut_off", 2.0, "keep nodes in sequences costing at most best + cut_off")
@@ -214,6 +220,7 @@ class RecogniserNode(Node):
         """An accepted change: a new recognition configuration reloads the model in use with it."""
         self.config = config
         self.method = self.get_parameter("method").value
+        self.method_options = self.get_parameter("method_options").value
         self.max_gap = self.get_parameter("max_gap").value
         self.gate.max_cost = float(self.get_parameter("max_cost").value)
         if "model_path" in changed and self.get_parameter("model_path").value:
@@ -239,7 +246,7 @@ class RecogniserNode(Node):
     def request(self, path: str) -> None:
         self.get_logger().info(f"loading model {path}")
         with self._load_lock:
-            self.loading = self.loader.submit(load_model, path, self.method, self.config)
+            self.loading = self.loader.submit(load_model, path, self.method, self.config, self.method_options)
 
     def on_model(self, msg: String) -> None:
         path = msg.data
@@ -283,8 +290,9 @@ class RecogniserNode(Node):
             replayed = self.live.swap(model)
         self.gate.reset()
         self.sha, self.model_in_use, self.last_refusal = sha, model.label, ""
+        options = "".join(f", {o.strip()}" for o in self.method_options if o.strip())
         self.get_logger().info(
-            f"using model {model.label} ({self.method}, period {model.period * 1e3:.3f} ms, "
+            f"using model {model.label} ({self.method}{options}, period {model.period * 1e3:.3f} ms, "
             f"joints {list(model.joint_names)}, frame {model.frame_id!r}; {replayed} recent states replayed "
             "into the window)"
         )

@@ -1,8 +1,10 @@
+import re
+
 import numpy as np
 import pytest
 
 from hdb_collab.core import DatabaseConfig, HierarchicalDatabase
-from hdb_collab.core.methods import HDBMethod, MeanDemonstrationMethod, make_method
+from hdb_collab.core.methods import HDBMethod, MeanDemonstrationMethod, make_method, method_arguments
 
 
 def test_hdb_method_answers_with_the_recognised_robot_path(database, demos):
@@ -59,3 +61,42 @@ def test_unknown_methods_are_named():
         "ip_mixture, ip_no_human, mean",
     ):
         make_method("magic")
+
+
+def test_method_options_set_hyper_parameters_and_keep_the_other_defaults():
+    from hdb_collab.core.interaction_primitives import IPConfig
+    from hdb_collab.core.tracking import TrackingConfig
+
+    arguments = method_arguments("hdb_track", ["blend_tasks=1", " sharpness = 2 ", "robot_noise_levels=[0.1, 1.0]"])
+    assert arguments == {
+        "tracking": TrackingConfig(blend_tasks=1, sharpness=2.0, robot_noise_levels=(0.1, 1.0)),
+    }
+    # hdb_track's database holds only the root: a field set there keeps that default.
+    database = method_arguments("hdb_track", ["min_node_size=50"])["database"]
+    assert (database.min_node_size, database.max_levels) == (50, make_method("hdb_track").database_config.max_levels)
+    assert make_method("hdb_track", **arguments).config.blend_tasks == 1
+    assert method_arguments("hdb_track_no_human", ["blend_tasks=2"])["tracking"].use_human is False
+    assert method_arguments("ip", ["n_basis=10"]) == {"config": IPConfig(n_basis=10)}
+    assert method_arguments("ip_mixture", ["selection_noise=0.3"]) == {"selection_noise": 0.3}
+    assert method_arguments("hdb", ["recognition.window=6", "solver=exhaustive"])["recognition"].solver == "exhaustive"
+    assert method_arguments("mean", ["", "  "]) == {}
+
+
+@pytest.mark.parametrize(
+    ("options", "reason"),
+    [
+        (["blend_tasks"], "expected field=value"),
+        (["blend_task=1"], "'blend_task' is not a setting of it; settings: blend_tasks, "),
+        (["blend_tasks=1.5"], "expected a value of type int"),
+        (["blend_tasks=True"], "expected a value of type int"),
+        (["sharpness=steep"], "expected a value of type float"),
+        (["blend_tasks=0"], "blend_tasks must be at least 1, got 0"),
+        (["seed=1"], None),  # a DatabaseConfig field, named once: accepted
+    ],
+)
+def test_unusable_method_options_are_refused_with_the_reason(options, reason):
+    if reason is None:
+        assert method_arguments("hdb_track", options)["database"].seed == 1
+        return
+    with pytest.raises(ValueError, match=re.escape(reason)):
+        method_arguments("hdb_track", options)

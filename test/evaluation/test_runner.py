@@ -85,8 +85,9 @@ def check_document(out, protocol, methods, conditions):
 
 def test_the_paper_protocol_writes_results_and_figures(tmp_path, capsys):
     arguments = ["--pairs", PAIR, "--conditions", "10", "50", "--out", str(tmp_path), "--jobs", "2"]
-    assert main(arguments) == 0
+    assert main([*arguments, "--option", "mean", "phase_samples=50"]) == 0
     document = check_document(tmp_path, "paper", ["hdb", "ip", "mean"], [10, 50])
+    assert document["config"]["method_parameters"]["mean"]["phase_samples"] == 50
     assert "executed" not in document
     assert "| ip MSE |" in capsys.readouterr().out
     assert Results.from_json(document).summary() == document["summary"]
@@ -162,5 +163,9 @@ def test_unknown_names_are_refused_before_anything_runs(tmp_path, capsys):
     with pytest.raises(SystemExit):
         main(["--pairs", "GShape:Nope", "--out", str(tmp_path)])
     assert "unknown LASA shape 'Nope'" in capsys.readouterr().err
+    for option, reason in ((["ip", "n_basis=10"], "ip is not among the methods run"), (["mean", "x=1"], "'x'")):
+        with pytest.raises(SystemExit):
+            main(["--pairs", PAIR, "--methods", "mean", "--option", *option, "--out", str(tmp_path)])
+        assert reason in capsys.readouterr().err
     with pytest.raises(ValueError, match="unknown method"):
         evaluate(EvaluationConfig(pairs=(PAIR,), methods=("magic",)), progress=False)

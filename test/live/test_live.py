@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 
 from hdb_collab.core import DatabaseConfig, HierarchicalDatabase, RecognitionConfig
+from hdb_collab.core.methods import HDBMethod
 from hdb_collab.core.metrics import arc_length_mse
 from hdb_collab.core.stream import HumanStream, StreamError
 from hdb_collab.live.closed_loop import run_closed_loop
@@ -81,6 +82,14 @@ def test_other_methods_are_fitted_on_the_model_demonstrations(database, demos):
     assert len(updates) == len(demos[0]) - 1
     with pytest.raises(ValueError, match="unknown method 'magic'"):
         method_for(database, "magic", RecognitionConfig())
+
+
+def test_a_live_method_takes_its_hyper_parameters_from_options(database):
+    model = LiveModel.of(database, "hdb_track", RecognitionConfig(), options=["blend_tasks=1", "", "sharpness=1.5"])
+    assert (model.method.config.blend_tasks, model.method.config.sharpness) == (1, 1.5)
+    with pytest.raises(ValueError, match="method hdb takes no method_options"):
+        method_for(database, "hdb", RecognitionConfig(), ["window=3"])
+    assert isinstance(method_for(database, "hdb", RecognitionConfig(), [""]), HDBMethod)
 
 
 def test_planned_trajectories_suit_the_controller(database, demos):

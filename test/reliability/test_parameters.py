@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import pytest
 
 from hdb_collab.live.processes import ProcessGroup, node_command, ros_domain
@@ -15,6 +17,11 @@ AT_START = {
     "recogniser negative cut_off": ("recogniser", ["cut_off:=-1.0"], "cut_off must be finite and non-negative"),
     "recogniser max_gap under a period": ("recogniser", ["max_gap:=0.5"], "max_gap must be at least one period"),
     "recogniser unknown method": ("recogniser", ["method:=nope"], "method 'nope' is not registered"),
+    "recogniser method option out of range": (
+        "recogniser",
+        ["method:=hdb_track", "method_options:=[blend_tasks=0]"],
+        "blend_tasks must be at least 1, got 0",
+    ),
     "recogniser negative max_cost": ("recogniser", ["max_cost:=-1.0"], "max_cost must be non-negative"),
     "recogniser task confidence over 1": (
         "recogniser",
@@ -82,6 +89,7 @@ AT_RUNTIME = {
         "solver": ("magic", "unknown solver 'magic'"),
         "max_gap": (0.2, "max_gap must be at least one period"),
         "method": ("nope", "method 'nope' is not registered"),
+        "method_options": (["blend_tasks=1"], "method hdb takes no method_options"),
         "low_confidence_action": ("panic", "low_confidence_action must be one of"),
         "hold_duration": (-1.0, "hold_duration must be positive"),
         "robot_joint_names": (["a", "a"], "robot_joint_names repeat a joint"),
@@ -155,6 +163,11 @@ def test_invalid_parameters_at_runtime_are_refused_with_the_reason(running, tall
         (result,) = driver.set_parameters(node, values)
         assert result.successful, f"{node}: {result.reason}"
     wait_for_log(group, "hdb_recogniser", "using model", count=2)
+    # A method and its hyper-parameters, one change each: the model is reloaded with them.
+    for values in ({"method": "hdb_track"}, {"method_options": ["blend_tasks=1"]}):
+        (result,) = driver.set_parameters("hdb_recogniser", values)
+        assert result.successful, result.reason
+    wait_for_log(group, "hdb_recogniser", re.escape("(hdb_track, blend_tasks=1, period"))
     wait_for_log(group, "hdb_sim_robot", "publishing joint_states at 50.0 Hz")
     for name in ("hdb_recogniser", "hdb_synthesiser", "hdb_sim_robot", "hdb_builder"):
         assert group.alive(name), group.log(name)

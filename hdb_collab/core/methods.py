@@ -233,9 +233,8 @@ def method_arguments(name: str, options: Sequence[str]) -> dict[str, object]:
     for argument, hint in hints.items():
         if argument == "return":
             continue
-        kinds = (
-            [k for k in typing.get_args(hint) if k is not type(None)] if isinstance(hint, types.UnionType) else [hint]
-        )
+        union = typing.get_origin(hint) in (typing.Union, types.UnionType)  # X | None, Optional[X]
+        kinds = [k for k in typing.get_args(hint) if k is not type(None)] if union else [hint]
         if dataclasses.is_dataclass(kinds[0]):
             groups[argument] = kinds[0]
         else:

@@ -248,31 +248,24 @@ def method_arguments(name: str, options: Sequence[str]) -> dict[str, object]:
         key = key.strip()
         if not equals or not key:
             raise ValueError(f"{name} option {option!r}: expected field=value")
-        owners = _owners(key, groups)
+        prefix, _, field_name = key.rpartition(".")
+        owners = [g for g, kind in groups.items() if prefix in ("", g) and field_name in kind.__dataclass_fields__]
         if key in plain and not owners:
             arguments[key] = _literal(name, option, text, plain[key])
             continue
         if len(owners) != 1:
             known = sorted({f.name for g in groups.values() for f in dataclasses.fields(g)} | set(plain))
             problem = "is ambiguous: prefix its group" if owners else "is not a setting of it"
-            raise ValueError(
-                f"{name} option {option!r}: {key.split('.')[-1]!r} {problem}; settings: {', '.join(known)}"
-            )
+            raise ValueError(f"{name} option {option!r}: {field_name!r} {problem}; settings: {', '.join(known)}")
         (group,) = owners
-        kind = typing.get_type_hints(groups[group])[key.split(".")[-1]]
-        fields.setdefault(group, {})[key.split(".")[-1]] = _literal(name, option, text, kind)
+        kind = typing.get_type_hints(groups[group])[field_name]
+        fields.setdefault(group, {})[field_name] = _literal(name, option, text, kind)
     for group, values in fields.items():
         try:
             arguments[group] = dataclasses.replace(defaults.get(groups[group], groups[group]()), **values)
         except (TypeError, ValueError) as error:
             raise ValueError(f"{name} options {sorted(values)}: {error}") from None
     return arguments
-
-
-def _owners(key: str, groups: dict[str, type]) -> list[str]:
-    """The hyper-parameter groups that have the field ``key`` (``group.field`` names one)."""
-    group, _, field_name = key.rpartition(".")
-    return [g for g, kind in groups.items() if (not group or g == group) and field_name in kind.__dataclass_fields__]
 
 
 def _literal(name: str, option: str, text: str, kind: object) -> object:
@@ -286,9 +279,6 @@ def _literal(name: str, option: str, text: str, kind: object) -> object:
         value = tuple(value)
     if base is float and isinstance(value, int) and not isinstance(value, bool):
         value = float(value)
-    accepted = (
-        isinstance(value, base) and not (base is int and isinstance(value, bool)) if isinstance(base, type) else True
-    )
-    if not accepted:
+    if isinstance(base, type) and (not isinstance(value, base) or (base is int and isinstance(value, bool))):
         raise ValueError(f"{name} option {option!r}: expected a value of type {getattr(base, '__name__', base)}")
     return value

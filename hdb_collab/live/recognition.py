@@ -22,7 +22,7 @@ import numpy as np
 
 from hdb_collab.core.database import HierarchicalDatabase
 from hdb_collab.core.demonstrations import Demonstration
-from hdb_collab.core.methods import METHODS, HDBMethod, Method, Prediction, make_method, method_arguments
+from hdb_collab.core.methods import HDBMethod, Method, Prediction, make_method, method_arguments
 from hdb_collab.core.recognition import RecognitionConfig
 from hdb_collab.core.stream import HumanStream, StreamError
 
@@ -42,13 +42,11 @@ def method_for(
 
 
 def check_method_options(name: str, options: Sequence[str]) -> dict[str, object]:
-    """The method's arguments from ``options`` (``ValueError`` says what is wrong).
+    """The method's arguments from ``options`` (``ValueError`` says what is wrong, an unknown method too).
 
     HDB answers from the model's own tree with the recognition settings given apart (the nodes'
     ``window``, ``cut_off`` ...), so it takes no options here.
     """
-    if name not in METHODS:
-        raise ValueError(f"unknown method {name!r}; registered methods: {', '.join(sorted(METHODS))}")
     if name == "hdb" and any(o.strip() for o in options):
         raise ValueError(
             "method hdb takes no method_options: it searches the model's tree with the window, start_level, "

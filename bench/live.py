@@ -241,7 +241,7 @@ def main(argv: list[str] | None = None) -> int:
             "hdb_sim_robot", node_command("sim_robot", "--ros-args", "-p", f"initial_positions:=[{start}]", *realtime)
         )
         driver = Driver(domain)
-        refused = use_realtime_priority(args.realtime_priority)  # the driver's threads, its executor's too
+        refused = use_realtime_priority(args.realtime_priority).problems  # the driver's threads, its executor's too
         if refused:
             print(f"realtime priority refused for the driver: {refused[0]}")
         try:

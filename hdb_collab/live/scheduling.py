@@ -14,6 +14,7 @@ from __future__ import annotations
 import os
 import struct
 from pathlib import Path
+from typing import NamedTuple
 
 CPU_LATENCY = Path("/dev/cpu_dma_latency")
 
@@ -33,24 +34,31 @@ def threads() -> list[int]:
     return sorted(int(tid) for tid in os.listdir(Path("/proc/self/task")))
 
 
-def use_realtime_priority(priority: int) -> list[str]:
+class PriorityOutcome(NamedTuple):
+    """What ``use_realtime_priority`` did: the threads it found and a line per one it could not move."""
+
+    threads: int
+    problems: list[str]
+
+
+def use_realtime_priority(priority: int) -> PriorityOutcome:
     """Put every thread of this process (the DDS threads too) under ``SCHED_FIFO`` at ``priority``.
 
     Threads started afterwards inherit the policy of the thread that starts them. 0 changes
-    nothing. Returns the problems, one line per thread that could not be moved (no privilege:
-    ``CAP_SYS_NICE`` or an ``rtprio`` limit is needed); those threads keep normal scheduling.
+    nothing. A thread that cannot be moved (no privilege: ``CAP_SYS_NICE`` or an ``rtprio`` limit
+    is needed) keeps normal scheduling, and its problem is returned.
     """
     if check_priority(priority) == 0:
-        return []
-    problems = []
-    for tid in threads():
+        return PriorityOutcome(0, [])
+    found, problems = threads(), []
+    for tid in found:
         try:
             os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
         except ProcessLookupError:
             continue  # the thread ended meanwhile
         except OSError as error:
             problems.append(f"thread {tid}: {error.strerror or error}")
-    return problems
+    return PriorityOutcome(len(found), problems)
 
 
 def check_cpu_latency(microseconds: int) -> int:

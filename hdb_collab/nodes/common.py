@@ -26,7 +26,6 @@ from hdb_collab.live.scheduling import (
     check_cpu_latency,
     check_priority,
     hold_cpu_latency,
-    threads,
     use_realtime_priority,
 )
 
@@ -100,7 +99,7 @@ def apply_realtime_settings(node: Node) -> int | None:
     log = node.get_logger()
     priority, latency = (node.get_parameter(name).value for name in ("realtime_priority", "cpu_dma_latency"))
     if priority:
-        problems, count = use_realtime_priority(priority), len(threads())
+        count, problems = use_realtime_priority(priority)
         if problems:
             log.warning(
                 f"realtime_priority {priority} refused for {len(problems)} of {count} threads, which keep normal "

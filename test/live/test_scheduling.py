@@ -24,12 +24,12 @@ import json, os, threading
 from hdb_collab.live.scheduling import threads, use_realtime_priority
 stop = threading.Event()
 before = threading.Thread(target=stop.wait); before.start()
-problems = use_realtime_priority(1)
+found, problems = use_realtime_priority(1)
 after = threading.Thread(target=stop.wait); after.start()
 policies = {tid: os.sched_getscheduler(tid) for tid in threads()}
 stop.set(); before.join(); after.join()
 fifo = sum(policy == os.SCHED_FIFO for policy in policies.values())
-print(json.dumps({"problems": problems, "fifo": fifo, "threads": len(policies)}))
+print(json.dumps({"problems": problems, "fifo": fifo, "threads": len(policies), "found": found}))
 """
 
 
@@ -43,6 +43,7 @@ def test_every_thread_runs_fifo_and_threads_started_later_inherit_it():
         subprocess.run([sys.executable, "-c", CHILD], capture_output=True, check=True, text=True).stdout
     )
     assert result["threads"] >= 3  # main, one started before and one after (and numpy's BLAS threads)
+    assert result["found"] == result["threads"] - 1  # all but the one started after the call
     if privileged():
         assert result["problems"] == [] and result["fifo"] == result["threads"]
     else:  # an unprivileged user: each thread there at the call refused, by name, and left as it was
@@ -55,14 +56,14 @@ def test_a_refusal_is_reported_per_thread_and_nothing_raises(monkeypatch):
         raise PermissionError(1, "Operation not permitted")
 
     monkeypatch.setattr(scheduling.os, "sched_setscheduler", refuse)
-    problems = use_realtime_priority(5)
-    assert len(problems) == len(scheduling.threads()) >= 1
+    found, problems = use_realtime_priority(5)
+    assert len(problems) == found == len(scheduling.threads()) >= 1
     assert all(problem.startswith("thread ") and problem.endswith("Operation not permitted") for problem in problems)
 
 
 def test_zero_leaves_the_scheduling_alone(monkeypatch):
     monkeypatch.setattr(scheduling.os, "sched_setscheduler", lambda *a: pytest.fail("scheduling changed"))
-    assert use_realtime_priority(0) == []
+    assert use_realtime_priority(0) == (0, [])
     assert os.sched_getscheduler(0) == os.SCHED_OTHER
 
 

@@ -18,10 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hdb_collab.core.database import DatabaseConfig
-from hdb_collab.core.interaction_primitives import InteractionPrimitives, IPConfig
-from hdb_collab.core.methods import HDBMethod
-from hdb_collab.core.recognition import RecognitionConfig
+from hdb_collab.core.methods import make_method, method_arguments
 from hdb_collab.evaluation.runner import PROTOCOLS, EvaluationConfig, evaluate
 
 # Searched in stages: a grid, then a refinement around its best with the other values held there.
@@ -78,16 +75,26 @@ GRIDS = {
         "max_levels": [7, 8, 10],
         "variability_threshold": [0.15],
     },
+    # hdb_track's settings that no inner leave-one-out chooses (run with --protocol both): how
+    # sharply the tracked demonstrations are weighted, and how strongly the human movement conditions.
+    "hdb_track": {
+        "sharpness": [1.0, 3.0, 10.0],
+        "emission_scale": [0.7, 1.0, 1.4],
+        "human_noise": [0.1, 0.3, 1.0],
+    },
+    # Its alignment model and the conditioning's shrinkage.
+    "hdb_track-alignment": {
+        "start_spread": [0.02, 0.05, 0.1],
+        "step_log_probs": [(-2.0, 0.0, -2.0), (-1.0, 0.0, -1.0), (-0.5, 0.0, -0.5)],
+        "condition_ridge": [0.03, 0.1, 0.3],
+    },
 }
 
 
 def factory(method: str, parameters: dict):
-    """A picklable constructor of ``method`` with ``parameters`` split over its configuration classes."""
-    if method == "ip":
-        return functools.partial(InteractionPrimitives, IPConfig(**parameters))
-    database = {k: v for k, v in parameters.items() if k in DatabaseConfig.__dataclass_fields__}
-    recognition = {k: v for k, v in parameters.items() if k in RecognitionConfig.__dataclass_fields__}
-    return functools.partial(HDBMethod, DatabaseConfig(**database), RecognitionConfig(**recognition))
+    """A picklable constructor of ``method`` with ``parameters`` set on its configuration classes."""
+    arguments = method_arguments(method, [f"{name}={value!r}" for name, value in parameters.items()])
+    return functools.partial(make_method, method, **arguments)
 
 
 def nested_estimate(scores: np.ndarray) -> tuple[float, list[int]]:
@@ -101,7 +108,7 @@ def nested_estimate(scores: np.ndarray) -> tuple[float, list[int]]:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("grid", choices=sorted(GRIDS), help="a grid name; its method is the part before '-'")
+    parser.add_argument("grid", choices=sorted(GRIDS), help="a grid name; its method is the part before the last '-'")
     parser.add_argument("--timing", default="recorded")
     parser.add_argument(
         "--protocol",
@@ -113,7 +120,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=Path(__file__).parent.parent / "docs" / "tuning")
     args = parser.parse_args(argv)
 
-    grid, method = GRIDS[args.grid], args.grid.split("-")[0]
+    grid, method = GRIDS[args.grid], args.grid.partition("-")[0]
     protocols = PROTOCOLS if args.protocol == "both" else (args.protocol,)
     configurations = [dict(zip(grid, values, strict=True)) for values in itertools.product(*grid.values())]
     pairs = EvaluationConfig().pairs

@@ -14,8 +14,10 @@ from pathlib import Path
 import numpy as np
 
 from hdb_collab.evaluation.runner import Results
+from hdb_collab.evaluation.significance import sign_flip_p_value
 
 RUN_FIELDS = ("pair", "fold", "condition", "method", "mse", "seconds")
+SIGNIFICANCE = 0.05  # the per-pair tables count the pairs whose difference has a lower p-value
 MULTI_FIELDS = ("task_true", "task_recognised", "mse_oracle")
 
 
@@ -81,24 +83,46 @@ def markdown_summary(results: Results) -> str:
 
 
 def markdown_per_pair(results: Results, first: str, second: str) -> str:
-    """Per pair and condition, mean MSE over the folds of ``first`` / ``second``; the better one in bold."""
+    """Per pair and condition, mean MSE over the folds of ``first`` / ``second``; the better one in bold.
+
+    Closing rows count the pairs on which each is lower, and those on which it is lower beyond the
+    folds' noise (paired sign-flip test, p < ``SIGNIFICANCE``), and give the same test's p-value
+    over all folds of all pairs (what the mean MSE compares).
+    """
     conditions = results.config.conditions
     lines = [
         f"| pair ({first} / {second}) | " + " | ".join(f"{c:g} %" for c in conditions) + " |",
         "|---|" + "---|" * len(conditions),
     ]
+    lower = np.zeros((len(conditions), 2), dtype=int)
+    beyond_noise = np.zeros((len(conditions), 2), dtype=int)
+    pooled: list[list[np.ndarray]] = [[] for _ in conditions]  # per condition, each pair's differences
     for pair in results.config.pairs:
         cells = []
-        for c in conditions:
-            a, b = (
-                np.mean(
-                    [r["mse"] for r in results.runs if r["pair"] == pair and r["condition"] == c and r["method"] == m]
-                )
-                for m in (first, second)
+        for i, c in enumerate(conditions):
+            a, b = (_fold_errors(results, pair, c, m) for m in (first, second))
+            better = int(not a.mean() < b.mean())  # 0: first, 1: second
+            lower[i, better] += 1
+            beyond_noise[i, better] += sign_flip_p_value(a - b) < SIGNIFICANCE
+            pooled[i].append(a - b)
+            cells.append(
+                f"**{a.mean():.1f}** / {b.mean():.1f}" if better == 0 else f"{a.mean():.1f} / **{b.mean():.1f}**"
             )
-            cells.append(f"**{a:.1f}** / {b:.1f}" if a < b else f"{a:.1f} / **{b:.1f}**")
         lines.append(f"| {pair} | " + " | ".join(cells) + " |")
+    lines.append("| pairs lower | " + " | ".join(f"{x} / {y}" for x, y in lower) + " |")
+    lines.append(f"| of them p < {SIGNIFICANCE:g} | " + " | ".join(f"{x} / {y}" for x, y in beyond_noise) + " |")
+    lines.append("| all folds, p | " + " | ".join(f"{sign_flip_p_value(np.concatenate(d)):.2g}" for d in pooled) + " |")
     return "\n".join(lines)
+
+
+def _fold_errors(results: Results, pair: str, condition: float, method: str) -> np.ndarray:
+    """A method's MSE per fold ``(F,)`` on one pair at one condition, in fold order."""
+    runs = sorted(
+        (r["fold"], r["mse"])
+        for r in results.runs
+        if r["pair"] == pair and r["condition"] == condition and r["method"] == method
+    )
+    return np.array([mse for _, mse in runs])
 
 
 _BLOCK = re.compile(r"(<!-- results: (?P<args>[^>]*?) -->\n)(?P<body>.*?)(<!-- /results -->)", re.DOTALL)

@@ -18,6 +18,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402 - the backend is chosen first
 import numpy as np  # noqa: E402
 
+from hdb_collab.evaluation.report import SIGNIFICANCE  # noqa: E402
+from hdb_collab.evaluation.significance import sign_flip_p_value  # noqa: E402
+
 PROTOCOLS = ("closed_loop", "paper")
 TIMINGS = ("recorded", "samples")
 RUNS = {"coupled": ("",), "handover": ("families_", "all_")}
@@ -104,17 +107,40 @@ def condition_table(doc: dict, methods: list[str]) -> str:
 
 
 def wins(doc: dict, key: str, methods: list[str]) -> str:
-    """Per method: on how many pairs it beats its _no_human ablation, IP and the mean."""
-    means = pair_means(doc, key)
+    """Per method: on how many pairs it beats its _no_human ablation, IP and the mean, and on how
+    many of them, and of those it loses, the difference is beyond the folds' noise (sign-flip test)."""
     pairs = doc["pairs"]
+    folds = {
+        m: {
+            p: np.array(
+                [
+                    e[key]
+                    for e in sorted(doc["executed"], key=lambda e: e["fold"])
+                    if e["method"] == m and e["pair"] == p
+                ]
+            )
+            for p in pairs
+        }
+        for m in doc["methods"]
+    }
     rows = []
     for m in methods:
         if m.endswith("_no_human") or m == "mean":
             continue
-        ablation = f"{m}_no_human"
-        against = [sum(means[m][p] < means[o][p] for p in pairs) for o in (ablation, "ip", "mean")]
-        rows.append(f"| {m} | " + " | ".join(f"{n}/{len(pairs)}" for n in against) + " |")
-    return "\n".join([f"| method ({key}) | beats its _no_human | beats ip | beats mean |", "|---|---|---|---|", *rows])
+        cells = []
+        for other in (f"{m}_no_human", "ip", "mean"):
+            gaps = [folds[m][p] - folds[other][p] for p in pairs]
+            sure = [sign_flip_p_value(g) < SIGNIFICANCE for g in gaps]
+            won = sum(g.mean() < 0 for g in gaps)
+            won_sure = sum(s and g.mean() < 0 for g, s in zip(gaps, sure, strict=True))
+            lost_sure = sum(s and g.mean() >= 0 for g, s in zip(gaps, sure, strict=True))
+            cells.append(f"{won}/{len(pairs)} ({won_sure} / {lost_sure})")
+        rows.append(f"| {m} | " + " | ".join(cells) + " |")
+    header = (
+        f"| method ({key}; in brackets: pairs won / lost with p < {SIGNIFICANCE:g}) "
+        "| beats its _no_human | beats ip | beats mean |"
+    )
+    return "\n".join([header, "|---|---|---|---|", *rows])
 
 
 def goal_summary(rows: list[dict], scale: float, tolerance: float, unit: str) -> str:

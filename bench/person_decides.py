@@ -18,8 +18,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402 - the backend is chosen first
 import numpy as np  # noqa: E402
 
-from hdb_collab.evaluation.report import SIGNIFICANCE  # noqa: E402
-from hdb_collab.evaluation.significance import sign_flip_p_value  # noqa: E402
+from hdb_collab.evaluation.significance import SIGNIFICANCE, sign_flip_p_value  # noqa: E402
 
 PROTOCOLS = ("closed_loop", "paper")
 TIMINGS = ("recorded", "samples")
@@ -110,17 +109,9 @@ def wins(doc: dict, key: str, methods: list[str]) -> str:
     """Per method: on how many pairs it beats its _no_human ablation, IP and the mean, and on how
     many of them, and of those it loses, the difference is beyond the folds' noise (sign-flip test)."""
     pairs = doc["pairs"]
+    executed = sorted(doc["executed"], key=lambda e: e["fold"])
     folds = {
-        m: {
-            p: np.array(
-                [
-                    e[key]
-                    for e in sorted(doc["executed"], key=lambda e: e["fold"])
-                    if e["method"] == m and e["pair"] == p
-                ]
-            )
-            for p in pairs
-        }
+        m: {p: np.array([e[key] for e in executed if e["method"] == m and e["pair"] == p]) for p in pairs}
         for m in doc["methods"]
     }
     rows = []

@@ -108,7 +108,7 @@ def nested_estimate(scores: np.ndarray) -> tuple[float, list[int]]:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("grid", choices=sorted(GRIDS), help="a grid name; its method is the part before the last '-'")
+    parser.add_argument("grid", choices=sorted(GRIDS), help="a grid name; its method is the part before the first '-'")
     parser.add_argument("--timing", default="recorded")
     parser.add_argument(
         "--protocol",

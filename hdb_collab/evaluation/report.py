@@ -14,10 +14,9 @@ from pathlib import Path
 import numpy as np
 
 from hdb_collab.evaluation.runner import Results
-from hdb_collab.evaluation.significance import sign_flip_p_value
+from hdb_collab.evaluation.significance import SIGNIFICANCE, sign_flip_p_value
 
 RUN_FIELDS = ("pair", "fold", "condition", "method", "mse", "seconds")
-SIGNIFICANCE = 0.05  # the per-pair tables count the pairs whose difference has a lower p-value
 MULTI_FIELDS = ("task_true", "task_recognised", "mse_oracle")
 
 

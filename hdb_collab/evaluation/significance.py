@@ -12,6 +12,7 @@ import itertools
 
 import numpy as np
 
+SIGNIFICANCE = 0.05  # a difference with a lower p-value is reported as beyond the folds' noise
 EXACT_UP_TO = 16  # folds: all 2^n sign vectors are enumerated; more are sampled (fixed seed)
 SAMPLES = 1 << 16
 

@@ -174,8 +174,9 @@ OUTPUT = {"hdb_recogniser": "/hdb/robot_path", "hdb_synthesiser": "/joint_trajec
 # Resuming within a second rests on DDS discovery: the restarted synthesiser must find three peers.
 # In unloaded clean-clone runs of 2026-12-13 its first attempt missed the second in 3 of 4 runs
 # (1.17 and 1.47 s; the faster discovery profile did not cure it), while five runs on a loaded
-# machine and 20 runs of this test alone took 0.07-0.54 s. The cause is not found; a run is tried
-# up to three times.
+# machine and 20 runs of this test alone took 0.07-0.54 s. Its first path was what came late: the
+# profile's 0.1 s writer heartbeat (config/fastdds_localhost.xml) halved the median wait (0.32 ->
+# 0.17 s over 12 runs, at most 0.64 -> 0.43 s). A run is still tried up to three times.
 @pytest.mark.flaky(reruns=2)
 def test_nodes_killed_and_restarted_while_poses_stream_resume_and_the_others_keep_running(gshape, tmp_path, tally):
     nodes = commands(gshape)

@@ -29,15 +29,18 @@ def load(path: Path) -> dict:
     return json.loads(path.read_text())
 
 
-def pair_means(doc: dict, key: str) -> dict[str, dict[str, float]]:
-    """Per method and pair, the mean over folds of an executed measure."""
+def pair_folds(doc: dict, key: str) -> dict[str, dict[str, np.ndarray]]:
+    """Per method and pair, an executed measure per fold ``(F,)``, in fold order."""
+    executed = sorted(doc["executed"], key=lambda e: e["fold"])
     return {
-        m: {
-            p: float(np.mean([e[key] for e in doc["executed"] if e["method"] == m and e["pair"] == p]))
-            for p in doc["pairs"]
-        }
+        m: {p: np.array([e[key] for e in executed if e["method"] == m and e["pair"] == p]) for p in doc["pairs"]}
         for m in doc["methods"]
     }
+
+
+def pair_means(doc: dict, key: str) -> dict[str, dict[str, float]]:
+    """Per method and pair, the mean over folds of an executed measure."""
+    return {m: {p: float(folds.mean()) for p, folds in by_pair.items()} for m, by_pair in pair_folds(doc, key).items()}
 
 
 def compact(doc: dict) -> dict:
@@ -109,11 +112,7 @@ def wins(doc: dict, key: str, methods: list[str]) -> str:
     """Per method: on how many pairs it beats its _no_human ablation, IP and the mean, and on how
     many of them, and of those it loses, the difference is beyond the folds' noise (sign-flip test)."""
     pairs = doc["pairs"]
-    executed = sorted(doc["executed"], key=lambda e: e["fold"])
-    folds = {
-        m: {p: np.array([e[key] for e in executed if e["method"] == m and e["pair"] == p]) for p in pairs}
-        for m in doc["methods"]
-    }
+    folds = pair_folds(doc, key)
     rows = []
     for m in methods:
         if m.endswith("_no_human") or m == "mean":

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from hdb_collab.evaluation.runner import Results
-from hdb_collab.evaluation.significance import SIGNIFICANCE, sign_flip_p_value
+from hdb_collab.evaluation.significance import SIGNIFICANCE, chance_lower_on, sign_flip_p_value
 
 RUN_FIELDS = ("pair", "fold", "condition", "method", "mse", "seconds")
 MULTI_FIELDS = ("task_true", "task_recognised", "mse_oracle")
@@ -114,6 +114,35 @@ def markdown_per_pair(results: Results, first: str, second: str) -> str:
     return "\n".join(lines)
 
 
+TARGET_MARGINS = (0.0, 0.02, 0.05, 0.1, 0.2)  # fractions of the second method's MSE on a pair
+
+
+def markdown_pairs_target(results: Results, first: str, second: str, at_least: int) -> str:
+    """How likely ``first`` would be lower than ``second`` on at least ``at_least`` pairs, per condition,
+    were it better on every pair by a share of ``second``'s MSE there, its folds as noisy as measured.
+
+    What a per-pair target asks of a method: the first row (no margin) is the chance of an equal
+    method meeting it; the measured count of pairs lower is the last row.
+    """
+    conditions, pairs = results.config.conditions, results.config.pairs
+    errors = {c: [[_fold_errors(results, p, c, m) for m in (first, second)] for p in pairs] for c in conditions}
+    lines = [
+        f"| {first} better than {second} on every pair by | " + " | ".join(f"{c:g} %" for c in conditions) + " |",
+        "|---|" + "---|" * len(conditions),
+    ]
+    for share in TARGET_MARGINS:
+        cells = []
+        for c in conditions:
+            differences = [a - b for a, b in errors[c]]
+            margins = [share * b.mean() for _, b in errors[c]]
+            cells.append(f"{chance_lower_on(differences, margins, at_least):.2f}")
+        label = f"{share:.0%} of {second}'s MSE: chance of >= {at_least} of {len(pairs)} pairs lower"
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    measured = [sum(a.mean() < b.mean() for a, b in errors[c]) for c in conditions]
+    lines.append("| measured: pairs lower | " + " | ".join(str(n) for n in measured) + " |")
+    return "\n".join(lines)
+
+
 def _fold_errors(results: Results, pair: str, condition: float, method: str) -> np.ndarray:
     """A method's MSE per fold ``(F,)`` on one pair at one condition, in fold order."""
     runs = sorted(
@@ -128,14 +157,20 @@ _BLOCK = re.compile(r"(<!-- results: (?P<args>[^>]*?) -->\n)(?P<body>.*?)(<!-- /
 
 
 def _block_tables(args: str, root: Path) -> str:
-    """The tables a README block asks for: ``PATH`` (the summary) or ``PATH per-pair FIRST SECOND``."""
+    """The tables a README block asks for: ``PATH`` (the summary), ``PATH per-pair FIRST SECOND`` or
+    ``PATH pairs-target FIRST SECOND AT_LEAST``."""
     path, *rest = args.split()
     results = Results.from_json(json.loads((root / path).read_text()))
     if not rest:
         return markdown_summary(results)
     if rest[0] == "per-pair" and len(rest) == 3:
         return markdown_per_pair(results, rest[1], rest[2])
-    raise ValueError(f"README block 'results: {args}': expected 'PATH' or 'PATH per-pair FIRST SECOND'")
+    if rest[0] == "pairs-target" and len(rest) == 4 and rest[3].isdigit():
+        return markdown_pairs_target(results, rest[1], rest[2], int(rest[3]))
+    raise ValueError(
+        f"README block 'results: {args}': expected 'PATH', 'PATH per-pair FIRST SECOND' "
+        "or 'PATH pairs-target FIRST SECOND AT_LEAST'"
+    )
 
 
 def render_readme(text: str, root: Path) -> str:
@@ -151,6 +186,12 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=main.__doc__)
     parser.add_argument("results", nargs="*", type=Path)
     parser.add_argument("--per-pair", nargs=2, metavar=("FIRST", "SECOND"), help="also compare two methods per pair")
+    parser.add_argument(
+        "--pairs-target",
+        type=int,
+        metavar="AT_LEAST",
+        help="with --per-pair: the chance of being lower on at least this many pairs, if better by a margin",
+    )
     parser.add_argument("--readme", type=Path, help="refill this README's '<!-- results: ... -->' blocks in place")
     args = parser.parse_args(argv)
     if args.readme:
@@ -165,6 +206,8 @@ def main(argv: list[str] | None = None) -> int:
         print(markdown_summary(results) + "\n")
         if args.per_pair:
             print(markdown_per_pair(results, *args.per_pair) + "\n")
+            if args.pairs_target is not None:
+                print(markdown_pairs_target(results, *args.per_pair, args.pairs_target) + "\n")
     return 0
 
 

@@ -97,16 +97,21 @@ def test_the_paper_protocol_writes_results_and_figures(tmp_path, capsys):
     readme = tmp_path / "README.md"
     readme.write_text(
         "before\n<!-- results: results.json -->\n| stale |\n<!-- /results -->\n"
-        "<!-- results: results.json per-pair hdb ip -->\n<!-- /results -->\nafter\n"
+        "<!-- results: results.json per-pair hdb ip -->\n<!-- /results -->\n"
+        "<!-- results: results.json pairs-target hdb ip 1 -->\n<!-- /results -->\nafter\n"
     )
     assert report.main(["--readme", str(readme)]) == 0
     assert readme.read_text() == (
         f"before\n<!-- results: results.json -->\n{report.markdown_summary(results)}\n<!-- /results -->\n"
         f"<!-- results: results.json per-pair hdb ip -->\n{report.markdown_per_pair(results, 'hdb', 'ip')}\n"
+        "<!-- /results -->\n"
+        "<!-- results: results.json pairs-target hdb ip 1 -->\n"
+        f"{report.markdown_pairs_target(results, 'hdb', 'ip', 1)}\n"
         "<!-- /results -->\nafter\n"
     )
-    with pytest.raises(ValueError, match="per-pair FIRST SECOND"):
-        report.render_readme("<!-- results: results.json per-pair hdb -->\n<!-- /results -->", tmp_path)
+    for malformed in ("per-pair hdb", "pairs-target hdb ip"):
+        with pytest.raises(ValueError, match="pairs-target FIRST SECOND AT_LEAST"):
+            report.render_readme(f"<!-- results: results.json {malformed} -->\n<!-- /results -->", tmp_path)
 
 
 def test_the_readme_tables_are_those_of_the_committed_results():

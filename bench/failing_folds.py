@@ -24,15 +24,21 @@ from hdb_collab.datasets import load_pair  # noqa: E402
 from hdb_collab.evaluation.runner import StreamFeed, answer, condition_samples  # noqa: E402
 
 
-def worst_folds(document: dict, method: str, count: int, against: str | None = None) -> list[tuple[str, int, float]]:
+def worst_folds(
+    document: dict, method: str, count: int, against: str | None = None, at: float | None = None
+) -> list[tuple[str, int, float]]:
     """``(pair, fold, score)`` of the ``count`` folds where ``method`` is worst: by its mean MSE over the
-    conditions, or with ``against`` by how much it loses to that method on average."""
+    conditions (only condition ``at`` if given), or with ``against`` by how much it loses to that method."""
     scores: dict[tuple[str, int], list[float]] = {}
     for run in document["runs"]:
         sign = 1.0 if run["method"] == method else -1.0 if run["method"] == against else 0.0
-        if sign:
+        if sign and (at is None or run["condition"] == at):
             scores.setdefault((run["pair"], run["fold"]), []).append(sign * run["mse"])
-    ranked = sorted(((pair, fold, float(np.mean(v))) for (pair, fold), v in scores.items()), key=lambda r: -r[2])
+    # With ``against`` a fold holds both methods' runs: the sum over half as many conditions.
+    share = 2 if against else 1
+    ranked = sorted(
+        ((pair, fold, share * float(np.mean(v))) for (pair, fold), v in scores.items()), key=lambda r: -r[2]
+    )
     return ranked[:count]
 
 
@@ -77,13 +83,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--against", help="rank folds by how much --method loses to this method")
     parser.add_argument("--draw", nargs="+", help="methods drawn (default: every method of the run)")
     parser.add_argument("--count", type=int, default=2)
+    parser.add_argument("--rank-at", type=float, help="rank folds at this condition only (default: all)")
     parser.add_argument("--conditions", nargs="+", type=float, default=[5, 15, 25, 50, 75])
     parser.add_argument("--out", type=Path, default=Path("docs"))
     args = parser.parse_args(argv)
     document = json.loads(args.results.read_text())
     args.out.mkdir(parents=True, exist_ok=True)
     what = f"{args.method} MSE" + (f" minus {args.against}'s" if args.against else "")
-    for pair, fold, score in worst_folds(document, args.method, args.count, args.against):
+    what += f" at {args.rank_at:g} %" if args.rank_at is not None else ""
+    for pair, fold, score in worst_folds(document, args.method, args.count, args.against, args.rank_at):
         path = args.out / f"fold_{document['timing']}_{pair.replace(':', '-')}_{fold}_{args.method}.png"
         draw_fold(pair, fold, args.draw or document["methods"], args.conditions, document["timing"], path)
         print(f"{pair} fold {fold}: mean {what} {score:.1f} -> {path}")

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import itertools
 from collections.abc import Sequence
+from functools import lru_cache
 
 import numpy as np
 
@@ -60,8 +61,15 @@ def _checked(differences: np.ndarray) -> np.ndarray:
     return d
 
 
+@lru_cache(maxsize=32)
 def _signs(n: int) -> tuple[np.ndarray, bool]:
-    """Sign vectors ``(S, n)``: all of them up to ``EXACT_UP_TO`` folds (True), else a fixed-seed sample."""
+    """Sign vectors ``(S, n)``: all of them up to ``EXACT_UP_TO`` folds (True), else a fixed-seed sample.
+
+    Made once per fold count (read-only): a table tests every pair and condition with the same ones.
+    """
     if n <= EXACT_UP_TO:
-        return np.array(list(itertools.product((1.0, -1.0), repeat=n))), True
-    return np.random.default_rng(0).choice((1.0, -1.0), size=(SAMPLES, n)), False
+        signs, exact = np.array(list(itertools.product((1.0, -1.0), repeat=n))), True
+    else:
+        signs, exact = np.random.default_rng(0).choice((1.0, -1.0), size=(SAMPLES, n)), False
+    signs.setflags(write=False)
+    return signs, exact

@@ -16,7 +16,6 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
 
 from hdb_collab.core.methods import make_method  # noqa: E402
 from hdb_collab.core.metrics import arc_length_mse  # noqa: E402
@@ -29,15 +28,16 @@ def worst_folds(
 ) -> list[tuple[str, int, float]]:
     """``(pair, fold, score)`` of the ``count`` folds where ``method`` is worst: by its mean MSE over the
     conditions (only condition ``at`` if given), or with ``against`` by how much it loses to that method."""
-    scores: dict[tuple[str, int], list[float]] = {}
+    totals: dict[tuple[str, int], float] = {}  # method's MSE minus against's, summed over the conditions
+    conditions: dict[tuple[str, int], int] = {}
     for run in document["runs"]:
         sign = 1.0 if run["method"] == method else -1.0 if run["method"] == against else 0.0
         if sign and (at is None or run["condition"] == at):
-            scores.setdefault((run["pair"], run["fold"]), []).append(sign * run["mse"])
-    # With ``against`` a fold holds both methods' runs: the sum over half as many conditions.
-    share = 2 if against else 1
+            key = (run["pair"], run["fold"])
+            totals[key] = totals.get(key, 0.0) + sign * run["mse"]
+            conditions[key] = conditions.get(key, 0) + (sign > 0)
     ranked = sorted(
-        ((pair, fold, share * float(np.mean(v))) for (pair, fold), v in scores.items()), key=lambda r: -r[2]
+        ((pair, fold, total / conditions[pair, fold]) for (pair, fold), total in totals.items()), key=lambda r: -r[2]
     )
     return ranked[:count]
 

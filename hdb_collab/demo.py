@@ -24,6 +24,7 @@ import numpy as np
 from hdb_collab.bags import RecordedDemonstration, bag_folders, read_demonstration
 from hdb_collab.core import HierarchicalDatabase, RecognitionConfig
 from hdb_collab.core.metrics import arc_length_mse
+from hdb_collab.live.accounting import recogniser_counts, synthesiser_counts, unaccounted
 from hdb_collab.live.closed_loop import run_closed_loop
 from hdb_collab.live.conversions import NS
 from hdb_collab.live.planning import DEFAULT_OUTPUT_PERIOD
@@ -44,6 +45,8 @@ class PipelineResult:
     trajectories: int
     missing_paths: int  # window updates (after the first answer) with no robot path
     missing_trajectories: int  # robot paths with no joint trajectory
+    recogniser: dict[str, int] = field(default_factory=dict)  # its closing counts (``live.accounting``)
+    synthesiser: dict[str, int] = field(default_factory=dict)
     method: str = "hdb"
     method_options: list[str] = field(default_factory=list)  # the method's hyper-parameters set, field=value
     invalid: list[str] = field(default_factory=list)
@@ -164,6 +167,8 @@ def run_live(
         trajectories=len(run.trajectory_stamps),
         missing_paths=len(no_path),
         missing_trajectories=len(no_trajectory),
+        recogniser=_closing_counts(recogniser_counts, out / "logs" / "hdb_recogniser.log"),
+        synthesiser=_closing_counts(synthesiser_counts, out / "logs" / "hdb_synthesiser.log"),
         method=method,
         method_options=list(method_options),
         invalid=run.invalid_trajectories(tuple(db.joint_names))[:20],
@@ -188,6 +193,26 @@ def run_pipeline(
     _figure(live, out / "demo.png")
     (out / "demo.json").write_text(json.dumps(asdict(live.result), indent=2) + "\n")
     return live.result, live.run
+
+
+def _closing_counts(read, log: Path) -> dict[str, int]:
+    try:
+        return read(log.read_text(errors="replace"))
+    except ValueError as error:
+        raise RuntimeError(f"{log.stem} did not account for its work: {error}") from None
+
+
+def accounting_lines(result: PipelineResult) -> list[str]:
+    """What became of every window update and every path, as the nodes counted it (for the summary)."""
+    r, s = result.recogniser, result.synthesiser
+    return [
+        f"  {result.window_updates} window updates -> {result.paths} robot paths -> {result.trajectories} trajectories,"
+        f" {len(result.invalid)} invalid",
+        f"  recogniser: {r['published']} updates answered, {r['superseded']} superseded by a newer pose (newest wins),"
+        f" {r['withheld']} withheld (low confidence), {r['failed']} failed, {unaccounted(r)} lost",
+        f"  synthesiser: {s['published']} trajectories, {s['superseded']} paths superseded by a newer one,"
+        f" {s['rejected']} refused as unsafe, {s['no_start']} without a known start",
+    ]
 
 
 def _wait_for_graph(domain: int, timeout: float) -> None:
@@ -248,11 +273,7 @@ def main(argv: list[str] | None = None) -> int:
     with ros_domain() as domain:
         result, _ = run_pipeline(args.bags, args.left_out, args.out, domain)
     print(f"{result.pair}, demonstration {result.left_out} replayed as {result.poses} poses")
-    print(
-        f"  {result.window_updates} window updates -> {result.paths} robot paths -> {result.trajectories} trajectories"
-        f" ({result.missing_paths} updates without a path, {result.missing_trajectories} paths without a trajectory,"
-        f" {len(result.invalid)} invalid)"
-    )
+    print("\n".join(accounting_lines(result)))
     print(f"  executed robot path MSE {result.live_mse:.3f} (offline closed loop {result.offline_mse:.3f})")
     print(
         f"  pose-to-trajectory latency median {result.latency_median_ms:.1f} ms, p99 {result.latency_p99_ms:.1f} ms,"

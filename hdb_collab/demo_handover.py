@@ -22,7 +22,7 @@ import numpy as np
 
 from hdb_collab.bags import bag_folders, write_demonstration_bag
 from hdb_collab.datasets.handover import DEFAULT_SEED, FAMILIES, HUMAN_AXES, HandoverConfig, HandoverDemo, generate
-from hdb_collab.demo import LiveRun, run_live
+from hdb_collab.demo import LiveRun, accounting_lines, run_live
 from hdb_collab.live.conversions import NS
 from hdb_collab.live.processes import ros_domain
 
@@ -162,10 +162,7 @@ def main(argv: list[str] | None = None) -> int:
         f"unseen {args.family} handover (seed {args.seed}) replayed as {result.poses} poses,"
         f" method {result.method}{options}"
     )
-    print(
-        f"  {result.window_updates} window updates -> {result.paths} robot paths -> {result.trajectories} trajectories"
-        f" ({result.missing_paths} updates without a path, {len(result.invalid)} invalid)"
-    )
+    print("\n".join(accounting_lines(result)))
     print(f"  executed joint MSE {result.live_mse:.4f} (offline closed loop {result.offline_mse:.4f})")
     print(
         f"  tool ends {100 * summary['live_final_tool_error_m']:.1f} cm from the handover point"

@@ -38,6 +38,7 @@ from trajectory_msgs.msg import JointTrajectory
 from hdb_collab.core import HierarchicalDatabase, ModelFileError, RecognitionConfig
 from hdb_collab.core.methods import METHODS
 from hdb_collab.core.model_file import file_sha256
+from hdb_collab.live.accounting import recogniser_line
 from hdb_collab.live.conversions import (
     NS,
     ConversionError,
@@ -506,10 +507,9 @@ class RecogniserNode(Node):
         updates = self.live.updates if self.live is not None else 0
         c = self.counts
         self.get_logger().info(
-            f"{updates} window updates, {c['published']} paths published, {c['superseded']} superseded "
-            f"(newest wins), {c['withheld']} withheld (low confidence), {c['failed']} failed, "
-            f"{c['unsent']} unsent (shutting down); "
-            f"{self.inbox.overflowed} poses overflowed"
+            recogniser_line(
+                updates, c["published"], c["superseded"], c["withheld"], c["failed"], c["unsent"], self.inbox.overflowed
+            )
         )
         for failure in self.worker.failures:
             self.get_logger().error(f"recognition thread survived: {failure}")

@@ -26,6 +26,7 @@ from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
 from hdb_collab.core.trajectory import TimedPath
+from hdb_collab.live.accounting import synthesiser_line
 from hdb_collab.live.controller import JointLimits
 from hdb_collab.live.conversions import (
     NS,
@@ -266,8 +267,7 @@ class SynthesiserNode(Node):
     def destroy_node(self) -> None:
         self.worker.stop()
         self.get_logger().info(
-            f"{self.published} trajectories published, {self.rejected} rejected, {self.superseded} superseded "
-            f"(newest wins), {sum(self.no_start.values())} without a known start"
+            synthesiser_line(self.published, self.rejected, self.superseded, sum(self.no_start.values()))
         )
         for failure in self.worker.failures:
             self.get_logger().error(f"synthesis thread survived: {failure}")

@@ -8,8 +8,9 @@ from pathlib import Path
 
 from hdb_collab.bags import bag_folders, demonstrations_from_bags, read_messages
 from hdb_collab.core import DatabaseConfig, HierarchicalDatabase
+from hdb_collab.live.accounting import recogniser_counts, unaccounted
 from hdb_collab.live.processes import node_command
-from test.nodes.conftest import BAGS, REPO, recogniser_counts, unaccounted, wait_for_log
+from test.nodes.conftest import BAGS, REPO, wait_for_log
 
 EXECUTABLES = (
     "hdb_builder",

@@ -3,7 +3,8 @@
 import pytest
 
 from hdb_collab.demo_handover import run_handover
-from test.nodes.conftest import BAGS, recogniser_counts, unaccounted
+from hdb_collab.live.accounting import unaccounted
+from test.nodes.conftest import BAGS
 
 
 # As the LASA pipeline test: a run starved by other load can miss the MSE bound, so it is tried once more.
@@ -17,8 +18,7 @@ def test_an_unseen_handover_runs_through_builder_recogniser_synthesiser_and_robo
         (families / task).symlink_to(BAGS / "handover" / task)
     live, summary = run_handover(families, family, "hdb_track", tmp_path / "out", domain)
     result = live.result
-    log = (tmp_path / "out" / "logs" / "hdb_recogniser.log").read_text()
-    counts = recogniser_counts(log)
+    counts = result.recogniser  # its closing line, read back from its log
     assert summary["training_bags"] == 48 and live.db.human_axes == ("x", "y", "z")
     assert len(live.db.joint_names) == 6 and live.executed.shape[1] == 6
     # Every update answered or superseded by a newer one (newest wins), every answer recorded.

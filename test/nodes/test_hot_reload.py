@@ -4,9 +4,10 @@ import numpy as np
 
 from hdb_collab.bags import bag_folders, demonstrations_from_bags
 from hdb_collab.core import DatabaseConfig, HierarchicalDatabase
+from hdb_collab.live.accounting import recogniser_counts, unaccounted
 from hdb_collab.live.processes import node_command
 from hdb_collab.live.recorded_run import RecordedRun
-from test.nodes.conftest import BAGS, log_count, recogniser_counts, unaccounted, wait_for_log
+from test.nodes.conftest import BAGS, log_count, wait_for_log
 
 QUICK = ["-p", "max_levels:=5", "-p", "kmeans_restarts:=1"]
 

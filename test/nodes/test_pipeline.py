@@ -3,7 +3,8 @@
 import pytest
 
 from hdb_collab.demo import run_pipeline
-from test.nodes.conftest import BAGS, recogniser_counts, synthesiser_counts, unaccounted
+from hdb_collab.live.accounting import unaccounted
+from test.nodes.conftest import BAGS
 
 
 # The MSE bound needs the 2-core machine to keep up with a 170-270 Hz stream. The faithful HDB's
@@ -14,8 +15,7 @@ from test.nodes.conftest import BAGS, recogniser_counts, synthesiser_counts, una
 @pytest.mark.parametrize("pair", ["GShape_JShape", "Trapezoid_Worm"])
 def test_the_live_pipeline_follows_the_left_out_demonstration(pair, domain, tmp_path):
     result, run = run_pipeline(BAGS / pair, 6, tmp_path, domain)
-    recogniser = recogniser_counts((tmp_path / "logs" / "hdb_recogniser.log").read_text())
-    synthesiser = synthesiser_counts((tmp_path / "logs" / "hdb_synthesiser.log").read_text())
+    recogniser, synthesiser = result.recogniser, result.synthesiser  # their closing lines, from their logs
     # Every window update of the recogniser gave a path, or was superseded by a newer one when the
     # recogniser fell behind (newest wins); every path gave a trajectory or was superseded likewise.
     assert unaccounted(recogniser) == recogniser["withheld"] + recogniser["failed"] == 0, recogniser

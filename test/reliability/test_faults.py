@@ -18,9 +18,10 @@ import pytest
 from hdb_collab.bags import bag_folders, demonstrations_from_bags
 from hdb_collab.core import DatabaseConfig, HierarchicalDatabase
 from hdb_collab.core.model_file import file_sha256
+from hdb_collab.live.accounting import recogniser_counts, unaccounted
 from hdb_collab.live.controller import check_joint_trajectory
 from hdb_collab.live.processes import ProcessGroup, node_command, ros_domain
-from test.nodes.conftest import recogniser_counts, unaccounted, wait_for_log
+from test.nodes.conftest import wait_for_log
 from test.reliability.conftest import BAGS, log_time
 from test.reliability.driver import Driver
 

@@ -14,10 +14,11 @@ import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticStatus
 
+from hdb_collab.live.accounting import recogniser_counts, unaccounted
 from hdb_collab.live.conversions import NS
 from hdb_collab.live.processes import ProcessGroup, node_command, ros_domain
 from hdb_collab.live.recognition import expected_updates
-from test.nodes.conftest import recogniser_counts, unaccounted, wait_for_log
+from test.nodes.conftest import wait_for_log
 from test.reliability.driver import Driver
 
 JOINTS = ["joint_1", "joint_2"]

@@ -12,10 +12,11 @@ import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticStatus
 
+from hdb_collab.live.accounting import synthesiser_counts
 from hdb_collab.live.controller import JointLimits
 from hdb_collab.live.processes import ProcessGroup, node_command, ros_domain
 from hdb_collab.live.safety import SafetyConfig, safety_problems
-from test.nodes.conftest import synthesiser_counts, wait_for_log
+from test.nodes.conftest import wait_for_log
 from test.reliability.driver import Driver
 
 JOINTS = ["joint_1", "joint_2"]

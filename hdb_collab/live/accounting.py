@@ -1,0 +1,65 @@
+"""Where every window update and every robot path went: the nodes' closing lines, written and read back.
+
+The recogniser and the synthesiser each log one line as they shut down. The demos, the node tests
+and the reliability suite read the counts back from the logs, so the format is defined here once.
+A window update is answered (a path published), superseded by a newer one while the recogniser was
+busy (newest wins), withheld (low confidence), failed, or caught unsent by the shutdown; any other
+is lost.
+"""
+
+from __future__ import annotations
+
+import re
+
+RECOGNISER_COUNTS = ("updates", "published", "superseded", "withheld", "failed", "unsent", "overflowed")
+SYNTHESISER_COUNTS = ("published", "rejected", "superseded", "no_start")
+
+_RECOGNISER = re.compile(
+    r"(\d+) window updates, (\d+) paths published, (\d+) superseded \(newest wins\), "
+    r"(\d+) withheld \(low confidence\), (\d+) failed, (\d+) unsent \(shutting down\); "
+    r"(\d+) poses overflowed"
+)
+_SYNTHESISER = re.compile(
+    r"(\d+) trajectories published, (\d+) rejected, (\d+) superseded \(newest wins\), (\d+) without a known start"
+)
+
+
+def recogniser_line(
+    updates: int, published: int, superseded: int, withheld: int, failed: int, unsent: int, overflowed: int
+) -> str:
+    """The recogniser's closing line."""
+    return (
+        f"{updates} window updates, {published} paths published, {superseded} superseded (newest wins), "
+        f"{withheld} withheld (low confidence), {failed} failed, {unsent} unsent (shutting down); "
+        f"{overflowed} poses overflowed"
+    )
+
+
+def synthesiser_line(published: int, rejected: int, superseded: int, no_start: int) -> str:
+    """The synthesiser's closing line."""
+    return (
+        f"{published} trajectories published, {rejected} rejected, {superseded} superseded (newest wins), "
+        f"{no_start} without a known start"
+    )
+
+
+def recogniser_counts(log: str) -> dict[str, int]:
+    """The counts of the last recogniser closing line in ``log``; ``ValueError`` if it has none."""
+    return _last(_RECOGNISER, RECOGNISER_COUNTS, log, "recogniser")
+
+
+def synthesiser_counts(log: str) -> dict[str, int]:
+    """The counts of the last synthesiser closing line in ``log``; ``ValueError`` if it has none."""
+    return _last(_SYNTHESISER, SYNTHESISER_COUNTS, log, "synthesiser")
+
+
+def unaccounted(counts: dict[str, int]) -> int:
+    """Window updates neither answered, superseded, withheld, failed nor caught by the shutdown: lost."""
+    return counts["updates"] - sum(counts[k] for k in ("published", "superseded", "withheld", "failed", "unsent"))
+
+
+def _last(pattern: re.Pattern, names: tuple[str, ...], log: str, node: str) -> dict[str, int]:
+    found = pattern.findall(log)
+    if not found:
+        raise ValueError(f"no closing line of the {node} in its log (did it shut down cleanly?):\n{log[-2000:]}")
+    return dict(zip(names, map(int, found[-1]), strict=True))

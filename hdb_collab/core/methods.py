@@ -247,7 +247,7 @@ def method_arguments(name: str, options: Sequence[str]) -> dict[str, object]:
         key, equals, text = option.partition("=")
         key = key.strip()
         if not equals or not key:
-            raise ValueError(f"{name} option {option!r}: expected field=value")
+            raise ValueError(f"{name} option {option!r}: expected field=value{_split_hint(option)}")
         prefix, _, field_name = key.rpartition(".")
         owners = [g for g, kind in groups.items() if prefix in ("", g) and field_name in kind.__dataclass_fields__]
         if key in plain and not owners:
@@ -280,5 +280,13 @@ def _literal(name: str, option: str, text: str, kind: object) -> object:
     if base is float and isinstance(value, int) and not isinstance(value, bool):
         value = float(value)
     if isinstance(base, type) and (not isinstance(value, base) or (base is int and isinstance(value, bool))):
-        raise ValueError(f"{name} option {option!r}: expected a value of type {getattr(base, '__name__', base)}")
+        kind_name = getattr(base, "__name__", base)
+        raise ValueError(f"{name} option {option!r}: expected a value of type {kind_name}{_split_hint(text)}")
     return value
+
+
+def _split_hint(text: str) -> str:
+    """Why a fragment like ``(-0.5`` arrives: a ROS parameter reads ``[a=(1, 2)]`` as YAML and splits it at commas."""
+    if all(text.count(a) == text.count(b) for a, b in ("()", "[]")):
+        return ""
+    return " (split at a comma? quote each option in the parameter: \"method_options:=['field=(1, 2)']\")"

@@ -90,6 +90,9 @@ def test_method_options_set_hyper_parameters_and_keep_the_other_defaults():
         (["blend_tasks=1.5"], "expected a value of type int"),
         (["blend_tasks=True"], "expected a value of type int"),
         (["sharpness=steep"], "expected a value of type float"),
+        # a tuple not quoted in the ROS parameter arrives split at its commas: the reason says so
+        (["step_log_probs=(-0.5", "0.0", "-0.5)"], "expected a value of type tuple (split at a comma? quote"),
+        (["0.0)", "step_log_probs=(-0.5"], "'0.0)': expected field=value (split at a comma?"),
         (["blend_tasks=0"], "blend_tasks must be at least 1, got 0"),
         (["seed=1"], None),  # a DatabaseConfig field, named once: accepted
     ],

@@ -22,6 +22,23 @@ AT_START = {
         ["method:=hdb_track", "method_options:=[blend_tasks=0]"],
         "blend_tasks must be at least 1, got 0",
     ),
+    # ROS reads the list as YAML: an unquoted tuple arrives split at its commas (rcl itself refuses
+    # the pieces when some read as numbers), a quoted one whole
+    "recogniser method option split at its commas": (
+        "recogniser",
+        ["method:=hdb_track", "method_options:=[pace_bounds=(0.5, 2.0)]"],
+        "'pace_bounds=(0.5': expected a value of type tuple (split at a comma? quote each option",
+    ),
+    "recogniser method option split into numbers": (
+        "recogniser",
+        ["method:=hdb_track", "method_options:=[step_log_probs=(-0.5, 0.0, -0.5)]"],
+        "Sequence should be of same type",
+    ),
+    "recogniser quoted method option, validated whole": (
+        "recogniser",
+        ["method:=hdb_track", "method_options:=['step_log_probs=(-0.5, 0.0)']"],
+        "step_log_probs must be three finite log-probabilities, got (-0.5, 0.0)",
+    ),
     "recogniser negative max_cost": ("recogniser", ["max_cost:=-1.0"], "max_cost must be non-negative"),
     "recogniser task confidence over 1": (
         "recogniser",

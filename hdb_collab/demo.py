@@ -184,12 +184,29 @@ def run_live(
 
 
 def run_pipeline(
-    pair_bags: Path, left_out: int, out: Path, domain: int, timeout: float = 120.0
+    pair_bags: Path,
+    left_out: int,
+    out: Path,
+    domain: int,
+    timeout: float = 120.0,
+    *,
+    method: str = "hdb",
+    method_options: Sequence[str] = (),
 ) -> tuple[PipelineResult, RecordedRun]:
     """``make demo``: build from all of a pair's bags but ``left_out``, run it live, write the figure and JSON."""
     bags = bag_folders([pair_bags])
     training = [b for i, b in enumerate(bags) if i != left_out]
-    live = run_live(training, bags[left_out], out, domain, label=pair_bags.name, left_out=left_out, timeout=timeout)
+    live = run_live(
+        training,
+        bags[left_out],
+        out,
+        domain,
+        method=method,
+        method_options=method_options,
+        label=pair_bags.name,
+        left_out=left_out,
+        timeout=timeout,
+    )
     _figure(live, out / "demo.png")
     (out / "demo.json").write_text(json.dumps(asdict(live.result), indent=2) + "\n")
     return live.result, live.run
@@ -256,7 +273,7 @@ def _figure(live: LiveRun, png: Path) -> None:
         ax.set_aspect("equal", adjustable="datalim")
         ax.legend(fontsize=7, loc="best")
     figure.suptitle(
-        f"live HDB pipeline, {result.pair} demo {result.left_out} left out: pose-to-trajectory latency "
+        f"live {result.method} pipeline, {result.pair} demo {result.left_out} left out: pose-to-trajectory latency "
         f"median {result.latency_median_ms:.1f} ms, p99 {result.latency_p99_ms:.1f} ms"
     )
     figure.tight_layout()
@@ -268,11 +285,25 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--bags", type=Path, default=Path("bags/GShape_JShape"), help="a pair's bag folder")
     parser.add_argument("--left-out", type=int, default=6, help="index of the demonstration to replay")
+    parser.add_argument("--method", default="hdb", help="registered method the recogniser runs (hdb: the paper's)")
+    parser.add_argument(
+        "--option",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="a hyper-parameter of the method (repeatable), e.g. --option sharpness=1",
+    )
     parser.add_argument("--out", type=Path, default=Path("results/demo"))
     args = parser.parse_args(argv)
     with ros_domain() as domain:
-        result, _ = run_pipeline(args.bags, args.left_out, args.out, domain)
-    print(f"{result.pair}, demonstration {result.left_out} replayed as {result.poses} poses")
+        result, _ = run_pipeline(
+            args.bags, args.left_out, args.out, domain, method=args.method, method_options=args.option
+        )
+    options = f" ({', '.join(result.method_options)})" if result.method_options else ""
+    print(
+        f"{result.pair}, demonstration {result.left_out} replayed as {result.poses} poses,"
+        f" method {result.method}{options}"
+    )
     print("\n".join(accounting_lines(result)))
     print(f"  executed robot path MSE {result.live_mse:.3f} (offline closed loop {result.offline_mse:.3f})")
     print(

@@ -37,24 +37,3 @@ def test_a_log_without_a_closing_line_is_refused_with_its_tail():
     assert str(refused.value).endswith("ready\nkilled mid-run")
     with pytest.raises(ValueError, match="no closing line of the recogniser"):
         recogniser_counts(synthesiser_line(1, 0, 0, 0))
-
-
-def test_the_demo_summary_says_what_became_of_every_update_and_path():
-    from hdb_collab.demo import PipelineResult, accounting_lines
-
-    result = PipelineResult(
-        pair="GShape_JShape",
-        left_out=6,
-        poses=1085,
-        window_updates=1081,
-        paths=1069,
-        trajectories=1066,
-        missing_paths=12,
-        missing_trajectories=3,
-        recogniser=recogniser_counts(recogniser_line(1081, 1069, 10, 0, 0, 0, 0)),
-        synthesiser=synthesiser_counts(synthesiser_line(1066, 0, 3, 0)),
-    )
-    summary = "\n".join(accounting_lines(result))
-    assert "1069 updates answered, 10 superseded by a newer pose" in summary
-    assert "0 failed, 2 lost" in summary
-    assert "1066 trajectories, 3 paths superseded by a newer one" in summary

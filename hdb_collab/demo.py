@@ -219,6 +219,24 @@ def _closing_counts(read, log: Path) -> dict[str, int]:
         raise RuntimeError(f"{log.stem} did not account for its work: {error}") from None
 
 
+def add_method_arguments(parser: argparse.ArgumentParser, default: str, note: str) -> None:
+    """``--method`` and ``--option``: which registered method the recogniser runs, with which hyper-parameters."""
+    parser.add_argument("--method", default=default, help=f"registered method the recogniser runs ({note})")
+    parser.add_argument(
+        "--option",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="a hyper-parameter of the method (repeatable), e.g. --option blend_tasks=1",
+    )
+
+
+def method_label(result: PipelineResult) -> str:
+    """``method NAME (FIELD=VALUE, ...)`` for a summary line."""
+    options = f" ({', '.join(result.method_options)})" if result.method_options else ""
+    return f"method {result.method}{options}"
+
+
 def accounting_lines(result: PipelineResult) -> list[str]:
     """What became of every window update and every path, as the nodes counted it (for the summary)."""
     r, s = result.recogniser, result.synthesiser
@@ -285,25 +303,14 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--bags", type=Path, default=Path("bags/GShape_JShape"), help="a pair's bag folder")
     parser.add_argument("--left-out", type=int, default=6, help="index of the demonstration to replay")
-    parser.add_argument("--method", default="hdb", help="registered method the recogniser runs (hdb: the paper's)")
-    parser.add_argument(
-        "--option",
-        action="append",
-        default=[],
-        metavar="FIELD=VALUE",
-        help="a hyper-parameter of the method (repeatable), e.g. --option sharpness=1",
-    )
+    add_method_arguments(parser, "hdb", "hdb: the paper's")
     parser.add_argument("--out", type=Path, default=Path("results/demo"))
     args = parser.parse_args(argv)
     with ros_domain() as domain:
         result, _ = run_pipeline(
             args.bags, args.left_out, args.out, domain, method=args.method, method_options=args.option
         )
-    options = f" ({', '.join(result.method_options)})" if result.method_options else ""
-    print(
-        f"{result.pair}, demonstration {result.left_out} replayed as {result.poses} poses,"
-        f" method {result.method}{options}"
-    )
+    print(f"{result.pair}, demonstration {result.left_out} replayed as {result.poses} poses, {method_label(result)}")
     print("\n".join(accounting_lines(result)))
     print(f"  executed robot path MSE {result.live_mse:.3f} (offline closed loop {result.offline_mse:.3f})")
     print(

@@ -22,7 +22,7 @@ import numpy as np
 
 from hdb_collab.bags import bag_folders, write_demonstration_bag
 from hdb_collab.datasets.handover import DEFAULT_SEED, FAMILIES, HUMAN_AXES, HandoverConfig, HandoverDemo, generate
-from hdb_collab.demo import LiveRun, accounting_lines, run_live
+from hdb_collab.demo import LiveRun, accounting_lines, add_method_arguments, method_label, run_live
 from hdb_collab.live.conversions import NS
 from hdb_collab.live.processes import ros_domain
 
@@ -139,29 +139,14 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--bags", type=Path, default=Path("bags/handover"), help="folder of the families' bag folders")
     parser.add_argument("--family", choices=[f.name for f in FAMILIES], default="chest")
-    parser.add_argument(
-        "--method",
-        default="hdb_track",
-        help="registered method the recogniser runs (ip answers best offline but cannot keep up with 100 Hz live)",
-    )
-    parser.add_argument(
-        "--option",
-        action="append",
-        default=[],
-        metavar="FIELD=VALUE",
-        help="a hyper-parameter of the method (repeatable), e.g. --option blend_tasks=1",
-    )
+    add_method_arguments(parser, "hdb_track", "ip answers best offline but cannot keep up with 100 Hz live")
     parser.add_argument("--seed", type=int, default=UNSEEN_SEED, help="seed of the unseen demonstration")
     parser.add_argument("--out", type=Path, default=Path("results/demo_handover"))
     args = parser.parse_args(argv)
     with ros_domain() as domain:
         live, summary = run_handover(args.bags, args.family, args.method, args.out, domain, args.seed, args.option)
     result = live.result
-    options = f" ({', '.join(result.method_options)})" if result.method_options else ""
-    print(
-        f"unseen {args.family} handover (seed {args.seed}) replayed as {result.poses} poses,"
-        f" method {result.method}{options}"
-    )
+    print(f"unseen {args.family} handover (seed {args.seed}) replayed as {result.poses} poses, {method_label(result)}")
     print("\n".join(accounting_lines(result)))
     print(f"  executed joint MSE {result.live_mse:.4f} (offline closed loop {result.offline_mse:.4f})")
     print(

@@ -244,7 +244,8 @@ def accounting_lines(result: PipelineResult) -> list[str]:
         f"  {result.window_updates} window updates -> {result.paths} robot paths -> {result.trajectories} trajectories,"
         f" {len(result.invalid)} invalid",
         f"  recogniser: {r['published']} updates answered, {r['superseded']} superseded by a newer pose (newest wins),"
-        f" {r['withheld']} withheld (low confidence), {r['failed']} failed, {unaccounted(r)} lost",
+        f" {r['withheld']} withheld (low confidence), {r['failed']} failed, {r['unsent']} unsent at shutdown,"
+        f" {unaccounted(r)} lost; {r['overflowed']} poses dropped by a full queue (oldest first)",
         f"  synthesiser: {s['published']} trajectories, {s['superseded']} paths superseded by a newer one,"
         f" {s['rejected']} refused as unsafe, {s['no_start']} without a known start",
     ]

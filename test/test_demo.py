@@ -17,7 +17,7 @@ def _result(method: str = "hdb", options: tuple[str, ...] = ()) -> PipelineResul
         trajectories=1066,
         missing_paths=12,
         missing_trajectories=3,
-        recogniser=recogniser_counts(recogniser_line(1081, 1069, 10, 0, 0, 0, 0)),
+        recogniser=recogniser_counts(recogniser_line(1081, 1069, 8, 0, 0, 2, 5)),
         synthesiser=synthesiser_counts(synthesiser_line(1066, 0, 3, 0)),
         method=method,
         method_options=list(options),
@@ -26,8 +26,8 @@ def _result(method: str = "hdb", options: tuple[str, ...] = ()) -> PipelineResul
 
 def test_the_demo_summary_says_what_became_of_every_update_and_path():
     summary = "\n".join(accounting_lines(_result()))
-    assert "1069 updates answered, 10 superseded by a newer pose" in summary
-    assert "0 failed, 2 lost" in summary
+    assert "1069 updates answered, 8 superseded by a newer pose" in summary
+    assert "0 failed, 2 unsent at shutdown, 2 lost; 5 poses dropped by a full queue (oldest first)" in summary
     assert "1066 trajectories, 3 paths superseded by a newer one" in summary
 
 
@@ -45,7 +45,7 @@ def test_the_demo_runs_the_method_and_options_it_is_given(monkeypatch, capsys, t
     assert calls == [("GShape_JShape", 6, tmp_path, "hdb_track", ["sharpness=1", "blend_tasks=1"])]
     printed = capsys.readouterr().out
     assert "method hdb_track (sharpness=1, blend_tasks=1)" in printed
-    assert "10 superseded by a newer pose" in printed
+    assert "8 superseded by a newer pose" in printed
 
 
 class _Domain:

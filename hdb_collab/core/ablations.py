@@ -19,7 +19,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from hdb_collab.core.demonstrations import Demonstration
+from hdb_collab.core.demonstrations import Demonstration, checked_state
 from hdb_collab.core.interaction_primitives import InteractionPrimitives
 from hdb_collab.core.methods import HDBMethod, Prediction
 
@@ -46,6 +46,7 @@ class ElapsedTimeHDB(HDBMethod):
             for d in demos
         ]
         super().fit(clocked)
+        self.human_size = demos[0].human.shape[1]
         self._observed = 0
         return self
 
@@ -54,6 +55,7 @@ class ElapsedTimeHDB(HDBMethod):
         self._observed = 0
 
     def observe(self, human_state: np.ndarray) -> None:
+        checked_state(human_state, self.human_size, "human state")  # unused, but refused as the others refuse it
         super().observe(np.array([self._observed * self.db.t_D, 1.0]))
         self._observed += 1
 

@@ -31,6 +31,16 @@ def positions_of(states: np.ndarray) -> np.ndarray:
     return np.asarray(states)[..., 0::2]
 
 
+def checked_state(state: object, size: int, what: str) -> np.ndarray:
+    """``state`` as a finite float vector ``(size,)``, else ``ValueError`` naming ``what`` it is."""
+    array = np.asarray(state, dtype=float)
+    if array.shape != (size,):
+        raise ValueError(f"{what} has shape {array.shape}, expected ({size},)")
+    if not np.all(np.isfinite(array)):
+        raise ValueError(f"{what} contains NaN or infinite values")
+    return array
+
+
 def _check_states(name: str, field: str, states: object, names: Sequence[str]) -> np.ndarray:
     array = np.asarray(states, dtype=float)
     if array.ndim != 2:

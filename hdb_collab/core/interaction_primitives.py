@@ -17,7 +17,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 import scipy.linalg
 
-from hdb_collab.core.demonstrations import Demonstration, DemonstrationError, check_consistent
+from hdb_collab.core.demonstrations import Demonstration, DemonstrationError, check_consistent, checked_state
 from hdb_collab.core.dmp import DMP, DMPConfig
 from hdb_collab.core.methods import Prediction
 
@@ -158,12 +158,7 @@ class InteractionPrimitives:
 
     def observe(self, human_state: np.ndarray) -> None:
         self._check_fitted()
-        state = np.asarray(human_state, dtype=float)
-        if state.shape != (2 * self.d_h,):
-            raise ValueError(f"human state has shape {state.shape}, the model expects ({2 * self.d_h},)")
-        if not np.all(np.isfinite(state)):
-            raise ValueError("human state contains NaN or infinite values")
-        self._observed.append(state[0::2])
+        self._observed.append(checked_state(human_state, 2 * self.d_h, "human state")[0::2])
 
     def phase(self) -> tuple[float, float]:
         """Estimated ``(phase now, duration)``: open-end DTW against the mean human demonstration.
@@ -257,9 +252,7 @@ class InteractionPrimitives:
 
     def answer(self, robot_state: np.ndarray, phase: float, duration: float) -> Prediction:
         """The prediction at a phase estimate already made (``phase()``): the mixture reuses its own."""
-        robot_state = np.asarray(robot_state, dtype=float)
-        if robot_state.shape != (2 * self.d_r,):
-            raise ValueError(f"robot state has shape {robot_state.shape}, the model expects ({2 * self.d_r},)")
+        robot_state = checked_state(robot_state, 2 * self.d_r, "robot state")
         theta = self.condition(duration)
         trajectory = self.robot_dmp(theta, duration).rollout(
             robot_state[0::2], self.period, start_velocity=robot_state[1::2], start_time=phase * duration

@@ -19,7 +19,7 @@ from typing import Protocol
 import numpy as np
 
 from hdb_collab.core.database import DatabaseConfig, HierarchicalDatabase
-from hdb_collab.core.demonstrations import Demonstration, check_consistent, positions_of
+from hdb_collab.core.demonstrations import Demonstration, check_consistent, checked_state, positions_of
 from hdb_collab.core.recognition import Recogniser, RecognitionConfig
 from hdb_collab.core.trajectory import TimedPath
 
@@ -132,6 +132,7 @@ class MeanDemonstrationMethod:
             own = np.linspace(0.0, 1.0, len(demo))
             curves.append(np.stack([np.interp(phase, own, c) for c in demo.robot_positions.T], axis=1))
         self.period = demos[0].period
+        self.human_size = 2 * len(demos[0].human_axes)
         self.duration = float(np.mean([demo.duration for demo in demos]))
         self.phase = phase
         self.mean_robot = np.mean(curves, axis=0)
@@ -141,6 +142,7 @@ class MeanDemonstrationMethod:
         self._observed = 0
 
     def observe(self, human_state: np.ndarray) -> None:
+        checked_state(human_state, self.human_size, "human state")  # unused, but refused as the others refuse it
         self._observed += 1
 
     def predict(self, robot_state: np.ndarray) -> Prediction:

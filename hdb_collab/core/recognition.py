@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from hdb_collab.core.database import HierarchicalDatabase
-from hdb_collab.core.demonstrations import positions_of
+from hdb_collab.core.demonstrations import checked_state, positions_of
 from hdb_collab.core.trajectory import TimedPath
 
 SOLVERS = ("dp", "exhaustive")
@@ -301,12 +301,7 @@ class Recogniser:
 
     def observe(self, state: np.ndarray) -> None:
         """Append one raw human state ``(d_h,)`` sampled on the database period."""
-        state = np.asarray(state, dtype=float)
-        expected = (self.db.human.shape[1],)
-        if state.shape != expected:
-            raise ValueError(f"human state has shape {state.shape}, the model expects {expected}")
-        if not np.all(np.isfinite(state)):
-            raise ValueError("human state contains NaN or infinite values")
+        state = checked_state(state, self.db.human.shape[1], "human state")
         self._window.append(self.db.scaler.transform(state))
 
     @property

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from hdb_collab.core.demonstrations import checked_state
 from hdb_collab.core.dmp import DMP, DMPConfig
 from hdb_collab.core.trajectory import TimedPath, Trajectory
 
@@ -20,11 +21,10 @@ def synthesise(
     The result ends at the path's last point with zero velocity: the rollout's last sample, already
     close to the goal (the path is held there for its final stretch), is placed on it at rest.
     """
-    current = np.asarray(current_joints, dtype=float)
-    if current.shape != (path.points.shape[1],):
-        raise ValueError(f"current joints have shape {current.shape}, the path has {path.points.shape[1]} joints")
-    if not np.all(np.isfinite(current)):
-        raise ValueError("current joints must be finite")
+    joints = path.points.shape[1]  # the path's
+    current = checked_state(current_joints, joints, "current joint vector")
+    if current_velocity is not None:
+        current_velocity = checked_state(current_velocity, joints, "current joint velocity vector")
     if not (np.isfinite(period) and period > 0):
         raise ValueError(f"period must be positive, got {period}")
     n_samples = max(3, int(np.ceil(path.duration / period - 1e-9)) + 1)

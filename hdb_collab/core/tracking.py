@@ -27,7 +27,7 @@ from functools import lru_cache
 import numpy as np
 
 from hdb_collab.core.database import DatabaseConfig, HierarchicalDatabase
-from hdb_collab.core.demonstrations import Demonstration
+from hdb_collab.core.demonstrations import Demonstration, checked_state
 from hdb_collab.core.methods import Prediction
 from hdb_collab.core.trajectory import TimedPath
 
@@ -143,6 +143,7 @@ class DemonstrationTracker:
     def observe(self, human_state: np.ndarray) -> None:
         """One forward step: advance along the demonstrations, weigh by the new observation, prune."""
         cfg = self.config
+        human_state = checked_state(human_state, self.states.shape[1], "human state")
         if self.active is None:
             states, values = self._first_states, self._first_values
         else:
@@ -255,7 +256,7 @@ class HDBTrackMethod:
         self._count = 0
 
     def observe(self, human_state: np.ndarray) -> None:
-        human_state = np.asarray(human_state, dtype=float)
+        human_state = checked_state(human_state, self.db.human.shape[1], "human state")
         self.tracker.observe(human_state)
         if self._count == self._observed.shape[0]:
             self._observed = np.concatenate([self._observed, np.empty_like(self._observed)])
@@ -271,7 +272,7 @@ class HDBTrackMethod:
         task_posterior /= task_posterior.sum()
         order = np.argsort(-task_posterior, kind="stable")[: cfg.blend_tasks]
         ranked = [int(t) for t in order if task_posterior[t] >= _NEGLIGIBLE * task_posterior[order[0]]]
-        state = np.asarray(robot_state, dtype=float)
+        state = checked_state(robot_state, self.db.robot.shape[1], "robot state")
         answers = [self._task_answer(task, log_likelihood, index, state) for task in ranked]
         points, duration, made_of = answers[0]
         share = [1.0]

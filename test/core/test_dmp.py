@@ -84,10 +84,14 @@ def test_a_single_point_path_is_a_smooth_move_to_it():
 
 def test_synthesis_refuses_bad_input():
     path = TimedPath(times=[0.0, 1.0], points=[[0.0, 0.0], [1.0, 1.0]], duration=1.0)
-    with pytest.raises(ValueError, match="current joints have shape"):
+    with pytest.raises(ValueError, match="current joint vector has shape"):
         synthesise(path, np.zeros(3), 0.01)
     with pytest.raises(ValueError, match="finite"):
         synthesise(path, np.array([np.nan, 0.0]), 0.01)
+    with pytest.raises(ValueError, match="current joint velocity vector contains NaN"):
+        synthesise(path, np.zeros(2), 0.01, current_velocity=np.array([np.nan, 0.0]))
+    with pytest.raises(ValueError, match=r"current joint velocity vector has shape \(3,\)"):
+        synthesise(path, np.zeros(2), 0.01, current_velocity=np.zeros(3))
     with pytest.raises(ValueError):
         TimedPath(times=[0.0, 0.0], points=[[0.0], [1.0]], duration=1.0)
     with pytest.raises(ValueError):

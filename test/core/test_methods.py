@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from hdb_collab.core import DatabaseConfig, HierarchicalDatabase
-from hdb_collab.core.methods import HDBMethod, MeanDemonstrationMethod, make_method, method_arguments
+from hdb_collab.core.methods import METHODS, HDBMethod, MeanDemonstrationMethod, make_method, method_arguments
 
 
 def test_hdb_method_answers_with_the_recognised_robot_path(database, demos):
@@ -103,3 +103,24 @@ def test_unusable_method_options_are_refused_with_the_reason(options, reason):
         return
     with pytest.raises(ValueError, match=re.escape(reason)):
         method_arguments("hdb_track", options)
+
+
+@pytest.mark.parametrize("name", sorted(METHODS))
+def test_every_method_refuses_a_bad_state_by_name_and_keeps_answering(name, demos):
+    """A NaN or wrong-sized state is refused with its name, and the method's state is left intact."""
+    method = make_method(name).fit(demos[:-1])
+    test = demos[-1]
+    for state in test.human[:40]:
+        method.observe(state)
+    before = method.predict(test.robot[39]).robot_path.points
+    nan = test.human[40].copy()
+    nan[0] = np.nan
+    for bad, message in ((nan, "human state contains NaN"), (test.human[40, :2], r"human state has shape \(2,\)")):
+        with pytest.raises(ValueError, match=message):
+            method.observe(bad)
+    np.testing.assert_array_equal(method.predict(test.robot[39]).robot_path.points, before)
+    if name.startswith(("hdb_track", "ip")):  # the methods that read the robot's state
+        with pytest.raises(ValueError, match=r"robot state has shape \(3,\)"):
+            method.predict(test.robot[39, :3])
+    method.observe(test.human[40])
+    assert np.all(np.isfinite(method.predict(test.robot[40]).robot_path.points))

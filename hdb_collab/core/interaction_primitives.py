@@ -113,6 +113,11 @@ class InteractionPrimitives:
 
     def fit(self, demos: Sequence[Demonstration]) -> InteractionPrimitives:
         check_consistent(demos)
+        for demo in demos:
+            if len(demo) < 3:
+                raise DemonstrationError(
+                    f"demonstration {demo.name!r}: IP fits a DMP to it, which needs 3 samples, got {len(demo)}"
+                )
         cfg = self.config
         self.period = demos[0].period
         self.d_h, self.d_r = len(demos[0].human_axes), len(demos[0].joint_names)
@@ -179,6 +184,10 @@ class InteractionPrimitives:
         last = self.config.dtw_points - 1
         low = np.minimum(np.ceil(times / longest * last), last)
         high = np.maximum(np.minimum(np.floor(times / shortest * last), last), low)
+        # A warp steps at most one reference point from one sample to the next: where the reference
+        # is denser than the samples read (short demonstrations), a sample's band reaches on to the
+        # next one's, or no warp exists and the phase is undefined.
+        high[:-1] = np.maximum(high[:-1], low[1:] - 1)
         costs = dtw_costs(np.array(self._observed)[index] / self.human_scale, self.reference, low, high)
         phase = int(np.argmin(costs)) / last
         return phase, float(np.clip(now / phase, shortest, longest))

@@ -3,6 +3,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from hdb_collab.core.demonstrations import Demonstration, DemonstrationError, state_vectors
 from hdb_collab.core.dmp import DMP, DMPConfig
 from hdb_collab.core.interaction_primitives import InteractionPrimitives, IPConfig, dtw_costs, position_responses
 from hdb_collab.core.methods import make_method
@@ -99,6 +100,38 @@ def test_predictions_start_at_the_robot_and_end_near_the_true_goal(lasa):
     assert prediction.human_path.shape[1] == 2
     with pytest.raises(ValueError, match="robot state has shape"):
         ip.predict(test.robot[k, :2])
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(3, 400), st.sampled_from([0.0, 0.2]), st.integers(0, 2**32 - 1))
+def test_the_phase_is_found_on_short_demonstrations_too(length, margin, seed):
+    """Fewer samples than DTW reference points: the warp still exists, the phase is in (0, 1]."""
+    rng = np.random.default_rng(seed)
+    t = np.linspace(0.0, 1.0, length)
+    demos = [
+        Demonstration(
+            f"d{i}",
+            state_vectors(np.column_stack([np.sin(3 * t) + rng.normal(0, 0.05), t**2]), 0.01),
+            state_vectors(np.column_stack([t, np.cos(2 * t) * rng.uniform(0.9, 1.1)]), 0.01),
+            0.01,
+            ("x", "y"),
+            ("a", "b"),
+        )
+        for i in range(4)
+    ]
+    ip = InteractionPrimitives(IPConfig(duration_margin=margin)).fit(demos[:3])
+    for k, state in enumerate(demos[3].human):
+        ip.observe(state)
+        if k:
+            phase, duration = ip.phase()
+            assert 0.0 < phase <= 1.0 and np.isfinite(duration)
+    assert np.all(np.isfinite(ip.predict(demos[3].robot[-1]).robot_path.points))
+
+
+def test_a_demonstration_too_short_for_a_dmp_is_named():
+    two = Demonstration("two", np.zeros((2, 4)), np.zeros((2, 4)), 0.01, ("x", "y"), ("a", "b"))
+    with pytest.raises(DemonstrationError, match="'two'.*needs 3 samples, got 2"):
+        InteractionPrimitives().fit([two, two])
 
 
 def test_misuse_is_named(lasa):

@@ -144,7 +144,15 @@ def load_shape(name: str) -> list[LasaDemo]:
 
 
 def _parse_pair(spec: str) -> tuple[str, str, bool]:
-    """``(human, robot, coupled)`` of ``"H:R"`` or ``"H:R@coupled"``."""
+    """``(human, robot, coupled)`` of ``"H:R"`` or ``"H:R@coupled"``, two LASA shapes."""
+    human, robot, coupled = _split_pair(spec)
+    _check_name(human)
+    _check_name(robot)
+    return human, robot, coupled
+
+
+def _split_pair(spec: str) -> tuple[str, str, bool]:
+    """``(human, robot, coupled)`` of ``"H:R"`` or ``"H:R@coupled"``, the names not yet checked."""
     pair, _, variant = spec.partition("@") if isinstance(spec, str) else ("", "", "")
     parts = pair.split(":")
     if len(parts) != 2 or not all(part.strip() for part in parts):
@@ -155,9 +163,13 @@ def _parse_pair(spec: str) -> tuple[str, str, bool]:
     if variant not in ("", COUPLED):
         raise DemonstrationError(f"LASA pair {spec!r}: unknown variant {variant!r}; the only variant is {COUPLED!r}")
     human, robot = (part.strip() for part in parts)
-    _check_name(human)
-    _check_name(robot)
     return human, robot, variant == COUPLED
+
+
+def pair_label(spec: str) -> str:
+    """The task label of a pair's demonstrations: ``spec`` with its names stripped, ``"H:R[@coupled]"``."""
+    human, robot, coupled = _split_pair(spec)
+    return f"{human}:{robot}" + (f"@{COUPLED}" if coupled else "")
 
 
 def coupled_robot(human: np.ndarray, robot: np.ndarray) -> np.ndarray:
@@ -207,7 +219,7 @@ def load_pair(spec: str, timing: str = "recorded", period: float | None = None) 
             f"LASA pair {spec!r}: {human_name} has {len(humans)} demos but {robot_name} has {len(robots)}"
         )
     period = pair_period(spec) if period is None else float(period)
-    label = f"{human_name}:{robot_name}" + (f"@{COUPLED}" if coupled else "")
+    label = pair_label(spec)
     pair = []
     for index, (human, robot) in enumerate(zip(humans, robots, strict=True)):
         if timing == "samples":

@@ -12,6 +12,11 @@ def _is_handover(spec: str) -> bool:
     return isinstance(spec, str) and spec.startswith(handover.PREFIX)
 
 
+def task_label(spec: str) -> str:
+    """The spec as its demonstrations' task label has it (LASA names stripped); checks its form only."""
+    return spec if _is_handover(spec) else lasa.pair_label(spec)
+
+
 def load_pair(spec: str, timing: str = "recorded") -> list[Demonstration]:
     """LASA ``"H:R"`` or ``"H:R@coupled"``, or ``"handover:FAMILY"`` / ``"handover:all"``, in ``timing``."""
     if _is_handover(spec):
@@ -26,6 +31,13 @@ def load_tasks(specs: Sequence[str], timing: str = "recorded") -> list[Demonstra
         raise DemonstrationError(
             f"specs {list(specs)}: handovers (3-D, six joints) and LASA pairs do not share a database"
         )
-    if kinds == {True}:
-        return [demo for spec in specs for demo in load_pair(spec, timing)]  # one tracker period already
-    return lasa.load_tasks(specs, timing)
+    demos = (
+        [demo for spec in specs for demo in load_pair(spec, timing)]  # one tracker period already
+        if kinds == {True}
+        else lasa.load_tasks(specs, timing)
+    )
+    names = [demo.name for demo in demos]
+    repeated = sorted({name for name in names if names.count(name) > 1})
+    if repeated:
+        raise DemonstrationError(f"specs {list(specs)} hold demonstration {repeated[0]!r} more than once")
+    return demos

@@ -34,6 +34,7 @@ from hdb_collab.core.stream import HumanStream
 from hdb_collab.core.synthesis import synthesise
 from hdb_collab.core.trajectory import Trajectory
 from hdb_collab.datasets import DEFAULT_PAIRS, TIMINGS, load_pair, load_tasks
+from hdb_collab.datasets.specs import task_label
 
 DEFAULT_CONDITIONS: tuple[int, ...] = (5, 10, 15, 20, 25, 35, 50, 75, 90)
 DEFAULT_METHODS: tuple[str, ...] = ("hdb", "ip", "mean")
@@ -56,15 +57,17 @@ class EvaluationConfig:
     multi: bool = False  # one database of all pairs' demonstrations; the method must tell the task
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "pairs", tuple(self.pairs))
+        object.__setattr__(self, "pairs", tuple(task_label(pair) for pair in self.pairs))
         object.__setattr__(self, "conditions", tuple(self.conditions))
         object.__setattr__(self, "methods", tuple(self.methods))
         if not self.pairs or not self.methods or not self.conditions:
             raise ValueError("pairs, methods and conditions must not be empty")
         if any(not 0 < c < 100 for c in self.conditions):
             raise ValueError(f"conditions are observed percentages in (0, 100), got {list(self.conditions)}")
-        if len(set(self.conditions)) != len(self.conditions) or len(set(self.methods)) != len(self.methods):
-            raise ValueError("conditions and methods must not repeat")
+        for name, values in (("pairs", self.pairs), ("conditions", self.conditions), ("methods", self.methods)):
+            repeated = sorted({value for value in values if values.count(value) > 1}, key=str)
+            if repeated:
+                raise ValueError(f"{name} must not repeat: {repeated[0]!r} is given more than once")
         if self.timing not in TIMINGS:
             raise ValueError(f"unknown timing {self.timing!r}; choose one of {list(TIMINGS)}")
         if self.protocol not in PROTOCOLS:
@@ -284,7 +287,7 @@ def run_fold(task: FoldTask) -> tuple[list[dict], list[dict]]:
     # A spec's own demonstrations may hold several tasks (``handover:all``): only multi-task mode
     # picks the fold among the demonstrations of the fold's pair.
     test = [d for d in demos if d.task == task.pair][task.fold] if config.multi else demos[task.fold]
-    training = [d for d in demos if d is not test]
+    training = [d for d in demos if d.name != test.name]
     same_task = [d for d in training if d.task == test.task]
     runs, executed = [], []
     with threadpool_limits(1):

@@ -54,3 +54,19 @@ def test_a_spec_holding_several_tasks_is_one_pair_outside_multi_mode():
 
     results = evaluate(EvaluationConfig(pairs=("handover:all",), conditions=(50,), methods=("mean",)), progress=False)
     assert sorted({run["fold"] for run in results.runs}) == list(range(72))
+
+
+def test_a_pair_given_twice_is_refused_and_a_spaced_spec_is_its_own_task():
+    """A repeated pair would count its folds twice and, in multi mode, train on copies of the left-out
+    demonstration; specs overlapping in their demonstrations likewise."""
+    from hdb_collab.core.demonstrations import DemonstrationError
+    from hdb_collab.evaluation.runner import EvaluationConfig, FoldTask, run_fold
+
+    with pytest.raises(ValueError, match="pairs must not repeat: 'GShape:JShape'"):
+        EvaluationConfig(pairs=("GShape:JShape", " GShape : JShape"))
+    with pytest.raises(DemonstrationError, match="'handover:chest#0' more than once"):
+        load_tasks(["handover:all", "handover:chest"])
+    config = EvaluationConfig(pairs=("GShape: JShape", PAIRS[1]), conditions=(10,), methods=("mean",), multi=True)
+    assert config.pairs == tuple(PAIRS)
+    runs, _ = run_fold(FoldTask(config, config.pairs[0], 3, {"mean": lambda: make_method("mean")}))
+    assert [run["task_true"] for run in runs] == ["GShape:JShape"]

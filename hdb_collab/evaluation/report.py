@@ -88,6 +88,7 @@ def markdown_per_pair(results: Results, first: str, second: str) -> str:
     folds' noise (paired sign-flip test, p < ``SIGNIFICANCE``), and give the same test's p-value
     over all folds of all pairs (what the mean MSE compares).
     """
+    _check_methods(results, first, second)
     conditions = results.config.conditions
     lines = [
         f"| pair ({first} / {second}) | " + " | ".join(f"{c:g} %" for c in conditions) + " |",
@@ -124,6 +125,7 @@ def markdown_pairs_target(results: Results, first: str, second: str, at_least: i
     What a per-pair target asks of a method: the first row (no margin) is the chance of an equal
     method meeting it; the measured count of pairs lower is the last row.
     """
+    _check_methods(results, first, second)
     conditions, pairs = results.config.conditions, results.config.pairs
     errors = {c: [[_fold_errors(results, p, c, m) for m in (first, second)] for p in pairs] for c in conditions}
     lines = [
@@ -141,6 +143,12 @@ def markdown_pairs_target(results: Results, first: str, second: str, at_least: i
     measured = [sum(a.mean() < b.mean() for a, b in errors[c]) for c in conditions]
     lines.append("| measured: pairs lower | " + " | ".join(str(n) for n in measured) + " |")
     return "\n".join(lines)
+
+
+def _check_methods(results: Results, *methods: str) -> None:
+    missing = [m for m in methods if m not in results.config.methods]
+    if missing:
+        raise ValueError(f"method {missing[0]!r} was not run; the results hold {', '.join(results.config.methods)}")
 
 
 def _fold_errors(results: Results, pair: str, condition: float, method: str) -> np.ndarray:
@@ -194,6 +202,8 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--readme", type=Path, help="refill this README's '<!-- results: ... -->' blocks in place")
     args = parser.parse_args(argv)
+    if args.pairs_target is not None and not args.per_pair:
+        parser.error("--pairs-target compares the two methods of --per-pair: give --per-pair FIRST SECOND")
     if args.readme:
         text = args.readme.read_text()
         rendered = render_readme(text, args.readme.parent)
@@ -205,9 +215,12 @@ def main(argv: list[str] | None = None) -> int:
         print(f"### {path} ({results.config.protocol} protocol, {results.config.timing} timing)\n")
         print(markdown_summary(results) + "\n")
         if args.per_pair:
-            print(markdown_per_pair(results, *args.per_pair) + "\n")
-            if args.pairs_target is not None:
-                print(markdown_pairs_target(results, *args.per_pair, args.pairs_target) + "\n")
+            try:
+                print(markdown_per_pair(results, *args.per_pair) + "\n")
+                if args.pairs_target is not None:
+                    print(markdown_pairs_target(results, *args.per_pair, args.pairs_target) + "\n")
+            except ValueError as error:
+                parser.error(f"{path}: {error}")
     return 0
 
 

@@ -112,6 +112,16 @@ def test_the_paper_protocol_writes_results_and_figures(tmp_path, capsys):
     for malformed in ("per-pair hdb", "pairs-target hdb ip"):
         with pytest.raises(ValueError, match="pairs-target FIRST SECOND AT_LEAST"):
             report.render_readme(f"<!-- results: results.json {malformed} -->\n<!-- /results -->", tmp_path)
+    with pytest.raises(ValueError, match="method 'hdb_track' was not run; the results hold hdb, ip, mean"):
+        report.render_readme("<!-- results: results.json per-pair hdb_track ip -->\n<!-- /results -->", tmp_path)
+    capsys.readouterr()
+    for arguments, reason in (
+        (["--per-pair", "ip", "hdb_track"], "method 'hdb_track' was not run"),
+        (["--pairs-target", "8"], "give --per-pair FIRST SECOND"),
+    ):
+        with pytest.raises(SystemExit):
+            report.main([str(tmp_path / "results.json"), *arguments])
+        assert reason in capsys.readouterr().err
 
 
 def test_the_readme_tables_are_those_of_the_committed_results():

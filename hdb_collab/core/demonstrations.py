@@ -83,6 +83,10 @@ class Demonstration:
         object.__setattr__(self, "joint_names", tuple(self.joint_names))
         if not self.human_axes or not self.joint_names:
             raise DemonstrationError(f"demonstration {self.name!r}: human_axes and joint_names must not be empty")
+        for field, names in (("human_axes", self.human_axes), ("joint_names", self.joint_names)):
+            if len(set(names)) != len(names):
+                repeated = next(n for n in names if names.count(n) > 1)
+                raise DemonstrationError(f"demonstration {self.name!r}: {field} names {repeated!r} more than once")
         if not (np.isfinite(self.period) and self.period > 0):
             raise DemonstrationError(
                 f"demonstration {self.name!r}: period must be positive and finite, got {self.period}"

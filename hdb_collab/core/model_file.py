@@ -16,6 +16,7 @@ import hashlib
 import json
 import os
 import tempfile
+import typing
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -211,10 +212,13 @@ def load(path: str | Path) -> HierarchicalDatabase:
     for field in ("human_axes", "joint_names", "demo_names"):
         if not isinstance(header[field], list) or not all(isinstance(name, str) for name in header[field]):
             raise ModelFileError(f"model file {path}: header {field!r} must be a list of strings")
+        if len(set(header[field])) != len(header[field]):
+            raise ModelFileError(f"model file {path}: header {field!r} names one more than once")
     if not isinstance(header["sources"], dict) or not isinstance(header["parameters"], dict):
         raise ModelFileError(f"model file {path}: header 'sources' and 'parameters' must be objects")
+    _check_parameters(path, header["parameters"], DatabaseConfig)
     n_levels = header["levels"]
-    if not isinstance(n_levels, int) or n_levels < 1 or n_levels > len(arrays):
+    if isinstance(n_levels, bool) or not isinstance(n_levels, int) or n_levels < 1 or n_levels > len(arrays):
         raise ModelFileError(
             f"model file {path}: header 'levels' must be a positive integer, at most the {len(arrays)} arrays "
             f"stored, got {n_levels!r}"
@@ -249,7 +253,7 @@ def load(path: str | Path) -> HierarchicalDatabase:
     if np.any(scale <= 0):
         raise ModelFileError(f"model file {path}: 'scaler_scale' must be positive")
     t_d = header["t_D"]
-    if not isinstance(t_d, (int, float)) or not np.isfinite(t_d) or t_d <= 0:
+    if isinstance(t_d, bool) or not isinstance(t_d, (int, float)) or not np.isfinite(t_d) or t_d <= 0:
         raise ModelFileError(f"model file {path}: header 't_D' must be a positive number, got {t_d!r}")
     labels, parents, leaves = [], [], []
     previous_size = 1
@@ -263,6 +267,10 @@ def load(path: str | Path) -> HierarchicalDatabase:
         leaf = arrays[f"level{number}_is_leaf"]
         if leaf.dtype != bool or leaf.shape != parent.shape:
             raise ModelFileError(f"model file {path}: 'level{number}_is_leaf' must be bool of shape {parent.shape}")
+        if number > 1 and np.any(parent[labels[-1]] != labels[-2]):
+            raise ModelFileError(
+                f"model file {path}: 'level{number}_labels' do not nest under level {number - 1}'s nodes"
+            )
         parents.append(parent)
         leaves.append(leaf)
         previous_size = parent.shape[0]
@@ -288,6 +296,17 @@ def load(path: str | Path) -> HierarchicalDatabase:
     except (TypeError, ValueError) as error:
         raise ModelFileError(f"model file {path}: inconsistent contents ({error})") from None
     return db
+
+
+def _check_parameters(path: Path, parameters: dict, config: type) -> None:
+    """Every header parameter a field of ``config`` with a value of its type (an int for a float too)."""
+    hints = typing.get_type_hints(config)
+    for key, value in parameters.items():
+        kind = hints.get(key)
+        if kind is None:
+            raise ModelFileError(f"model file {path}: header parameter {key!r} is not one of {', '.join(hints)}")
+        if isinstance(value, bool) or not isinstance(value, int if kind is int else (int, float)):
+            raise ModelFileError(f"model file {path}: header parameter {key!r} must be {kind.__name__}, got {value!r}")
 
 
 class _Checker:

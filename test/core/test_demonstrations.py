@@ -30,6 +30,8 @@ def test_state_vectors_interleave_positions_and_central_velocities():
         ({"human": np.zeros((5, 3))}, "human states has 3 columns, expected 4"),
         ({"robot": np.zeros(5)}, "robot states must be 2-D"),
         ({"period": -1.0}, "period must be positive"),
+        ({"axes": ("x", "x")}, "human_axes names 'x' more than once"),
+        ({"joints": ("elbow", "elbow")}, "joint_names names 'elbow' more than once"),
     ],
 )
 def test_bad_demonstrations_name_the_demo_and_field(kwargs, fragment):

@@ -1,6 +1,7 @@
 import io
 import json
 import os
+import re
 import zipfile
 from pathlib import Path
 
@@ -46,6 +47,13 @@ def header_of(members):
 
 def set_header(members, header):
     members["header.npy"] = npy_bytes(np.frombuffer(json.dumps(header).encode(), dtype=np.uint8))
+
+
+def _with_consistent_checksums(members, header):
+    arrays = {n[:-4]: np.load(io.BytesIO(d)) for n, d in members.items() if n != "header.npy"}
+    header["checksum"] = model_file.arrays_checksum(arrays)
+    header[model_file.HEADER_CHECKSUM] = model_file.header_checksum(header)
+    set_header(members, header)
 
 
 def test_round_trip_is_exact(database, saved, demos):
@@ -193,11 +201,7 @@ def test_inconsistent_shapes_are_named(saved):
     def change(members):
         labels = np.load(io.BytesIO(members["level3_labels.npy"]))
         members["level3_labels.npy"] = npy_bytes(labels[:-1])
-        header = header_of(members)
-        arrays = {n[:-4]: np.load(io.BytesIO(d)) for n, d in members.items() if n != "header.npy"}
-        header["checksum"] = model_file.arrays_checksum(arrays)
-        header[model_file.HEADER_CHECKSUM] = model_file.header_checksum(header)
-        set_header(members, header)
+        _with_consistent_checksums(members, header_of(members))
 
     rewrite(saved, change)
     with pytest.raises(ModelFileError, match="'level3_labels' has shape"):
@@ -244,4 +248,32 @@ def test_a_garbled_array_header_inside_a_valid_zip_is_refused(saved):
 
     rewrite(saved, change)
     with pytest.raises(ModelFileError, match="truncated or corrupt"):
+        HierarchicalDatabase.load(saved)
+
+
+@pytest.mark.parametrize(
+    ("edit", "reason"),
+    [
+        (lambda h, m: h.update(t_D=True), "header 't_D' must be a positive number, got True"),
+        (lambda h, m: h.update(levels=True), "header 'levels' must be a positive integer"),
+        (lambda h, m: h["parameters"].update(min_node_size=2.5), "parameter 'min_node_size' must be int, got 2.5"),
+        (lambda h, m: h["parameters"].update(seed="x"), "parameter 'seed' must be int, got 'x'"),
+        (lambda h, m: h["parameters"].update(depth=3), "parameter 'depth' is not one of min_node_size"),
+        (lambda h, m: h.update(joint_names=["a", "a"]), "header 'joint_names' names one more than once"),
+        (
+            lambda h, m: m.update({"level2_labels.npy": npy_bytes(1 - np.load(io.BytesIO(m["level2_labels.npy"])))}),
+            "'level3_labels' do not nest under level 2's nodes",
+        ),
+    ],
+)
+def test_a_header_or_tree_that_passes_its_checksums_but_makes_no_sense_is_named(saved, edit, reason):
+    """Checksums catch damage; what a hand-edited (or foreign) file says is checked on its own."""
+
+    def change(members):
+        header = header_of(members)
+        edit(header, members)
+        _with_consistent_checksums(members, header)
+
+    rewrite(saved, change)
+    with pytest.raises(ModelFileError, match=re.escape(reason)):
         HierarchicalDatabase.load(saved)

@@ -212,7 +212,7 @@ def load(path: str | Path) -> HierarchicalDatabase:
     for field in ("human_axes", "joint_names", "demo_names"):
         if not isinstance(header[field], list) or not all(isinstance(name, str) for name in header[field]):
             raise ModelFileError(f"model file {path}: header {field!r} must be a list of strings")
-        if len(set(header[field])) != len(header[field]):
+        if field != "demo_names" and len(set(header[field])) != len(header[field]):  # bags of two tasks may share names
             raise ModelFileError(f"model file {path}: header {field!r} names one more than once")
     if not isinstance(header["sources"], dict) or not isinstance(header["parameters"], dict):
         raise ModelFileError(f"model file {path}: header 'sources' and 'parameters' must be objects")

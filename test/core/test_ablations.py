@@ -40,8 +40,8 @@ def test_hdb_no_human_builds_its_tree_on_elapsed_time(demos):
     np.testing.assert_array_equal(method.db.human[:, 1], 1.0)  # the clock's rate, exactly: no noise to scale up
     np.testing.assert_array_equal(method.db.scaler.scale[1], 1.0)
     k = 60
-    for _ in range(k):
-        method.observe(np.full(4, np.nan))  # the person's states are not even read
+    for state in np.random.default_rng(0).normal(size=(k, 4)) * 1e3:
+        method.observe(state)  # the person's states are only checked, never read
     prediction = method.predict(demos[0].robot[k - 1])
     assert prediction.human_path is None
     # The path starts at the node of the current time: the robot at about that time in every demo.

@@ -129,9 +129,11 @@ def test_the_phase_is_found_on_short_demonstrations_too(length, margin, seed):
 
 
 def test_a_demonstration_too_short_for_a_dmp_is_named():
-    two = Demonstration("two", np.zeros((2, 4)), np.zeros((2, 4)), 0.01, ("x", "y"), ("a", "b"))
-    with pytest.raises(DemonstrationError, match="'two'.*needs 3 samples, got 2"):
-        InteractionPrimitives().fit([two, two])
+    two, other = (
+        Demonstration(name, np.zeros((2, 4)), np.zeros((2, 4)), 0.01, ("x", "y"), ("a", "b")) for name in "ab"
+    )
+    with pytest.raises(DemonstrationError, match="'a'.*needs 3 samples, got 2"):
+        InteractionPrimitives().fit([two, other])
 
 
 def test_misuse_is_named(lasa):

@@ -4,7 +4,9 @@ A tracker does not deliver poses at ``t_D``; the window must be spaced ``t_D`` a
 (DESIGN.md 3). Positions are interpolated linearly at grid instants ``t_0 + j t_D`` and turned
 into state vectors with backward-difference velocities (no look-ahead, so no added latency; the
 first state takes the forward difference, as ``np.gradient`` does at the start of a
-demonstration). A gap longer than ``max_gap`` periods restarts the stream instead of bridging it.
+demonstration). A gap longer than ``max_gap`` periods restarts the stream instead of bridging it;
+so does a stamp that jumps back by more than that (a tracker restart, a looped bag, a sim-time
+reset: a new clock, not a late sample), while a smaller step back is a reordering and refused.
 """
 
 from __future__ import annotations
@@ -20,11 +22,15 @@ class StreamError(ValueError):
 
 @dataclass
 class StreamUpdate:
-    """States on the grid produced by one sample; ``restarted`` when a gap reset the stream first."""
+    """States on the grid produced by one sample; ``restarted`` when a gap reset the stream first
+    (``jumped`` too when the gap was the stamps jumping backwards); ``gap`` the step from the previous
+    stamp in seconds (negative: backwards; 0 for the first sample)."""
 
     states: list[np.ndarray] = field(default_factory=list)
     restarted: bool = False
     times: list[float] = field(default_factory=list)
+    jumped: bool = False
+    gap: float = 0.0
 
 
 class HumanStream:
@@ -37,6 +43,11 @@ class HumanStream:
             raise ValueError(f"max_gap must be at least one period, got {max_gap}")
         self.period, self.n_axes, self.max_gap = float(period), int(n_axes), float(max_gap)
         self.reset()
+
+    @property
+    def gap_bound(self) -> float:
+        """The longest step between stamps bridged, either way, in seconds."""
+        return self.max_gap * self.period
 
     def reset(self) -> None:
         self._start: float | None = None  # stamp of grid instant 0
@@ -58,13 +69,15 @@ class HumanStream:
             raise StreamError("sample contains NaN or infinite values")
         update = StreamUpdate()
         if self._last_stamp is not None:
-            if stamp < self._last_stamp:
+            step = stamp - self._last_stamp
+            if -self.gap_bound <= step < 0:
                 raise StreamError(f"stamp {stamp:.6f} is earlier than the previous one {self._last_stamp:.6f}")
-            if stamp == self._last_stamp:
+            if step == 0:
                 return update  # a repeated stamp carries no new instant
-            if stamp - self._last_stamp > self.max_gap * self.period:
+            update.gap = step
+            if abs(step) > self.gap_bound:
                 self.reset()
-                update.restarted = True
+                update.restarted, update.jumped = True, step < 0
         if self._start is None:
             self._start, self._last_stamp, self._last_position = stamp, stamp, position
             self._grid_position = position

@@ -24,7 +24,7 @@ from hdb_collab.core.database import HierarchicalDatabase
 from hdb_collab.core.demonstrations import Demonstration
 from hdb_collab.core.methods import HDBMethod, Method, Prediction, make_method, method_arguments
 from hdb_collab.core.recognition import RecognitionConfig
-from hdb_collab.core.stream import HumanStream, StreamError
+from hdb_collab.core.stream import HumanStream, StreamError, StreamUpdate
 
 NS = 1_000_000_000
 CALIBRATION_WINDOWS = 300  # windows of the training demonstrations that set a model's cost scale
@@ -162,12 +162,15 @@ class LiveUpdate:
 
 @dataclass(frozen=True)
 class Observation:
-    """What one sample did: states added, whether a gap restarted the window, whether it is a window update."""
+    """What one sample did: states added, whether a gap restarted the window (``jumped``: the stamps
+    jumped backwards, a new clock), whether it is a window update, and its step from the previous stamp (s)."""
 
     stamp_ns: int
     states: int
     restarted: bool
     update: bool
+    jumped: bool = False
+    gap: float = 0.0
 
 
 class LiveRecognition:
@@ -179,6 +182,7 @@ class LiveRecognition:
         self._origin: int | None = None  # stamps go to the stream in seconds from here (float precision)
         self.updates = 0  # window updates observed
         self.restarts = 0  # gaps that restarted the window
+        self.clock_jumps = 0  # of them, stamps jumping backwards by more than the gap bound
         self._install(model)
 
     @property
@@ -207,17 +211,19 @@ class LiveRecognition:
             self._origin = stamp_ns
         return (stamp_ns - self._origin) / NS
 
-    def _feed(self, stamp_ns: int, position: np.ndarray) -> tuple[int, bool]:
+    def _feed(self, stamp_ns: int, position: np.ndarray) -> StreamUpdate:
         update = self._stream.push(self._seconds(stamp_ns), position)
         if update.restarted:
             self._filled = 0
             self._recent.clear()
             self._model.method.reset()
+        if update.jumped:
+            self._samples.clear()  # on the old clock: never replayed, and the horizon would never drop them
         for state in update.states:
             self._model.method.observe(state)
             self._recent.append(state)
         self._filled += len(update.states)
-        return len(update.states), update.restarted
+        return update
 
     def observe(self, stamp_ns: int, position: np.ndarray) -> Observation:
         """Take one sample (integer nanoseconds, ``(len(axes),)``) into the stream and the method's window.
@@ -227,12 +233,14 @@ class LiveRecognition:
         position = np.asarray(position, dtype=float)
         if position.shape != (len(self._model.human_axes),):
             raise StreamError(f"position has shape {position.shape}, expected ({len(self._model.human_axes)},)")
-        added, restarted = self._feed(int(stamp_ns), position)
+        fed = self._feed(int(stamp_ns), position)
         self._remember(int(stamp_ns), position)
+        added = len(fed.states)
         update = added > 0 and self.ready
         self.updates += int(update)
-        self.restarts += int(restarted)
-        return Observation(int(stamp_ns), added, restarted, update)
+        self.restarts += int(fed.restarted)
+        self.clock_jumps += int(fed.jumped)
+        return Observation(int(stamp_ns), added, fed.restarted, update, fed.jumped, fed.gap)
 
     def predict(self, robot_state: np.ndarray | None = None) -> Prediction:
         """The method's answer for the window as it is now (after the newest observed update)."""
@@ -266,9 +274,8 @@ class LiveRecognition:
         for stamp_ns, position in samples:
             if position.shape != (len(model.human_axes),):
                 continue  # the new model reads other axes: its window fills from the next samples
-            added, _ = self._feed(stamp_ns, position)
+            replayed += len(self._feed(stamp_ns, position).states)
             self._remember(stamp_ns, position)
-            replayed += added
         return replayed
 
 

@@ -92,6 +92,7 @@ class Batch:
     updates: int = 0  # window updates observed in the batch
     superseded: int = 0  # updates not predicted: a newer one, or a gap that restarted the window, followed
     restarted: int = 0  # gaps that restarted the window
+    clock_jumps: list[float] = field(default_factory=list)  # of them, stamps jumping backwards: by how much (s)
     rejected: list[tuple[Sample, str]] = field(default_factory=list)  # samples the stream refused, with why
     newest: Sample | None = None  # the sample of the newest update
     prediction: Prediction | None = None
@@ -113,6 +114,8 @@ def process_batch(live: LiveRecognition, samples: list[Sample], robot_state: Cal
             continue
         if observation.restarted:  # a gap ended the window: its updates can no longer be answered
             batch.restarted += 1
+            if observation.jumped:
+                batch.clock_jumps.append(-observation.gap)
             batch.superseded += pending
             pending, batch.newest = 0, None
         if observation.update:

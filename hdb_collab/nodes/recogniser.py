@@ -363,6 +363,12 @@ class RecogniserNode(Node):
             kind = "NaN or infinite" if "NaN" in reason else "backwards" if "earlier" in reason else "other"
             self.rejected[kind] = self.rejected.get(kind, 0) + 1
             log.warning(f"human/pose ignored: {reason}", throttle_duration_sec=THROTTLE)
+        if batch.clock_jumps:
+            log.warning(
+                f"human/pose stamps jumped back {batch.clock_jumps[-1]:.3f} s (a tracker restart, a looped bag, "
+                "a sim-time reset): the window restarted on the new clock",
+                throttle_duration_sec=THROTTLE,
+            )
         if batch.restarted:
             self.gate.reset()
             log.info("a gap in human/pose restarted the window", throttle_duration_sec=THROTTLE)
@@ -478,6 +484,7 @@ class RecogniserNode(Node):
             "holds_sent": self.counts["holds"],
             "prediction_failures": self.counts["failed"],
             "window_restarts": live.restarts if live else 0,
+            "clock_jumps_backwards": live.clock_jumps if live else 0,
             "poses_received": self.inbox.received,
             "poses_without_model": self.counts["no_model"],
             "poses_wrong_frame": self.counts["wrong_frame"],

@@ -1,5 +1,7 @@
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from hdb_collab.core.stream import HumanStream, StreamError
 
@@ -67,3 +69,35 @@ def test_nanosecond_stamps_on_the_period_give_one_state_each():
     counts = [len(stream.push(t, np.zeros(2)).states) for t in stamps]
     assert counts[0] == 0  # the first sample only starts the stream
     assert counts[1] == 2 and set(counts[2:]) == {1}
+
+
+def test_a_clock_jumping_back_restarts_the_stream_and_a_small_step_back_is_refused():
+    """A tracker restart, a looped bag or a sim-time reset: the stream goes on from the new clock."""
+    stream = HumanStream(0.01, 1, max_gap=3)
+    for k in range(50):
+        stream.push(10 + k * 0.01, np.array([float(k)]))
+    with pytest.raises(StreamError, match="earlier"):
+        stream.push(10 + 0.49 - 0.03, np.array([0.0]))  # a reordering within the gap bound
+    update = stream.push(10 + 0.49 - 60, np.array([0.0]))
+    assert update.restarted and update.jumped and update.states == [] and update.gap == pytest.approx(-60)
+    answered = [len(stream.push(10 - 60 + 0.49 + k * 0.01, np.array([float(k)])).states) for k in range(1, 100)]
+    assert answered[0] == 2 and set(answered[1:]) == {1}  # every later sample on the new clock gives a state
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.floats(-0.2, 0.2, allow_nan=False), min_size=1, max_size=40))
+def test_a_step_is_refused_exactly_when_it_goes_back_within_the_gap_bound(steps):
+    """Relative to the newest sample taken: back by at most the bound is refused, further either way restarts."""
+    stream = HumanStream(0.01, 1, max_gap=5)
+    bound, last = stream.gap_bound, 1.0
+    stream.push(last, np.zeros(1))
+    for step in steps:
+        try:
+            update = stream.push(last + step, np.zeros(1))
+        except StreamError:
+            assert -bound <= (last + step) - last < 0
+            continue
+        assert not (-bound <= (last + step) - last < 0)
+        assert update.restarted == (abs((last + step) - last) > bound)
+        assert update.jumped == (update.restarted and step < 0)
+        last = last + step

@@ -105,16 +105,35 @@ def test_poses_in_another_frame_are_refused(rig, gshape, tally):
 
 def test_stamps_going_backwards_are_refused(rig, gshape, tally):
     group, driver = rig
-    driver.stream(segment(gshape, 300, 40), gshape.period)
+    newest = driver.stream(segment(gshape, 300, 40), gshape.period)[-1]
     before = counters(driver, settled(driver))
-    stamps = driver.stream(segment(gshape, 340, 10), gshape.period, stamps=lambda k, now: now - 2 * NS)
+    step = round(gshape.period * NS)  # a reordering: back by one to four periods, within the gap bound
+    stamps = driver.stream(segment(gshape, 340, 10), gshape.period, stamps=lambda k, now: newest - (1 + k % 4) * step)
     after = counters(driver, settled(driver))
     assert int(after["poses_rejected_backwards"]) - int(before.get("poses_rejected_backwards", 0)) == 10
+    assert after["clock_jumps_backwards"] == before["clock_jumps_backwards"]
     assert not paths_for(driver, stamps)
     assert "is earlier than the previous one" in group.log("hdb_recogniser", 200)
     stamps = driver.stream(segment(gshape, 350, 60), gshape.period)
     driver.wait_for(lambda: len(paths_for(driver, stamps)) >= 40, 10, "answers after the backwards stamps")
     tally.bad_input("pose: stamps going backwards", 10)
+
+
+def test_a_clock_jumping_back_restarts_the_window_and_is_answered(rig, gshape, tally):
+    """A tracker restart, ``hdb_replay --loop`` without ``--restamp``, a sim-time reset: a new clock, not late poses."""
+    group, driver = rig
+    before = counters(driver, settled(driver))
+    began = driver.now_ns()
+    stamps = driver.stream(segment(gshape, 300, 80), gshape.period, stamps=lambda k, now: now - 60 * NS)
+    driver.wait_for(lambda: len(paths_for(driver, stamps)) >= 50, 10, "answers on the clock 60 s behind")
+    after = counters(driver, settled(driver))
+    assert int(after["clock_jumps_backwards"]) - int(before["clock_jumps_backwards"]) == 1
+    assert int(after["poses_rejected"]) == int(before["poses_rejected"])
+    assert driver.status("hdb_recogniser", began).level == DiagnosticStatus.OK
+    assert re.search(r"human/pose stamps jumped back \d+\.\d{3} s", group.log("hdb_recogniser", 300))
+    stamps = driver.stream(segment(gshape, 380, 60), gshape.period)  # and forward again to the real clock
+    driver.wait_for(lambda: len(paths_for(driver, stamps)) >= 40, 10, "answers back on the real clock")
+    tally.bad_input("pose: clock jumping back 60 s (window restarted)")
 
 
 def test_a_burst_of_identical_stamps_gives_no_extra_update(rig, gshape, tally):

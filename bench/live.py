@@ -45,6 +45,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from hdb_collab.bags import bag_folders, demonstrations_from_bags, read_demonstration
 from hdb_collab.core import HierarchicalDatabase, RecognitionConfig
+from hdb_collab.core.stream import MAX_POSE_GAP
 from hdb_collab.live.conversions import NS, decode_joint_trajectory, encode_joint_trajectory, joint_trajectory_arrays
 from hdb_collab.live.processes import ProcessGroup, node_command, ros_domain
 from hdb_collab.live.recognition import expected_updates
@@ -65,7 +66,7 @@ NODE_COUNTS = {
     ),
     "hdb_synthesiser": ("paths_received", "trajectories_published", "superseded_newest_wins", "refused_unsafe"),
 }
-REPEAT_PAUSE = 20  # periods between repetitions of the movement (the recogniser's max_gap is 5)
+REPEAT_PAUSE = 2 * MAX_POSE_GAP  # seconds between repetitions of the movement (restarts the recogniser's window)
 
 
 def cpu_seconds(pid: int) -> float:
@@ -126,12 +127,12 @@ class Driver:
     def stream(self, positions: np.ndarray, period: float, rate: float, seconds: float) -> np.ndarray:
         """Send ``positions`` (sampled every ``period``) at ``rate`` Hz; returns the stamps sent.
 
-        The movement repeats with a pause of ``REPEAT_PAUSE`` periods in between, as a person
+        The movement repeats with a pause of ``REPEAT_PAUSE`` seconds in between, as a person
         doing the task again: the pause restarts the recogniser's window (longer than its
-        ``max_gap``), where a loop without one would jump from the end to the start.
+        ``max_pose_gap``), where a loop without one would jump from the end to the start.
         """
         duration = (len(positions) - 1) * period
-        cycle = duration + REPEAT_PAUSE * period
+        cycle = duration + REPEAT_PAUSE
         grid = np.arange(len(positions)) * period
         moments = np.arange(int(seconds * rate)) / rate
         moments = moments[moments % cycle <= duration]

@@ -15,8 +15,8 @@ hdb_recogniser:
     low_confidence_action: "hold"
     # recognition cost above which no path is sent, in units of the demos' own (0: off)
     max_cost: 3.0
-    # a gap longer than this many periods restarts the window
-    max_gap: 5.0
+    # seconds: poses further apart (or jumping back further) restart the window; at least the model's period
+    max_pose_gap: 0.15
     # registered method: hdb, or any other fitted on the model's demos
     method: "hdb"
     # the method's hyper-parameters as field=value, e.g. blend_tasks=1 (hdb: none)

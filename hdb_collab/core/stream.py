@@ -4,9 +4,14 @@ A tracker does not deliver poses at ``t_D``; the window must be spaced ``t_D`` a
 (DESIGN.md 3). Positions are interpolated linearly at grid instants ``t_0 + j t_D`` and turned
 into state vectors with backward-difference velocities (no look-ahead, so no added latency; the
 first state takes the forward difference, as ``np.gradient`` does at the start of a
-demonstration). A gap longer than ``max_gap`` periods restarts the stream instead of bridging it;
-so does a stamp that jumps back by more than that (a tracker restart, a looped bag, a sim-time
+demonstration). A gap longer than ``max_pose_gap`` seconds restarts the stream instead of bridging
+it; so does a stamp that jumps back by more than that (a tracker restart, a looped bag, a sim-time
 reset: a new clock, not a late sample), while a smaller step back is a reordering and refused.
+
+The bound is in seconds, not model periods: how long a stretch a straight line may bridge is a
+property of human movement, not of the model's sampling, so one default serves a 5.9 ms and a
+10 ms model and a 10-30 Hz camera tracker alike. It is never less than one period: a tracker at the
+model's own rate is never cut off.
 """
 
 from __future__ import annotations
@@ -14,6 +19,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+
+MAX_POSE_GAP = 0.15  # seconds: the default bound on a gap that is bridged (a 10 Hz tracker, with jitter)
 
 
 class StreamError(ValueError):
@@ -36,18 +43,17 @@ class StreamUpdate:
 class HumanStream:
     """Resamples ``(stamp, position)`` samples to state vectors ``[p_1, v_1, ...]`` every ``period``."""
 
-    def __init__(self, period: float, n_axes: int, max_gap: float = 5.0) -> None:
+    def __init__(self, period: float, n_axes: int, max_pose_gap: float = MAX_POSE_GAP) -> None:
         if not (np.isfinite(period) and period > 0):
             raise ValueError(f"period must be positive, got {period}")
-        if max_gap < 1:
-            raise ValueError(f"max_gap must be at least one period, got {max_gap}")
-        self.period, self.n_axes, self.max_gap = float(period), int(n_axes), float(max_gap)
+        check_max_pose_gap(max_pose_gap)
+        self.period, self.n_axes, self.max_pose_gap = float(period), int(n_axes), float(max_pose_gap)
         self.reset()
 
     @property
     def gap_bound(self) -> float:
-        """The longest step between stamps bridged, either way, in seconds."""
-        return self.max_gap * self.period
+        """The longest step between stamps bridged, either way, in seconds: ``max_pose_gap``, at least a period."""
+        return max(self.max_pose_gap, self.period)
 
     def reset(self) -> None:
         self._start: float | None = None  # stamp of grid instant 0
@@ -101,6 +107,11 @@ class HumanStream:
             self._emitted = j
         self._last_stamp, self._last_position = stamp, position
         return update
+
+
+def check_max_pose_gap(max_pose_gap: float) -> None:
+    if not (np.isfinite(max_pose_gap) and max_pose_gap > 0):
+        raise ValueError(f"max_pose_gap must be positive and finite (seconds), got {max_pose_gap}")
 
 
 def _state(position: np.ndarray, velocity: np.ndarray) -> np.ndarray:

@@ -24,7 +24,7 @@ from hdb_collab.core.database import HierarchicalDatabase
 from hdb_collab.core.demonstrations import Demonstration
 from hdb_collab.core.methods import HDBMethod, Method, Prediction, make_method, method_arguments
 from hdb_collab.core.recognition import RecognitionConfig
-from hdb_collab.core.stream import HumanStream, StreamError, StreamUpdate
+from hdb_collab.core.stream import MAX_POSE_GAP, HumanStream, StreamError, StreamUpdate
 
 NS = 1_000_000_000
 CALIBRATION_WINDOWS = 300  # windows of the training demonstrations that set a model's cost scale
@@ -176,13 +176,15 @@ class Observation:
 class LiveRecognition:
     """Feeds samples through ``HumanStream`` into the model's method; answers once per window update."""
 
-    def __init__(self, model: LiveModel, max_gap: float = 5.0, history: float = 1.0) -> None:
-        self.max_gap, self.history = float(max_gap), float(history)
+    def __init__(self, model: LiveModel, max_pose_gap: float = MAX_POSE_GAP, history: float = 1.0) -> None:
+        self.max_pose_gap, self.history = float(max_pose_gap), float(history)
         self._samples: deque[tuple[int, np.ndarray]] = deque()
         self._origin: int | None = None  # stamps go to the stream in seconds from here (float precision)
         self.updates = 0  # window updates observed
         self.restarts = 0  # gaps that restarted the window
         self.clock_jumps = 0  # of them, stamps jumping backwards by more than the gap bound
+        self.restarts_in_a_row = 0  # restarts since the last window update (poses too far apart: no answers)
+        self.last_gap = 0.0  # the step (s) before the newest restart
         self._install(model)
 
     @property
@@ -196,10 +198,15 @@ class LiveRecognition:
 
     def _install(self, model: LiveModel) -> None:
         self._model = model
-        self._stream = HumanStream(model.period, len(model.human_axes), self.max_gap)
+        self._stream = HumanStream(model.period, len(model.human_axes), self.max_pose_gap)
         self._filled = 0
         self._recent: deque[np.ndarray] = deque(maxlen=max(model.window, 1))
         model.method.reset()
+
+    @property
+    def gap_bound(self) -> float:
+        """The longest step between pose stamps bridged (s): ``max_pose_gap``, at least the model's period."""
+        return self._stream.gap_bound
 
     @property
     def recent_states(self) -> np.ndarray:
@@ -240,6 +247,11 @@ class LiveRecognition:
         self.updates += int(update)
         self.restarts += int(fed.restarted)
         self.clock_jumps += int(fed.jumped)
+        if fed.restarted:
+            self.restarts_in_a_row += 1
+            self.last_gap = fed.gap
+        if update:
+            self.restarts_in_a_row = 0
         return Observation(int(stamp_ns), added, fed.restarted, update, fed.jumped, fed.gap)
 
     def predict(self, robot_state: np.ndarray | None = None) -> Prediction:
@@ -318,9 +330,11 @@ class ConfidenceGate:
         self.low = False
 
 
-def expected_updates(stamps_ns: np.ndarray, period: float, window: int, max_gap: float = 5.0) -> np.ndarray:
+def expected_updates(
+    stamps_ns: np.ndarray, period: float, window: int, max_pose_gap: float = MAX_POSE_GAP
+) -> np.ndarray:
     """Which samples (by stamp) are window updates, as ``LiveRecognition`` counts them ``(N,)`` bool."""
-    stream = HumanStream(period, 1, max_gap)
+    stream = HumanStream(period, 1, max_pose_gap)
     origin = int(stamps_ns[0]) if len(stamps_ns) else 0
     filled, result = 0, np.zeros(len(stamps_ns), dtype=bool)
     for i, stamp in enumerate(np.asarray(stamps_ns, dtype=np.int64).tolist()):

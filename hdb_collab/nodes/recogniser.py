@@ -38,6 +38,7 @@ from trajectory_msgs.msg import JointTrajectory
 from hdb_collab.core import HierarchicalDatabase, ModelFileError, RecognitionConfig
 from hdb_collab.core.methods import METHODS
 from hdb_collab.core.model_file import file_sha256
+from hdb_collab.core.stream import MAX_POSE_GAP, check_max_pose_gap
 from hdb_collab.live.accounting import recogniser_line
 from hdb_collab.live.conversions import (
     NS,
@@ -73,7 +74,8 @@ from hdb_collab.nodes.common import (
 
 LOW_CONFIDENCE_ACTIONS = ("hold", "none")
 STALE_JOINT_STATE = 0.5  # seconds: an older joint state is not used as the robot's state
-RELOAD = {"method", "method_options", "window", "start_level", "cut_off", "transition_weight", "solver", "max_gap"}
+RELOAD = {"method", "method_options", "window", "start_level", "cut_off", "transition_weight", "solver", "max_pose_gap"}
+STARVED = 3  # window restarts in a row without an update: the poses are too far apart to be answered
 PARAMETERS = (
     "model_path",
     "method",
@@ -83,7 +85,7 @@ PARAMETERS = (
     "cut_off",
     "transition_weight",
     "solver",
-    "max_gap",
+    "max_pose_gap",
     "pose_queue_depth",
     "max_cost",
     "low_confidence_action",
@@ -121,8 +123,7 @@ def check_parameters(values: dict[str, object]) -> RecognitionConfig:
         )
     except ValueError as error:
         raise ValueError(str(error)) from None
-    if not (np.isfinite(values["max_gap"]) and values["max_gap"] >= 1):
-        raise ValueError(f"max_gap must be at least one period, got {values['max_gap']}")
+    check_max_pose_gap(values["max_pose_gap"])
     if values["pose_queue_depth"] < 1:
         raise ValueError(f"pose_queue_depth must be at least 1, got {values['pose_queue_depth']}")
     if not values["max_cost"] >= 0:
@@ -155,7 +156,12 @@ class RecogniserNode(Node):
         declare(self, "cut_off", 2.0, "keep nodes in sequences costing at most best + cut_off")
         declare(self, "transition_weight", 1.0, "lambda: weight of -log P(transition)")
         declare(self, "solver", "dp", "dp (dynamic programming) or exhaustive")
-        self.max_gap = declare(self, "max_gap", 5.0, "a gap longer than this many periods restarts the window")
+        self.max_pose_gap = declare(
+            self,
+            "max_pose_gap",
+            MAX_POSE_GAP,
+            "seconds: poses further apart (or jumping back further) restart the window; at least the model's period",
+        )
         depth = declare(self, "pose_queue_depth", 200, "poses queued by the middleware (best effort)")
         declare(
             self, "max_cost", 3.0, "recognition cost above which no path is sent, in units of the demos' own (0: off)"
@@ -222,7 +228,7 @@ class RecogniserNode(Node):
         self.config = config
         self.method = self.get_parameter("method").value
         self.method_options = self.get_parameter("method_options").value
-        self.max_gap = self.get_parameter("max_gap").value
+        self.max_pose_gap = self.get_parameter("max_pose_gap").value
         self.gate.max_cost = float(self.get_parameter("max_cost").value)
         if "model_path" in changed and self.get_parameter("model_path").value:
             self.request(self.get_parameter("model_path").value)
@@ -284,10 +290,10 @@ class RecogniserNode(Node):
             )
             return
         if self.live is None:
-            self.live = LiveRecognition(model, max_gap=self.max_gap)
+            self.live = LiveRecognition(model, max_pose_gap=self.max_pose_gap)
             replayed = 0
         else:
-            self.live.max_gap = self.max_gap
+            self.live.max_pose_gap = self.max_pose_gap
             replayed = self.live.swap(model)
         self.gate.reset()
         self.sha, self.model_in_use, self.last_refusal = sha, model.label, ""
@@ -372,6 +378,8 @@ class RecogniserNode(Node):
         if batch.restarted:
             self.gate.reset()
             log.info("a gap in human/pose restarted the window", throttle_duration_sec=THROTTLE)
+            if self.live.restarts_in_a_row >= STARVED:
+                log.warning(self.starved_message(), throttle_duration_sec=THROTTLE)
         self.counts["superseded"] += batch.superseded
         if batch.newest is None:
             return
@@ -460,6 +468,8 @@ class RecogniserNode(Node):
         robot = self.robot_joints()
         if robot is not None and not set(self.live.model.joint_names) <= set(robot):
             return ERROR, f"the model's joints {list(self.live.model.joint_names)} are not the robot's {robot}"
+        if self.live.restarts_in_a_row >= STARVED:
+            return WARN, self.starved_message()
         if self.gate.low:
             return (
                 WARN,
@@ -468,6 +478,14 @@ class RecogniserNode(Node):
         if not self.worker.alive and self.worker.batches:
             return ERROR, "the recognition thread stopped"
         return OK, f"using {self.model_in_use}"
+
+    def starved_message(self) -> str:
+        live, gap = self.live, self.live.last_gap
+        apart = f"poses {gap:.3f} s apart" if gap > 0 else f"stamps jumping back {-gap:.3f} s"
+        return (
+            f"no answers: every pose restarts the window ({live.restarts_in_a_row} in a row: {apart}, more than "
+            f"max_pose_gap {live.gap_bound:.3f} s); a tracker this slow needs a larger max_pose_gap"
+        )
 
     def publish_diagnostics(self) -> None:
         level, message = self.level()
@@ -485,6 +503,8 @@ class RecogniserNode(Node):
             "prediction_failures": self.counts["failed"],
             "window_restarts": live.restarts if live else 0,
             "clock_jumps_backwards": live.clock_jumps if live else 0,
+            "window_restarts_in_a_row": live.restarts_in_a_row if live else 0,
+            "max_pose_gap": live.gap_bound if live else self.max_pose_gap,
             "poses_received": self.inbox.received,
             "poses_without_model": self.counts["no_model"],
             "poses_wrong_frame": self.counts["wrong_frame"],

@@ -31,7 +31,7 @@ def test_irregular_stamps_are_resampled_on_the_period():
     rng = np.random.default_rng(1)
     stamps = np.cumsum(rng.uniform(0.002, 0.018, size=400))
     line = lambda t: np.stack([3 * t, -2 * t + 1], axis=-1)  # noqa: E731
-    states, times = stream_all(HumanStream(period, 2, max_gap=10), stamps, line(stamps))
+    states, times = stream_all(HumanStream(period, 2, max_pose_gap=0.1), stamps, line(stamps))
     np.testing.assert_allclose(np.diff(times), period, atol=1e-9)
     np.testing.assert_allclose(states[:, 0::2], line(times), atol=1e-9)
     np.testing.assert_allclose(states[:, 1::2], [[3.0, -2.0]] * len(times), atol=1e-6)
@@ -45,7 +45,7 @@ def test_a_fast_tracker_yields_one_state_per_period():
 
 
 def test_gaps_restart_repeats_are_ignored_and_backwards_stamps_refused():
-    stream = HumanStream(0.01, 1, max_gap=3)
+    stream = HumanStream(0.01, 1, max_pose_gap=0.03)
     for k in range(5):
         stream.push(k * 0.01, np.array([float(k)]))
     assert stream.push(0.04, np.array([9.0])).states == []
@@ -73,7 +73,7 @@ def test_nanosecond_stamps_on_the_period_give_one_state_each():
 
 def test_a_clock_jumping_back_restarts_the_stream_and_a_small_step_back_is_refused():
     """A tracker restart, a looped bag or a sim-time reset: the stream goes on from the new clock."""
-    stream = HumanStream(0.01, 1, max_gap=3)
+    stream = HumanStream(0.01, 1, max_pose_gap=0.03)
     for k in range(50):
         stream.push(10 + k * 0.01, np.array([float(k)]))
     with pytest.raises(StreamError, match="earlier"):
@@ -88,7 +88,7 @@ def test_a_clock_jumping_back_restarts_the_stream_and_a_small_step_back_is_refus
 @given(st.lists(st.floats(-0.2, 0.2, allow_nan=False), min_size=1, max_size=40))
 def test_a_step_is_refused_exactly_when_it_goes_back_within_the_gap_bound(steps):
     """Relative to the newest sample taken: back by at most the bound is refused, further either way restarts."""
-    stream = HumanStream(0.01, 1, max_gap=5)
+    stream = HumanStream(0.01, 1, max_pose_gap=0.05)
     bound, last = stream.gap_bound, 1.0
     stream.push(last, np.zeros(1))
     for step in steps:

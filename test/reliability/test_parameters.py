@@ -15,7 +15,7 @@ AT_START = {
     "recogniser unknown solver": ("recogniser", ["solver:=magic"], "unknown solver 'magic'"),
     "recogniser start_level < 1": ("recogniser", ["start_level:=0"], "start_level must be at least 1"),
     "recogniser negative cut_off": ("recogniser", ["cut_off:=-1.0"], "cut_off must be finite and non-negative"),
-    "recogniser max_gap under a period": ("recogniser", ["max_gap:=0.5"], "max_gap must be at least one period"),
+    "recogniser max_pose_gap not positive": ("recogniser", ["max_pose_gap:=0.0"], "max_pose_gap must be positive"),
     "recogniser unknown method": ("recogniser", ["method:=nope"], "method 'nope' is not registered"),
     "recogniser method option out of range": (
         "recogniser",
@@ -104,7 +104,7 @@ AT_RUNTIME = {
     "hdb_recogniser": {
         "window": (0, "window must be at least 1"),
         "solver": ("magic", "unknown solver 'magic'"),
-        "max_gap": (0.2, "max_gap must be at least one period"),
+        "max_pose_gap": (-0.2, "max_pose_gap must be positive"),
         "method": ("nope", "method 'nope' is not registered"),
         "method_options": (["blend_tasks=1"], "method hdb takes no method_options"),
         "low_confidence_action": ("panic", "low_confidence_action must be one of"),

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticStatus
 
+from hdb_collab.core.stream import MAX_POSE_GAP
 from hdb_collab.live.accounting import recogniser_counts, unaccounted
 from hdb_collab.live.conversions import NS
 from hdb_collab.live.processes import ProcessGroup, node_command, ros_domain
@@ -152,7 +153,7 @@ def test_a_gap_restarts_the_window_instead_of_bridging_it(rig, gshape, tally):
     group, driver = rig
     driver.stream(segment(gshape, 460, 60), gshape.period)
     before = counters(driver, settled(driver))
-    time.sleep(20 * gshape.period)  # the tracker lost the person for 20 periods (max_gap is 5)
+    time.sleep(2 * MAX_POSE_GAP)  # the tracker lost the person for twice max_pose_gap
     stamps = driver.stream(segment(gshape, 540, 60), gshape.period, steady=True)
     after = counters(driver, settled(driver))
     assert int(after["window_restarts"]) - int(before["window_restarts"]) == 1
@@ -163,7 +164,44 @@ def test_a_gap_restarts_the_window_instead_of_bridging_it(rig, gshape, tally):
     assert stamps[0] not in answered and answered <= fresh
     driver.wait_for(lambda: len(paths_for(driver, stamps)) >= 20, 10, "answers after the gap")
     assert "a gap in human/pose restarted the window" in group.log("hdb_recogniser", 200)
-    tally.bad_input("pose: gap longer than max_gap (window restarted)")
+    tally.bad_input("pose: gap longer than max_pose_gap (window restarted)")
+
+
+def at_rate(gshape, start: int, seconds: float, rate: float) -> np.ndarray:
+    """The left-out movement from sample ``start`` as a tracker at ``rate`` Hz sees it."""
+    return gshape.human[start + np.round(np.arange(0, seconds, 1 / rate) / gshape.period).astype(int)]
+
+
+def test_a_30_hz_camera_tracker_is_answered(rig, gshape):
+    """Poses 33 ms apart, 5.6 model periods: bridged (the gap bound is in seconds), one answer per pose."""
+    group, driver = rig
+    before = counters(driver, settled(driver))
+    stamps = driver.stream(at_rate(gshape, 100, 2.0, 30), gshape.period, rate=30, steady=True)
+    driver.wait_for(lambda: len(paths_for(driver, stamps)) >= 50, 10, "answers to a 30 Hz tracker")
+    after = counters(driver, settled(driver))
+    assert int(after["window_restarts"]) - int(before["window_restarts"]) == 1  # the pause before only
+    assert after["window_restarts_in_a_row"] == "0"
+
+
+def test_a_tracker_too_slow_to_answer_is_told_why(rig, gshape, tally):
+    """Poses further apart than max_pose_gap: every one restarts the window; /diagnostics says so (WARN)."""
+    group, driver = rig
+    began = driver.now_ns()
+    stamps = driver.stream(at_rate(gshape, 100, 2.0, 4), gshape.period, rate=4, steady=True)
+    driver.wait_for(lambda: level(driver, began) == DiagnosticStatus.WARN, 10, "a warning about the slow poses")
+    status = driver.status("hdb_recogniser", began)
+    assert "every pose restarts the window" in status.message and "max_pose_gap" in status.message, status.message
+    assert int(driver.status_values("hdb_recogniser", began)["window_restarts_in_a_row"]) >= 3
+    assert not paths_for(driver, stamps)
+    assert re.search(
+        r"no answers: every pose restarts the window \(\d+ in a row: poses 0\.250 s apart",
+        group.log("hdb_recogniser", 200),
+    )
+    began = driver.now_ns()
+    stamps = driver.stream(segment(gshape, 200, 60), gshape.period)
+    driver.wait_for(lambda: len(paths_for(driver, stamps)) >= 40, 10, "answers at the model's rate again")
+    driver.wait_for(lambda: level(driver, began) == DiagnosticStatus.OK, 10, "diagnostics back to OK")
+    tally.bad_input("pose: tracker slower than max_pose_gap (told, WARN)")
 
 
 def test_a_pose_far_outside_the_demonstrations_sends_one_hold_and_reports_low_confidence(rig, gshape, tally):

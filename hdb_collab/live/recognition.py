@@ -27,6 +27,7 @@ from hdb_collab.core.recognition import RecognitionConfig
 from hdb_collab.core.stream import MAX_POSE_GAP, HumanStream, StreamError, StreamUpdate
 
 NS = 1_000_000_000
+REGAIN = 0.8  # once confidence is lost, answers are confident again only at this share of max_cost or below
 CALIBRATION_WINDOWS = 300  # windows of the training demonstrations that set a model's cost scale
 
 
@@ -305,20 +306,31 @@ class ConfidenceGate:
 
     A person far from every demonstration gives a path no demonstration supports: the robot should
     hold, not follow it. Counts what it withheld and remembers the newest cost for diagnostics.
+
+    With hysteresis: once an answer is withheld, answers are confident again only at a cost of at
+    most ``regain`` times ``max_cost``. A cost hovering at ``max_cost`` would otherwise flip the
+    gate every update, and every flip sends a hold and resumes the robot.
     """
 
-    def __init__(self, max_cost: float) -> None:
+    def __init__(self, max_cost: float, regain: float = REGAIN) -> None:
         if not (max_cost >= 0):
             raise ValueError(f"max_cost must be non-negative (0: off), got {max_cost}")
-        self.max_cost = float(max_cost)
+        if not (0 < regain <= 1):
+            raise ValueError(f"regain must be in (0, 1] (a share of max_cost), got {regain}")
+        self.max_cost, self.regain = float(max_cost), float(regain)
         self.low = False
         self.withheld = 0
         self.last_cost = float("nan")
 
+    @property
+    def threshold(self) -> float:
+        """The highest cost judged confident now: ``max_cost``, or ``regain * max_cost`` once confidence is lost."""
+        return self.max_cost * (self.regain if self.low else 1.0)
+
     def judge(self, model: LiveModel, prediction: Prediction, recent_states: np.ndarray) -> Confidence:
         cost = model.cost_per_state(prediction, recent_states)
         self.last_cost = cost
-        confident = self.max_cost == 0 or not np.isfinite(self.max_cost) or cost <= self.max_cost
+        confident = self.max_cost == 0 or not np.isfinite(self.max_cost) or cost <= self.threshold
         confident = confident and bool(np.isfinite(cost))
         lost = not confident and not self.low
         self.low = not confident

@@ -392,7 +392,8 @@ class RecogniserNode(Node):
         if not verdict.confident:
             self.counts["withheld"] += 1
             log.warning(
-                f"low confidence: recognition cost {verdict.cost:.3g} per state > max_cost {self.gate.max_cost:.3g}; "
+                f"low confidence: recognition cost {verdict.cost:.3g} per state > {self.gate.threshold:.3g} "
+                f"(max_cost {self.gate.max_cost:.3g}, once lost {self.gate.regain:g} of it); "
                 "the person is far from every demonstration, no path sent",
                 throttle_duration_sec=THROTTLE,
             )
@@ -448,7 +449,9 @@ class RecogniserNode(Node):
             return
         state = self.robot_state()
         if state is None:
-            self.get_logger().warning("low confidence and the robot's joints are unknown: no hold sent")
+            self.get_logger().warning(
+                "low confidence and the robot's joints are unknown: no hold sent", throttle_duration_sec=THROTTLE
+            )
             return
         here = state[0::2]
         duration = float(self.get_parameter("hold_duration").value)
@@ -458,7 +461,7 @@ class RecogniserNode(Node):
         if not published(self, self.path_pub, still):
             return
         self.counts["holds"] += 1
-        self.get_logger().warning(f"low confidence: hold sent at {here.tolist()}")
+        self.get_logger().warning(f"low confidence: hold sent at {here.tolist()}", throttle_duration_sec=THROTTLE)
 
     # --- diagnostics --------------------------------------------------------------------------
 
@@ -473,7 +476,8 @@ class RecogniserNode(Node):
         if self.gate.low:
             return (
                 WARN,
-                f"low confidence: recognition cost {self.gate.last_cost:.3g} > max_cost {self.gate.max_cost:.3g}",
+                f"low confidence: recognition cost {self.gate.last_cost:.3g}, confident again at "
+                f"{self.gate.threshold:.3g} or below (max_cost {self.gate.max_cost:.3g})",
             )
         if not self.worker.alive and self.worker.batches:
             return ERROR, "the recognition thread stopped"

@@ -7,6 +7,8 @@ import time
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from hdb_collab.core import RecognitionConfig
 from hdb_collab.core.methods import HDBMethod
@@ -185,6 +187,42 @@ def test_the_confidence_gate_withholds_far_poses_and_asks_for_one_hold(database,
     assert sum(v.lost for _, v in verdicts) == 1 and gate.withheld >= len(away) - 4
     with pytest.raises(ValueError, match="max_cost"):
         ConfidenceGate(-1.0)
+
+
+class CostIs:
+    """A stand-in model whose cost per state is the "prediction" itself (a float)."""
+
+    @staticmethod
+    def cost_per_state(prediction, recent_states):
+        return prediction
+
+
+def test_a_cost_hovering_at_max_cost_loses_confidence_once():
+    """2.95, 3.05, 2.95, ... at max_cost 3: one hold, then withheld until the cost falls to regain * max_cost."""
+    gate = ConfidenceGate(3.0)
+    verdicts = [gate.judge(CostIs, cost, None) for cost in [2.95, 3.05] * 20]
+    assert verdicts[0].confident and not verdicts[1].confident
+    assert sum(v.lost for v in verdicts) == 1 and gate.low and gate.withheld == 39
+    assert not gate.judge(CostIs, 2.5, None).confident  # above 0.8 * 3
+    assert gate.judge(CostIs, 2.4, None).confident and not gate.low and gate.threshold == 3.0
+    with pytest.raises(ValueError, match="regain"):
+        ConfidenceGate(3.0, regain=0.0)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.lists(st.floats(0.0, 6.0, allow_nan=False), min_size=1, max_size=60),
+    st.floats(0.1, 1.0),
+)
+def test_confidence_is_lost_above_max_cost_and_regained_only_at_regain_times_it(costs, regain):
+    gate = ConfidenceGate(3.0, regain=regain)
+    low = False
+    for cost in costs:
+        verdict = gate.judge(CostIs, cost, None)
+        assert verdict.confident == (cost <= (regain * 3.0 if low else 3.0))
+        assert verdict.lost == (not low and not verdict.confident)  # a hold only when confidence is first lost
+        low = not verdict.confident
+    assert gate.low == low
 
 
 def test_the_cost_of_a_method_without_one_is_the_distance_to_the_nearest_node(database, demos):

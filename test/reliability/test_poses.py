@@ -239,6 +239,39 @@ def test_a_pose_far_outside_the_demonstrations_sends_one_hold_and_reports_low_co
     tally.bad_input("pose: far outside the demonstrated space (hold, low confidence)")
 
 
+def test_a_cost_hovering_at_max_cost_sends_one_hold(rig, gshape, tally):
+    """A person standing still alternately just above and just below max_cost: one hold, not one per flip."""
+    group, driver = rig
+    span, rest = np.ptp(gshape.human, axis=0), gshape.human[300]
+
+    def still(share: float, count: int) -> np.ndarray:
+        return np.tile(rest + share * span, (count, 1))
+
+    driver.keep_joints(JOINTS, [1.5, -2.5])
+    try:
+        cost = {}
+        for share in (1.0, 1.1):
+            driver.stream(still(share, 30), gshape.period, steady=True)
+            cost[share] = float(counters(driver, settled(driver))["last_cost_per_state"])
+        assert cost[1.0] * 1.02 < cost[1.1] < cost[1.0] * 1.4, cost  # both within the band the test needs
+        hover = (cost[1.0] + cost[1.1]) / 2  # the lower cost is above REGAIN (0.8) of it
+        assert all(r.successful for r in driver.set_parameters("hdb_recogniser", {"max_cost": hover}))
+        before = counters(driver, settled(driver))
+        began = driver.now_ns()
+        blocks = np.concatenate([still(1.1 if k % 2 == 0 else 1.0, 25) for k in range(6)])
+        driver.stream(blocks, gshape.period, steady=True)
+        after = counters(driver, settled(driver))
+        delta = {k: int(after[k]) - int(before[k]) for k in before if before[k].lstrip("-").isdigit()}
+        assert delta["holds_sent"] == 1 and delta["paths_published"] == 0, delta
+        assert delta["withheld_low_confidence"] >= 100, delta
+        assert level(driver, began) == DiagnosticStatus.WARN
+        assert "confident again at" in driver.status("hdb_recogniser", began).message
+    finally:
+        driver.keep_joints(None)
+        driver.set_parameters("hdb_recogniser", {"max_cost": 3.0})
+    tally.bad_input("pose: recognition cost hovering at max_cost (one hold)")
+
+
 def test_nothing_was_lost_and_the_node_stayed_up(rig, tally):
     group, driver = rig
     assert group.alive("hdb_recogniser")

@@ -4,7 +4,14 @@ A tracker does not deliver poses at ``t_D``; the window must be spaced ``t_D`` a
 (DESIGN.md 3). Positions are interpolated linearly at grid instants ``t_0 + j t_D`` and turned
 into state vectors with backward-difference velocities (no look-ahead, so no added latency; the
 first state takes the forward difference, as ``np.gradient`` does at the start of a
-demonstration). A gap longer than ``max_gap`` periods restarts the stream instead of bridging it.
+demonstration). A gap longer than ``max_pose_gap`` seconds restarts the stream instead of bridging
+it; so does a stamp that jumps back by more than that (a tracker restart, a looped bag, a sim-time
+reset: a new clock, not a late sample), while a smaller step back is a reordering and refused.
+
+The bound is in seconds, not model periods: how long a stretch a straight line may bridge is a
+property of human movement, not of the model's sampling, so one default serves a 5.9 ms and a
+10 ms model and a 10-30 Hz camera tracker alike. It is never less than one period: a tracker at the
+model's own rate is never cut off.
 """
 
 from __future__ import annotations
@@ -13,6 +20,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+MAX_POSE_GAP = 0.15  # seconds: the default bound on a gap that is bridged (a 10 Hz tracker, with jitter)
+
 
 class StreamError(ValueError):
     """A sample the stream cannot take (wrong shape, not finite, stamp going backwards)."""
@@ -20,23 +29,31 @@ class StreamError(ValueError):
 
 @dataclass
 class StreamUpdate:
-    """States on the grid produced by one sample; ``restarted`` when a gap reset the stream first."""
+    """States on the grid produced by one sample; ``restarted`` when a gap reset the stream first
+    (``jumped`` too when the gap was the stamps jumping backwards); ``gap`` the step from the previous
+    stamp in seconds (negative: backwards; 0 for the first sample)."""
 
     states: list[np.ndarray] = field(default_factory=list)
     restarted: bool = False
     times: list[float] = field(default_factory=list)
+    jumped: bool = False
+    gap: float = 0.0
 
 
 class HumanStream:
     """Resamples ``(stamp, position)`` samples to state vectors ``[p_1, v_1, ...]`` every ``period``."""
 
-    def __init__(self, period: float, n_axes: int, max_gap: float = 5.0) -> None:
+    def __init__(self, period: float, n_axes: int, max_pose_gap: float = MAX_POSE_GAP) -> None:
         if not (np.isfinite(period) and period > 0):
             raise ValueError(f"period must be positive, got {period}")
-        if max_gap < 1:
-            raise ValueError(f"max_gap must be at least one period, got {max_gap}")
-        self.period, self.n_axes, self.max_gap = float(period), int(n_axes), float(max_gap)
+        check_max_pose_gap(max_pose_gap)
+        self.period, self.n_axes, self.max_pose_gap = float(period), int(n_axes), float(max_pose_gap)
         self.reset()
+
+    @property
+    def gap_bound(self) -> float:
+        """The longest step between stamps bridged, either way, in seconds: ``max_pose_gap``, at least a period."""
+        return max(self.max_pose_gap, self.period)
 
     def reset(self) -> None:
         self._start: float | None = None  # stamp of grid instant 0
@@ -58,13 +75,15 @@ class HumanStream:
             raise StreamError("sample contains NaN or infinite values")
         update = StreamUpdate()
         if self._last_stamp is not None:
-            if stamp < self._last_stamp:
+            step = stamp - self._last_stamp
+            if -self.gap_bound <= step < 0:
                 raise StreamError(f"stamp {stamp:.6f} is earlier than the previous one {self._last_stamp:.6f}")
-            if stamp == self._last_stamp:
+            if step == 0:
                 return update  # a repeated stamp carries no new instant
-            if stamp - self._last_stamp > self.max_gap * self.period:
+            update.gap = step
+            if abs(step) > self.gap_bound:
                 self.reset()
-                update.restarted = True
+                update.restarted, update.jumped = True, step < 0
         if self._start is None:
             self._start, self._last_stamp, self._last_position = stamp, stamp, position
             self._grid_position = position
@@ -88,6 +107,11 @@ class HumanStream:
             self._emitted = j
         self._last_stamp, self._last_position = stamp, position
         return update
+
+
+def check_max_pose_gap(max_pose_gap: float) -> None:
+    if not (np.isfinite(max_pose_gap) and max_pose_gap > 0):
+        raise ValueError(f"max_pose_gap must be positive and finite (seconds), got {max_pose_gap}")
 
 
 def _state(position: np.ndarray, velocity: np.ndarray) -> np.ndarray:

@@ -24,9 +24,10 @@ from hdb_collab.core.database import HierarchicalDatabase
 from hdb_collab.core.demonstrations import Demonstration
 from hdb_collab.core.methods import HDBMethod, Method, Prediction, make_method, method_arguments
 from hdb_collab.core.recognition import RecognitionConfig
-from hdb_collab.core.stream import HumanStream, StreamError
+from hdb_collab.core.stream import MAX_POSE_GAP, HumanStream, StreamError, StreamUpdate
 
 NS = 1_000_000_000
+REGAIN = 0.8  # once confidence is lost, answers are confident again only at this share of max_cost or below
 CALIBRATION_WINDOWS = 300  # windows of the training demonstrations that set a model's cost scale
 
 
@@ -162,23 +163,29 @@ class LiveUpdate:
 
 @dataclass(frozen=True)
 class Observation:
-    """What one sample did: states added, whether a gap restarted the window, whether it is a window update."""
+    """What one sample did: states added, whether a gap restarted the window (``jumped``: the stamps
+    jumped backwards, a new clock), whether it is a window update, and its step from the previous stamp (s)."""
 
     stamp_ns: int
     states: int
     restarted: bool
     update: bool
+    jumped: bool = False
+    gap: float = 0.0
 
 
 class LiveRecognition:
     """Feeds samples through ``HumanStream`` into the model's method; answers once per window update."""
 
-    def __init__(self, model: LiveModel, max_gap: float = 5.0, history: float = 1.0) -> None:
-        self.max_gap, self.history = float(max_gap), float(history)
+    def __init__(self, model: LiveModel, max_pose_gap: float = MAX_POSE_GAP, history: float = 1.0) -> None:
+        self.max_pose_gap, self.history = float(max_pose_gap), float(history)
         self._samples: deque[tuple[int, np.ndarray]] = deque()
         self._origin: int | None = None  # stamps go to the stream in seconds from here (float precision)
         self.updates = 0  # window updates observed
         self.restarts = 0  # gaps that restarted the window
+        self.clock_jumps = 0  # of them, stamps jumping backwards by more than the gap bound
+        self.restarts_in_a_row = 0  # restarts since the last window update (poses too far apart: no answers)
+        self.last_gap = 0.0  # the step (s) before the newest restart
         self._install(model)
 
     @property
@@ -192,10 +199,15 @@ class LiveRecognition:
 
     def _install(self, model: LiveModel) -> None:
         self._model = model
-        self._stream = HumanStream(model.period, len(model.human_axes), self.max_gap)
+        self._stream = HumanStream(model.period, len(model.human_axes), self.max_pose_gap)
         self._filled = 0
         self._recent: deque[np.ndarray] = deque(maxlen=max(model.window, 1))
         model.method.reset()
+
+    @property
+    def gap_bound(self) -> float:
+        """The longest step between pose stamps bridged (s): ``max_pose_gap``, at least the model's period."""
+        return self._stream.gap_bound
 
     @property
     def recent_states(self) -> np.ndarray:
@@ -207,17 +219,19 @@ class LiveRecognition:
             self._origin = stamp_ns
         return (stamp_ns - self._origin) / NS
 
-    def _feed(self, stamp_ns: int, position: np.ndarray) -> tuple[int, bool]:
+    def _feed(self, stamp_ns: int, position: np.ndarray) -> StreamUpdate:
         update = self._stream.push(self._seconds(stamp_ns), position)
         if update.restarted:
             self._filled = 0
             self._recent.clear()
             self._model.method.reset()
+        if update.jumped:
+            self._samples.clear()  # on the old clock: never replayed, and the horizon would never drop them
         for state in update.states:
             self._model.method.observe(state)
             self._recent.append(state)
         self._filled += len(update.states)
-        return len(update.states), update.restarted
+        return update
 
     def observe(self, stamp_ns: int, position: np.ndarray) -> Observation:
         """Take one sample (integer nanoseconds, ``(len(axes),)``) into the stream and the method's window.
@@ -227,12 +241,19 @@ class LiveRecognition:
         position = np.asarray(position, dtype=float)
         if position.shape != (len(self._model.human_axes),):
             raise StreamError(f"position has shape {position.shape}, expected ({len(self._model.human_axes)},)")
-        added, restarted = self._feed(int(stamp_ns), position)
+        fed = self._feed(int(stamp_ns), position)
         self._remember(int(stamp_ns), position)
+        added = len(fed.states)
         update = added > 0 and self.ready
         self.updates += int(update)
-        self.restarts += int(restarted)
-        return Observation(int(stamp_ns), added, restarted, update)
+        self.restarts += int(fed.restarted)
+        self.clock_jumps += int(fed.jumped)
+        if fed.restarted:
+            self.restarts_in_a_row += 1
+            self.last_gap = fed.gap
+        if update:
+            self.restarts_in_a_row = 0
+        return Observation(int(stamp_ns), added, fed.restarted, update, fed.jumped, fed.gap)
 
     def predict(self, robot_state: np.ndarray | None = None) -> Prediction:
         """The method's answer for the window as it is now (after the newest observed update)."""
@@ -266,9 +287,8 @@ class LiveRecognition:
         for stamp_ns, position in samples:
             if position.shape != (len(model.human_axes),):
                 continue  # the new model reads other axes: its window fills from the next samples
-            added, _ = self._feed(stamp_ns, position)
+            replayed += len(self._feed(stamp_ns, position).states)
             self._remember(stamp_ns, position)
-            replayed += added
         return replayed
 
 
@@ -286,20 +306,31 @@ class ConfidenceGate:
 
     A person far from every demonstration gives a path no demonstration supports: the robot should
     hold, not follow it. Counts what it withheld and remembers the newest cost for diagnostics.
+
+    With hysteresis: once an answer is withheld, answers are confident again only at a cost of at
+    most ``regain`` times ``max_cost``. A cost hovering at ``max_cost`` would otherwise flip the
+    gate every update, and every flip sends a hold and resumes the robot.
     """
 
-    def __init__(self, max_cost: float) -> None:
+    def __init__(self, max_cost: float, regain: float = REGAIN) -> None:
         if not (max_cost >= 0):
             raise ValueError(f"max_cost must be non-negative (0: off), got {max_cost}")
-        self.max_cost = float(max_cost)
+        if not (0 < regain <= 1):
+            raise ValueError(f"regain must be in (0, 1] (a share of max_cost), got {regain}")
+        self.max_cost, self.regain = float(max_cost), float(regain)
         self.low = False
         self.withheld = 0
         self.last_cost = float("nan")
 
+    @property
+    def threshold(self) -> float:
+        """The highest cost judged confident now: ``max_cost``, or ``regain * max_cost`` once confidence is lost."""
+        return self.max_cost * (self.regain if self.low else 1.0)
+
     def judge(self, model: LiveModel, prediction: Prediction, recent_states: np.ndarray) -> Confidence:
         cost = model.cost_per_state(prediction, recent_states)
         self.last_cost = cost
-        confident = self.max_cost == 0 or not np.isfinite(self.max_cost) or cost <= self.max_cost
+        confident = self.max_cost == 0 or not np.isfinite(self.max_cost) or cost <= self.threshold
         confident = confident and bool(np.isfinite(cost))
         lost = not confident and not self.low
         self.low = not confident
@@ -311,9 +342,11 @@ class ConfidenceGate:
         self.low = False
 
 
-def expected_updates(stamps_ns: np.ndarray, period: float, window: int, max_gap: float = 5.0) -> np.ndarray:
+def expected_updates(
+    stamps_ns: np.ndarray, period: float, window: int, max_pose_gap: float = MAX_POSE_GAP
+) -> np.ndarray:
     """Which samples (by stamp) are window updates, as ``LiveRecognition`` counts them ``(N,)`` bool."""
-    stream = HumanStream(period, 1, max_gap)
+    stream = HumanStream(period, 1, max_pose_gap)
     origin = int(stamps_ns[0]) if len(stamps_ns) else 0
     filled, result = 0, np.zeros(len(stamps_ns), dtype=bool)
     for i, stamp in enumerate(np.asarray(stamps_ns, dtype=np.int64).tolist()):

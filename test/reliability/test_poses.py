@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticStatus
 
+from hdb_collab.core.stream import MAX_POSE_GAP
 from hdb_collab.live.accounting import recogniser_counts, unaccounted
 from hdb_collab.live.conversions import NS
 from hdb_collab.live.processes import ProcessGroup, node_command, ros_domain
@@ -105,16 +106,35 @@ def test_poses_in_another_frame_are_refused(rig, gshape, tally):
 
 def test_stamps_going_backwards_are_refused(rig, gshape, tally):
     group, driver = rig
-    driver.stream(segment(gshape, 300, 40), gshape.period)
+    newest = driver.stream(segment(gshape, 300, 40), gshape.period)[-1]
     before = counters(driver, settled(driver))
-    stamps = driver.stream(segment(gshape, 340, 10), gshape.period, stamps=lambda k, now: now - 2 * NS)
+    step = round(gshape.period * NS)  # a reordering: back by one to four periods, within the gap bound
+    stamps = driver.stream(segment(gshape, 340, 10), gshape.period, stamps=lambda k, now: newest - (1 + k % 4) * step)
     after = counters(driver, settled(driver))
     assert int(after["poses_rejected_backwards"]) - int(before.get("poses_rejected_backwards", 0)) == 10
+    assert after["clock_jumps_backwards"] == before["clock_jumps_backwards"]
     assert not paths_for(driver, stamps)
     assert "is earlier than the previous one" in group.log("hdb_recogniser", 200)
     stamps = driver.stream(segment(gshape, 350, 60), gshape.period)
     driver.wait_for(lambda: len(paths_for(driver, stamps)) >= 40, 10, "answers after the backwards stamps")
     tally.bad_input("pose: stamps going backwards", 10)
+
+
+def test_a_clock_jumping_back_restarts_the_window_and_is_answered(rig, gshape, tally):
+    """A tracker restart, ``hdb_replay --loop`` without ``--restamp``, a sim-time reset: a new clock, not late poses."""
+    group, driver = rig
+    before = counters(driver, settled(driver))
+    began = driver.now_ns()
+    stamps = driver.stream(segment(gshape, 300, 80), gshape.period, stamps=lambda k, now: now - 60 * NS)
+    driver.wait_for(lambda: len(paths_for(driver, stamps)) >= 50, 10, "answers on the clock 60 s behind")
+    after = counters(driver, settled(driver))
+    assert int(after["clock_jumps_backwards"]) - int(before["clock_jumps_backwards"]) == 1
+    assert int(after["poses_rejected"]) == int(before["poses_rejected"])
+    assert driver.status("hdb_recogniser", began).level == DiagnosticStatus.OK
+    assert re.search(r"human/pose stamps jumped back \d+\.\d{3} s", group.log("hdb_recogniser", 300))
+    stamps = driver.stream(segment(gshape, 380, 60), gshape.period)  # and forward again to the real clock
+    driver.wait_for(lambda: len(paths_for(driver, stamps)) >= 40, 10, "answers back on the real clock")
+    tally.bad_input("pose: clock jumping back 60 s (window restarted)")
 
 
 def test_a_burst_of_identical_stamps_gives_no_extra_update(rig, gshape, tally):
@@ -133,7 +153,7 @@ def test_a_gap_restarts_the_window_instead_of_bridging_it(rig, gshape, tally):
     group, driver = rig
     driver.stream(segment(gshape, 460, 60), gshape.period)
     before = counters(driver, settled(driver))
-    time.sleep(20 * gshape.period)  # the tracker lost the person for 20 periods (max_gap is 5)
+    time.sleep(2 * MAX_POSE_GAP)  # the tracker lost the person for twice max_pose_gap
     stamps = driver.stream(segment(gshape, 540, 60), gshape.period, steady=True)
     after = counters(driver, settled(driver))
     assert int(after["window_restarts"]) - int(before["window_restarts"]) == 1
@@ -144,7 +164,44 @@ def test_a_gap_restarts_the_window_instead_of_bridging_it(rig, gshape, tally):
     assert stamps[0] not in answered and answered <= fresh
     driver.wait_for(lambda: len(paths_for(driver, stamps)) >= 20, 10, "answers after the gap")
     assert "a gap in human/pose restarted the window" in group.log("hdb_recogniser", 200)
-    tally.bad_input("pose: gap longer than max_gap (window restarted)")
+    tally.bad_input("pose: gap longer than max_pose_gap (window restarted)")
+
+
+def at_rate(gshape, start: int, seconds: float, rate: float) -> np.ndarray:
+    """The left-out movement from sample ``start`` as a tracker at ``rate`` Hz sees it."""
+    return gshape.human[start + np.round(np.arange(0, seconds, 1 / rate) / gshape.period).astype(int)]
+
+
+def test_a_30_hz_camera_tracker_is_answered(rig, gshape):
+    """Poses 33 ms apart, 5.6 model periods: bridged (the gap bound is in seconds), one answer per pose."""
+    group, driver = rig
+    before = counters(driver, settled(driver))
+    stamps = driver.stream(at_rate(gshape, 100, 2.0, 30), gshape.period, rate=30, steady=True)
+    driver.wait_for(lambda: len(paths_for(driver, stamps)) >= 50, 10, "answers to a 30 Hz tracker")
+    after = counters(driver, settled(driver))
+    assert int(after["window_restarts"]) - int(before["window_restarts"]) == 1  # the pause before only
+    assert after["window_restarts_in_a_row"] == "0"
+
+
+def test_a_tracker_too_slow_to_answer_is_told_why(rig, gshape, tally):
+    """Poses further apart than max_pose_gap: every one restarts the window; /diagnostics says so (WARN)."""
+    group, driver = rig
+    began = driver.now_ns()
+    stamps = driver.stream(at_rate(gshape, 100, 2.0, 4), gshape.period, rate=4, steady=True)
+    driver.wait_for(lambda: level(driver, began) == DiagnosticStatus.WARN, 10, "a warning about the slow poses")
+    status = driver.status("hdb_recogniser", began)
+    assert "every pose restarts the window" in status.message and "max_pose_gap" in status.message, status.message
+    assert int(driver.status_values("hdb_recogniser", began)["window_restarts_in_a_row"]) >= 3
+    assert not paths_for(driver, stamps)
+    assert re.search(
+        r"no answers: every pose restarts the window \(\d+ in a row: poses 0\.250 s apart",
+        group.log("hdb_recogniser", 200),
+    )
+    began = driver.now_ns()
+    stamps = driver.stream(segment(gshape, 200, 60), gshape.period)
+    driver.wait_for(lambda: len(paths_for(driver, stamps)) >= 40, 10, "answers at the model's rate again")
+    driver.wait_for(lambda: level(driver, began) == DiagnosticStatus.OK, 10, "diagnostics back to OK")
+    tally.bad_input("pose: tracker slower than max_pose_gap (told, WARN)")
 
 
 def test_a_pose_far_outside_the_demonstrations_sends_one_hold_and_reports_low_confidence(rig, gshape, tally):
@@ -180,6 +237,39 @@ def test_a_pose_far_outside_the_demonstrations_sends_one_hold_and_reports_low_co
     driver.wait_for(lambda: len(paths_for(driver, stamps)) >= 50, 10, "answers once the person is back")
     driver.wait_for(lambda: level(driver, began) == DiagnosticStatus.OK, 10, "diagnostics back to OK")
     tally.bad_input("pose: far outside the demonstrated space (hold, low confidence)")
+
+
+def test_a_cost_hovering_at_max_cost_sends_one_hold(rig, gshape, tally):
+    """A person standing still alternately just above and just below max_cost: one hold, not one per flip."""
+    group, driver = rig
+    span, rest = np.ptp(gshape.human, axis=0), gshape.human[300]
+
+    def still(share: float, count: int) -> np.ndarray:
+        return np.tile(rest + share * span, (count, 1))
+
+    driver.keep_joints(JOINTS, [1.5, -2.5])
+    try:
+        cost = {}
+        for share in (1.0, 1.1):
+            driver.stream(still(share, 30), gshape.period, steady=True)
+            cost[share] = float(counters(driver, settled(driver))["last_cost_per_state"])
+        assert cost[1.0] * 1.02 < cost[1.1] < cost[1.0] * 1.4, cost  # both within the band the test needs
+        hover = (cost[1.0] + cost[1.1]) / 2  # the lower cost is above REGAIN (0.8) of it
+        assert all(r.successful for r in driver.set_parameters("hdb_recogniser", {"max_cost": hover}))
+        before = counters(driver, settled(driver))
+        began = driver.now_ns()
+        blocks = np.concatenate([still(1.1 if k % 2 == 0 else 1.0, 25) for k in range(6)])
+        driver.stream(blocks, gshape.period, steady=True)
+        after = counters(driver, settled(driver))
+        delta = {k: int(after[k]) - int(before[k]) for k in before if before[k].lstrip("-").isdigit()}
+        assert delta["holds_sent"] == 1 and delta["paths_published"] == 0, delta
+        assert delta["withheld_low_confidence"] >= 100, delta
+        assert level(driver, began) == DiagnosticStatus.WARN
+        assert "confident again at" in driver.status("hdb_recogniser", began).message
+    finally:
+        driver.keep_joints(None)
+        driver.set_parameters("hdb_recogniser", {"max_cost": 3.0})
+    tally.bad_input("pose: recognition cost hovering at max_cost (one hold)")
 
 
 def test_nothing_was_lost_and_the_node_stayed_up(rig, tally):

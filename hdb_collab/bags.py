@@ -2,9 +2,9 @@
 
 A demonstration bag holds the human on a ``geometry_msgs/PoseStamped`` topic and the robot on a
 ``sensor_msgs/JointState`` topic. Each bag becomes one demonstration: the robot's joints (matched
-by name) are interpolated at the human stamps, then both are resampled to one period. Bags are
-written as ``ros2 bag`` of Jazzy writes them: metadata version 9, offered QoS per topic, zstd
-chunks in the MCAP file.
+by name) are interpolated at the human stamps over the span both streams cover, then both are
+resampled to one period. Bags are written as ``ros2 bag`` of Jazzy writes them: metadata version
+9, offered QoS per topic, zstd chunks in the MCAP file.
 """
 
 from __future__ import annotations
@@ -235,6 +235,17 @@ def restamp(message: BagMessage, offset_ns: int) -> bytes:
 # recording cut short (the person left, the recorder died), not a demonstration of the same task.
 MIN_RELATIVE_DURATION = 0.25
 
+# The human and the robot are two independent streams: their first and last stamps never line up.
+# A pose at most this many robot intervals (the median interval of the robot's stamps) before the
+# robot's first stamp or after its last one takes the robot's first or last value: the robot moves
+# no more in that time than between two of its own samples, and the pose is kept. Poses further
+# out are dropped (the demonstration is the span both streams cover).
+EDGE_HOLD_INTERVALS = 1.0
+# A bag whose robot stamps leave more than this share of the poses' time span uncovered is refused:
+# that much of the person's movement has no robot to pair with (the robot's recording started late
+# or stopped early). Robot messages outside the poses' span are simply not used.
+MAX_UNCOVERED_SHARE = 0.1
+
 
 @dataclass(frozen=True, eq=False)
 class RecordedDemonstration:
@@ -250,6 +261,7 @@ class RecordedDemonstration:
     source: Path
     frame_id: str = ""  # the frame of the human poses
     all_joint_names: tuple[str, ...] = ()  # the joints of the bag's first robot message, in its order
+    trimmed: tuple[int, int] = (0, 0)  # poses dropped at the start and at the end: the robot did not cover them
 
     @property
     def duration(self) -> float:
@@ -267,6 +279,34 @@ def _check_rising(bag: Path, topic: str, stamps: np.ndarray) -> None:
             f"({stamps[k] / NS:.9f} s) {how} message {k - 1} ({stamps[k - 1] / NS:.9f} s); "
             f"{int(np.sum(steps <= 0))} such message(s)"
         )
+
+
+def _covered_poses(
+    bag: Path,
+    human_topic: str,
+    robot_topic: str,
+    h_stamps: np.ndarray,
+    r_stamps: np.ndarray,
+    max_uncovered_share: float,
+) -> slice:
+    """The poses the robot's stamps cover (within ``EDGE_HOLD_INTERVALS`` robot intervals), as a slice.
+
+    Raises ``BagError`` naming both topics and spans when fewer than 2 poses, or less than
+    ``1 - max_uncovered_share`` of the poses' time span, are covered.
+    """
+    hold = EDGE_HOLD_INTERVALS * float(np.median(np.diff(r_stamps)))
+    first = int(np.searchsorted(h_stamps, r_stamps[0] - hold, side="left"))
+    stop = int(np.searchsorted(h_stamps, r_stamps[-1] + hold, side="right"))
+    span = float(h_stamps[-1] - h_stamps[0])
+    kept = float(h_stamps[stop - 1] - h_stamps[first]) if stop - first >= 2 else 0.0
+    uncovered = 1.0 - kept / span
+    if stop - first < 2 or uncovered > max_uncovered_share:
+        raise BagError(
+            f"bag {bag}: the robot on {robot_topic} ({r_stamps[0] / NS:.3f}-{r_stamps[-1] / NS:.3f} s) does not "
+            f"cover {uncovered:.1%} of the time span of {human_topic} ({h_stamps[0] / NS:.3f}-"
+            f"{h_stamps[-1] / NS:.3f} s), more than the {max_uncovered_share:.1%} a demonstration may lose"
+        )
+    return slice(first, stop)
 
 
 def check_mcap_crcs(bag: Path) -> None:
@@ -301,12 +341,15 @@ def read_demonstration(
     human_axes: Sequence[str] = ("x", "y"),
     robot_topic: str = "/joint_states",
     joint_names: Sequence[str] = (),
+    max_uncovered_share: float = MAX_UNCOVERED_SHARE,
 ) -> RecordedDemonstration:
     """Read one demonstration bag; the robot's joints are matched by name and interpolated at the human stamps.
 
     ``joint_names`` empty: the joints of the first robot message, in its order. Velocities are
-    kept when every robot message has them for every joint. Raises ``BagError`` naming the bag,
-    topic and message for anything that is not a usable demonstration.
+    kept when every robot message has them for every joint. The two streams are aligned on the
+    span both cover (``_covered_poses``): poses the robot's stamps do not cover are dropped, and
+    more than ``max_uncovered_share`` of the poses' span dropped refuses the bag. Raises
+    ``BagError`` naming the bag, topic and message for anything that is not a usable demonstration.
     """
     bag = Path(bag)
     axes = check_axes(human_axes)
@@ -360,11 +403,9 @@ def read_demonstration(
             raise BagError(f"bag {bag}: message {k} on {topic} has NaN or infinite values")
     for topic, stamps in ((human_topic, h_stamps), (robot_topic, r_stamps)):
         _check_rising(bag, topic, stamps)
-    if h_stamps[0] < r_stamps[0] or h_stamps[-1] > r_stamps[-1]:
-        raise BagError(
-            f"bag {bag}: the robot on {robot_topic} ({r_stamps[0] / NS:.3f}-{r_stamps[-1] / NS:.3f} s) does not "
-            f"cover the time span of {human_topic} ({h_stamps[0] / NS:.3f}-{h_stamps[-1] / NS:.3f} s)"
-        )
+    covered = _covered_poses(bag, human_topic, robot_topic, h_stamps, r_stamps, max_uncovered_share)
+    trimmed = (covered.start, len(h_stamps) - covered.stop)
+    h_stamps, human = h_stamps[covered], human[covered]
 
     def at_human(values: np.ndarray) -> np.ndarray:
         t, tr = (h_stamps - h_stamps[0]).astype(float), (r_stamps - h_stamps[0]).astype(float)
@@ -381,6 +422,7 @@ def read_demonstration(
         source=bag,
         frame_id=frames[0],
         all_joint_names=tuple(states[0].name),
+        trimmed=trimmed,
     )
 
 
@@ -448,19 +490,23 @@ def read_demonstration_bags(
     joint_names: Sequence[str] = (),
     sample_period: float | None = None,
     min_relative_duration: float = MIN_RELATIVE_DURATION,
+    max_uncovered_share: float = MAX_UNCOVERED_SHARE,
 ) -> DemonstrationSet:
     """Read every bag, collecting every bad one with its reason instead of stopping at the first.
 
     Bags are refused for anything ``read_demonstration`` refuses, for poses in another frame or
     joints other than most bags have (``joint_names`` empty: the joints of most bags, matched by
     name in any order), and for lasting less than ``min_relative_duration`` of the median duration.
+    Each bag's robot must cover all but ``max_uncovered_share`` of its poses' span (``read_demonstration``).
     """
     axes = check_axes(human_axes)
     folders, bad = find_bag_folders(bags)
     recorded: dict[Path, RecordedDemonstration] = {}
     for folder in folders:
         try:
-            recorded[folder] = read_demonstration(folder, human_topic, axes, robot_topic, joint_names)
+            recorded[folder] = read_demonstration(
+                folder, human_topic, axes, robot_topic, joint_names, max_uncovered_share
+            )
         except BagError as error:
             bad[str(folder)] = str(error)
     if recorded and not joint_names:
@@ -471,7 +517,9 @@ def read_demonstration_bags(
             if r.joint_names == names:
                 continue
             try:
-                recorded[folder] = read_demonstration(folder, human_topic, axes, robot_topic, names)
+                recorded[folder] = read_demonstration(
+                    folder, human_topic, axes, robot_topic, names, max_uncovered_share
+                )
             except BagError as error:
                 del recorded[folder]
                 bad[str(folder)] = f"{error} (the other bags have joints {list(names)})"

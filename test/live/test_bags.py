@@ -1,5 +1,10 @@
+import tempfile
+from pathlib import Path
+
 import numpy as np
 import pytest
+from hypothesis import Phase, given, settings
+from hypothesis import strategies as st
 from mcap.reader import make_reader
 
 from hdb_collab import bags
@@ -124,3 +129,104 @@ def test_mcap_crcs_are_checked_where_the_writer_stored_them(tmp_path):
     (bag / "data.mcap").write_bytes(bytes(data))
     with pytest.raises(BagError, match="data.mcap is truncated or corrupt"):
         bags.check_mcap_crcs(bag)
+
+
+def write_offset_bag(path, demo, start: int, robot_from: int, robot_to: int, robot_period: int = 2_000_000):
+    """``demo``'s poses at its own stamps and its joints every ``robot_period`` ns, from ``robot_from``
+    to ``robot_to`` ns (relative to the first and the last pose): two streams that do not line up."""
+    store = bags.typestore().types
+    Time, Header = store["builtin_interfaces/msg/Time"], store["std_msgs/msg/Header"]  # noqa: N806
+    JointState = store[bags.JOINT_STATE]  # noqa: N806
+    with tempfile.TemporaryDirectory() as folder:
+        human = bags.read_messages(bags.write_demonstration_bag(Path(folder) / "poses", demo, start), ["/human/pose"])
+    last = start + round((len(demo) - 1) * demo.period * 1e9)
+    robot_stamps = np.arange(start + robot_from, last + robot_to, robot_period)
+    robot_stamps = np.append(robot_stamps, last + robot_to)  # the last one exactly there
+    t = (robot_stamps - start) / 1e9
+    demo_t = np.arange(len(demo)) * demo.period
+    joints = np.stack([np.interp(t, demo_t, c) for c in demo.robot_positions.T], axis=1)
+    with BagWriter(path) as writer:
+        writer.add_topic(Topic("/human/pose", bags.POSE, (make_qos(),)))
+        writer.add_topic(Topic("/joint_states", bags.JOINT_STATE, (make_qos(),)))
+        for message in human:
+            writer.write(message.topic, message.timestamp, message.data)
+        for stamp, values in zip(robot_stamps.tolist(), joints, strict=True):
+            header = Header(stamp=Time(sec=stamp // 10**9, nanosec=stamp % 10**9), frame_id="")
+            state = JointState(header, list(demo.joint_names), values.astype(float), np.zeros(0), np.zeros(0))
+            writer.write_message("/joint_states", stamp, state)
+    return path
+
+
+def test_streams_that_do_not_line_up_load_on_the_span_both_cover(tmp_path):
+    # joint_states at 500 Hz starting 1 ms after the first pose and running 3 ms longer (a reviewer's
+    # reproduction: every such bag was refused), and the other way round (robot first, ending first).
+    demos = synthetic_demos(n_demos=4)
+    offsets = [(1_000_000, 3_000_000), (-5_000_000, -1_000_000), (1_500_000, -1_999_999), (-7, 7)]
+    for i, (demo, (robot_from, robot_to)) in enumerate(zip(demos, offsets, strict=True)):
+        write_offset_bag(tmp_path / "task" / f"demo_{i}", demo, START + i * 100 * 10**9, robot_from, robot_to)
+    found = bags.read_demonstration_bags([tmp_path / "task"])
+    assert found.bad == {}
+    for got, want in zip(found.demonstrations, demos, strict=True):
+        assert len(got) == len(want)
+        np.testing.assert_allclose(got.human_positions, want.human_positions, atol=1e-9)
+        # The robot held for at most one of its periods at an edge: off by what it moves in 2 ms.
+        np.testing.assert_allclose(got.robot_positions, want.robot_positions, atol=2e-3)
+
+
+def test_poses_the_robot_does_not_cover_are_dropped(tmp_path):
+    demo = synthetic_demos(n_demos=1)[0]
+    # The robot starts 45 ms after the first pose (poses every 10 ms) and stops 25 ms before the last.
+    bag = write_offset_bag(tmp_path / "late", demo, START, 45_000_000, -25_000_000)
+    recorded = bags.read_demonstration(bag)
+    assert recorded.trimmed == (5, 3)  # the poses at 0-40 ms and the last three: more than 2 ms uncovered
+    assert recorded.stamps[0] == START + 50_000_000
+    (read,), _ = bags.demonstrations_from_bags([bag])
+    assert len(read) == len(demo) - 8
+    np.testing.assert_allclose(read.human_positions, demo.human_positions[5:-3], atol=1e-9)
+    np.testing.assert_allclose(read.robot_positions, demo.robot_positions[5:-3], atol=1e-4)  # robot at odd ms
+
+
+def test_a_robot_covering_too_little_of_the_poses_is_refused(tmp_path):
+    demo = synthetic_demos(n_demos=1)[0]
+    span = round((len(demo) - 1) * demo.period * 1e9)
+    late = write_offset_bag(tmp_path / "late", demo, START, span // 5, 0)
+    names = r"bag .*late: the robot on /joint_states \(1700000000\.\d{3}-.* s\) does not cover "
+    with pytest.raises(BagError, match=names):
+        bags.read_demonstration(late)
+    with pytest.raises(BagError, match=r"cover 20\.0% of the time span of /human/pose .*more than the 10\.0%"):
+        bags.read_demonstration(late)
+    bags.read_demonstration(late, max_uncovered_share=0.25)  # the limit is a parameter
+    after = write_offset_bag(tmp_path / "after", demo, START, span + 10**9, span + 2 * 10**9)  # no overlap at all
+    with pytest.raises(BagError, match=r"does not cover 100\.0% of the time span"):
+        bags.read_demonstration(after)
+    good = write_offset_bag(tmp_path / "good", demo, START, 1_000_000, 0)
+    found = bags.read_demonstration_bags([good, late])
+    assert [d.name for d in found.demonstrations] == ["good"]
+    assert list(found.bad) == [str(late)] and "does not cover 20.0%" in found.bad[str(late)]
+
+
+@settings(max_examples=25, deadline=None, database=None, phases=[Phase.generate])
+@given(
+    robot_period=st.sampled_from([1_000_000, 2_000_000, 5_000_000, 20_000_000]),
+    start=st.floats(-1.0, 1.0),
+    end=st.floats(-1.0, 1.0),
+    late=st.floats(0.0, 0.08),
+)
+def test_offsets_within_the_tolerance_keep_every_pose_and_beyond_it_lose_only_the_uncovered_span(
+    robot_period, start, end, late
+):
+    demo = synthetic_demos(n_demos=1)[0]
+    span = round((len(demo) - 1) * demo.period * 1e9)
+    with tempfile.TemporaryDirectory() as folder:
+        # Within one robot period at either edge: every pose kept, the same length.
+        bag = write_offset_bag(
+            Path(folder) / "near", demo, START, round(start * robot_period), round(end * robot_period), robot_period
+        )
+        (read,), _ = bags.demonstrations_from_bags([bag])
+        assert len(read) == len(demo)
+        # The robot starting up to 8 % of the span late: the demonstration is the span both cover.
+        offset = round(late * span) + robot_period
+        bag = write_offset_bag(Path(folder) / "late", demo, START, offset, 0, robot_period)
+        (read,), _ = bags.demonstrations_from_bags([bag])
+        covered = (span - offset + robot_period) / 1e9
+        assert abs(len(read) - (covered / demo.period + 1)) <= 1

@@ -94,6 +94,13 @@ def cut_short(records: list) -> list:
     return records[: 2 * (len(records) // 24)]  # poses and joint states come in pairs
 
 
+def robot_starts_late(records: list) -> list:
+    """The joint states of the first 30 % of the bag gone: the robot's recorder started late."""
+    robots = [r for r in records if r[0] == ROBOT]
+    late = set(map(id, robots[: 3 * len(robots) // 10]))
+    return [r for r in records if id(r) not in late]
+
+
 def in_frame(frame: str) -> Callable:
     def change(records: list) -> list:
         for topic, _, _, message in records:
@@ -176,6 +183,11 @@ BAD_BAGS: dict[str, tuple[Callable[[Path, Path], Path], str]] = {
     "stamps repeated": (by_rewrite(repeat_a_stamp), r"out of order or repeated: message 61 .* repeats the stamp"),
     "robot joint missing": (by_rewrite(drop_joint_2), r"joint\(s\) \['joint_2'\] missing"),
     "far shorter than the others": (by_rewrite(cut_short), r"lasts .* less than 25% of the bags' median"),
+    "robot covers too little": (
+        by_rewrite(robot_starts_late),
+        r"the robot on /joint_states \(.* s\) does not cover \d+\.\d% of the time span of /human/pose \(.* s\), "
+        r"more than the 10\.0%",
+    ),
     "poses in another frame": (by_rewrite(in_frame("camera")), r"in frame 'camera', the other bags' in 'world'"),
 }
 # Not bad, though unusual: read correctly, by name.

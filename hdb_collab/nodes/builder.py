@@ -27,7 +27,7 @@ from std_msgs.msg import String
 from hdb_collab.bags import MIN_RELATIVE_DURATION, BagError, read_demonstration_bags
 from hdb_collab.core import DatabaseConfig, DemonstrationError, HierarchicalDatabase, ModelFileError
 from hdb_collab.live.conversions import ConversionError, check_axes
-from hdb_collab.nodes.common import MODEL_QOS, declare, init
+from hdb_collab.nodes.common import MODEL_QOS, declare, init, warn_unknown_parameters
 
 MIN_GOOD_BAGS = 2
 
@@ -185,6 +185,7 @@ def main(args: list[str] | None = None) -> int:
     code = 0
     try:
         node = BuilderNode()
+        warn_unknown_parameters(node)
         try:
             path = node.build()
         except BuildError as error:

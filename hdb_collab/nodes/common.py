@@ -119,6 +119,22 @@ def apply_realtime_settings(node: Node) -> int | None:
     return held
 
 
+def warn_unknown_parameters(node: Node) -> list[str]:
+    """Say which overrides (``-p``, a params file) name no parameter of ``node``; returns them.
+
+    ROS keeps an override for a parameter nobody declares and says nothing: a typo, or a parameter
+    since renamed, would silently leave the default in force. Call once every parameter is declared.
+    """
+    overrides = node._parameter_overrides  # rclpy's own record of them; no public reader exists
+    unknown = sorted(name for name in overrides if not node.has_parameter(name))
+    if unknown:
+        known = ", ".join(sorted(node.list_parameters([], 0).names))
+        node.get_logger().warning(
+            f"ignored parameter(s) {', '.join(unknown)}: {node.get_name()} has no such parameter (it has: {known})"
+        )
+    return unknown
+
+
 def guard_parameters(
     node: Node,
     names: Iterable[str],
@@ -245,6 +261,7 @@ def spin(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
     node = held = None
     try:
         node = make_node()
+        warn_unknown_parameters(node)
         held = apply_realtime_settings(node)
         gc.collect()
         gc.freeze()  # start-up's objects are never garbage: no collection need walk them again

@@ -100,6 +100,18 @@ def test_invalid_parameters_at_start_are_refused_with_the_reason(tmp_path, tally
                 tally.bad_input(f"parameter at start: {name}")
 
 
+def test_a_parameter_the_node_does_not_have_is_named_and_the_node_runs_on(tmp_path, tally):
+    """ROS ignores an override nobody declares: a typo or a renamed parameter (``max_gap``, now
+    ``max_pose_gap``) would leave the default in force without a word."""
+    with ros_domain() as domain, ProcessGroup(domain, tmp_path / "logs") as group:
+        arguments = ["-p", "max_gap:=5.0", "-p", "rate:=50.0", "-p", "rat:=5.0"]
+        group.start("hdb_sim_robot", node_command("sim_robot", "--ros-args", *arguments))
+        wait_for_log(group, "hdb_sim_robot", re.escape("ready: joints ['joint_1', 'joint_2'] at [0.0, 0.0], 50.0 Hz"))
+        wait_for_log(group, "hdb_sim_robot", re.escape("ignored parameter(s) max_gap, rat: hdb_sim_robot has no such"))
+        assert group.children["hdb_sim_robot"].poll() is None
+    tally.bad_input("parameter the node does not have")
+
+
 AT_RUNTIME = {
     "hdb_recogniser": {
         "window": (0, "window must be at least 1"),

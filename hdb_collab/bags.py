@@ -10,7 +10,7 @@ resampled to one period. Bags are written as ``ros2 bag`` of Jazzy writes them: 
 from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cache
 from pathlib import Path
 
@@ -468,6 +468,7 @@ class DemonstrationSet:
     bad: dict[str, str]  # bag (as given or found) -> why it was refused
     frame_id: str
     period: float | None
+    trimmed: dict[str, tuple[int, int]] = field(default_factory=dict)  # good bag -> poses dropped (start, end)
 
     def report(self) -> str:
         """Every bad bag on one line each."""
@@ -546,6 +547,7 @@ def read_demonstration_bags(
     good = list(recorded.values())
     period = None
     demos: list[Demonstration] = []
+    used: list[RecordedDemonstration] = []
     if good:
         period = median_interval(good) if sample_period is None else float(sample_period)
         if not (np.isfinite(period) and period > 0):
@@ -553,11 +555,12 @@ def read_demonstration_bags(
         for r in good:
             try:
                 demos.append(resample(r, period))
+                used.append(r)
             except DemonstrationError as error:
                 bad[str(r.source)] = f"bag {r.source}: {error}"
-    kept = {d.name for d in demos}
-    sources = {str(f): file_sha256(f) for r in good if r.name in kept for f in sorted(Path(r.source).glob("*.mcap"))}
-    return DemonstrationSet(demos, sources, bad, frame, period)
+    sources = {str(f): file_sha256(f) for r in used for f in sorted(Path(r.source).glob("*.mcap"))}
+    trimmed = {str(r.source): r.trimmed for r in used if any(r.trimmed)}
+    return DemonstrationSet(demos, sources, bad, frame, period, trimmed)
 
 
 def demonstrations_from_bags(

@@ -140,6 +140,10 @@ class BuilderNode(Node):
         demos = found.demonstrations
         for bag, reason in found.bad.items():
             log.error(f"bad bag {bag}: {reason}")
+        for bag, (before, after) in found.trimmed.items():
+            log.info(
+                f"bag {bag}: {before} pose(s) before the robot's first joint state and {after} after its last left out"
+            )
         kept = "the previous model is left as it was" if output.exists() else "no model file is written"
         if found.bad:
             summary = f"{len(found.bad)} bad bag(s), {len(demos)} good"

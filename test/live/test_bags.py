@@ -165,7 +165,7 @@ def test_streams_that_do_not_line_up_load_on_the_span_both_cover(tmp_path):
     for i, (demo, (robot_from, robot_to)) in enumerate(zip(demos, offsets, strict=True)):
         write_offset_bag(tmp_path / "task" / f"demo_{i}", demo, START + i * 100 * 10**9, robot_from, robot_to)
     found = bags.read_demonstration_bags([tmp_path / "task"])
-    assert found.bad == {}
+    assert found.bad == {} and found.trimmed == {}
     for got, want in zip(found.demonstrations, demos, strict=True):
         assert len(got) == len(want)
         np.testing.assert_allclose(got.human_positions, want.human_positions, atol=1e-9)
@@ -182,6 +182,7 @@ def test_poses_the_robot_does_not_cover_are_dropped(tmp_path):
     assert recorded.stamps[0] == START + 50_000_000
     (read,), _ = bags.demonstrations_from_bags([bag])
     assert len(read) == len(demo) - 8
+    assert bags.read_demonstration_bags([bag]).trimmed == {str(bag): (5, 3)}  # what the builder logs
     np.testing.assert_allclose(read.human_positions, demo.human_positions[5:-3], atol=1e-9)
     np.testing.assert_allclose(read.robot_positions, demo.robot_positions[5:-3], atol=1e-4)  # robot at odd ms
 

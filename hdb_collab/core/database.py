@@ -292,7 +292,6 @@ class HierarchicalDatabase:
             for value in vars(level).values():
                 if isinstance(value, np.ndarray):
                     value.setflags(write=False)
-        self.__dict__.pop("_child_bounds", None)
 
     # --- reading ------------------------------------------------------------------------------
 
@@ -320,21 +319,6 @@ class HierarchicalDatabase:
     @property
     def n_demos(self) -> int:
         return self.offsets.shape[0] - 1
-
-    @cached_property
-    def _child_bounds(self) -> tuple[np.ndarray, ...]:
-        """Per 0-based level, ``(K + 1,)`` bounds: node k's children are ``bounds[k]:bounds[k + 1]``."""
-        return tuple(
-            _freeze(np.searchsorted(lower.parent, np.arange(upper.size + 1)))
-            for upper, lower in zip(self.levels[:-1], self.levels[1:], strict=True)
-        )
-
-    def children_of(self, level: int, nodes: np.ndarray) -> np.ndarray:
-        """Indices at level ``level + 1`` of the children of ``nodes`` (0-based ``level``), in order."""
-        bounds = self._child_bounds[level]
-        starts, counts = bounds[nodes], bounds[np.asarray(nodes) + 1] - bounds[nodes]
-        offsets = np.repeat(starts - np.concatenate([[0], np.cumsum(counts)[:-1]]), counts)
-        return offsets + np.arange(counts.sum())
 
     def demonstrations(self) -> list[Demonstration]:
         """The training demonstrations, as stored in the model (any method can be fitted on them)."""

@@ -20,6 +20,7 @@ import scipy.linalg
 from hdb_collab.core.demonstrations import Demonstration, DemonstrationError, check_consistent, checked_state
 from hdb_collab.core.dmp import DMP, DMPConfig
 from hdb_collab.core.methods import Prediction
+from hdb_collab.core.trajectory import at_phase
 
 
 @dataclass(frozen=True)
@@ -142,7 +143,7 @@ class InteractionPrimitives:
         human = np.concatenate([d.human_positions for d in demos])
         self.human_scale = np.maximum(human.std(axis=0), 1e-12)
         phase = np.linspace(0.0, 1.0, cfg.dtw_points)
-        self.reference = np.mean([_at_phases(d.human_positions, phase) for d in demos], axis=0) / self.human_scale
+        self.reference = np.mean([at_phase(d.human_positions, phase) for d in demos], axis=0) / self.human_scale
         self.stride = sample_stride(self.mean_duration, self.period, cfg.dtw_points)
         return self
 
@@ -350,9 +351,3 @@ class IPMixture:
             task_confidence=float(posterior[best]),
             info={**prediction.info, "task_log_likelihoods": log_likelihood.tolist()},
         )
-
-
-def _at_phases(positions: np.ndarray, phase: np.ndarray) -> np.ndarray:
-    """Positions ``(T, k)`` read at normalised times ``phase`` in [0, 1]."""
-    own = np.linspace(0.0, 1.0, positions.shape[0])
-    return np.stack([np.interp(phase, own, column) for column in positions.T], axis=1)

@@ -21,7 +21,7 @@ import numpy as np
 from hdb_collab.core.database import DatabaseConfig, HierarchicalDatabase
 from hdb_collab.core.demonstrations import Demonstration, check_consistent, checked_state, positions_of
 from hdb_collab.core.recognition import Recogniser, RecognitionConfig
-from hdb_collab.core.trajectory import TimedPath
+from hdb_collab.core.trajectory import TimedPath, at_phase
 
 
 @dataclass(frozen=True, eq=False)
@@ -127,10 +127,7 @@ class MeanDemonstrationMethod:
     def fit(self, demos: Sequence[Demonstration]) -> MeanDemonstrationMethod:
         check_consistent(demos)
         phase = np.linspace(0.0, 1.0, self.phase_samples)
-        curves = []
-        for demo in demos:
-            own = np.linspace(0.0, 1.0, len(demo))
-            curves.append(np.stack([np.interp(phase, own, c) for c in demo.robot_positions.T], axis=1))
+        curves = [at_phase(demo.robot_positions, phase) for demo in demos]
         self.period = demos[0].period
         self.human_size = 2 * len(demos[0].human_axes)
         self.duration = float(np.mean([demo.duration for demo in demos]))

@@ -7,6 +7,12 @@ from dataclasses import dataclass
 import numpy as np
 
 
+def at_phase(positions: np.ndarray, phase: np.ndarray) -> np.ndarray:
+    """Positions ``(T, k)`` of a uniformly sampled series read at normalised times ``phase`` in [0, 1]."""
+    grid = np.linspace(0.0, 1.0, positions.shape[0])
+    return np.column_stack([np.interp(phase, grid, column) for column in positions.T])
+
+
 def _readonly(array: object) -> np.ndarray:
     array = np.array(array, dtype=float)
     array.setflags(write=False)
@@ -61,10 +67,6 @@ class Trajectory:
     @property
     def duration(self) -> float:
         return float(self.times[-1])
-
-    def position_at(self, time: float) -> np.ndarray:
-        """Interpolated position ``(d,)`` at ``time`` (held before the start and after the end)."""
-        return np.array([np.interp(time, self.times, column) for column in self.positions.T])
 
     def as_path(self) -> TimedPath:
         """The trajectory's positions as a timed path (to re-encode it from another start)."""

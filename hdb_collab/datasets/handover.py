@@ -30,7 +30,8 @@ from functools import cache
 import numpy as np
 
 from hdb_collab.core.demonstrations import Demonstration, DemonstrationError
-from hdb_collab.datasets.series import at_phase, min_jerk
+from hdb_collab.core.trajectory import at_phase
+from hdb_collab.datasets.series import min_jerk
 from hdb_collab.datasets.ur5 import JOINT_NAMES, UR5, IKConfig, track_path, yaw_transform
 
 HUMAN_AXES: tuple[str, ...] = ("x", "y", "z")

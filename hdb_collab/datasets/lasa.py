@@ -21,7 +21,8 @@ import numpy as np
 import scipy.io
 
 from hdb_collab.core.demonstrations import Demonstration, DemonstrationError
-from hdb_collab.datasets.series import at_phase, min_jerk
+from hdb_collab.core.trajectory import at_phase
+from hdb_collab.datasets.series import min_jerk
 
 SHAPES: tuple[str, ...] = (
     "Angle",

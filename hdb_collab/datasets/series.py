@@ -1,14 +1,8 @@
-"""Small helpers the data sets share: reading a series at normalised times, the minimum-jerk step."""
+"""The minimum-jerk step the data sets share (reading a series at normalised times: ``core.trajectory.at_phase``)."""
 
 from __future__ import annotations
 
 import numpy as np
-
-
-def at_phase(positions: np.ndarray, phase: np.ndarray) -> np.ndarray:
-    """Positions ``(T, k)`` of a uniformly sampled series read at normalised times ``phase`` in [0, 1]."""
-    grid = np.linspace(0.0, 1.0, positions.shape[0])
-    return np.column_stack([np.interp(phase, grid, column) for column in positions.T])
 
 
 def min_jerk(u: np.ndarray) -> np.ndarray:

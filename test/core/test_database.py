@@ -102,15 +102,3 @@ def test_max_levels_one_is_just_the_root(demos):
     assert db.depth == 1
     assert db.levels[0].size == 1
     np.testing.assert_allclose(db.levels[0].transitions, [[1.0]])
-
-
-def test_children_index_the_next_level(database):
-    rng = np.random.default_rng(0)
-    for l_index in range(database.depth - 1):
-        upper, lower = database.levels[l_index], database.levels[l_index + 1]
-        for node in range(upper.size):
-            kids = database.children_of(l_index, np.array([node]))
-            np.testing.assert_array_equal(kids, np.flatnonzero(lower.parent == node))
-        nodes = np.sort(rng.choice(upper.size, size=min(3, upper.size), replace=False))
-        expected = np.flatnonzero(np.isin(lower.parent, nodes))
-        np.testing.assert_array_equal(database.children_of(l_index, nodes), expected)

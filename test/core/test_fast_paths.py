@@ -2,7 +2,7 @@
 and the optimised DMP fit and forcing term the same values up to rounding.
 
 ``reference_solve_dp`` and ``reference_search`` are the solver and the search as they were before
-the fast paths (per-level distances, ``np.ix_`` sub-matrices, ``children_of``, argmin-indexed
+the fast paths (per-level distances, ``np.ix_`` sub-matrices, a parent mask, argmin-indexed
 costs); they are kept here only to pin the fast code to them, bit for bit.
 """
 
@@ -72,7 +72,7 @@ def reference_search(db, window, config):
         steps.append((level + 1, considered, considered[solution.sequence], solution.cost, considered[solution.kept]))
         if level == db.depth - 1:
             break
-        considered = db.children_of(level, considered[solution.kept])
+        considered = np.flatnonzero(np.isin(db.levels[level + 1].parent, considered[solution.kept]))
         level += 1
     return steps
 

@@ -315,7 +315,7 @@ class Recogniser:
             raise RecognitionError("no human state observed yet")
         steps = hierarchical_search(self.db, self.window, self.config, tables=self._tables)
         if not steps:
-            raise RecognitionError(f"no allowed node sequence at level {self.config.start_level} for this window")
+            raise RecognitionError(f"no allowed node sequence at level {self._tables.first + 1} for this window")
         last = steps[-1]
         level = last.level - 1
         path, timed = self._paths_from(level, int(last.sequence[-1]))

@@ -7,14 +7,16 @@ belief of *which demonstrations are consistent, and where in each the person is,
 movement goes on, at a cost per update that does not depend on how much has been observed.
 
 The answer blends the tracked demonstrations' robot remainders (aligned at their recognised
-phases, timed by the person's pace), then conditions the blend, treating the demonstrations as
+phases, timed at their demonstrated pace, drawn toward the person's as the observation outgrows
+``pace_prior`` samples), then conditions the blend, treating the demonstrations as
 samples of a Gaussian, first on the human movement observed so far (weakly: what varies with the
 person's movement in the demonstrations) together with the person's current position (as strongly
 as a leave-one-out over the demonstrations finds it tells the robot's remainder, per phase: where
 the hand is going decides a handover's goal), and then on the robot's current position (how
 strongly is chosen per phase the same way), so it starts where the robot is and carries the
-deviations that the demonstrations show persisting to the end. The answer stays within the range
-of the demonstrations. In a database of several tasks each of the most probable tasks answers so,
+deviations that the demonstrations show persisting to the end. The answer is a combination of
+the demonstrations' remainders whose coefficients sum to one: it lies in their range, but for
+what the conditioning extrapolates where the robot is where no demonstration was. In a database of several tasks each of the most probable tasks answers so,
 and the answers are blended by the task posterior.
 """
 

@@ -16,8 +16,9 @@ the hand is going decides a handover's goal), and then on the robot's current po
 strongly is chosen per phase the same way), so it starts where the robot is and carries the
 deviations that the demonstrations show persisting to the end. The answer is a combination of
 the demonstrations' remainders whose coefficients sum to one: it lies in their range, but for
-what the conditioning extrapolates where the robot is where no demonstration was. In a database of several tasks each of the most probable tasks answers so,
-and the answers are blended by the task posterior.
+what the conditioning extrapolates where the robot is where no demonstration was. In a database
+of several tasks each of the most probable tasks answers so, and the answers are blended by the
+task posterior.
 """
 
 from __future__ import annotations

@@ -2,8 +2,8 @@
 
 Each topic is published with the QoS recorded in the bag (adapted as ``ros2 bag play`` does),
 after waiting up to ``--wait`` seconds until it has ``--subscribers`` subscribers. ``--restamp``
-moves every header stamp by (playback start - bag start), so stamps read as "now" and a
-trajectory stamped from them is not in the past for a controller.
+moves each message's header stamp by (its publish time - its recorded time), so stamps read as
+"now" at any ``--rate`` and a trajectory stamped from them is not in the past for a controller.
 """
 
 from __future__ import annotations
@@ -57,17 +57,22 @@ class ReplayNode(Node):
             time.sleep(0.01)
 
     def play(self, rate: float, stamps: bool) -> int:
-        """Publish every message at its recorded time (divided by ``rate``); returns the count."""
+        """Publish every message at its recorded time (divided by ``rate``); returns the count.
+
+        With ``stamps`` each message is restamped by its own publish time: one offset for the whole
+        bag would hold only at rate 1 (at rate 0.5 the stamps fall behind the clock by half the
+        time played).
+        """
         if not self.messages:
             return 0
         bag_start = self.messages[0].timestamp
         wall_start = time.monotonic()
-        offset = now_ns(self) - bag_start if stamps else 0
         for message in self.messages:
             due = wall_start + (message.timestamp - bag_start) / 1e9 / rate
             delay = due - time.monotonic()
             if delay > 0:
                 time.sleep(delay)
+            offset = now_ns(self) - message.timestamp if stamps else 0
             self.publishers_[message.topic].publish(restamp(message, offset))
         return len(self.messages)
 

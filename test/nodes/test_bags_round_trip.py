@@ -1,4 +1,5 @@
-"""hdb_record of an hdb_replay gives back the bag's messages and stamps; committed bags open with rosbags and mcap."""
+"""hdb_record of an hdb_replay gives back the bag's messages and stamps (restamped: the playback time at
+any rate); committed bags open with rosbags and mcap."""
 
 import numpy as np
 import pytest
@@ -6,6 +7,7 @@ from mcap.reader import make_reader
 from rosbags.rosbag2 import Reader
 
 from hdb_collab.bags import bag_folders, read_messages, read_topics
+from hdb_collab.live.conversions import NS, stamp_ns
 from hdb_collab.live.processes import node_command
 from test.nodes.conftest import BAGS
 
@@ -31,6 +33,20 @@ def test_a_recorded_replay_holds_the_same_messages_and_stamps(group, tmp_path):
     assert recorded_topics["/human/pose"].msgtype == "geometry_msgs/msg/PoseStamped"
     assert recorded_topics["/human/pose"].offered_qos[0].reliability.name == "RELIABLE"
     assert "version: 9" in (tmp_path / "copy" / "metadata.yaml").read_text()
+
+
+def test_a_restamped_replay_at_another_rate_is_stamped_when_it_is_published(group, tmp_path):
+    bag = BAGS / "Trapezoid_Worm" / "demo_3"  # 4 s of poses, played in 2 s
+    group.start("hdb_record", node_command("record", str(tmp_path / "copy"), "--topics", "/human/pose"))
+    replay = node_command("replay", str(bag), "--topics", "/human/pose", "--rate", "2", "--restamp", "--wait", "60")
+    group.run("hdb_replay", replay, timeout=120)
+    group.stop("hdb_record")
+    got = read_messages(tmp_path / "copy")
+    assert len(got) == len(read_messages(bag, ["/human/pose"]))
+    # The recorder stamps each message with its receive time, on the same clock: a stamp is its
+    # publish time, a little before it arrives (one offset for the bag ran 2 s ahead by the end).
+    lag = np.array([m.timestamp - stamp_ns(m.decode().header.stamp) for m in got]) / NS
+    assert lag.min() >= 0.0 and lag.max() < 0.5 and np.median(lag) < 0.05, (lag.min(), np.median(lag), lag.max())
 
 
 @pytest.mark.parametrize("bag", bag_folders([BAGS / "GShape_JShape", BAGS / "Trapezoid_Worm"]), ids=lambda b: b.name)

@@ -13,6 +13,8 @@ hdb_synthesiser:
     max_extrapolation: 0.1
     # seconds after which a joint state is stale: no trajectory
     max_joint_state_age: 0.5
+    # seconds a path may last; a longer one is refused as malformed
+    max_path_duration: 60.0
     # largest allowed jump of the first point from the joints, per joint
     max_start_step: 0.1
     # speed limit per limit joint

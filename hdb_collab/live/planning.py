@@ -19,6 +19,29 @@ class PlanningError(ValueError):
     """No valid trajectory could be made (the message says why)."""
 
 
+class PathError(ValueError):
+    """A robot path that is not one to plan from (malformed); the message says why."""
+
+
+def robot_path(joint_names: Sequence[str], times: np.ndarray, points: np.ndarray, max_duration: float) -> TimedPath:
+    """A received path ``times (P,)``, ``points (P, J)`` as a timed path from its first point.
+
+    Raises ``PathError`` without joint names, with a name repeated, or lasting longer than
+    ``max_duration`` seconds (the planning time and the trajectory grow with the duration);
+    ``ValueError`` for what ``TimedPath`` refuses (NaN, times not rising).
+    """
+    names = list(joint_names)
+    if not names:
+        raise PathError("the path has no joint names")
+    if len(set(names)) != len(names):
+        raise PathError(f"the path's joint names repeat: {names}")
+    times = np.asarray(times, dtype=float)
+    duration = float(times[-1] - times[0])
+    if duration > max_duration:
+        raise PathError(f"the path lasts {duration:.6g} s, longer than max_path_duration {max_duration:.6g} s")
+    return TimedPath(times - times[0], points, duration)
+
+
 def plan_trajectory(
     path: TimedPath,
     joint_names: Sequence[str],

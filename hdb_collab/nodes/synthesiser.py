@@ -25,7 +25,6 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
-from hdb_collab.core.trajectory import TimedPath
 from hdb_collab.live.accounting import synthesiser_line
 from hdb_collab.live.controller import JointLimits
 from hdb_collab.live.conversions import (
@@ -37,7 +36,14 @@ from hdb_collab.live.conversions import (
     stamp_ns,
 )
 from hdb_collab.live.latency import StageTimes
-from hdb_collab.live.planning import DEFAULT_OUTPUT_PERIOD, PlanningError, held_until, plan_trajectory
+from hdb_collab.live.planning import (
+    DEFAULT_OUTPUT_PERIOD,
+    PathError,
+    PlanningError,
+    held_until,
+    plan_trajectory,
+    robot_path,
+)
 from hdb_collab.live.safety import SafetyConfig, UnsafeTrajectory, make_safe
 from hdb_collab.live.worker import LatestSlot, LatestWorker
 from hdb_collab.nodes.common import (
@@ -73,6 +79,7 @@ PARAMETERS = (
     "use_joint_velocities",
     "max_extrapolation",
     "max_joint_state_age",
+    "max_path_duration",
     "diagnostics_period",
 )
 STATIC = ("diagnostics_period",)
@@ -88,7 +95,7 @@ class NoStart(ValueError):
 
 def check_parameters(values: dict[str, object]) -> SafetyConfig:
     """The safety configuration, once every parameter is usable (``ValueError`` says which is not)."""
-    for name in ("output_period", "max_joint_state_age", "diagnostics_period"):
+    for name in ("output_period", "max_joint_state_age", "max_path_duration", "diagnostics_period"):
         if not (np.isfinite(values[name]) and values[name] > 0):
             raise ValueError(f"{name} must be positive, got {values[name]}")
     for name in ("min_publish_period", "max_extrapolation"):
@@ -121,6 +128,7 @@ class SynthesiserNode(Node):
         declare(self, "use_joint_velocities", True, "start the DMP at the robot's velocity")
         declare(self, "max_extrapolation", 0.1, "longest time (s) the joint state is moved on to the path stamp")
         declare(self, "max_joint_state_age", 0.5, "seconds after which a joint state is stale: no trajectory")
+        declare(self, "max_path_duration", 60.0, "seconds a path may last; a longer one is refused as malformed")
         diagnostics_period = declare(self, "diagnostics_period", 1.0, "seconds between /diagnostics messages")
         self.safety = guard_parameters(self, PARAMETERS, check_parameters, self.apply_parameters, STATIC)
         self.apply_parameters(self.safety, set())
@@ -152,6 +160,7 @@ class SynthesiserNode(Node):
         self.use_velocities = self.get_parameter("use_joint_velocities").value
         self.max_extrapolation = self.get_parameter("max_extrapolation").value
         self.max_age = self.get_parameter("max_joint_state_age").value
+        self.max_duration = self.get_parameter("max_path_duration").value
         if changed:
             self.get_logger().info(f"parameters {sorted(changed)} changed")
 
@@ -210,9 +219,9 @@ class SynthesiserNode(Node):
         safety = self.safety
         try:
             msg = decode_joint_trajectory(data)
-            names, times, points = msg.joint_names, msg.times, msg.positions
-            path = TimedPath(times - times[0], points, duration=float(times[-1] - times[0]))
-        except (ConversionError, ValueError) as error:
+            names = msg.joint_names
+            path = robot_path(names, msg.times, msg.positions, self.max_duration)
+        except (ConversionError, PathError, ValueError) as error:
             self.malformed += 1
             self.last_problem = f"the path is malformed: {error}"
             log.warning(f"hdb/robot_path not synthesised: {self.last_problem}", throttle_duration_sec=THROTTLE)

@@ -131,6 +131,26 @@ def test_a_malformed_path_is_refused(rig, tally):
     tally.bad_input("robot: path with NaN points")
 
 
+@pytest.mark.parametrize(
+    ("what", "path", "reason"),
+    [
+        ("too long", (JOINTS, [0.0, 1000.0], np.array([[0.0, 0.0], [0.05, 0.0]])), "lasts 1000 s, longer than max_"),
+        ("without joint names", ([], [0.0, 0.5], np.zeros((2, 0))), "the path has no joint names"),
+        ("with a joint twice", (["joint_1"] * 2, [0.0, 0.5], np.zeros((2, 2))), "joint names repeat: ['joint_1', "),
+    ],
+)
+def test_a_path_too_long_or_without_distinct_joint_names_is_malformed(rig, tally, what, path, reason):
+    group, driver = rig
+    driver.keep_joints(JOINTS, [0.0, 0.0])
+    before = values(driver)
+    stamp = send_path(driver, path)
+    after = values(driver)
+    assert int(after["malformed_paths"]) == int(before["malformed_paths"]) + 1, after
+    assert int(after["refused_unsafe"]) == int(before["refused_unsafe"])
+    assert reason in after["last_problem"] and not answered(driver, stamp), after["last_problem"]
+    tally.bad_input(f"robot: path {what}")
+
+
 def test_in_refuse_mode_a_path_beyond_the_limits_is_refused(rig, tally):
     group, driver = rig
     (result,) = driver.set_parameters("hdb_synthesiser", {"limit_mode": "refuse"})

@@ -9,10 +9,12 @@ hdb_synthesiser:
     limit_joint_names: ["*"]
     # a trajectory outside the limits: clamp (slow down, clip) or refuse
     limit_mode: "clamp"
-    # longest time (s) the joint state is moved on to the path stamp
+    # longest time (s) the joint state is moved on to now
     max_extrapolation: 0.1
     # seconds after which a joint state is stale: no trajectory
     max_joint_state_age: 0.5
+    # seconds a path's stamp may be from now (before or after); further: refused
+    max_path_age: 1.0
     # seconds a path may last; a longer one is refused as malformed
     max_path_duration: 60.0
     # largest allowed jump of the first point from the joints, per joint

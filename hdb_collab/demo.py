@@ -247,7 +247,8 @@ def accounting_lines(result: PipelineResult) -> list[str]:
         f" {r['withheld']} withheld (low confidence), {r['failed']} failed, {r['unsent']} unsent at shutdown,"
         f" {unaccounted(r)} lost; {r['overflowed']} poses dropped by a full queue (oldest first)",
         f"  synthesiser: {s['published']} trajectories, {s['superseded']} paths superseded by a newer one,"
-        f" {s['rejected']} refused as unsafe, {s['no_start']} without a known start",
+        f" {s['rejected']} refused as unsafe, {s['no_start']} without a known start,"
+        f" {s['too_old']} too old (max_path_age)",
     ]
 
 

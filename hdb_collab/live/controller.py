@@ -156,7 +156,8 @@ def limit_trajectory(trajectory: Trajectory, joints: Sequence[str], limits: Join
 
     The speed is the larger of the points' velocities and the speed their positions imply between
     points. Time scaling keeps the path and divides velocities by the factor (accelerations by its
-    square); a clipped sample is held at the bound with zero velocity.
+    square) from the first point's time on, so the trajectory still starts when it did; a clipped
+    sample is held at the bound with zero velocity.
     """
     if not (limits.bounds_positions(joints) or limits.bounds_speed(joints)):
         return trajectory  # nothing to slow down or clip
@@ -168,7 +169,8 @@ def limit_trajectory(trajectory: Trajectory, joints: Sequence[str], limits: Join
     factor = float(np.max(np.where(np.isfinite(speed), peak / speed, 0.0), initial=1.0))
     if factor > 1.0:
         factor *= 1 + 1e-9  # rounding must not leave a speed a hair over its limit
-        times, velocities, accelerations = times * factor, velocities / factor, accelerations / factor**2
+        times = times[0] + (times - times[0]) * factor
+        velocities, accelerations = velocities / factor, accelerations / factor**2
     positions = np.clip(trajectory.positions, low, high)
     clipped = positions != trajectory.positions
     if clipped.any():

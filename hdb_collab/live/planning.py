@@ -68,6 +68,39 @@ def plan_trajectory(
     return trajectory
 
 
+def still_ahead(path: TimedPath, elapsed: float) -> TimedPath:
+    """The part of ``path`` after ``elapsed`` seconds, from 0: where the path is then, and the via
+    points still to come (only the goal, held, once the path is over)."""
+    if elapsed <= 0:
+        return path
+    later = path.times > elapsed
+    times = np.concatenate([[0.0], path.times[later] - elapsed])
+    points = np.vstack([path.sample(np.array([elapsed])), path.points[later]])
+    return TimedPath(times, points, max(path.duration - elapsed, 0.0))
+
+
+def plan_from(
+    path: TimedPath,
+    elapsed: float,
+    joint_names: Sequence[str],
+    current: np.ndarray,
+    velocity: np.ndarray | None,
+    period: float,
+    hold: float = 0.0,
+) -> Trajectory:
+    """The trajectory on the path's clock from ``elapsed`` s on, held at its goal until ``elapsed + hold``.
+
+    ``current`` are the joints at ``elapsed``; the trajectory starts there (``time_from_start``
+    ``elapsed``) and follows the part of the path still ahead. A controller reads the times from
+    the path's stamp: a trajectory planned from 0 and sent ``elapsed`` s late would have its motion
+    behind it, and the controller would jump to wherever it should be by then.
+    """
+    start = max(elapsed, 0.0)
+    planned = plan_trajectory(still_ahead(path, start), joint_names, current, velocity, period)
+    trajectory = Trajectory(planned.times + start, planned.positions, planned.velocities, planned.accelerations)
+    return held_until(trajectory, start + hold)
+
+
 def held_until(trajectory: Trajectory, end: float) -> Trajectory:
     """The trajectory with its goal held at rest until ``end`` seconds, if it ends before then.
 

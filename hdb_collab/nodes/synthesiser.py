@@ -1,7 +1,11 @@
 """hdb_synthesiser: the newest robot path becomes a DMP trajectory from the robot's current joints.
 
-The joints are read from ``joint_states`` by name and moved on to the path's stamp with their
-velocities (the state is up to one joint-state period old). No trajectory is made from an unknown
+A path stamped more than ``max_path_age`` from now is refused (counted). Otherwise the trajectory
+keeps the path's stamp and starts where the path's clock is now: a controller reads
+``time_from_start`` from the stamp, so a trajectory from 0 that arrived late would have its motion
+behind it and the robot would jump. The joints are read from ``joint_states`` by name and moved on
+to now with their velocities (the state is up to one joint-state period old), and the trajectory
+follows the part of the path still ahead from there. No trajectory is made from an unknown
 start: without joint states, with a stale one (older than ``max_joint_state_age`` since it arrived,
 or since its stamp when that reads this node's clock) or
 one lacking the path's joints, the path is dropped and the reason logged (throttled) and counted
@@ -40,8 +44,7 @@ from hdb_collab.live.planning import (
     DEFAULT_OUTPUT_PERIOD,
     PathError,
     PlanningError,
-    held_until,
-    plan_trajectory,
+    plan_from,
     robot_path,
 )
 from hdb_collab.live.safety import SafetyConfig, UnsafeTrajectory, make_safe
@@ -63,7 +66,7 @@ from hdb_collab.nodes.common import (
     spin,
 )
 
-HOLD = 0.2  # seconds a late trajectory is held at its goal beyond now, so it does not end in the past
+HOLD = 0.2  # a trajectory lasts at least this long (s) beyond now, held at its goal: it does not end in the past
 # Seconds within which a joint state's stamp and its arrival agree when both read one clock; stamps
 # further off (a bag replayed without --restamp, another machine's clock) are not used for its age.
 CLOCK_AGREEMENT = 10.0
@@ -80,6 +83,7 @@ PARAMETERS = (
     "max_extrapolation",
     "max_joint_state_age",
     "max_path_duration",
+    "max_path_age",
     "diagnostics_period",
 )
 STATIC = ("diagnostics_period",)
@@ -95,7 +99,7 @@ class NoStart(ValueError):
 
 def check_parameters(values: dict[str, object]) -> SafetyConfig:
     """The safety configuration, once every parameter is usable (``ValueError`` says which is not)."""
-    for name in ("output_period", "max_joint_state_age", "max_path_duration", "diagnostics_period"):
+    for name in ("output_period", "max_joint_state_age", "max_path_duration", "max_path_age", "diagnostics_period"):
         if not (np.isfinite(values[name]) and values[name] > 0):
             raise ValueError(f"{name} must be positive, got {values[name]}")
     for name in ("min_publish_period", "max_extrapolation"):
@@ -126,9 +130,10 @@ class SynthesiserNode(Node):
         declare(self, "limit_mode", "clamp", "a trajectory outside the limits: clamp (slow down, clip) or refuse")
         declare(self, "max_start_step", 0.1, "largest allowed jump of the first point from the joints, per joint")
         declare(self, "use_joint_velocities", True, "start the DMP at the robot's velocity")
-        declare(self, "max_extrapolation", 0.1, "longest time (s) the joint state is moved on to the path stamp")
+        declare(self, "max_extrapolation", 0.1, "longest time (s) the joint state is moved on to now")
         declare(self, "max_joint_state_age", 0.5, "seconds after which a joint state is stale: no trajectory")
         declare(self, "max_path_duration", 60.0, "seconds a path may last; a longer one is refused as malformed")
+        declare(self, "max_path_age", 1.0, "seconds a path's stamp may be from now (before or after); further: refused")
         diagnostics_period = declare(self, "diagnostics_period", 1.0, "seconds between /diagnostics messages")
         self.safety = guard_parameters(self, PARAMETERS, check_parameters, self.apply_parameters, STATIC)
         self.apply_parameters(self.safety, set())
@@ -139,7 +144,7 @@ class SynthesiserNode(Node):
         self.create_subscription(JointState, "joint_states", self.on_joint_state, sensor_qos(10))
         self.create_timer(diagnostics_period, self.publish_diagnostics)
         self.joint_state: tuple[JointState, int] | None = None  # the newest, with its receive time
-        self.published = self.rejected = self.malformed = 0
+        self.published = self.rejected = self.malformed = self.too_old = 0
         self.no_start: dict[str, int] = {}
         self.last_problem = ""
         self.slot = LatestSlot()
@@ -149,7 +154,8 @@ class SynthesiserNode(Node):
             self.worker.start()
         self.get_logger().info(
             f"ready: limits {self.safety.limits}, limit_mode {self.safety.mode}, "
-            f"max_start_step {self.safety.max_start_step}, max_joint_state_age {self.max_age} s"
+            f"max_start_step {self.safety.max_start_step}, max_joint_state_age {self.max_age} s, "
+            f"max_path_age {self.max_path_age} s"
         )
 
     def apply_parameters(self, safety: SafetyConfig, changed: set[str]) -> None:
@@ -161,6 +167,7 @@ class SynthesiserNode(Node):
         self.max_extrapolation = self.get_parameter("max_extrapolation").value
         self.max_age = self.get_parameter("max_joint_state_age").value
         self.max_duration = self.get_parameter("max_path_duration").value
+        self.max_path_age = self.get_parameter("max_path_age").value
         if changed:
             self.get_logger().info(f"parameters {sorted(changed)} changed")
 
@@ -226,16 +233,26 @@ class SynthesiserNode(Node):
             self.last_problem = f"the path is malformed: {error}"
             log.warning(f"hdb/robot_path not synthesised: {self.last_problem}", throttle_duration_sec=THROTTLE)
             return
+        # The controller reads time_from_start from the stamp: the trajectory starts where the path's
+        # clock is now, from the joints now, so that what make_safe checks is what the robot runs.
         stamp = msg.stamp_ns
+        elapsed = (now_ns(self) - stamp) / NS if stamp != 0 else 0.0
+        if abs(elapsed) > self.max_path_age:
+            self.too_old += 1
+            when = f"{elapsed:.3f} s ago" if elapsed > 0 else f"{-elapsed:.3f} s ahead of this node's clock"
+            self.last_problem = f"the path was stamped {when} (max_path_age {self.max_path_age} s)"
+            log.warning(f"hdb/robot_path not synthesised: {self.last_problem}", throttle_duration_sec=THROTTLE)
+            return
+        start = stamp + round(max(elapsed, 0.0) * NS) if stamp != 0 else 0
         try:
-            current, velocity = self.current_joints(names, stamp)
+            current, velocity = self.current_joints(names, start)
         except NoStart as error:
             self.refuse(str(error), error.kind)
             return
         try:
-            trajectory = plan_trajectory(path, names, current, velocity, self.period)
-            if stamp != 0:  # held long enough not to end in the past; make_safe checks the hold too
-                trajectory = held_until(trajectory, (now_ns(self) - stamp) / NS + HOLD)
+            # Held long enough not to end in the past on arrival; make_safe checks the hold too.
+            hold = HOLD if stamp != 0 else 0.0
+            trajectory = plan_from(path, elapsed, names, current, velocity, self.period, hold)
             trajectory = make_safe(trajectory, names, current, safety)
         except (PlanningError, UnsafeTrajectory) as error:
             self.rejected += 1
@@ -263,6 +280,7 @@ class SynthesiserNode(Node):
             "superseded_newest_wins": self.superseded,
             "refused_unsafe": self.rejected,
             "malformed_paths": self.malformed,
+            "paths_too_old": self.too_old,
             **{f"no_start_{kind.replace(' ', '_')}": count for kind, count in sorted(self.no_start.items())},
             "joint_state": state,
             "limit_mode": self.safety.mode,
@@ -276,7 +294,7 @@ class SynthesiserNode(Node):
     def destroy_node(self) -> None:
         self.worker.stop()
         self.get_logger().info(
-            synthesiser_line(self.published, self.rejected, self.superseded, sum(self.no_start.values()))
+            synthesiser_line(self.published, self.rejected, self.superseded, sum(self.no_start.values()), self.too_old)
         )
         for failure in self.worker.failures:
             self.get_logger().error(f"synthesis thread survived: {failure}")

@@ -4,6 +4,8 @@ Each topic is published with the QoS recorded in the bag (adapted as ``ros2 bag 
 after waiting up to ``--wait`` seconds until it has ``--subscribers`` subscribers. ``--restamp``
 moves each message's header stamp by (its publish time - its recorded time), so stamps read as
 "now" at any ``--rate`` and a trajectory stamped from them is not in the past for a controller.
+The publish time is the one scheduled (the playback start plus the recorded time since the bag's
+start, divided by the rate): the stamps keep the recording's spacing, without the sleep's jitter.
 """
 
 from __future__ import annotations
@@ -59,20 +61,20 @@ class ReplayNode(Node):
     def play(self, rate: float, stamps: bool) -> int:
         """Publish every message at its recorded time (divided by ``rate``); returns the count.
 
-        With ``stamps`` each message is restamped by its own publish time: one offset for the whole
-        bag would hold only at rate 1 (at rate 0.5 the stamps fall behind the clock by half the
+        With ``stamps`` each message is restamped by its own (scheduled) publish time: one offset for
+        the whole bag holds only at rate 1 (at rate 0.5 the stamps fell behind the clock by half the
         time played).
         """
         if not self.messages:
             return 0
         bag_start = self.messages[0].timestamp
-        wall_start = time.monotonic()
+        wall_start, clock_start = time.monotonic(), now_ns(self)
         for message in self.messages:
-            due = wall_start + (message.timestamp - bag_start) / 1e9 / rate
-            delay = due - time.monotonic()
+            since_start = (message.timestamp - bag_start) / rate  # ns of playback
+            delay = wall_start + since_start / 1e9 - time.monotonic()
             if delay > 0:
                 time.sleep(delay)
-            offset = now_ns(self) - message.timestamp if stamps else 0
+            offset = clock_start + round(since_start) - message.timestamp if stamps else 0
             self.publishers_[message.topic].publish(restamp(message, offset))
         return len(self.messages)
 

@@ -49,8 +49,9 @@ def test_the_recogniser_and_the_synthesiser_report_queue_wait_compute_and_time_i
         assert stage_values(recogniser, "hdb_recogniser") == {}  # nothing answered yet
         paths = Recorded()
         recogniser.path_pub = paths
-        for k in range(10):
-            recogniser.on_pose(pose(0.01 * k, 0.1 * k, 0.0))
+        start = recogniser.get_clock().now().nanoseconds / 1e9 - 1000.0  # pose(t) is stamped 1000 + t
+        for k in range(10):  # stamped now: the synthesiser refuses paths older than max_path_age
+            recogniser.on_pose(pose(start + 0.01 * k, 0.1 * k, 0.0))
             recogniser.worker.step()
         assert recogniser.counts["published"] > 0
         assert_consistent(stage_values(recogniser, "hdb_recogniser"))

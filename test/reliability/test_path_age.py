@@ -38,7 +38,14 @@ def rig(tmp_path_factory):
         driver.wait_for(lambda: node.count_subscribers("/joint_trajectory") >= 2, what="the robot's subscription")
         driver.wait_for(lambda: node.count_subscribers("/joint_states") >= 2, what="the synthesiser's joint_states")
         driver.wait_for(lambda: driver.count("/joint_states") > 0, what="the robot's joint_states")
+        driver.wait_for(lambda: synthesising(driver), what="the synthesiser reading the robot's joint_states")
         yield group, driver
+
+
+def synthesising(driver: Driver) -> bool:
+    """The synthesiser's diagnostics say it has fresh joint states (the graph says only that it subscribed)."""
+    status = driver.status("hdb_synthesiser")
+    return status is not None and status.message == "synthesising"
 
 
 def robot_states(driver: Driver, since_ns: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -49,23 +56,26 @@ def robot_states(driver: Driver, since_ns: int = 0) -> tuple[np.ndarray, np.ndar
 
 
 def at(driver: Driver, goal: np.ndarray) -> bool:
-    _, positions = robot_states(driver, driver.now_ns() - NS // 10)
-    return len(positions) > 0 and np.allclose(positions[-1], goal, atol=1e-6)
+    """Whether the robot's newest joint state is at ``goal``."""
+    with driver.lock:
+        newest = driver.received["/joint_states"][-1]
+    state = deserialize_message(newest.data, JointState)
+    return np.allclose([state.position[state.name.index(j)] for j in JOINTS], goal, atol=1e-6)
 
 
 def test_a_path_answered_late_moves_the_robot_within_its_speed_limit(rig, tally):
     group, driver = rig
-    assert at(driver, np.zeros(2))
+    driver.wait_for(lambda: at(driver, np.zeros(2)), 10, "the robot at rest at its start")
     before = driver.now_ns()
     stamp = driver.path(JOINTS, *OUT, stamp_ns=driver.now_ns() - NS // 2)  # 0.5 s late, within max_path_age
     driver.wait_for(lambda: answered(driver, stamp), 10, "a trajectory")
     driver.wait_for(lambda: at(driver, OUT[1][-1]), 15, "the robot at the goal")
     stamps, positions = robot_states(driver, before)
     # A trajectory from 0 stamped 0.5 s ago made the robot jump 0.2 rad at once (to where the motion
-    # was due by then); run as sent, the robot moves no faster than its limit (slack: the first
-    # slow segment's few ms between synthesis and receipt).
+    # was due by then); run as sent, the robot moves no faster than its limit (slack: what the
+    # first, slow segments cover between synthesis and receipt, 0.02 rad after 0.1 s).
     steps = np.abs(np.diff(positions, axis=0)) - SPEED * np.diff(stamps)[:, None]
-    assert steps.max() < 0.01, (steps.max(), positions[np.argmax(steps.max(axis=1)) + 1])
+    assert steps.max() < 0.05, (steps.max(), positions[np.argmax(steps.max(axis=1)) + 1])
     tally.bad_input("robot: path stamped 0.5 s ago (run from where the robot is)")
 
 

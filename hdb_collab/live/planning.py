@@ -19,6 +19,29 @@ class PlanningError(ValueError):
     """No valid trajectory could be made (the message says why)."""
 
 
+class PathError(ValueError):
+    """A robot path that is not one to plan from (malformed); the message says why."""
+
+
+def robot_path(joint_names: Sequence[str], times: np.ndarray, points: np.ndarray, max_duration: float) -> TimedPath:
+    """A received path ``times (P,)``, ``points (P, J)`` as a timed path from its first point.
+
+    Raises ``PathError`` without joint names, with a name repeated, or lasting longer than
+    ``max_duration`` seconds (the planning time and the trajectory grow with the duration);
+    ``ValueError`` for what ``TimedPath`` refuses (NaN, times not rising).
+    """
+    names = list(joint_names)
+    if not names:
+        raise PathError("the path has no joint names")
+    if len(set(names)) != len(names):
+        raise PathError(f"the path's joint names repeat: {names}")
+    times = np.asarray(times, dtype=float)
+    duration = float(times[-1] - times[0])
+    if duration > max_duration:
+        raise PathError(f"the path lasts {duration:.6g} s, longer than max_path_duration {max_duration:.6g} s")
+    return TimedPath(times - times[0], points, duration)
+
+
 def plan_trajectory(
     path: TimedPath,
     joint_names: Sequence[str],
@@ -43,6 +66,39 @@ def plan_trajectory(
         if not np.all(np.isfinite(getattr(trajectory, field))):
             raise PlanningError(f"the synthesised trajectory has non-finite {field}")
     return trajectory
+
+
+def still_ahead(path: TimedPath, elapsed: float) -> TimedPath:
+    """The part of ``path`` after ``elapsed`` seconds, from 0: where the path is then, and the via
+    points still to come (only the goal, held, once the path is over)."""
+    if elapsed <= 0:
+        return path
+    later = path.times > elapsed
+    times = np.concatenate([[0.0], path.times[later] - elapsed])
+    points = np.vstack([path.sample(np.array([elapsed])), path.points[later]])
+    return TimedPath(times, points, max(path.duration - elapsed, 0.0))
+
+
+def plan_from(
+    path: TimedPath,
+    elapsed: float,
+    joint_names: Sequence[str],
+    current: np.ndarray,
+    velocity: np.ndarray | None,
+    period: float,
+    hold: float = 0.0,
+) -> Trajectory:
+    """The trajectory on the path's clock from ``elapsed`` s on, held at its goal until ``elapsed + hold``.
+
+    ``current`` are the joints at ``elapsed``; the trajectory starts there (``time_from_start``
+    ``elapsed``) and follows the part of the path still ahead. A controller reads the times from
+    the path's stamp: a trajectory planned from 0 and sent ``elapsed`` s late would have its motion
+    behind it, and the controller would jump to wherever it should be by then.
+    """
+    start = max(elapsed, 0.0)
+    planned = plan_trajectory(still_ahead(path, start), joint_names, current, velocity, period)
+    trajectory = Trajectory(planned.times + start, planned.positions, planned.velocities, planned.accelerations)
+    return held_until(trajectory, start + hold)
 
 
 def held_until(trajectory: Trajectory, end: float) -> Trajectory:

@@ -246,9 +246,9 @@ def accounting_lines(result: PipelineResult) -> list[str]:
         f"  recogniser: {r['published']} updates answered, {r['superseded']} superseded by a newer pose (newest wins),"
         f" {r['withheld']} withheld (low confidence), {r['failed']} failed, {r['unsent']} unsent at shutdown,"
         f" {unaccounted(r)} lost; {r['overflowed']} poses dropped by a full queue (oldest first)",
-        f"  synthesiser: {s['published']} trajectories, {s['superseded']} paths superseded by a newer one,"
-        f" {s['rejected']} refused as unsafe, {s['no_start']} without a known start,"
-        f" {s['too_old']} too old (max_path_age)",
+        f"  synthesiser: {s['received']} paths -> {s['published']} trajectories, {s['superseded']} paths superseded"
+        f" by a newer one, {s['rejected']} refused as unsafe, {s['no_start']} without a known start,"
+        f" {s['too_old']} too old (max_path_age), {s['malformed']} malformed",
     ]
 
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 import re
 
 RECOGNISER_COUNTS = ("updates", "published", "superseded", "withheld", "failed", "unsent", "overflowed")
-SYNTHESISER_COUNTS = ("published", "rejected", "superseded", "no_start", "too_old")
+SYNTHESISER_COUNTS = ("received", "published", "rejected", "superseded", "no_start", "too_old", "malformed")
 
 _RECOGNISER = re.compile(
     r"(\d+) window updates, (\d+) paths published, (\d+) superseded \(newest wins\), "
@@ -20,8 +20,8 @@ _RECOGNISER = re.compile(
     r"(\d+) poses overflowed"
 )
 _SYNTHESISER = re.compile(
-    r"(\d+) trajectories published, (\d+) rejected, (\d+) superseded \(newest wins\), (\d+) without a known start, "
-    r"(\d+) paths too old"
+    r"(\d+) paths received: (\d+) trajectories published, (\d+) rejected, (\d+) superseded \(newest wins\), "
+    r"(\d+) without a known start, (\d+) paths too old, (\d+) malformed"
 )
 
 
@@ -36,11 +36,14 @@ def recogniser_line(
     )
 
 
-def synthesiser_line(published: int, rejected: int, superseded: int, no_start: int, too_old: int) -> str:
+def synthesiser_line(
+    received: int, published: int, rejected: int, superseded: int, no_start: int, too_old: int, malformed: int
+) -> str:
     """The synthesiser's closing line (``too_old``: paths stamped longer ago than ``max_path_age``)."""
     return (
-        f"{published} trajectories published, {rejected} rejected, {superseded} superseded (newest wins), "
-        f"{no_start} without a known start, {too_old} paths too old"
+        f"{received} paths received: {published} trajectories published, {rejected} rejected, "
+        f"{superseded} superseded (newest wins), {no_start} without a known start, {too_old} paths too old, "
+        f"{malformed} malformed"
     )
 
 

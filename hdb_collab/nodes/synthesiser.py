@@ -294,7 +294,15 @@ class SynthesiserNode(Node):
     def destroy_node(self) -> None:
         self.worker.stop()
         self.get_logger().info(
-            synthesiser_line(self.published, self.rejected, self.superseded, sum(self.no_start.values()), self.too_old)
+            synthesiser_line(
+                received=self.slot.received,
+                published=self.published,
+                rejected=self.rejected,
+                superseded=self.superseded,
+                no_start=sum(self.no_start.values()),
+                too_old=self.too_old,
+                malformed=self.malformed,
+            )
         )
         for failure in self.worker.failures:
             self.get_logger().error(f"synthesis thread survived: {failure}")

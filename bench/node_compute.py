@@ -30,6 +30,12 @@ from hdb_collab.nodes.recogniser import RecogniserNode
 from hdb_collab.nodes.synthesiser import SynthesiserNode
 
 
+def stamped_now(data: bytes) -> bytes:
+    """A serialised ``JointTrajectory`` (little-endian CDR) with its header stamped now."""
+    now = time.time_ns()
+    return data[:4] + (now // NS).to_bytes(4, "little", signed=True) + (now % NS).to_bytes(4, "little") + data[12:]
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--bags", type=Path, default=Path(__file__).parents[1] / "bags" / "GShape_JShape")
@@ -79,6 +85,7 @@ def main(argv: list[str] | None = None) -> int:
                 if pacing == "paced":
                     time.sleep(period)
                 synthesiser.on_joint_state(state)  # fresh, stamped 0: judged by its arrival
+                data = stamped_now(data)  # as a path arrives live, not the seconds-old one recorded
                 began = time.perf_counter()
                 synthesiser.synthesise(data)
                 seconds.append(time.perf_counter() - began)
@@ -86,6 +93,8 @@ def main(argv: list[str] | None = None) -> int:
         recogniser.destroy_node()
         synthesiser.destroy_node()
         rclpy.try_shutdown(context=context)
+    if synthesiser.published != 2 * len(paths):
+        raise SystemExit(f"{synthesiser.published} of {2 * len(paths)} paths synthesised: the timings are not of synthesis")
     results = {
         **{f"recogniser_process_batch_{pacing}": timing_ms(seconds) for pacing, seconds in batch_seconds.items()},
         **{f"recogniser_on_batch_{pacing}": timing_ms(seconds) for pacing, seconds in send_seconds.items()},

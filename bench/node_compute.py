@@ -94,7 +94,7 @@ def main(argv: list[str] | None = None) -> int:
         synthesiser.destroy_node()
         rclpy.try_shutdown(context=context)
     if synthesiser.published != 2 * len(paths):
-        raise SystemExit(f"{synthesiser.published} of {2 * len(paths)} paths synthesised: the timings are not of synthesis")
+        raise SystemExit(f"{synthesiser.published} of {2 * len(paths)} paths synthesised: not timings of synthesis")
     results = {
         **{f"recogniser_process_batch_{pacing}": timing_ms(seconds) for pacing, seconds in batch_seconds.items()},
         **{f"recogniser_on_batch_{pacing}": timing_ms(seconds) for pacing, seconds in send_seconds.items()},

@@ -1,11 +1,12 @@
 """hdb_synthesiser: the newest robot path becomes a DMP trajectory from the robot's current joints.
 
 A path stamped more than ``max_path_age`` from now is refused (counted). Otherwise the trajectory
-keeps the path's stamp and starts where the path's clock is now: a controller reads
-``time_from_start`` from the stamp, so a trajectory from 0 that arrived late would have its motion
-behind it and the robot would jump. The joints are read from ``joint_states`` by name and moved on
-to now with their velocities (the state is up to one joint-state period old), and the trajectory
-follows the part of the path still ahead from there. No trajectory is made from an unknown
+keeps the path's stamp, which a controller reads ``time_from_start`` from. The joints are read
+from ``joint_states`` by name and moved on with their velocities (the state is up to one
+joint-state period old) to the stamp, and the trajectory starts there at 0, when that is at most
+``max_extrapolation`` ago; a later path's trajectory starts now, at the joints moved on to now, on
+the part of the path still ahead: from 0 its motion would be behind it on arrival and the robot
+would jump. No trajectory is made from an unknown
 start: without joint states, with a stale one (older than ``max_joint_state_age`` since it arrived,
 or since its stamp when that reads this node's clock) or
 one lacking the path's joints, the path is dropped and the reason logged (throttled) and counted
@@ -233,8 +234,8 @@ class SynthesiserNode(Node):
             self.last_problem = f"the path is malformed: {error}"
             log.warning(f"hdb/robot_path not synthesised: {self.last_problem}", throttle_duration_sec=THROTTLE)
             return
-        # The controller reads time_from_start from the stamp: the trajectory starts where the path's
-        # clock is now, from the joints now, so that what make_safe checks is what the robot runs.
+        # The controller reads time_from_start from the stamp: what make_safe checks must be what the
+        # robot runs from the moment the trajectory arrives.
         stamp = msg.stamp_ns
         elapsed = (now_ns(self) - stamp) / NS if stamp != 0 else 0.0
         if abs(elapsed) > self.max_path_age:
@@ -243,16 +244,20 @@ class SynthesiserNode(Node):
             self.last_problem = f"the path was stamped {when} (max_path_age {self.max_path_age} s)"
             log.warning(f"hdb/robot_path not synthesised: {self.last_problem}", throttle_duration_sec=THROTTLE)
             return
-        start = stamp + round(max(elapsed, 0.0) * NS) if stamp != 0 else 0
+        # Joints the joint state can be moved on to the stamp (``max_extrapolation``): planned on the
+        # stamp's clock from 0, the few ms gone skipped by the controller; a later path from now.
+        # Both are what the robot runs; the first followed the left-out demonstration better live
+        # (make demo: executed MSE 5.3-5.7 in four runs, against 6.4-6.7 in five from now).
+        since = elapsed if elapsed > self.max_extrapolation else 0.0
         try:
-            current, velocity = self.current_joints(names, start)
+            current, velocity = self.current_joints(names, stamp + round(since * NS) if stamp != 0 else 0)
         except NoStart as error:
             self.refuse(str(error), error.kind)
             return
         try:
             # Held long enough not to end in the past on arrival; make_safe checks the hold too.
-            hold = HOLD if stamp != 0 else 0.0
-            trajectory = plan_from(path, elapsed, names, current, velocity, self.period, hold)
+            hold = elapsed - since + HOLD if stamp != 0 else 0.0
+            trajectory = plan_from(path, since, names, current, velocity, self.period, hold)
             trajectory = make_safe(trajectory, names, current, safety)
         except (PlanningError, UnsafeTrajectory) as error:
             self.rejected += 1

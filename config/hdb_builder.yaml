@@ -17,6 +17,8 @@ hdb_builder:
     kmeans_restarts: 3
     # deepest level of the tree
     max_levels: 8
+    # refuse a bag whose robot misses more of the poses' span
+    max_uncovered_share: 0.1
     # a node with fewer samples is a leaf
     min_node_size: 20
     # refuse a bag shorter than this x the median

@@ -24,7 +24,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from std_msgs.msg import String
 
-from hdb_collab.bags import MIN_RELATIVE_DURATION, BagError, read_demonstration_bags
+from hdb_collab.bags import MAX_UNCOVERED_SHARE, MIN_RELATIVE_DURATION, BagError, read_demonstration_bags
 from hdb_collab.core import DatabaseConfig, DemonstrationError, HierarchicalDatabase, ModelFileError
 from hdb_collab.live.conversions import ConversionError, check_axes
 from hdb_collab.nodes.common import MODEL_QOS, declare, init, warn_unknown_parameters
@@ -43,6 +43,7 @@ PARAMETERS = (
     "announce_timeout",
     "strict",
     "min_relative_duration",
+    "max_uncovered_share",
     "min_node_size",
     "variability_threshold",
     "max_levels",
@@ -64,8 +65,9 @@ def check_parameters(values: dict[str, object]) -> DatabaseConfig:
     for name in ("sample_period", "announce_timeout"):
         if not (np.isfinite(values[name]) and values[name] >= 0):
             raise ValueError(f"{name} must be finite and non-negative, got {values[name]}")
-    if not 0.0 <= values["min_relative_duration"] < 1.0:
-        raise ValueError(f"min_relative_duration must be in [0, 1), got {values['min_relative_duration']}")
+    for name in ("min_relative_duration", "max_uncovered_share"):
+        if not 0.0 <= values[name] < 1.0:
+            raise ValueError(f"{name} must be in [0, 1), got {values[name]}")
     if not values["output"]:
         raise ValueError("output must name the model file to write")
     try:
@@ -97,6 +99,9 @@ class BuilderNode(Node):
         self.strict = declare(self, "strict", False, "refuse to build if any bag is bad (else build from the good)")
         self.min_relative_duration = declare(
             self, "min_relative_duration", MIN_RELATIVE_DURATION, "refuse a bag shorter than this x the median"
+        )
+        self.max_uncovered_share = declare(
+            self, "max_uncovered_share", MAX_UNCOVERED_SHARE, "refuse a bag whose robot misses more of the poses' span"
         )
         declare(self, "min_node_size", 20, "a node with fewer samples is a leaf")
         declare(self, "variability_threshold", 0.05, "leaf below this x root variability")
@@ -134,6 +139,7 @@ class BuilderNode(Node):
                 self.joint_names,
                 self.sample_period or None,
                 self.min_relative_duration,
+                self.max_uncovered_share,
             )
         except BagError as error:
             raise BuildError(str(error)) from error

@@ -111,3 +111,23 @@ def test_fewer_than_two_good_bags_build_nothing_and_the_previous_model_is_kept(b
     tally.bad_input("builder: a single good bag left")
     tally.lost("previous model after a failed build", int(out.read_bytes() != before))
     assert read_header(out)["demo_names"] == [b.name for b in GOOD[:2]]
+
+
+def test_max_uncovered_share_sets_how_much_of_a_bag_the_robot_may_miss(bag_set, group, tmp_path, tally):
+    """The bag whose joint states start 30 % late is refused at the default 0.1 and read at 0.5,
+    its poses before the robot's first joint state left out and logged."""
+    root, bad = bag_set
+    few = tmp_path / "few"
+    few.mkdir()
+    for good in GOOD[:2]:
+        copied(good, few / good.name)
+    late = bad["robot covers too little"][0]
+    copied(late, few / late.name)
+    out = tmp_path / "model.hdb"
+    arguments = ("-p", f"demonstrations:=[{few}]", "-p", f"output:={out}", "-p", "max_uncovered_share:=0.5")
+    group.run("hdb_builder", builder(*arguments), 180)
+    log = log_of(group, "hdb_builder")
+    assert "bad bag" not in log, log
+    assert re.search(rf"bag {few / late.name}: \d+ pose\(s\) before the robot's first joint state and 0 after", log)
+    assert sorted(HierarchicalDatabase.load(out).demo_names) == sorted([b.name for b in GOOD[:2]] + [late.name])
+    tally.bad_input("bag: robot covers too little, allowed by max_uncovered_share")

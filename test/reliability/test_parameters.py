@@ -78,6 +78,7 @@ AT_START = {
     "builder min_node_size < 2": ("builder", ["min_node_size:=1"], "min_node_size must be at least 2"),
     "builder negative sample period": ("builder", ["sample_period:=-0.01"], "sample_period must be finite"),
     "builder unknown axis": ("builder", ["human_axes:=[x, q]"], "human axes must be distinct names"),
+    "builder uncovered share of 1": ("builder", ["max_uncovered_share:=1.0"], "max_uncovered_share must be in [0, 1)"),
 }
 
 

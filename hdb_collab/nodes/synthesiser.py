@@ -67,6 +67,9 @@ from hdb_collab.nodes.common import (
     spin,
 )
 
+# What one trajectory may hold: planning time, memory and the message grow with it (a 1e5 s path
+# at 0.05 s once took 5 s and 2.4 GB).
+MAX_TRAJECTORY_POINTS = 100_000
 HOLD = 0.2  # a trajectory lasts at least this long (s) beyond now, held at its goal: it does not end in the past
 # Seconds within which a joint state's stamp and its arrival agree when both read one clock; stamps
 # further off (a bag replayed without --restamp, another machine's clock) are not used for its age.
@@ -106,6 +109,12 @@ def check_parameters(values: dict[str, object]) -> SafetyConfig:
     for name in ("min_publish_period", "max_extrapolation"):
         if not (np.isfinite(values[name]) and values[name] >= 0):
             raise ValueError(f"{name} must be finite and non-negative, got {values[name]}")
+    points = values["max_path_duration"] / values["output_period"]
+    if points > MAX_TRAJECTORY_POINTS:
+        raise ValueError(
+            f"max_path_duration / output_period allows {points:.0f} points a trajectory, more than "
+            f"{MAX_TRAJECTORY_POINTS}: raise output_period or lower max_path_duration"
+        )
     try:
         limits = JointLimits(
             joint_names=tuple(values["limit_joint_names"]),

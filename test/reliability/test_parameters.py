@@ -69,6 +69,11 @@ AT_START = {
         "min_publish_period must be finite and non-negative",
     ),
     "synthesiser zero joint-state age": ("synthesiser", ["max_joint_state_age:=0.0"], "max_joint_state_age must be"),
+    "synthesiser too many points a trajectory": (
+        "synthesiser",
+        ["output_period:=0.0001"],
+        "max_path_duration / output_period allows 600000 points a trajectory, more than 100000",
+    ),
     "sim robot negative rate": ("sim_robot", ["rate:=-1.0"], "rate must be positive"),
     "sim robot start of the wrong length": (
         "sim_robot",

@@ -10,51 +10,59 @@ is lost.
 from __future__ import annotations
 
 import re
+import string
 
-RECOGNISER_COUNTS = ("updates", "published", "superseded", "withheld", "failed", "unsent", "overflowed")
-SYNTHESISER_COUNTS = ("received", "published", "rejected", "superseded", "no_start", "too_old", "malformed")
 
-_RECOGNISER = re.compile(
-    r"(\d+) window updates, (\d+) paths published, (\d+) superseded \(newest wins\), "
-    r"(\d+) withheld \(low confidence\), (\d+) failed, (\d+) unsent \(shutting down\); "
-    r"(\d+) poses overflowed"
+class _ClosingLine:
+    """One node's closing line: written from its counts and read back by the same template."""
+
+    def __init__(self, template: str) -> None:
+        parts = [(text, name) for text, name, _, _ in string.Formatter().parse(template)]
+        self.template = template
+        self.names = tuple(name for _, name in parts if name)
+        self.pattern = re.compile("".join(re.escape(text) + (r"(\d+)" if name else "") for text, name in parts))
+
+    def write(self, *counts: int) -> str:
+        """The line for ``counts``, in the order of ``names``."""
+        return self.template.format(**dict(zip(self.names, counts, strict=True)))
+
+
+_RECOGNISER = _ClosingLine(
+    "{updates} window updates, {published} paths published, {superseded} superseded (newest wins), "
+    "{withheld} withheld (low confidence), {failed} failed, {unsent} unsent (shutting down); "
+    "{overflowed} poses overflowed"
 )
-_SYNTHESISER = re.compile(
-    r"(\d+) paths received: (\d+) trajectories published, (\d+) rejected, (\d+) superseded \(newest wins\), "
-    r"(\d+) without a known start, (\d+) paths too old, (\d+) malformed"
+_SYNTHESISER = _ClosingLine(
+    "{received} paths received: {published} trajectories published, {rejected} rejected, "
+    "{superseded} superseded (newest wins), {no_start} without a known start, {too_old} paths too old, "
+    "{malformed} malformed"
 )
+RECOGNISER_COUNTS = _RECOGNISER.names
+SYNTHESISER_COUNTS = _SYNTHESISER.names
 
 
 def recogniser_line(
     updates: int, published: int, superseded: int, withheld: int, failed: int, unsent: int, overflowed: int
 ) -> str:
     """The recogniser's closing line."""
-    return (
-        f"{updates} window updates, {published} paths published, {superseded} superseded (newest wins), "
-        f"{withheld} withheld (low confidence), {failed} failed, {unsent} unsent (shutting down); "
-        f"{overflowed} poses overflowed"
-    )
+    return _RECOGNISER.write(updates, published, superseded, withheld, failed, unsent, overflowed)
 
 
 def synthesiser_line(
     received: int, published: int, rejected: int, superseded: int, no_start: int, too_old: int, malformed: int
 ) -> str:
     """The synthesiser's closing line (``too_old``: paths stamped longer ago than ``max_path_age``)."""
-    return (
-        f"{received} paths received: {published} trajectories published, {rejected} rejected, "
-        f"{superseded} superseded (newest wins), {no_start} without a known start, {too_old} paths too old, "
-        f"{malformed} malformed"
-    )
+    return _SYNTHESISER.write(received, published, rejected, superseded, no_start, too_old, malformed)
 
 
 def recogniser_counts(log: str) -> dict[str, int]:
     """The counts of the last recogniser closing line in ``log``; ``ValueError`` if it has none."""
-    return _last(_RECOGNISER, RECOGNISER_COUNTS, log, "recogniser")
+    return _last(_RECOGNISER, log, "recogniser")
 
 
 def synthesiser_counts(log: str) -> dict[str, int]:
     """The counts of the last synthesiser closing line in ``log``; ``ValueError`` if it has none."""
-    return _last(_SYNTHESISER, SYNTHESISER_COUNTS, log, "synthesiser")
+    return _last(_SYNTHESISER, log, "synthesiser")
 
 
 def unaccounted(counts: dict[str, int]) -> int:
@@ -62,8 +70,8 @@ def unaccounted(counts: dict[str, int]) -> int:
     return counts["updates"] - sum(counts[k] for k in ("published", "superseded", "withheld", "failed", "unsent"))
 
 
-def _last(pattern: re.Pattern, names: tuple[str, ...], log: str, node: str) -> dict[str, int]:
-    found = pattern.findall(log)
+def _last(line: _ClosingLine, log: str, node: str) -> dict[str, int]:
+    found = line.pattern.findall(log)
     if not found:
         raise ValueError(f"no closing line of the {node} in its log (did it shut down cleanly?):\n{log[-2000:]}")
-    return dict(zip(names, map(int, found[-1]), strict=True))
+    return dict(zip(line.names, map(int, found[-1]), strict=True))

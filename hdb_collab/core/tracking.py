@@ -259,8 +259,8 @@ class HDBTrackMethod:
         self._count = 0
 
     def observe(self, human_state: np.ndarray) -> None:
-        human_state = checked_state(human_state, self.db.human.shape[1], "human state")
-        self.tracker.observe(human_state)
+        self.tracker.observe(human_state)  # checks the state before anything changes
+        human_state = np.asarray(human_state, dtype=float)
         if self._count == self._observed.shape[0]:
             self._observed = np.concatenate([self._observed, np.empty_like(self._observed)])
         self._observed[self._count] = human_state[0::2]

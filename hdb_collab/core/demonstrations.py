@@ -6,7 +6,7 @@ human (Cartesian axes) and for the robot (joints) alike.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -29,6 +29,16 @@ def state_vectors(positions: np.ndarray, period: float) -> np.ndarray:
 def positions_of(states: np.ndarray) -> np.ndarray:
     """The position columns ``(..., k)`` of state vectors ``(..., 2k)``."""
     return np.asarray(states)[..., 0::2]
+
+
+def first_repeated(values: Iterable[object]) -> object | None:
+    """The first value met a second time in ``values``, or ``None`` when every one is distinct."""
+    seen: set[object] = set()
+    for value in values:
+        if value in seen:
+            return value
+        seen.add(value)
+    return None
 
 
 def checked_state(state: object, size: int, what: str) -> np.ndarray:
@@ -84,8 +94,7 @@ class Demonstration:
         if not self.human_axes or not self.joint_names:
             raise DemonstrationError(f"demonstration {self.name!r}: human_axes and joint_names must not be empty")
         for field, names in (("human_axes", self.human_axes), ("joint_names", self.joint_names)):
-            if len(set(names)) != len(names):
-                repeated = next(n for n in names if names.count(n) > 1)
+            if (repeated := first_repeated(names)) is not None:
                 raise DemonstrationError(f"demonstration {self.name!r}: {field} names {repeated!r} more than once")
         if not (np.isfinite(self.period) and self.period > 0):
             raise DemonstrationError(

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from hdb_collab.core.demonstrations import Demonstration, DemonstrationError
+from hdb_collab.core.demonstrations import Demonstration, DemonstrationError, first_repeated
 from hdb_collab.datasets import handover, lasa
 
 
@@ -36,8 +36,6 @@ def load_tasks(specs: Sequence[str], timing: str = "recorded") -> list[Demonstra
         if kinds == {True}
         else lasa.load_tasks(specs, timing)
     )
-    names = [demo.name for demo in demos]
-    repeated = sorted({name for name in names if names.count(name) > 1})
-    if repeated:
-        raise DemonstrationError(f"specs {list(specs)} hold demonstration {repeated[0]!r} more than once")
+    if (repeated := first_repeated(demo.name for demo in demos)) is not None:
+        raise DemonstrationError(f"specs {list(specs)} hold demonstration {repeated!r} more than once")
     return demos

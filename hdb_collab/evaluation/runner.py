@@ -27,7 +27,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 from tqdm import tqdm
 
-from hdb_collab.core.demonstrations import Demonstration
+from hdb_collab.core.demonstrations import Demonstration, first_repeated
 from hdb_collab.core.methods import METHODS, Method, Prediction
 from hdb_collab.core.metrics import arc_length_mse, time_aligned_mse
 from hdb_collab.core.stream import HumanStream
@@ -65,9 +65,8 @@ class EvaluationConfig:
         if any(not 0 < c < 100 for c in self.conditions):
             raise ValueError(f"conditions are observed percentages in (0, 100), got {list(self.conditions)}")
         for name, values in (("pairs", self.pairs), ("conditions", self.conditions), ("methods", self.methods)):
-            repeated = sorted({value for value in values if values.count(value) > 1}, key=str)
-            if repeated:
-                raise ValueError(f"{name} must not repeat: {repeated[0]!r} is given more than once")
+            if (repeated := first_repeated(values)) is not None:
+                raise ValueError(f"{name} must not repeat: {repeated!r} is given more than once")
         if self.timing not in TIMINGS:
             raise ValueError(f"unknown timing {self.timing!r}; choose one of {list(TIMINGS)}")
         if self.protocol not in PROTOCOLS:

@@ -1,12 +1,13 @@
 """The committed handover bags are the generator's data set, with a manifest of handover points."""
 
+import dataclasses
 import json
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from hdb_collab.bags import bag_folders, demonstrations_from_bags
+from hdb_collab.bags import bag_folders, demonstrations_from_bags, read_messages, typestore
 from hdb_collab.core import DatabaseConfig, HierarchicalDatabase
 from hdb_collab.datasets.handover import FAMILIES, generated
 from hdb_collab.nodes.make_bags import MANIFEST, make_bags
@@ -40,10 +41,38 @@ def test_a_model_of_several_families_holds_their_tasks(tmp_path):
     assert [d.task for d in loaded.demonstrations()] == ["bin"] * 24 + ["shelf"] * 24
 
 
-def test_committed_bags_are_small_and_regenerate_identically(tmp_path):
+def test_committed_bags_are_small_and_regenerate_to_the_rounding(tmp_path):
+    """The generator remakes the committed bags: the same metadata and messages, stamps and
+    strings exactly, floats to within rounding. Not byte for byte: numpy's sin, cos and exp take
+    other SIMD paths on other CPUs (AVX-512 or not) and differ there in the last bit, which the
+    compressed MCAP chunks carry on."""
     size = sum(p.stat().st_size for p in HANDOVER.rglob("*") if p.is_file())
     assert size < 5e6
     (folder,) = make_bags("handover:shelf", tmp_path)
-    for bag in bag_folders([folder]):
-        (mcap,) = bag.glob("*.mcap")
-        assert mcap.read_bytes() == (HANDOVER / "shelf" / bag.name / mcap.name).read_bytes()
+    bags = bag_folders([folder])
+    assert [bag.name for bag in bags] == [bag.name for bag in bag_folders([HANDOVER / "shelf"])]
+    for bag in bags:
+        committed = HANDOVER / "shelf" / bag.name
+        assert (bag / "metadata.yaml").read_text() == (committed / "metadata.yaml").read_text()
+        made, kept = read_messages(bag), read_messages(committed)
+        assert [(m.topic, m.msgtype, m.timestamp) for m in made] == [(m.topic, m.msgtype, m.timestamp) for m in kept]
+        for a, b in zip(made, kept, strict=True):
+            _assert_same_message(
+                typestore().deserialize_cdr(a.data, a.msgtype), typestore().deserialize_cdr(b.data, b.msgtype)
+            )
+
+
+def _assert_same_message(a: object, b: object, where: str = "") -> None:
+    """Equal field by field, floats (and float arrays) to within rounding (1e-12 relative or absolute)."""
+    if dataclasses.is_dataclass(a):
+        assert type(a) is type(b), where
+        for f in dataclasses.fields(a):
+            _assert_same_message(getattr(a, f.name), getattr(b, f.name), f"{where}.{f.name}")
+    elif isinstance(a, float | np.ndarray) and np.asarray(a).dtype.kind == "f":
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12, err_msg=where)
+    elif isinstance(a, list | tuple):
+        assert len(a) == len(b), where
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
+            _assert_same_message(x, y, f"{where}[{i}]")
+    else:
+        assert np.array_equal(a, b) if isinstance(a, np.ndarray) else a == b, where

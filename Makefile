@@ -2,12 +2,13 @@ VENV := .venv
 PY := $(VENV)/bin/python
 LINT_PATHS := hdb_collab test bench
 
-.PHONY: test demo demo-handover bench bench-core bench-scale bench-live bench-reliability lint clean
+.PHONY: test demo demo-handover bench bench-core bench-scale bench-live bench-reliability lint lock clean
 
 # One stamp for the whole environment: rebuilt when the pins or the build definition change.
-$(VENV)/.installed: requirements.txt setup.py
+# constraints.txt pins every package installed, the dependencies' own dependencies too.
+$(VENV)/.installed: requirements.txt constraints.txt setup.py
 	python3 -m venv $(VENV)
-	$(PY) -m pip install -r requirements.txt
+	$(PY) -m pip install -r requirements.txt -c constraints.txt
 	$(PY) -m pip install --no-deps -e .
 	touch $@
 
@@ -46,3 +47,12 @@ lint: $(VENV)/.installed
 clean:
 	rm -rf $(VENV) build install log *.egg-info .pytest_cache .hypothesis .ruff_cache
 	find . -name __pycache__ -type d -prune -exec rm -rf {} +
+
+# After changing requirements.txt: every package of a fresh install of it, pinned in constraints.txt.
+lock:
+	rm -rf /tmp/hdb_collab_lock && python3 -m venv /tmp/hdb_collab_lock
+	/tmp/hdb_collab_lock/bin/pip install -r requirements.txt
+	{ echo "# Every package of a fresh install of requirements.txt, pinned (make lock writes it): a new release"; \
+	  echo "# of a dependency's own dependency cannot change what a fresh machine installs."; \
+	  /tmp/hdb_collab_lock/bin/pip freeze; } > constraints.txt
+	rm -rf /tmp/hdb_collab_lock

@@ -43,9 +43,10 @@ def test_a_model_of_several_families_holds_their_tasks(tmp_path):
 
 def test_committed_bags_are_small_and_regenerate_to_the_rounding(tmp_path):
     """The generator remakes the committed bags: the same metadata and messages, stamps and
-    strings exactly, floats to within rounding. Not byte for byte: numpy's sin, cos and exp take
-    other SIMD paths on other CPUs (AVX-512 or not) and differ there in the last bit, which the
-    compressed MCAP chunks carry on."""
+    strings exactly, floats to within rounding. Not byte for byte: numpy's and OpenBLAS's kernels
+    are chosen by CPU, and on this machine (AMD EPYC, no AVX-512) 206 of the 336 messages of
+    shelf/demo_00 differ from the committed ones in the last bit, which the compressed MCAP chunks
+    carry on."""
     size = sum(p.stat().st_size for p in HANDOVER.rglob("*") if p.is_file())
     assert size < 5e6
     (folder,) = make_bags("handover:shelf", tmp_path)

@@ -23,11 +23,15 @@ class PathError(ValueError):
     """A robot path that is not one to plan from (malformed); the message says why."""
 
 
-def robot_path(joint_names: Sequence[str], times: np.ndarray, points: np.ndarray, max_duration: float) -> TimedPath:
-    """A received path ``times (P,)``, ``points (P, J)`` as a timed path from its first point.
+def robot_path(
+    joint_names: Sequence[str], times: np.ndarray, points: np.ndarray, max_duration: float
+) -> tuple[TimedPath, float]:
+    """A received path ``times (P,)``, ``points (P, J)`` as a timed path from its first point, and
+    when that point is due: its ``time_from_start`` (each point is reached at the stamp plus its own).
 
-    Raises ``PathError`` without joint names, with a name repeated, or lasting longer than
-    ``max_duration`` seconds (the planning time and the trajectory grow with the duration);
+    Raises ``PathError`` without joint names, with a name repeated, with a negative
+    ``time_from_start`` (a point due before the stamp), or ending more than ``max_duration``
+    seconds after its stamp (the planning time and the trajectory grow with that);
     ``ValueError`` for what ``TimedPath`` refuses (NaN, times not rising).
     """
     names = list(joint_names)
@@ -36,10 +40,14 @@ def robot_path(joint_names: Sequence[str], times: np.ndarray, points: np.ndarray
     if len(set(names)) != len(names):
         raise PathError(f"the path's joint names repeat: {names}")
     times = np.asarray(times, dtype=float)
-    duration = float(times[-1] - times[0])
-    if duration > max_duration:
-        raise PathError(f"the path lasts {duration:.6g} s, longer than max_path_duration {max_duration:.6g} s")
-    return TimedPath(times - times[0], points, duration)
+    delay = float(times[0])
+    if delay < 0:
+        raise PathError(f"the path's first point has a negative time_from_start ({delay:.6g} s): due before its stamp")
+    end = float(times[-1])
+    if end > max_duration:
+        due = f" (its first point is due {delay:.6g} s after the stamp)" if delay > 0 else ""
+        raise PathError(f"the path lasts {end:.6g} s, longer than max_path_duration {max_duration:.6g} s{due}")
+    return TimedPath(times - delay, points, end - delay), delay
 
 
 def plan_trajectory(
@@ -79,6 +87,22 @@ def still_ahead(path: TimedPath, elapsed: float) -> TimedPath:
     return TimedPath(times, points, max(path.duration - elapsed, 0.0))
 
 
+def ahead_of_stamp(path: TimedPath, delay: float, start: float, current: np.ndarray) -> TimedPath:
+    """What is still to run ``start`` s after the stamp of ``path``, whose first point is due ``delay``
+    s after it, from 0.
+
+    Before the first point is due, the robot goes from ``current`` (its joints at ``start``) to it,
+    reached at ``delay``, as joint_trajectory_controller goes from the state it has when a
+    trajectory arrives; once it is due, the part of the path still ahead.
+    """
+    lead = delay - start
+    if lead <= 0:
+        return still_ahead(path, -lead)
+    times = np.concatenate([[0.0], path.times + lead])
+    points = np.vstack([np.asarray(current, dtype=float), path.points])
+    return TimedPath(times, points, path.duration + lead)
+
+
 def plan_from(
     path: TimedPath,
     elapsed: float,
@@ -87,16 +111,21 @@ def plan_from(
     velocity: np.ndarray | None,
     period: float,
     hold: float = 0.0,
+    delay: float = 0.0,
 ) -> Trajectory:
-    """The trajectory on the path's clock from ``elapsed`` s on, held at its goal until ``elapsed + hold``.
+    """The trajectory on the stamp's clock from ``elapsed`` s on, held at its goal until ``elapsed + hold``.
 
+    ``path`` runs from its first point, due ``delay`` s after the stamp (its ``time_from_start``).
     ``current`` are the joints at ``elapsed``; the trajectory starts there (``time_from_start``
-    ``elapsed``) and follows the part of the path still ahead. A controller reads the times from
-    the path's stamp: a trajectory planned from 0 and sent ``elapsed`` s late would have its motion
-    behind it, and the controller would jump to wherever it should be by then.
+    ``elapsed``), reaches the first point at ``delay`` if that is still to come, and follows the
+    part of the path still ahead. A controller reads the times from the path's stamp: a
+    trajectory planned from 0 and sent ``elapsed`` s late would have its motion behind it, and the
+    controller would jump to wherever it should be by then; one planned from the first point
+    would run ``delay`` s early.
     """
     start = max(elapsed, 0.0)
-    planned = plan_trajectory(still_ahead(path, start), joint_names, current, velocity, period)
+    ahead = ahead_of_stamp(path, delay, start, current)
+    planned = plan_trajectory(ahead, joint_names, current, velocity, period)
     trajectory = Trajectory(planned.times + start, planned.positions, planned.velocities, planned.accelerations)
     return held_until(trajectory, start + hold)
 

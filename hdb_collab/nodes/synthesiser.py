@@ -6,9 +6,12 @@ from ``joint_states`` by name and moved on with their velocities (the state is u
 joint-state period old) to the stamp, and the trajectory starts there at 0, when that is at most
 ``max_extrapolation`` ago; a later path's trajectory starts now, at the joints moved on to now, on
 the part of the path still ahead: from 0 its motion would be behind it on arrival and the robot
-would jump. No trajectory is made from an unknown
-start: without joint states, with a stale one (older than ``max_joint_state_age`` since it arrived,
-or since its stamp when that reads this node's clock) or
+would jump. Each point of a path is reached at the stamp plus its ``time_from_start``, as
+joint_trajectory_controller runs it: when the first point's is later than the trajectory's start
+(0, or now for a late path), the trajectory goes from the joints to that point by then, and follows
+the path from there (a negative ``time_from_start`` is refused as malformed). No trajectory is made
+from an unknown start: without joint states, with a stale one (older than ``max_joint_state_age``
+since it arrived, or since its stamp when that reads this node's clock) or
 one lacking the path's joints, the path is dropped and the reason logged (throttled) and counted
 on ``/diagnostics``. Every trajectory is made safe (``live.safety``: within the joint limits,
 clamped or refused by ``limit_mode``; no NaN; strictly increasing time; at rest at the end; a first
@@ -237,7 +240,7 @@ class SynthesiserNode(Node):
         try:
             msg = decode_joint_trajectory(data)
             names = msg.joint_names
-            path = robot_path(names, msg.times, msg.positions, self.max_duration)
+            path, delay = robot_path(names, msg.times, msg.positions, self.max_duration)
         except (ConversionError, PathError, ValueError) as error:
             self.malformed += 1
             self.last_problem = f"the path is malformed: {error}"
@@ -256,7 +259,8 @@ class SynthesiserNode(Node):
         # Joints the joint state can be moved on to the stamp (``max_extrapolation``): planned on the
         # stamp's clock from 0, the few ms gone skipped by the controller; a later path from now.
         # Both are what the robot runs; the first followed the left-out demonstration better live
-        # (make demo: executed MSE 5.3-5.7 in four runs, against 6.4-6.7 in five from now).
+        # (make demo: executed MSE 5.3-5.7 in four runs, against 6.4-6.7 in five from now). Either
+        # reaches a first point due ``delay`` after the stamp then, from the joints it starts at.
         since = elapsed if elapsed > self.max_extrapolation else 0.0
         try:
             current, velocity = self.current_joints(names, stamp + round(since * NS) if stamp != 0 else 0)
@@ -266,7 +270,7 @@ class SynthesiserNode(Node):
         try:
             # Held long enough not to end in the past on arrival; make_safe checks the hold too.
             hold = elapsed - since + HOLD if stamp != 0 else 0.0
-            trajectory = plan_from(path, since, names, current, velocity, self.period, hold)
+            trajectory = plan_from(path, since, names, current, velocity, self.period, hold, delay)
             trajectory = make_safe(trajectory, names, current, safety)
         except (PlanningError, UnsafeTrajectory) as error:
             self.rejected += 1

@@ -6,15 +6,25 @@ import pytest
 from hdb_collab.core.trajectory import TimedPath
 from hdb_collab.live.controller import JointLimits, implied_speed, limit_trajectory
 from hdb_collab.live.follower import TrajectoryFollower
-from hdb_collab.live.planning import PathError, plan_from, robot_path, still_ahead
+from hdb_collab.live.planning import (
+    PathError,
+    ahead_of_stamp,
+    plan_from,
+    plan_trajectory,
+    robot_path,
+    still_ahead,
+)
 from hdb_collab.live.safety import SafetyConfig, make_safe
 
 JOINTS = ["joint_1", "joint_2"]
 
 
-def test_a_received_path_starts_at_its_first_point():
-    path = robot_path(JOINTS, np.array([0.5, 1.0, 2.5]), np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0]]), 60.0)
-    assert path.times.tolist() == [0.0, 0.5, 2.0] and path.duration == 2.0
+def test_a_received_path_runs_from_its_first_point_due_at_its_time_from_start():
+    points = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0]])
+    path, delay = robot_path(JOINTS, np.array([0.5, 1.0, 2.5]), points, 60.0)
+    assert path.times.tolist() == [0.0, 0.5, 2.0] and path.duration == 2.0 and delay == 0.5
+    path, delay = robot_path(JOINTS, np.array([0.0, 1.0, 2.5]), points, 60.0)
+    assert path.times.tolist() == [0.0, 1.0, 2.5] and path.duration == 2.5 and delay == 0.0
 
 
 @pytest.mark.parametrize(
@@ -23,12 +33,16 @@ def test_a_received_path_starts_at_its_first_point():
         ([], [0.0, 1.0], "the path has no joint names"),
         (["joint_1", "joint_1"], [0.0, 1.0], r"joint names repeat: \['joint_1', 'joint_1'\]"),
         (JOINTS, [0.0, 1e5], "lasts 100000 s, longer than max_path_duration 60 s"),
+        (JOINTS, [30.0, 61.0], r"lasts 61 s, longer than max_path_duration 60 s \(its first point is due 30 s after"),
+        (JOINTS, [-0.5, 1.0], r"negative time_from_start \(-0.5 s\): due before its stamp"),
     ],
 )
-def test_a_path_without_distinct_joints_or_too_long_is_malformed(names, times, reason):
+def test_a_path_without_distinct_joints_too_long_or_due_before_its_stamp_is_malformed(names, times, reason):
+    """The trajectory lasts from the stamp to the path's end: that is what ``max_path_duration`` bounds."""
     with pytest.raises(PathError, match=reason):
         robot_path(names, np.array(times), np.zeros((2, len(names))), 60.0)
-    assert robot_path(JOINTS, np.array([0.0, 60.0]), np.zeros((2, 2)), 60.0).duration == 60.0
+    assert robot_path(JOINTS, np.array([0.0, 60.0]), np.zeros((2, 2)), 60.0)[0].duration == 60.0
+    assert robot_path(JOINTS, np.array([30.0, 60.0]), np.zeros((2, 2)), 60.0)[0].duration == 30.0
 
 
 PATH = TimedPath(np.array([0.0, 1.0, 2.0]), np.array([[0.0, 0.0], [0.5, 0.2], [1.0, 0.4]]), 2.0)
@@ -42,6 +56,59 @@ def test_the_part_of_a_path_still_ahead_starts_where_the_path_is_then():
     over = still_ahead(PATH, 3.0)
     assert over.times.tolist() == [0.0] and over.points.tolist() == [[1.0, 0.4]] and over.duration == 0.0
     assert still_ahead(PATH, 0.0) is PATH and still_ahead(PATH, -0.1) is PATH
+
+
+def test_before_a_first_point_due_later_the_robot_goes_from_its_joints_to_it():
+    current = np.array([0.4, -0.2])
+    lead = ahead_of_stamp(PATH, 1.0, 0.25, current)  # due 1 s after the stamp, 0.25 s of it gone
+    assert lead.times.tolist() == [0.0, 0.75, 1.75, 2.75] and lead.duration == 2.75
+    assert np.array_equal(lead.points, np.vstack([current, PATH.points]))
+    # Once the first point is due, the part of the path still ahead; with none due later, as before.
+    assert np.array_equal(ahead_of_stamp(PATH, 1.0, 1.5, current).points, still_ahead(PATH, 0.5).points)
+    assert ahead_of_stamp(PATH, 1.0, 1.0, current) is PATH
+    for start in (0.0, 0.05, 0.7, 3.0):
+        ahead = ahead_of_stamp(PATH, 0.0, start, current)
+        assert np.array_equal(ahead.times, still_ahead(PATH, start).times)
+        assert np.array_equal(ahead.points, still_ahead(PATH, start).points)
+
+
+@pytest.mark.parametrize("elapsed", [0.0, 0.05, 0.7])
+def test_a_path_whose_first_point_is_due_at_0_is_planned_as_before(elapsed):
+    """``delay`` 0 (what the recogniser sends): the plan from the part still ahead, unchanged."""
+    current = np.array([0.1, 0.0])
+    trajectory = plan_from(PATH, elapsed, JOINTS, current, None, 0.05, hold=0.2, delay=0.0)
+    before = plan_trajectory(still_ahead(PATH, elapsed), JOINTS, current, None, 0.05)
+    assert np.array_equal(trajectory.times[: len(before.times)], before.times + elapsed)
+    assert np.array_equal(trajectory.positions[: len(before.times)], before.positions)
+
+
+@pytest.mark.parametrize(("elapsed", "delay"), [(0.0, 1.0), (0.05, 1.0), (0.5, 1.0), (1.5, 1.0), (0.0, 0.3)])
+def test_a_first_point_due_later_is_reached_at_the_stamp_plus_its_time_from_start(elapsed, delay):
+    """As joint_trajectory_controller runs it: from the joints on receipt to the first point by
+    ``delay``, then each via point at ``delay`` plus its time; a late path from where the robot is.
+    The joints are 0.1 behind where the path is (its first point until that is due), in line with it:
+    no corner for the DMP to round."""
+    current = PATH.sample(np.array([max(elapsed - delay, 0.0)]))[0] - [0.1, 0.04]
+    trajectory = make_safe(
+        plan_from(PATH, elapsed, JOINTS, current, None, 0.05, hold=0.2, delay=delay), JOINTS, current, SafetyConfig()
+    )
+    assert trajectory.times[0] == elapsed and np.array_equal(trajectory.positions[0], current)
+    assert trajectory.times[-1] >= max(delay + PATH.duration, elapsed + 0.2)
+    robot, stamp = TrajectoryFollower(JOINTS, current), 100.0
+    times, positions, velocities = trajectory.times, trajectory.positions, trajectory.velocities
+    robot.accept(JOINTS, times, positions, velocities, stamp=stamp, now=stamp + elapsed)
+
+    def at(t: float) -> np.ndarray:
+        return robot.state(stamp + t)[0]
+
+    if delay > elapsed:  # on its way to the first point, not there before it is due
+        halfway = (elapsed + delay) / 2
+        assert np.allclose(at(halfway), (current + PATH.points[0]) / 2, atol=0.03), at(halfway)
+        assert np.allclose(at(delay), PATH.points[0], atol=0.03), at(delay)
+    for t, point in zip(PATH.times, PATH.points, strict=True):
+        if delay + t > elapsed + 0.3:  # a late start catches up with the path within 0.3 s
+            assert np.allclose(at(delay + t), point, atol=0.03), (t, at(delay + t))
+    assert np.allclose(at(delay + PATH.duration + 0.1), PATH.goal)
 
 
 def test_time_scaling_keeps_the_start_of_a_trajectory_that_starts_later():

@@ -137,9 +137,10 @@ def test_a_malformed_path_is_refused(rig, tally):
         ("too long", (JOINTS, [0.0, 1000.0], np.array([[0.0, 0.0], [0.05, 0.0]])), "lasts 1000 s, longer than max_"),
         ("without joint names", ([], [0.0, 0.5], np.zeros((2, 0))), "the path has no joint names"),
         ("with a joint twice", (["joint_1"] * 2, [0.0, 0.5], np.zeros((2, 2))), "joint names repeat: ['joint_1', "),
+        ("due before its stamp", (JOINTS, [-0.5, 0.5], np.zeros((2, 2))), "negative time_from_start (-0.5 s)"),
     ],
 )
-def test_a_path_too_long_or_without_distinct_joint_names_is_malformed(rig, tally, what, path, reason):
+def test_a_path_too_long_due_before_its_stamp_or_without_distinct_joints_is_malformed(rig, tally, what, path, reason):
     group, driver = rig
     driver.keep_joints(JOINTS, [0.0, 0.0])
     before = values(driver)

@@ -15,7 +15,7 @@ hdb_synthesiser:
     max_joint_state_age: 0.5
     # seconds a path's stamp may be from now (before or after); further: refused
     max_path_age: 1.0
-    # seconds a path may last; a longer one is refused as malformed
+    # seconds from a path's stamp to its end; longer: refused as malformed
     max_path_duration: 60.0
     # largest allowed jump of the first point from the joints, per joint
     max_start_step: 0.1

@@ -145,7 +145,7 @@ class SynthesiserNode(Node):
         declare(self, "use_joint_velocities", True, "start the DMP at the robot's velocity")
         declare(self, "max_extrapolation", 0.1, "longest time (s) the joint state is moved on to now")
         declare(self, "max_joint_state_age", 0.5, "seconds after which a joint state is stale: no trajectory")
-        declare(self, "max_path_duration", 60.0, "seconds a path may last; a longer one is refused as malformed")
+        declare(self, "max_path_duration", 60.0, "seconds from a path's stamp to its end; longer: refused as malformed")
         declare(self, "max_path_age", 1.0, "seconds a path's stamp may be from now (before or after); further: refused")
         diagnostics_period = declare(self, "diagnostics_period", 1.0, "seconds between /diagnostics messages")
         self.safety = guard_parameters(self, PARAMETERS, check_parameters, self.apply_parameters, STATIC)

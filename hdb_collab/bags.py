@@ -245,6 +245,17 @@ EDGE_HOLD_INTERVALS = 1.0
 # that much of the person's movement has no robot to pair with (the robot's recording started late
 # or stopped early). Robot messages outside the poses' span are simply not used.
 MAX_UNCOVERED_SHARE = 0.1
+# Within that span the joints are interpolated linearly at the pose stamps, and both onto the sample
+# period: across a gap in either stream that is a straight line nobody demonstrated (a 2 s tracker
+# dropout learnt as a 2 s straight reach). A gap between two consecutive messages of a stream longer
+# than this many of the stream's own median intervals refuses the bag. Tied to the stream's
+# interval rather than to seconds, one default fits a 500 Hz robot and a 30 Hz camera alike: 10
+# lets any stream lose 9 messages in a row (a best-effort 500 Hz joint_states missing 18 ms) and
+# refuses a 2 s dropout of any stream faster than 5 Hz; linear interpolation over 10 intervals errs
+# 100 times what it errs between two of the stream's own samples. Every committed and generated bag
+# has one interval throughout (the largest is its median). It is more than ``EDGE_HOLD_INTERVALS``:
+# holding an edge value is worse than interpolating, so it is allowed over a shorter time.
+MAX_GAP_INTERVALS = 10.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -309,6 +320,41 @@ def _covered_poses(
     return slice(first, stop)
 
 
+def check_max_stream_gap(max_stream_gap: float | None) -> None:
+    if max_stream_gap is not None and not (np.isfinite(max_stream_gap) and max_stream_gap > 0):
+        raise BagError(f"max_stream_gap must be positive and finite (seconds), got {max_stream_gap}")
+
+
+def _check_gaps(
+    bag: Path, topic: str, stamps: np.ndarray, span: tuple[int, int], origin: int, max_stream_gap: float | None
+) -> None:
+    """No step between consecutive ``stamps`` inside ``span`` (the poses kept, ns) may exceed the bound.
+
+    The bound is ``max_stream_gap`` seconds, or (``None``) ``MAX_GAP_INTERVALS`` times the stream's
+    median interval. Steps outside the span (poses left out, joint states before the first pose kept
+    or after the last) are not used and not checked. The message names the first gap, from ``origin``.
+    """
+    steps = np.diff(stamps)
+    median = float(np.median(steps))
+    if max_stream_gap is None:
+        bound = MAX_GAP_INTERVALS * median
+        why = f"{MAX_GAP_INTERVALS:g} x its median interval {median / NS:.4f} s"
+    else:
+        bound = max_stream_gap * NS
+        why = "max_stream_gap"
+    gaps = np.flatnonzero((steps > bound) & (stamps[1:] > span[0]) & (stamps[:-1] < span[1]))
+    if gaps.size == 0:
+        return
+    k = int(gaps[0])
+    more = f"; {gaps.size} gaps over the bound, the longest {steps[gaps].max() / NS:.3f} s" if gaps.size > 1 else ""
+    raise BagError(
+        f"bag {bag}: {topic} has a gap of {steps[k] / NS:.3f} s between messages {k} and {k + 1}, "
+        f"{(stamps[k] - origin) / NS:.3f}-{(stamps[k + 1] - origin) / NS:.3f} s after the bag's first stamp, "
+        f"longer than the bound of {bound / NS:.3f} s ({why}){more}: bridging it would invent a straight "
+        "line nobody demonstrated"
+    )
+
+
 def check_mcap_crcs(bag: Path) -> None:
     """Read every MCAP file of ``bag`` checking its CRCs (where the writer stored them; ros2 bag does).
 
@@ -342,15 +388,20 @@ def read_demonstration(
     robot_topic: str = "/joint_states",
     joint_names: Sequence[str] = (),
     max_uncovered_share: float = MAX_UNCOVERED_SHARE,
+    max_stream_gap: float | None = None,
 ) -> RecordedDemonstration:
     """Read one demonstration bag; the robot's joints are matched by name and interpolated at the human stamps.
 
     ``joint_names`` empty: the joints of the first robot message, in its order. Velocities are
     kept when every robot message has them for every joint. The two streams are aligned on the
     span both cover (``_covered_poses``): poses the robot's stamps do not cover are dropped, and
-    more than ``max_uncovered_share`` of the poses' span dropped refuses the bag. Raises
-    ``BagError`` naming the bag, topic and message for anything that is not a usable demonstration.
+    more than ``max_uncovered_share`` of the poses' span dropped refuses the bag. Within that span,
+    a gap between consecutive poses or joint states longer than ``max_stream_gap`` seconds
+    (``None``: ``MAX_GAP_INTERVALS`` times that stream's median interval) refuses the bag rather
+    than be bridged by a straight line. Raises ``BagError`` naming the bag, topic and message for
+    anything that is not a usable demonstration.
     """
+    check_max_stream_gap(max_stream_gap)
     bag = Path(bag)
     axes = check_axes(human_axes)
     if not bag.exists():
@@ -404,6 +455,9 @@ def read_demonstration(
     for topic, stamps in ((human_topic, h_stamps), (robot_topic, r_stamps)):
         _check_rising(bag, topic, stamps)
     covered = _covered_poses(bag, human_topic, robot_topic, h_stamps, r_stamps, max_uncovered_share)
+    span, origin = (int(h_stamps[covered.start]), int(h_stamps[covered.stop - 1])), int(min(h_stamps[0], r_stamps[0]))
+    for topic, stamps in ((human_topic, h_stamps), (robot_topic, r_stamps)):
+        _check_gaps(bag, topic, stamps, span, origin, max_stream_gap)
     trimmed = (covered.start, len(h_stamps) - covered.stop)
     h_stamps, human = h_stamps[covered], human[covered]
 
@@ -432,7 +486,11 @@ def median_interval(recorded: Sequence[RecordedDemonstration]) -> float:
 
 
 def resample(recorded: RecordedDemonstration, period: float) -> Demonstration:
-    """The demonstration on a grid of ``period`` from its first human stamp; velocities as in DESIGN.md 1."""
+    """The demonstration on a grid of ``period`` from its first human stamp; velocities as in DESIGN.md 1.
+
+    Interpolated linearly between the recorded stamps, which ``read_demonstration`` left without a
+    gap longer than its bound.
+    """
     t = (recorded.stamps - recorded.stamps[0]) / NS
     grid = np.arange(int(np.floor(t[-1] / period + 1e-3)) + 1) * period  # stamps are rounded to ns
 
@@ -492,21 +550,25 @@ def read_demonstration_bags(
     sample_period: float | None = None,
     min_relative_duration: float = MIN_RELATIVE_DURATION,
     max_uncovered_share: float = MAX_UNCOVERED_SHARE,
+    max_stream_gap: float | None = None,
 ) -> DemonstrationSet:
     """Read every bag, collecting every bad one with its reason instead of stopping at the first.
 
     Bags are refused for anything ``read_demonstration`` refuses, for poses in another frame or
     joints other than most bags have (``joint_names`` empty: the joints of most bags, matched by
     name in any order), and for lasting less than ``min_relative_duration`` of the median duration.
-    Each bag's robot must cover all but ``max_uncovered_share`` of its poses' span (``read_demonstration``).
+    Each bag's robot must cover all but ``max_uncovered_share`` of its poses' span, and neither stream
+    may have a gap longer than ``max_stream_gap`` seconds within it (``None``: ``MAX_GAP_INTERVALS``
+    times the stream's median interval; ``read_demonstration``).
     """
     axes = check_axes(human_axes)
+    check_max_stream_gap(max_stream_gap)
     folders, bad = find_bag_folders(bags)
     recorded: dict[Path, RecordedDemonstration] = {}
     for folder in folders:
         try:
             recorded[folder] = read_demonstration(
-                folder, human_topic, axes, robot_topic, joint_names, max_uncovered_share
+                folder, human_topic, axes, robot_topic, joint_names, max_uncovered_share, max_stream_gap
             )
         except BagError as error:
             bad[str(folder)] = str(error)
@@ -519,7 +581,7 @@ def read_demonstration_bags(
                 continue
             try:
                 recorded[folder] = read_demonstration(
-                    folder, human_topic, axes, robot_topic, names, max_uncovered_share
+                    folder, human_topic, axes, robot_topic, names, max_uncovered_share, max_stream_gap
                 )
             except BagError as error:
                 del recorded[folder]

@@ -1,3 +1,4 @@
+import re
 import tempfile
 from pathlib import Path
 
@@ -231,3 +232,80 @@ def test_offsets_within_the_tolerance_keep_every_pose_and_beyond_it_lose_only_th
         (read,), _ = bags.demonstrations_from_bags([bag])
         covered = (span - offset + robot_period) / 1e9
         assert abs(len(read) - (covered / demo.period + 1)) <= 1
+
+
+def without(bag: Path, out: Path, topic: str, after: int, before: int) -> Path:
+    """``bag`` copied to ``out`` without the messages on ``topic`` stamped in the open interval
+    (``after``, ``before``) ns from ``START``: a tracker dropout or a stalled recorder."""
+    with BagWriter(out) as writer:
+        for t in bags.read_topics(bag):
+            writer.add_topic(t)
+        for message in bags.read_messages(bag):
+            stamp = bags.stamp_ns(message.decode().header.stamp) - START
+            if message.topic != topic or not after < stamp < before:
+                writer.write(message.topic, message.timestamp, message.data)
+    return out
+
+
+@pytest.mark.parametrize("topic", ["/human/pose", "/joint_states"])
+def test_a_gap_in_either_stream_is_refused_naming_the_bag_topic_place_length_and_bound(tmp_path, topic):
+    # Messages every 10 ms; those at 410-890 ms gone: a 0.5 s gap that np.interp bridged with a
+    # straight line, learnt as if demonstrated.
+    demo = synthetic_demos(n_demos=1)[0]
+    good = bags.write_demonstration_bag(tmp_path / "good", demo, START)
+    gapped = without(good, tmp_path / "gapped", topic, 400_000_000, 900_000_000)
+    message = (
+        rf"bag {gapped}: {topic} has a gap of 0\.500 s between messages 40 and 41, 0\.400-0\.900 s after the "
+        r"bag's first stamp, longer than the bound of 0\.100 s \(10 x its median interval 0\.0100 s\)"
+    )
+    with pytest.raises(BagError, match=message):
+        bags.read_demonstration(gapped)
+    found = bags.read_demonstration_bags([good, gapped])  # refused among the others, which are read
+    assert [d.name for d in found.demonstrations] == ["good"]
+    assert list(found.bad) == [str(gapped)] and re.match(message, found.bad[str(gapped)])
+    # The bound is a parameter (seconds, for both streams): allowed, the gap is bridged as before.
+    recorded = bags.read_demonstration(gapped, max_stream_gap=0.6)
+    assert len(recorded.stamps) == len(demo) - (49 if topic == "/human/pose" else 0)
+    with pytest.raises(BagError, match=r"gap of 0\.500 s .* longer than the bound of 0\.400 s \(max_stream_gap\)"):
+        bags.read_demonstration(gapped, max_stream_gap=0.4)
+
+
+@pytest.mark.parametrize("topic", ["/human/pose", "/joint_states"])
+def test_a_gap_of_up_to_ten_intervals_is_bridged_and_a_longer_one_refused(tmp_path, topic):
+    demo = synthetic_demos(n_demos=1)[0]
+    good = bags.write_demonstration_bag(tmp_path / "good", demo, START)
+    nine = without(good, tmp_path / "nine", topic, 500_000_000, 600_000_000)  # 9 dropped: 100 ms, the bound
+    recorded = bags.read_demonstration(nine)
+    kept = np.r_[0:51, 60 : len(demo)] if topic == "/human/pose" else np.arange(len(demo))
+    np.testing.assert_allclose(recorded.human, demo.human_positions[kept], atol=1e-9)
+    ten = without(good, tmp_path / "ten", topic, 500_000_000, 610_000_000)  # 10 dropped: 110 ms
+    with pytest.raises(BagError, match=rf"{topic} has a gap of 0\.110 s between messages 50 and 51"):
+        bags.read_demonstration(ten)
+    several = without(ten, tmp_path / "several", topic, 800_000_000, 1_050_000_000)
+    with pytest.raises(BagError, match=r"gap of 0\.110 s .*; 2 gaps over the bound, the longest 0\.250 s"):
+        bags.read_demonstration(several)
+
+
+def test_gaps_outside_the_span_both_streams_cover_are_not_used_and_not_refused(tmp_path):
+    demo = synthetic_demos(n_demos=1)[0]
+    # The robot (every 2 ms) recording from 300 ms before the first pose, paused for 200 ms before it.
+    early = write_offset_bag(tmp_path / "early", demo, START, -300_000_000, 0)
+    paused = without(early, tmp_path / "paused", "/joint_states", -250_000_000, -50_000_000)
+    assert len(bags.read_demonstration(paused).stamps) == len(demo)
+    # Paused across the first pose: that pose's joints would be bridged over 200 ms.
+    across = without(early, tmp_path / "across", "/joint_states", -100_000_000, 100_000_000)
+    with pytest.raises(BagError, match=r"/joint_states has a gap of 0\.200 s .* 0\.200-0\.400 s after the bag's"):
+        bags.read_demonstration(across)
+    # The robot starting 300 ms late and the tracker dropping out before it: those poses are left
+    # out (the share the robot may miss allowing it), the gap with them; the rest is read.
+    late = write_offset_bag(tmp_path / "late", demo, START, 300_000_000, 0)
+    dropout = without(late, tmp_path / "dropout", "/human/pose", 50_000_000, 250_000_000)
+    recorded = bags.read_demonstration(dropout, max_uncovered_share=0.3)
+    assert recorded.trimmed == (11, 0) and recorded.stamps[0] == START + 300_000_000
+
+
+def test_a_bound_that_is_not_a_positive_number_of_seconds_is_refused_once(demo_bags):
+    folder, _ = demo_bags
+    for bound in (0.0, -1.0, float("nan"), float("inf")):
+        with pytest.raises(BagError, match="max_stream_gap must be positive and finite"):
+            bags.read_demonstration_bags([folder], max_stream_gap=bound)

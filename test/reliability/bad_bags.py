@@ -101,6 +101,17 @@ def robot_starts_late(records: list) -> list:
     return [r for r in records if id(r) not in late]
 
 
+def dropout(topic: str, after: float = 2.0, before: float = 4.0) -> Callable:
+    """The messages on ``topic`` stamped between ``after`` and ``before`` s from the first stamp gone:
+    a tracker dropout (poses) or a stalled recorder (joint states) in the middle of the bag."""
+
+    def change(records: list) -> list:
+        first = min(stamp_ns(r[3].header.stamp) for r in records)
+        return [r for r in records if r[0] != topic or not after < (stamp_ns(r[3].header.stamp) - first) / 1e9 < before]
+
+    return change
+
+
 def in_frame(frame: str) -> Callable:
     def change(records: list) -> list:
         for topic, _, _, message in records:
@@ -189,6 +200,15 @@ BAD_BAGS: dict[str, tuple[Callable[[Path, Path], Path], str]] = {
         r"more than the 10\.0%",
     ),
     "poses in another frame": (by_rewrite(in_frame("camera")), r"in frame 'camera', the other bags' in 'world'"),
+    "a gap in the poses": (
+        by_rewrite(dropout(HUMAN)),
+        r"/human/pose has a gap of 2\.0\d\d s between messages \d+ and \d+, [12]\.\d{3}-4\.\d{3} s after the bag's "
+        r"first stamp, longer than the bound of 0\.059 s \(10 x its median interval 0\.0059 s\)",
+    ),
+    "a gap in the joint states": (
+        by_rewrite(dropout(ROBOT)),
+        r"/joint_states has a gap of 2\.0\d\d s between messages \d+ and \d+, [12]\.\d{3}-4\.\d{3} s after",
+    ),
 }
 # Not bad, though unusual: read correctly, by name.
 REORDERED = by_rewrite(reverse_joints)

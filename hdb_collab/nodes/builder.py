@@ -1,12 +1,12 @@
 """hdb_builder: demonstration bags in, a model file out, announced on ``hdb/model``.
 
 Reads every bag and reports every bad one (missing, damaged, wrong topics or types, stamps out of
-order, joints missing, another frame, cut short), then builds the database from the good ones if at
-least two remain (``strict``: refuse if any bag is bad). The model is written atomically, so a
-failed or killed build leaves the previous model file as it was. The builder publishes the model's
-path (reliable, transient local, depth 1) and exits once its subscribers have it (waiting up to
-``announce_timeout`` for one to be discovered); with ``keep_alive`` it stays up, so late joiners
-get the announcement too.
+order, a gap in the poses or joint states, joints missing, another frame, cut short), then builds
+the database from the good ones if at least two remain (``strict``: refuse if any bag is bad). The
+model is written atomically, so a failed or killed build leaves the previous model file as it was.
+The builder publishes the model's path (reliable, transient local, depth 1) and exits once its
+subscribers have it (waiting up to ``announce_timeout`` for one to be discovered); with
+``keep_alive`` it stays up, so late joiners get the announcement too.
 """
 
 from __future__ import annotations
@@ -24,7 +24,13 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from std_msgs.msg import String
 
-from hdb_collab.bags import MAX_UNCOVERED_SHARE, MIN_RELATIVE_DURATION, BagError, read_demonstration_bags
+from hdb_collab.bags import (
+    MAX_GAP_INTERVALS,
+    MAX_UNCOVERED_SHARE,
+    MIN_RELATIVE_DURATION,
+    BagError,
+    read_demonstration_bags,
+)
 from hdb_collab.core import DatabaseConfig, DemonstrationError, HierarchicalDatabase, ModelFileError
 from hdb_collab.live.conversions import ConversionError, check_axes
 from hdb_collab.nodes.common import MODEL_QOS, declare, init, warn_unknown_parameters
@@ -44,6 +50,7 @@ PARAMETERS = (
     "strict",
     "min_relative_duration",
     "max_uncovered_share",
+    "max_stream_gap",
     "min_node_size",
     "variability_threshold",
     "max_levels",
@@ -62,7 +69,7 @@ def check_parameters(values: dict[str, object]) -> DatabaseConfig:
         check_axes(values["human_axes"])
     except ConversionError as error:
         raise ValueError(f"human_axes: {error}") from None
-    for name in ("sample_period", "announce_timeout"):
+    for name in ("sample_period", "announce_timeout", "max_stream_gap"):
         if not (np.isfinite(values[name]) and values[name] >= 0):
             raise ValueError(f"{name} must be finite and non-negative, got {values[name]}")
     for name in ("min_relative_duration", "max_uncovered_share"):
@@ -103,6 +110,13 @@ class BuilderNode(Node):
         self.max_uncovered_share = declare(
             self, "max_uncovered_share", MAX_UNCOVERED_SHARE, "refuse a bag whose robot misses more of the poses' span"
         )
+        self.max_stream_gap = declare(
+            self,
+            "max_stream_gap",
+            0.0,
+            f"seconds; refuse a bag whose poses or joint states pause longer (0: {MAX_GAP_INTERVALS:g} x the "
+            "stream's median interval)",
+        )
         declare(self, "min_node_size", 20, "a node with fewer samples is a leaf")
         declare(self, "variability_threshold", 0.05, "leaf below this x root variability")
         declare(self, "max_levels", 8, "deepest level of the tree")
@@ -140,6 +154,7 @@ class BuilderNode(Node):
                 self.sample_period or None,
                 self.min_relative_duration,
                 self.max_uncovered_share,
+                self.max_stream_gap or None,
             )
         except BagError as error:
             raise BuildError(str(error)) from error

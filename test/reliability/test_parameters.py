@@ -84,6 +84,7 @@ AT_START = {
     "builder negative sample period": ("builder", ["sample_period:=-0.01"], "sample_period must be finite"),
     "builder unknown axis": ("builder", ["human_axes:=[x, q]"], "human axes must be distinct names"),
     "builder uncovered share of 1": ("builder", ["max_uncovered_share:=1.0"], "max_uncovered_share must be in [0, 1)"),
+    "builder negative stream gap": ("builder", ["max_stream_gap:=-0.5"], "max_stream_gap must be finite"),
 }
 
 

@@ -3,8 +3,9 @@
 A demonstration bag holds the human on a ``geometry_msgs/PoseStamped`` topic and the robot on a
 ``sensor_msgs/JointState`` topic. Each bag becomes one demonstration: the robot's joints (matched
 by name) are interpolated at the human stamps over the span both streams cover, then both are
-resampled to one period. Bags are written as ``ros2 bag`` of Jazzy writes them: metadata version
-9, offered QoS per topic, zstd chunks in the MCAP file.
+resampled to one period; a gap in either stream within that span longer than ``MAX_GAP_INTERVALS``
+of its intervals refuses the bag instead of being bridged. Bags are written as ``ros2 bag`` of
+Jazzy writes them: metadata version 9, offered QoS per topic, zstd chunks in the MCAP file.
 """
 
 from __future__ import annotations
@@ -321,6 +322,7 @@ def _covered_poses(
 
 
 def check_max_stream_gap(max_stream_gap: float | None) -> None:
+    """A bound on the gaps is ``None`` (relative to each stream's interval) or positive seconds."""
     if max_stream_gap is not None and not (np.isfinite(max_stream_gap) and max_stream_gap > 0):
         raise BagError(f"max_stream_gap must be positive and finite (seconds), got {max_stream_gap}")
 

@@ -634,13 +634,27 @@ def demonstrations_from_bags(
     robot_topic: str = "/joint_states",
     joint_names: Sequence[str] = (),
     sample_period: float | None = None,
+    *,
+    min_relative_duration: float = MIN_RELATIVE_DURATION,
+    max_uncovered_share: float = MAX_UNCOVERED_SHARE,
+    max_stream_gap: float | None = None,
 ) -> tuple[list[Demonstration], dict[str, str]]:
     """One demonstration per bag, all resampled to ``sample_period`` (default: the median human interval).
 
-    Every bag must be good: a ``BagError`` lists every bad one. Returns the demonstrations and their
-    sources (MCAP file -> SHA-256) for the model file.
+    Every bag must be good by the limits of ``read_demonstration_bags``: a ``BagError`` lists every
+    bad one. Returns the demonstrations and their sources (MCAP file -> SHA-256) for the model file.
     """
-    found = read_demonstration_bags(bags, human_topic, human_axes, robot_topic, joint_names, sample_period)
+    found = read_demonstration_bags(
+        bags,
+        human_topic,
+        human_axes,
+        robot_topic,
+        joint_names,
+        sample_period,
+        min_relative_duration,
+        max_uncovered_share,
+        max_stream_gap,
+    )
     if found.bad:
         if len(found.bad) == 1:
             raise BagError(next(iter(found.bad.values())))

@@ -263,6 +263,9 @@ def test_a_gap_in_either_stream_is_refused_naming_the_bag_topic_place_length_and
     found = bags.read_demonstration_bags([good, gapped])  # refused among the others, which are read
     assert [d.name for d in found.demonstrations] == ["good"]
     assert list(found.bad) == [str(gapped)] and re.match(message, found.bad[str(gapped)])
+    with pytest.raises(BagError, match=message):  # the strict reader refuses it, and lets the bound through
+        bags.demonstrations_from_bags([good, gapped])
+    assert len(bags.demonstrations_from_bags([good, gapped], max_stream_gap=0.6)[0]) == 2
     # The bound is a parameter (seconds, for both streams): allowed, the gap is bridged as before.
     recorded = bags.read_demonstration(gapped, max_stream_gap=0.6)
     assert len(recorded.stamps) == len(demo) - (49 if topic == "/human/pose" else 0)

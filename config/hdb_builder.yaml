@@ -17,7 +17,7 @@ hdb_builder:
     kmeans_restarts: 3
     # deepest level of the tree
     max_levels: 8
-    # seconds; refuse a bag whose poses or joint states pause longer (0: 10 x the stream's median interval)
+    # seconds; refuse a bag whose poses or joint states pause longer (0: 10 x the stream's median interval, 0.15 s at least)
     max_stream_gap: 0.0
     # refuse a bag whose robot misses more of the poses' span
     max_uncovered_share: 0.1

@@ -3,9 +3,10 @@
 A demonstration bag holds the human on a ``geometry_msgs/PoseStamped`` topic and the robot on a
 ``sensor_msgs/JointState`` topic. Each bag becomes one demonstration: the robot's joints (matched
 by name) are interpolated at the human stamps over the span both streams cover, then both are
-resampled to one period; a gap in either stream within that span longer than ``MAX_GAP_INTERVALS``
-of its intervals refuses the bag instead of being bridged. Bags are written as ``ros2 bag`` of
-Jazzy writes them: metadata version 9, offered QoS per topic, zstd chunks in the MCAP file.
+resampled to one period; a gap in either stream that would bridge a sample used over longer than
+``MAX_GAP_INTERVALS`` of its intervals (``MIN_GAP_BOUND`` s at least) refuses the bag instead.
+Bags are written as ``ros2 bag`` of Jazzy writes them: metadata version 9, offered QoS per topic,
+zstd chunks in the MCAP file.
 """
 
 from __future__ import annotations
@@ -248,15 +249,27 @@ EDGE_HOLD_INTERVALS = 1.0
 MAX_UNCOVERED_SHARE = 0.1
 # Within that span the joints are interpolated linearly at the pose stamps, and both onto the sample
 # period: across a gap in either stream that is a straight line nobody demonstrated (a 2 s tracker
-# dropout learnt as a 2 s straight reach). A gap between two consecutive messages of a stream longer
-# than this many of the stream's own median intervals refuses the bag. Tied to the stream's
-# interval rather than to seconds, one default fits a 500 Hz robot and a 30 Hz camera alike: 10
-# lets any stream lose 9 messages in a row (a best-effort 500 Hz joint_states missing 18 ms) and
-# refuses a 2 s dropout of any stream faster than 5 Hz; linear interpolation over 10 intervals errs
-# 100 times what it errs between two of the stream's own samples. Every committed and generated bag
-# has one interval throughout (the largest is its median). It is more than ``EDGE_HOLD_INTERVALS``:
-# holding an edge value is worse than interpolating, so it is allowed over a shorter time.
+# dropout learnt as a 2 s straight reach). A gap is judged by what bridging it does to the samples
+# used (``_check_gaps``), against a bound of ``MAX_GAP_INTERVALS`` of the stream's median interval,
+# counted in whole intervals (half an interval of slack: stamp jitter does not turn 9 lost messages
+# into a refusal), and never less than ``MIN_GAP_BOUND`` seconds. Tied to the stream's interval, one
+# default fits a 500 Hz robot and a 30 Hz camera alike: any stream may lose 9 messages in a row and
+# a 2 s dropout of any stream faster than 5 Hz is refused; linear interpolation over 10 intervals
+# errs 100 times what it errs between two of the stream's own samples.
 MAX_GAP_INTERVALS = 10.0
+# The floor of the bound, seconds. A median interval says little when stamps come in bursts (a 240 Hz
+# tracker stamped on receipt 4 at a time: median 0.1 ms) or when a tracker slows down for a while
+# (100 Hz, then 9 Hz): bridging g = 0.15 s errs by at most a g^2 / 8, 8 mm for a hand accelerating
+# at a = 2.7 m/s^2 (the peak of a 0.3 m minimum-jerk reach in 0.8 s), a fifth of what bridging 10
+# intervals of a 30 Hz camera may err.
+# It still refuses a 0.5 s joint_states stall and a 2 s tracker dropout whatever their rate.
+MIN_GAP_BOUND = 0.15
+# A stream with fewer intervals than this has no median interval to trust (of 2 or 3 messages the
+# gap is the median): its bound is ``MIN_GAP_BOUND``.
+MIN_RATE_INTERVALS = 10
+# A joint-state gap whose two ends have the same positions (to this, radians or metres) is bridged
+# exactly: a robot standing still while its driver publishes on change only. It is never refused.
+STILL_TOLERANCE = 1e-9
 
 
 @dataclass(frozen=True, eq=False)
@@ -327,33 +340,75 @@ def check_max_stream_gap(max_stream_gap: float | None) -> None:
         raise BagError(f"max_stream_gap must be positive and finite (seconds), got {max_stream_gap}")
 
 
-def _check_gaps(
-    bag: Path, topic: str, stamps: np.ndarray, span: tuple[int, int], origin: int, max_stream_gap: float | None
-) -> None:
-    """No step between consecutive ``stamps`` inside ``span`` (the poses kept, ns) may exceed the bound.
+def gap_bound(stamps: np.ndarray, max_stream_gap: float | None) -> tuple[float, str]:
+    """The longest gap allowed in a stream with these ``stamps`` (ns), in ns, and why, for the message.
 
-    The bound is ``max_stream_gap`` seconds, or (``None``) ``MAX_GAP_INTERVALS`` times the stream's
-    median interval. Steps outside the span (poses left out, joint states before the first pose kept
-    or after the last) are not used and not checked. The message names the first gap, from ``origin``.
+    ``max_stream_gap`` seconds if given; else the larger of ``MIN_GAP_BOUND`` and
+    ``MAX_GAP_INTERVALS + 0.5`` median intervals (``MIN_GAP_BOUND`` alone below
+    ``MIN_RATE_INTERVALS`` intervals).
+    """
+    if max_stream_gap is not None:
+        return max_stream_gap * NS, "max_stream_gap"
+    floor = MIN_GAP_BOUND * NS
+    if len(stamps) - 1 < MIN_RATE_INTERVALS:
+        return floor, f"the floor of {MIN_GAP_BOUND:g} s: {len(stamps) - 1} interval(s) are too few for a median"
+    median = float(np.median(np.diff(stamps)))
+    relative = (MAX_GAP_INTERVALS + 0.5) * median
+    if relative >= floor:
+        return relative, f"{MAX_GAP_INTERVALS:g} x its median interval {median / NS:.4f} s, in whole intervals"
+    less = f"{MAX_GAP_INTERVALS:g} x its median interval {median / NS:.4f} s is less"
+    return floor, f"the floor of {MIN_GAP_BOUND:g} s; {less}"
+
+
+def _check_gaps(
+    bag: Path,
+    topic: str,
+    stamps: np.ndarray,
+    span: tuple[int, int],
+    origin: int,
+    max_stream_gap: float | None,
+    used: np.ndarray | None = None,
+    values: np.ndarray | None = None,
+) -> None:
+    """No gap between consecutive ``stamps`` may bridge a sample used further than the bound (``gap_bound``).
+
+    ``used`` ``(M,)`` (ns): the instants the stream is interpolated at (the robot's: the poses kept).
+    A sample at ``t`` in the gap ``(a, b)`` is bridged as well as the middle of a gap of
+    ``2 sqrt((t - a) (b - t))`` (linear interpolation errs at most ``M (t - a) (b - t) / 2``, ``M``
+    the curvature): a gap is as long as its worst sample makes it, and one only grazing the kept span
+    at its edge (a stale first message) costs little. ``used`` ``None`` (the poses, resampled
+    everywhere in ``span``): every gap within ``span`` counts in full. A gap whose end ``values``
+    ``(len(stamps), J)`` are equal within ``STILL_TOLERANCE`` is bridged exactly and counts nothing.
+    The message names the first gap over the bound, from ``origin``.
     """
     steps = np.diff(stamps)
-    median = float(np.median(steps))
-    if max_stream_gap is None:
-        bound = MAX_GAP_INTERVALS * median
-        why = f"{MAX_GAP_INTERVALS:g} x its median interval {median / NS:.4f} s"
+    bound, why = gap_bound(stamps, max_stream_gap)
+    if used is None:
+        bridged = np.where((stamps[1:] > span[0]) & (stamps[:-1] < span[1]), steps, 0).astype(float)
     else:
-        bound = max_stream_gap * NS
-        why = "max_stream_gap"
-    gaps = np.flatnonzero((steps > bound) & (stamps[1:] > span[0]) & (stamps[:-1] < span[1]))
+        k = np.searchsorted(stamps, used, side="right") - 1  # stamps[k] <= t < stamps[k + 1]
+        inside = (k >= 0) & (k < len(steps))
+        k, t = k[inside], used[inside]
+        length = 2.0 * np.sqrt((t - stamps[k]).astype(float) * (stamps[k + 1] - t).astype(float))
+        bridged = np.zeros(len(steps))
+        np.maximum.at(bridged, k, length)
+    if values is not None:
+        bridged[np.all(np.abs(np.diff(values, axis=0)) <= STILL_TOLERANCE, axis=1)] = 0.0
+    gaps = np.flatnonzero(bridged > bound)
     if gaps.size == 0:
         return
     k = int(gaps[0])
+    edge = (
+        f" (the samples it bridges reach only its edge: as far as the middle of a {bridged[k] / NS:.3f} s gap)"
+        if bridged[k] < 0.999 * steps[k]
+        else ""
+    )
     more = f"; {gaps.size} gaps over the bound, the longest {steps[gaps].max() / NS:.3f} s" if gaps.size > 1 else ""
     raise BagError(
         f"bag {bag}: {topic} has a gap of {steps[k] / NS:.3f} s between messages {k} and {k + 1}, "
-        f"{(stamps[k] - origin) / NS:.3f}-{(stamps[k + 1] - origin) / NS:.3f} s after the bag's first stamp, "
-        f"longer than the bound of {bound / NS:.3f} s ({why}){more}: bridging it would invent a straight "
-        "line nobody demonstrated"
+        f"{(stamps[k] - origin) / NS:.3f}-{(stamps[k + 1] - origin) / NS:.3f} s after the bag's first stamp"
+        f"{edge}, longer than the bound of {bound / NS:.3f} s ({why}){more}: bridging it would invent a "
+        "straight line nobody demonstrated"
     )
 
 
@@ -398,10 +453,13 @@ def read_demonstration(
     kept when every robot message has them for every joint. The two streams are aligned on the
     span both cover (``_covered_poses``): poses the robot's stamps do not cover are dropped, and
     more than ``max_uncovered_share`` of the poses' span dropped refuses the bag. Within that span,
-    a gap between consecutive poses or joint states longer than ``max_stream_gap`` seconds
-    (``None``: ``MAX_GAP_INTERVALS`` times that stream's median interval) refuses the bag rather
-    than be bridged by a straight line. Raises ``BagError`` naming the bag, topic and message for
-    anything that is not a usable demonstration.
+    a gap between consecutive poses, or joint states around a pose kept, longer than
+    ``max_stream_gap`` seconds (``None``: ``MAX_GAP_INTERVALS`` of that stream's median interval,
+    ``MIN_GAP_BOUND`` at least) refuses the bag rather than be bridged by a straight line; a
+    joint-state gap only grazing the first or last pose counts for what it does to that pose, and
+    one the robot stood still across (equal ends) counts nothing (``_check_gaps``).
+    Raises ``BagError`` naming the bag, topic and message for anything that is not a usable
+    demonstration.
     """
     check_max_stream_gap(max_stream_gap)
     bag = Path(bag)
@@ -458,8 +516,8 @@ def read_demonstration(
         _check_rising(bag, topic, stamps)
     covered = _covered_poses(bag, human_topic, robot_topic, h_stamps, r_stamps, max_uncovered_share)
     span, origin = (int(h_stamps[covered.start]), int(h_stamps[covered.stop - 1])), int(min(h_stamps[0], r_stamps[0]))
-    for topic, stamps in ((human_topic, h_stamps), (robot_topic, r_stamps)):
-        _check_gaps(bag, topic, stamps, span, origin, max_stream_gap)
+    _check_gaps(bag, human_topic, h_stamps, span, origin, max_stream_gap)
+    _check_gaps(bag, robot_topic, r_stamps, span, origin, max_stream_gap, h_stamps[covered], robot)
     trimmed = (covered.start, len(h_stamps) - covered.stop)
     h_stamps, human = h_stamps[covered], human[covered]
 
@@ -561,7 +619,7 @@ def read_demonstration_bags(
     name in any order), and for lasting less than ``min_relative_duration`` of the median duration.
     Each bag's robot must cover all but ``max_uncovered_share`` of its poses' span, and neither stream
     may have a gap longer than ``max_stream_gap`` seconds within it (``None``: ``MAX_GAP_INTERVALS``
-    times the stream's median interval; ``read_demonstration``).
+    times the stream's median interval, ``MIN_GAP_BOUND`` at least; ``read_demonstration``).
     """
     axes = check_axes(human_axes)
     check_max_stream_gap(max_stream_gap)

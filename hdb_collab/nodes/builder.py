@@ -27,6 +27,7 @@ from std_msgs.msg import String
 from hdb_collab.bags import (
     MAX_GAP_INTERVALS,
     MAX_UNCOVERED_SHARE,
+    MIN_GAP_BOUND,
     MIN_RELATIVE_DURATION,
     BagError,
     read_demonstration_bags,
@@ -115,7 +116,7 @@ class BuilderNode(Node):
             "max_stream_gap",
             0.0,
             f"seconds; refuse a bag whose poses or joint states pause longer (0: {MAX_GAP_INTERVALS:g} x the "
-            "stream's median interval)",
+            f"stream's median interval, {MIN_GAP_BOUND:g} s at least)",
         )
         declare(self, "min_node_size", 20, "a node with fewer samples is a leaf")
         declare(self, "variability_threshold", 0.05, "leaf below this x root variability")

@@ -256,7 +256,8 @@ def test_a_gap_in_either_stream_is_refused_naming_the_bag_topic_place_length_and
     gapped = without(good, tmp_path / "gapped", topic, 400_000_000, 900_000_000)
     message = (
         rf"bag {gapped}: {topic} has a gap of 0\.500 s between messages 40 and 41, 0\.400-0\.900 s after the "
-        r"bag's first stamp, longer than the bound of 0\.100 s \(10 x its median interval 0\.0100 s\)"
+        r"bag's first stamp, longer than the bound of 0\.150 s \(the floor of 0\.15 s; 10 x its median interval "
+        r"0\.0100 s is less\)"
     )
     with pytest.raises(BagError, match=message):
         bags.read_demonstration(gapped)
@@ -275,18 +276,35 @@ def test_a_gap_in_either_stream_is_refused_naming_the_bag_topic_place_length_and
 
 @pytest.mark.parametrize("topic", ["/human/pose", "/joint_states"])
 def test_a_gap_of_up_to_ten_intervals_is_bridged_and_a_longer_one_refused(tmp_path, topic):
+    # Both streams at 50 Hz: 10 intervals (0.2 s) are more than the floor, and the bound.
+    demo = synthetic_demos(n_demos=1, period=0.02)[0]
+    good = bags.write_demonstration_bag(tmp_path / "good", demo, START)
+    nine = without(good, tmp_path / "nine", topic, 500_000_000, 700_000_000)  # 9 dropped: 200 ms
+    recorded = bags.read_demonstration(nine)
+    kept = np.r_[0:26, 35 : len(demo)] if topic == "/human/pose" else np.arange(len(demo))
+    np.testing.assert_allclose(recorded.human, demo.human_positions[kept], atol=1e-9)
+    ten = without(good, tmp_path / "ten", topic, 500_000_000, 720_000_000)  # 10 dropped: 220 ms
+    with pytest.raises(
+        BagError,
+        match=rf"{topic} has a gap of 0\.220 s between messages 25 and 26, .* longer than the bound of 0\.210 s "
+        r"\(10 x its median interval 0\.0200 s, in whole intervals\)",
+    ):
+        bags.read_demonstration(ten)
+    several = without(ten, tmp_path / "several", topic, 1_000_000_000, 1_250_000_000)
+    with pytest.raises(BagError, match=r"gap of 0\.220 s .*; 2 gaps over the bound, the longest 0\.260 s"):
+        bags.read_demonstration(several)
+
+
+@pytest.mark.parametrize("topic", ["/human/pose", "/joint_states"])
+def test_a_fast_stream_may_bridge_the_floor_of_0_15_s_and_no_more(tmp_path, topic):
+    # Both streams at 100 Hz, where 10 intervals are 0.1 s: the floor MIN_GAP_BOUND is the bound
+    # (until cff247d's rule, 10 dropped messages, 0.11 s, were refused here).
     demo = synthetic_demos(n_demos=1)[0]
     good = bags.write_demonstration_bag(tmp_path / "good", demo, START)
-    nine = without(good, tmp_path / "nine", topic, 500_000_000, 600_000_000)  # 9 dropped: 100 ms, the bound
-    recorded = bags.read_demonstration(nine)
-    kept = np.r_[0:51, 60 : len(demo)] if topic == "/human/pose" else np.arange(len(demo))
-    np.testing.assert_allclose(recorded.human, demo.human_positions[kept], atol=1e-9)
-    ten = without(good, tmp_path / "ten", topic, 500_000_000, 610_000_000)  # 10 dropped: 110 ms
-    with pytest.raises(BagError, match=rf"{topic} has a gap of 0\.110 s between messages 50 and 51"):
-        bags.read_demonstration(ten)
-    several = without(ten, tmp_path / "several", topic, 800_000_000, 1_050_000_000)
-    with pytest.raises(BagError, match=r"gap of 0\.110 s .*; 2 gaps over the bound, the longest 0\.250 s"):
-        bags.read_demonstration(several)
+    bags.read_demonstration(without(good, tmp_path / "ten", topic, 500_000_000, 610_000_000))  # 0.11 s
+    bags.read_demonstration(without(good, tmp_path / "fourteen", topic, 500_000_000, 650_000_000))  # 0.15 s
+    with pytest.raises(BagError, match=rf"{topic} has a gap of 0\.160 s .* longer than the bound of 0\.150 s"):
+        bags.read_demonstration(without(good, tmp_path / "fifteen", topic, 500_000_000, 660_000_000))
 
 
 def test_gaps_outside_the_span_both_streams_cover_are_not_used_and_not_refused(tmp_path):

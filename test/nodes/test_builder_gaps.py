@@ -39,7 +39,8 @@ def test_a_2_s_gap_in_the_poses_or_joint_states_is_refused_at_the_default_and_re
         assert len(lines) == 1, log
         assert re.search(
             rf"{topic} has a gap of 2\.0\d\d s between messages \d+ and \d+, 1\.9\d\d-4\.0\d\d s after the "
-            r"bag's first stamp, longer than the bound of 0\.059 s \(10 x its median interval 0\.0059 s\)",
+            r"bag's first stamp, longer than the bound of 0\.150 s "
+            r"\(the floor of 0\.15 s; 10 x its median interval 0\.0059 s is less\)",
             lines[0],
         ), lines[0]
     assert "2 bad bag(s), 2 good: building from the 2 good bags only" in log, log

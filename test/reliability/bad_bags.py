@@ -203,7 +203,8 @@ BAD_BAGS: dict[str, tuple[Callable[[Path, Path], Path], str]] = {
     "a gap in the poses": (
         by_rewrite(dropout(HUMAN)),
         r"/human/pose has a gap of 2\.0\d\d s between messages \d+ and \d+, [12]\.\d{3}-4\.\d{3} s after the bag's "
-        r"first stamp, longer than the bound of 0\.059 s \(10 x its median interval 0\.0059 s\)",
+        r"first stamp, longer than the bound of 0\.150 s "
+        r"\(the floor of 0\.15 s; 10 x its median interval 0\.0059 s is less\)",
     ),
     "a gap in the joint states": (
         by_rewrite(dropout(ROBOT)),

@@ -330,3 +330,133 @@ def test_a_bound_that_is_not_a_positive_number_of_seconds_is_refused_once(demo_b
     for bound in (0.0, -1.0, float("nan"), float("inf")):
         with pytest.raises(BagError, match="max_stream_gap must be positive and finite"):
             bags.read_demonstration_bags([folder], max_stream_gap=bound)
+
+
+def write_streams(path: Path, pose_times, robot_times, joints) -> Path:
+    """A bag with poses (x = sin t) at ``pose_times`` and joint states ``joints`` ``(len(robot_times), 2)``
+    at ``robot_times``, both in seconds from ``START``: any stamps a driver or tracker might give."""
+    store = bags.typestore().types
+    Time, Header = store["builtin_interfaces/msg/Time"], store["std_msgs/msg/Header"]  # noqa: N806
+    Point, Quaternion, Pose = (store[f"geometry_msgs/msg/{n}"] for n in ("Point", "Quaternion", "Pose"))  # noqa: N806
+    PoseStamped, JointState = store[bags.POSE], store[bags.JOINT_STATE]  # noqa: N806
+
+    def header(ns: int, frame: str) -> object:
+        return Header(stamp=Time(sec=ns // 10**9, nanosec=ns % 10**9), frame_id=frame)
+
+    events = [(START + round(t * 1e9), 0, i) for i, t in enumerate(pose_times)]
+    events += [(START + round(t * 1e9), 1, i) for i, t in enumerate(robot_times)]
+    with BagWriter(path) as writer:
+        writer.add_topic(Topic("/human/pose", bags.POSE, (make_qos(),)))
+        writer.add_topic(Topic("/joint_states", bags.JOINT_STATE, (make_qos(),)))
+        for stamp, robot, i in sorted(events):
+            if robot:
+                values = np.asarray(joints[i], dtype=float)
+                state = JointState(header(stamp, ""), ["j1", "j2"], values, np.zeros(0), np.zeros(0))
+                writer.write_message("/joint_states", stamp, state)
+            else:
+                position = Point(x=float(np.sin(pose_times[i])), y=0.0, z=0.0)
+                pose = PoseStamped(header(stamp, "world"), Pose(position, Quaternion(0, 0, 0, 1)))
+                writer.write_message("/human/pose", stamp, pose)
+    return path
+
+
+POSES = np.arange(0, 4.0, 0.01)  # a 100 Hz tracker for 4 s
+ROBOT = np.arange(0, 4.0, 0.002)  # a 500 Hz joint_states
+
+
+def moving(t) -> np.ndarray:
+    return np.column_stack([np.sin(t), np.cos(t)])
+
+
+def test_a_joint_state_pause_while_the_robot_stands_still_is_bridged_exactly(tmp_path):
+    # The robot moves 1-2 s, stands still 2-2.5 s and moves on; its driver publishes on change only,
+    # so joint_states pause 0.5 s (a reviewer's reproduction: refused until now).
+    q = np.column_stack([np.clip(ROBOT - 1, 0, 1) - np.clip(ROBOT - 2.5, 0, 1), np.zeros_like(ROBOT)])
+    pause = (ROBOT > 2.0) & (ROBOT < 2.5)
+    assert np.ptp(q[(ROBOT >= 2.0) & (ROBOT <= 2.5)], axis=0).max() == 0
+    recorded = bags.read_demonstration(write_streams(tmp_path / "still", POSES, ROBOT[~pause], q[~pause]))
+    want = np.column_stack([np.interp(POSES, ROBOT, c) for c in q.T])
+    np.testing.assert_allclose(recorded.robot, want, atol=1e-12)  # bridged exactly
+    # The same 0.5 s stall while the robot moves is a real dropout, still refused.
+    moved = moving(ROBOT)
+    with pytest.raises(BagError, match=r"/joint_states has a gap of 0\.500 s between messages 1000 and 1001"):
+        bags.read_demonstration(write_streams(tmp_path / "stall", POSES, ROBOT[~pause], moved[~pause]))
+
+
+def test_bursty_or_slowing_tracker_stamps_are_read_and_a_dropout_in_them_refused(tmp_path):
+    # A 240 Hz tracker stamped on receipt in bursts of 4 (median interval 0.1 ms: the bound was 1 ms,
+    # 239 gaps refused), and a 100 Hz one slowing to 9 Hz for 1.5 s, nothing lost (refused: 0.111 s).
+    bursts = np.concatenate([t + np.arange(4) * 1e-4 for t in np.arange(0, 4.0, 4 / 240)])
+    slowing = np.concatenate([np.arange(0, 1.5, 0.01), np.arange(1.5, 3.0, 1 / 9), np.arange(3.0, 4.0, 0.01)])
+    for name, poses in (("bursts", bursts), ("slowing", slowing)):
+        recorded = bags.read_demonstration(write_streams(tmp_path / name, poses, ROBOT, moving(ROBOT)))
+        assert len(recorded.stamps) == len(poses)
+    # A 2 s dropout in the bursty stream: the floor, not the 1 ms median, is the bound.
+    lost = bursts[(bursts < 1.0) | (bursts > 3.0)]
+    with pytest.raises(
+        BagError, match=r"/human/pose has a gap of 2\.0\d\d s .* bound of 0\.150 s \(the floor of 0\.15 s"
+    ):
+        bags.read_demonstration(write_streams(tmp_path / "dropout", lost, ROBOT, moving(ROBOT)))
+
+
+def test_a_stream_of_too_few_messages_for_a_rate_is_bound_by_the_floor(tmp_path):
+    # joint_states of 3 messages (0, 10 ms, 4 s) or 2 (0, 3.99 s): 10 x their median can never be
+    # exceeded, so a 3.99 s straight line was read.
+    for name, times in (("three", np.array([0.0, 0.01, 4.0])), ("two", np.array([0.0, 3.99]))):
+        with pytest.raises(
+            BagError,
+            match=r"/joint_states has a gap of 3\.990 s .* longer than the bound of 0\.150 s \(the floor of 0\.15 s: "
+            r"[12] interval\(s\) are too few for a median\)",
+        ):
+            bags.read_demonstration(write_streams(tmp_path / name, POSES, times, moving(times)))
+    # A robot standing still throughout, its driver publishing on change: 2 messages are exact.
+    still = bags.read_demonstration(write_streams(tmp_path / "still", POSES, np.array([0.0, 3.99]), [[1, 2], [1, 2]]))
+    np.testing.assert_array_equal(still.robot, np.tile([1.0, 2.0], (len(POSES), 1)))
+
+
+@pytest.mark.parametrize(("rate", "jitter"), [(100, 300_000), (30, 1_000_000)])
+def test_stamp_jitter_does_not_turn_nine_lost_messages_into_a_refusal(rate, jitter):
+    # Until now a gap of exactly 10 intervals was the bound: 0.3 ms of jitter refused 9 lost messages
+    # of a 100 Hz tracker in half the bags. At 30 Hz the bound is 10 intervals (more than the floor),
+    # counted in whole ones; 10 lost (11 intervals) are refused whatever the jitter.
+    rng = np.random.default_rng(0)
+    period = 10**9 // rate
+
+    def refused(lost: int) -> int:
+        count = 0
+        for _ in range(200):
+            t = np.arange(400) * period + rng.normal(0, jitter, 400).round().astype(np.int64)
+            t = np.delete(t, np.arange(200, 200 + lost))
+            try:
+                bags._check_gaps(Path("b"), "/human/pose", t, (int(t[0]), int(t[-1])), int(t[0]), None)
+            except BagError:
+                count += 1
+        return count
+
+    assert refused(9) == 0
+    assert refused(10) == (200 if rate == 30 else 0)  # at 100 Hz, 0.11 s is within the floor
+    assert refused(15) == 200
+
+
+def test_a_stale_first_joint_state_grazing_the_first_pose_costs_what_it_does_to_that_pose(tmp_path):
+    # joint_states from 1 ms after the first pose, plus one 2 s before it (the driver's state at
+    # start-up): the first pose is bridged across 2.001 s but 1 ms from a real message (it errs as at
+    # the middle of a 0.089 s gap). Refused until now; without that early message the bag was read.
+    robot = ROBOT + 0.001
+    stale = np.r_[-2.0, robot]
+    recorded = bags.read_demonstration(
+        write_streams(tmp_path / "stale", POSES, stale, np.vstack([[0, 0], moving(robot)]))
+    )
+    fresh = bags.read_demonstration(write_streams(tmp_path / "fresh", POSES, robot, moving(robot)))
+    assert len(recorded.stamps) == len(fresh.stamps) == len(POSES)
+    np.testing.assert_allclose(recorded.robot, fresh.robot, atol=1e-3)
+    np.testing.assert_allclose(recorded.robot[1:], fresh.robot[1:], atol=1e-12)
+    # The real joint states starting 100 ms after the first pose: the first 10 are bridged from 2 s back.
+    late = np.r_[-2.0, ROBOT[ROBOT >= 0.1]]
+    with pytest.raises(
+        BagError,
+        match=r"/joint_states has a gap of 2\.100 s between messages 0 and 1, 0\.000-2\.100 s after the bag's first "
+        r"stamp \(the samples it bridges reach only its edge: as far as the middle of a 0\.894 s gap\), longer than "
+        r"the bound of 0\.150 s",
+    ):
+        bags.read_demonstration(write_streams(tmp_path / "late", POSES, late, np.vstack([[0, 0], moving(late[1:])])))

@@ -254,7 +254,7 @@ MAX_UNCOVERED_SHARE = 0.1
 # counted in whole intervals (half an interval of slack: stamp jitter does not turn 9 lost messages
 # into a refusal), and never less than ``MIN_GAP_BOUND`` seconds. Tied to the stream's interval, one
 # default fits a 500 Hz robot and a 30 Hz camera alike: any stream may lose 9 messages in a row and
-# a 2 s dropout of any stream faster than 5 Hz is refused; linear interpolation over 10 intervals
+# a 2 s dropout of any stream faster than 5.25 Hz is refused; linear interpolation over 10 intervals
 # errs 100 times what it errs between two of the stream's own samples.
 MAX_GAP_INTERVALS = 10.0
 # The floor of the bound, seconds. A median interval says little when stamps come in bursts (a 240 Hz

@@ -399,8 +399,9 @@ def _check_gaps(
         return
     k = int(gaps[0])
     edge = (
-        f" (the samples it bridges reach only its edge: as far as the middle of a {bridged[k] / NS:.3f} s gap)"
-        if bridged[k] < 0.999 * steps[k]
+        f" (it reaches past the first or last pose kept: the poses in it are bridged as at the middle of a "
+        f"{bridged[k] / NS:.3f} s gap)"
+        if stamps[k] < span[0] or stamps[k + 1] > span[1]
         else ""
     )
     more = f"; {gaps.size} gaps over the bound, the longest {steps[gaps].max() / NS:.3f} s" if gaps.size > 1 else ""

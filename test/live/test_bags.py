@@ -456,7 +456,8 @@ def test_a_stale_first_joint_state_grazing_the_first_pose_costs_what_it_does_to_
     with pytest.raises(
         BagError,
         match=r"/joint_states has a gap of 2\.100 s between messages 0 and 1, 0\.000-2\.100 s after the bag's first "
-        r"stamp \(the samples it bridges reach only its edge: as far as the middle of a 0\.894 s gap\), longer than "
+        r"stamp \(it reaches past the first or last pose kept: the poses in it are bridged as at the middle of a "
+        r"0\.894 s gap\), longer than "
         r"the bound of 0\.150 s",
     ):
         bags.read_demonstration(write_streams(tmp_path / "late", POSES, late, np.vstack([[0, 0], moving(late[1:])])))

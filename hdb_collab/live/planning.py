@@ -45,8 +45,10 @@ def robot_path(
         raise PathError(f"the path's first point has a negative time_from_start ({delay:.6g} s): due before its stamp")
     end = float(times[-1])
     if end > max_duration:
-        due = f" (its first point is due {delay:.6g} s after the stamp)" if delay > 0 else ""
-        raise PathError(f"the path lasts {end:.6g} s, longer than max_path_duration {max_duration:.6g} s{due}")
+        due = f" (its first point is due {delay:.6g} s after it)" if delay > 0 else ""
+        raise PathError(
+            f"the path ends {end:.6g} s after its stamp, later than max_path_duration {max_duration:.6g} s{due}"
+        )
     return TimedPath(times - delay, points, end - delay), delay
 
 

@@ -32,8 +32,12 @@ def test_a_received_path_runs_from_its_first_point_due_at_its_time_from_start():
     [
         ([], [0.0, 1.0], "the path has no joint names"),
         (["joint_1", "joint_1"], [0.0, 1.0], r"joint names repeat: \['joint_1', 'joint_1'\]"),
-        (JOINTS, [0.0, 1e5], "lasts 100000 s, longer than max_path_duration 60 s"),
-        (JOINTS, [30.0, 61.0], r"lasts 61 s, longer than max_path_duration 60 s \(its first point is due 30 s after"),
+        (JOINTS, [0.0, 1e5], "ends 100000 s after its stamp, later than max_path_duration 60 s$"),
+        (
+            JOINTS,
+            [59.0, 61.0],
+            r"ends 61 s after its stamp, later than max_path_duration 60 s \(its first point is due 59 s",
+        ),
         (JOINTS, [-0.5, 1.0], r"negative time_from_start \(-0.5 s\): due before its stamp"),
     ],
 )

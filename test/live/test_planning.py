@@ -3,14 +3,14 @@
 import numpy as np
 import pytest
 
-from hdb_collab.core.trajectory import TimedPath
+from hdb_collab.core.synthesis import synthesise
+from hdb_collab.core.trajectory import TimedPath, Trajectory
 from hdb_collab.live.controller import JointLimits, implied_speed, limit_trajectory
 from hdb_collab.live.follower import TrajectoryFollower
 from hdb_collab.live.planning import (
     PathError,
     ahead_of_stamp,
     plan_from,
-    plan_trajectory,
     robot_path,
     still_ahead,
 )
@@ -76,14 +76,30 @@ def test_before_a_first_point_due_later_the_robot_goes_from_its_joints_to_it():
         assert np.array_equal(ahead.points, still_ahead(PATH, start).points)
 
 
-@pytest.mark.parametrize("elapsed", [0.0, 0.05, 0.7])
+def reference_plan(path: TimedPath, elapsed: float, current: np.ndarray, hold: float) -> Trajectory:
+    """``plan_from`` for a first point due at 0 as of 1facb34 (before first points due later),
+    written out: the DMP from the joints along the path sampled at ``elapsed`` and the via points
+    after it, on the stamp's clock, held at the goal until ``elapsed + hold``."""
+    later = path.times > elapsed
+    if elapsed > 0:
+        points = np.vstack([[np.interp(elapsed, path.times, column) for column in path.points.T], path.points[later]])
+        path = TimedPath(np.concatenate([[0.0], path.times[later] - elapsed]), points, max(path.duration - elapsed, 0))
+    planned = synthesise(path, current, 0.05)
+    times, positions = planned.times + elapsed, planned.positions
+    if times[-1] < elapsed + hold:
+        times, positions = np.append(times, elapsed + hold), np.vstack([positions, positions[-1]])
+    return Trajectory(times, positions, np.zeros_like(positions), np.zeros_like(positions))
+
+
+@pytest.mark.parametrize("elapsed", [0.0, 0.05, 0.7, 1.5, 3.0])
 def test_a_path_whose_first_point_is_due_at_0_is_planned_as_before(elapsed):
-    """``delay`` 0 (what the recogniser sends): the plan from the part still ahead, unchanged."""
+    """``delay`` 0 (what the recogniser sends): bit for bit the plan of 1facb34 (``make demo``'s
+    figures depend on it)."""
     current = np.array([0.1, 0.0])
     trajectory = plan_from(PATH, elapsed, JOINTS, current, None, 0.05, hold=0.2, delay=0.0)
-    before = plan_trajectory(still_ahead(PATH, elapsed), JOINTS, current, None, 0.05)
-    assert np.array_equal(trajectory.times[: len(before.times)], before.times + elapsed)
-    assert np.array_equal(trajectory.positions[: len(before.times)], before.positions)
+    before = reference_plan(PATH, elapsed, current, 0.2)
+    assert np.array_equal(trajectory.times, before.times)
+    assert np.array_equal(trajectory.positions, before.positions)
 
 
 @pytest.mark.parametrize(("elapsed", "delay"), [(0.0, 1.0), (0.05, 1.0), (0.5, 1.0), (1.5, 1.0), (0.0, 0.3)])

@@ -1,4 +1,11 @@
-"""From a timed robot path to the trajectory sent to the robot: DMP synthesis, then joint limits."""
+"""From a timed robot path to the trajectory sent to the robot: DMP synthesis, then joint limits.
+
+A path whose first point is due after the trajectory starts is planned in two segments: the
+approach, a minimum-jerk move from the robot's joints and velocity to the first point (a hold when
+it is there at rest), then the path itself, synthesised exactly as one whose first point is due at
+0, from that point. One DMP over both would spend its basis functions on the wait and lose the
+path's shape.
+"""
 
 from __future__ import annotations
 
@@ -9,6 +16,7 @@ import numpy as np
 from hdb_collab.core.synthesis import synthesise
 from hdb_collab.core.trajectory import TimedPath, Trajectory
 from hdb_collab.live.controller import JointLimits, limit_trajectory
+from hdb_collab.live.safety import SafetyConfig
 
 # Seconds between trajectory points: joint_trajectory_controller splines between them, and rclpy
 # builds a message point by point, so fewer points keep the synthesiser ahead of the stream.
@@ -89,20 +97,60 @@ def still_ahead(path: TimedPath, elapsed: float) -> TimedPath:
     return TimedPath(times, points, max(path.duration - elapsed, 0.0))
 
 
-def ahead_of_stamp(path: TimedPath, delay: float, start: float, current: np.ndarray) -> TimedPath:
-    """What is still to run ``start`` s after the stamp of ``path``, whose first point is due ``delay``
-    s after it, from 0.
+# Peak speed of a minimum-jerk move from rest to rest, per unit of distance over duration.
+MIN_JERK_PEAK = 1.875
+_GRID = np.linspace(0.0, 1.0, 201)  # where the approach's speed is checked, as a share of it
 
-    Before the first point is due, the robot goes from ``current`` (its joints at ``start``) to it,
-    reached at ``delay``, as joint_trajectory_controller goes from the state it has when a
-    trajectory arrives; once it is due, the part of the path still ahead.
-    """
-    lead = delay - start
-    if lead <= 0:
-        return still_ahead(path, -lead)
-    times = np.concatenate([[0.0], path.times + lead])
-    points = np.vstack([np.asarray(current, dtype=float), path.points])
-    return TimedPath(times, points, path.duration + lead)
+
+def _min_jerk(s: np.ndarray, order: int) -> tuple[np.ndarray, np.ndarray]:
+    """The quintic from rest to rest (0 to 1) and the one from unit velocity to rest (0 to 0), or
+    their ``order``-th derivatives with respect to ``s`` in [0, 1]; each ``(len(s),)``."""
+    if order == 0:
+        return 10 * s**3 - 15 * s**4 + 6 * s**5, s - 6 * s**3 + 8 * s**4 - 3 * s**5
+    if order == 1:
+        return 30 * s**2 - 60 * s**3 + 30 * s**4, 1 - 18 * s**2 + 32 * s**3 - 15 * s**4
+    return 60 * s - 180 * s**2 + 120 * s**3, -36 * s + 96 * s**2 - 60 * s**3
+
+
+def approach_speed(distance: np.ndarray, velocity: np.ndarray, duration: float) -> np.ndarray:
+    """The peak speed per joint ``(J,)`` of the approach moving ``distance`` ``(J,)`` from
+    ``velocity`` ``(J,)`` to rest in ``duration`` s (``1.875 * distance / duration`` from rest)."""
+    to_point, from_velocity = _min_jerk(_GRID, 1)
+    speeds = np.outer(to_point, distance) / duration + np.outer(from_velocity, velocity)
+    return np.max(np.abs(speeds), axis=0)
+
+
+def approach_duration(distance: np.ndarray, velocity: np.ndarray, lead: float, max_velocity: np.ndarray) -> float:
+    """How long the approach lasts: ``lead``, or longer when the joint speed limits ``(J,)`` do not
+    allow the move in it (the shortest time they allow, when the robot is not over them already)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        needed = np.where(np.isfinite(max_velocity), MIN_JERK_PEAK * np.abs(distance) / max_velocity, 0.0)
+    duration = max(lead, float(np.max(needed, initial=0.0)))
+    if np.any(velocity != 0) and np.all(np.abs(velocity) <= max_velocity):
+        # From a velocity the peak is not the formula's: lengthen until within (with a margin, as
+        # the grid's peak may fall short of the samples').
+        for _ in range(60):
+            if np.all(approach_speed(distance, velocity, duration) <= max_velocity * (1 - 1e-4)):
+                break
+            duration *= 1.05
+    return duration
+
+
+def approach(
+    current: np.ndarray, velocity: np.ndarray, target: np.ndarray, duration: float, period: float
+) -> Trajectory:
+    """The minimum-jerk move from ``current`` at ``velocity`` to ``target`` at rest over ``duration``
+    s, sampled at most ``period`` apart from 0, its end (where the path takes over) left out."""
+    count = max(1, int(np.ceil(duration / period - 1e-9)))
+    s = np.arange(count) / count
+    distance = np.asarray(target, dtype=float) - current
+    shape, (speed, from_speed), (bend, from_bend) = _min_jerk(s, 0), _min_jerk(s, 1), _min_jerk(s, 2)
+    return Trajectory(
+        s * duration,
+        current + np.outer(shape[0], distance) + np.outer(shape[1], velocity) * duration,
+        np.outer(speed, distance) / duration + np.outer(from_speed, velocity),
+        np.outer(bend, distance) / duration**2 + np.outer(from_bend, velocity) / duration,
+    )
 
 
 def plan_from(
@@ -114,21 +162,56 @@ def plan_from(
     period: float,
     hold: float = 0.0,
     delay: float = 0.0,
+    safety: SafetyConfig | None = None,
 ) -> Trajectory:
     """The trajectory on the stamp's clock from ``elapsed`` s on, held at its goal until ``elapsed + hold``.
 
     ``path`` runs from its first point, due ``delay`` s after the stamp (its ``time_from_start``).
     ``current`` are the joints at ``elapsed``; the trajectory starts there (``time_from_start``
-    ``elapsed``), reaches the first point at ``delay`` if that is still to come, and follows the
-    part of the path still ahead. A controller reads the times from the path's stamp: a
-    trajectory planned from 0 and sent ``elapsed`` s late would have its motion behind it, and the
-    controller would jump to wherever it should be by then; one planned from the first point
-    would run ``delay`` s early.
+    ``elapsed``). Once the first point is due, it follows the part of the path still ahead (one
+    DMP, as it always did). Before, it approaches the first point (minimum jerk from ``current`` and
+    ``velocity``), reached at ``delay``, and then follows the path planned as one due at 0 from that
+    point. A controller reads the times from the path's stamp: a trajectory planned from 0 and sent
+    ``elapsed`` s late would have its motion behind it, and the controller would jump to wherever it
+    should be by then; one planned from the first point would run ``delay`` s early.
+
+    The approach lasts at least one ``period`` (a shorter one would be a jump), and with
+    ``safety``'s speed limits at least the shortest time they allow: the first point is then reached
+    late and the path follows from there, on time relative to it (limit_mode ``clamp``; the path
+    itself is slowed on its own, the approach left as it is), or the path is refused, the
+    approach named (``refuse``: ``PlanningError``).
     """
     start = max(elapsed, 0.0)
-    ahead = ahead_of_stamp(path, delay, start, current)
-    planned = plan_trajectory(ahead, joint_names, current, velocity, period)
-    trajectory = Trajectory(planned.times + start, planned.positions, planned.velocities, planned.accelerations)
+    lead = delay - start
+    if lead <= 0:
+        planned = plan_trajectory(still_ahead(path, -lead), joint_names, current, velocity, period)
+        trajectory = Trajectory(planned.times + start, planned.positions, planned.velocities, planned.accelerations)
+        return held_until(trajectory, start + hold)
+    current = np.asarray(current, dtype=float)
+    moving = np.zeros_like(current) if velocity is None or not np.all(np.isfinite(velocity)) else velocity
+    first = path.points[0]
+    if first.shape != current.shape:
+        raise PlanningError(f"the current joints {current.tolist()} are not one value per joint of the path")
+    speed = safety.limits.for_joints(joint_names)[2] if safety is not None else np.full(len(current), np.inf)
+    duration = approach_duration(first - current, moving, lead, speed)
+    if duration > lead and safety is not None and safety.mode == "refuse":
+        joint = int(np.argmax(np.abs(first - current) / speed))
+        raise PlanningError(
+            f"the approach to the first point is too fast: {joint_names[joint]} moves "
+            f"{abs(first[joint] - current[joint]):.6g} in the {lead:.6g} s before it is due, which needs "
+            f"{duration:.6g} s at its limit {speed[joint]:.6g} (limit_mode refuse)"
+        )
+    duration = max(duration, period)
+    tail = plan_trajectory(path, joint_names, first, None, period)
+    if safety is not None and safety.mode == "clamp":
+        tail = limit_trajectory(tail, joint_names, safety.limits)  # here, not with the approach
+    moved = approach(current, moving, first, duration, period)
+    trajectory = Trajectory(
+        np.concatenate([moved.times, tail.times + duration]) + start,
+        np.vstack([moved.positions, tail.positions]),
+        np.vstack([moved.velocities, tail.velocities]),
+        np.vstack([moved.accelerations, tail.accelerations]),
+    )
     return held_until(trajectory, start + hold)
 
 

@@ -8,8 +8,10 @@ joint-state period old) to the stamp, and the trajectory starts there at 0, when
 the part of the path still ahead: from 0 its motion would be behind it on arrival and the robot
 would jump. Each point of a path is reached at the stamp plus its ``time_from_start``, as
 joint_trajectory_controller runs it: when the first point's is later than the trajectory's start
-(0, or now for a late path), the trajectory goes from the joints to that point by then, and follows
-the path from there (a negative ``time_from_start`` is refused as malformed). No trajectory is made
+(0, or now for a late path), the trajectory goes from the joints to that point by then (a
+minimum-jerk approach; later only when the speed limits need longer, ``limit_mode`` clamp, or
+refused naming the approach, refuse), and follows the path from there, planned as one due at 0 (a
+negative ``time_from_start`` is refused as malformed). No trajectory is made
 from an unknown start: without joint states, with a stale one (older than ``max_joint_state_age``
 since it arrived, or since its stamp when that reads this node's clock) or
 one lacking the path's joints, the path is dropped and the reason logged (throttled) and counted
@@ -270,7 +272,7 @@ class SynthesiserNode(Node):
         try:
             # Held long enough not to end in the past on arrival; make_safe checks the hold too.
             hold = elapsed - since + HOLD if stamp != 0 else 0.0
-            trajectory = plan_from(path, since, names, current, velocity, self.period, hold, delay)
+            trajectory = plan_from(path, since, names, current, velocity, self.period, hold, delay, safety)
             trajectory = make_safe(trajectory, names, current, safety)
         except (PlanningError, UnsafeTrajectory) as error:
             self.rejected += 1

@@ -9,8 +9,12 @@ from hdb_collab.live.controller import JointLimits, implied_speed, limit_traject
 from hdb_collab.live.follower import TrajectoryFollower
 from hdb_collab.live.planning import (
     PathError,
-    ahead_of_stamp,
+    PlanningError,
+    approach,
+    approach_duration,
+    approach_speed,
     plan_from,
+    plan_trajectory,
     robot_path,
     still_ahead,
 )
@@ -62,20 +66,6 @@ def test_the_part_of_a_path_still_ahead_starts_where_the_path_is_then():
     assert still_ahead(PATH, 0.0) is PATH and still_ahead(PATH, -0.1) is PATH
 
 
-def test_before_a_first_point_due_later_the_robot_goes_from_its_joints_to_it():
-    current = np.array([0.4, -0.2])
-    lead = ahead_of_stamp(PATH, 1.0, 0.25, current)  # due 1 s after the stamp, 0.25 s of it gone
-    assert lead.times.tolist() == [0.0, 0.75, 1.75, 2.75] and lead.duration == 2.75
-    assert np.array_equal(lead.points, np.vstack([current, PATH.points]))
-    # Once the first point is due, the part of the path still ahead; with none due later, as before.
-    assert np.array_equal(ahead_of_stamp(PATH, 1.0, 1.5, current).points, still_ahead(PATH, 0.5).points)
-    assert ahead_of_stamp(PATH, 1.0, 1.0, current) is PATH
-    for start in (0.0, 0.05, 0.7, 3.0):
-        ahead = ahead_of_stamp(PATH, 0.0, start, current)
-        assert np.array_equal(ahead.times, still_ahead(PATH, start).times)
-        assert np.array_equal(ahead.points, still_ahead(PATH, start).points)
-
-
 def reference_plan(path: TimedPath, elapsed: float, current: np.ndarray, hold: float) -> Trajectory:
     """``plan_from`` for a first point due at 0 as of 1facb34 (before first points due later),
     written out: the DMP from the joints along the path sampled at ``elapsed`` and the via points
@@ -100,6 +90,107 @@ def test_a_path_whose_first_point_is_due_at_0_is_planned_as_before(elapsed):
     before = reference_plan(PATH, elapsed, current, 0.2)
     assert np.array_equal(trajectory.times, before.times)
     assert np.array_equal(trajectory.positions, before.positions)
+
+
+ZIGZAG = TimedPath(
+    np.array([0.0, 0.4, 0.8, 1.2, 1.6, 2.0]),
+    np.array([[0.0, 0.0], [0.3, 0.1], [0.0, 0.2], [0.3, 0.3], [0.0, 0.4], [0.3, 0.5]]),
+    2.0,
+)
+
+
+@pytest.mark.parametrize("delay", [1.0, 10.0, 30.0])
+def test_the_robot_waits_at_a_first_point_due_long_after_the_stamp_and_then_follows_the_paths_shape(delay):
+    """One DMP over the wait and the path left the first point 0.75 s early at 10 s (1.9 s at 30 s)
+    and cut the zigzag to 0.244 (0.227) of its 0.3: the wait is its own segment, the path planned as
+    one due at 0."""
+    path, due = robot_path(JOINTS, ZIGZAG.times + delay, ZIGZAG.points, 60.0)
+    current = ZIGZAG.points[0].copy()
+    trajectory = plan_from(path, 0.0, JOINTS, current, None, 0.05, hold=0.2, delay=due)
+    waiting = trajectory.times < delay
+    assert np.abs(trajectory.positions[waiting] - current).max() <= 0.01
+    planned = plan_from(ZIGZAG, 0.0, JOINTS, current, None, 0.05, hold=0.2)  # the same path due at 0
+    after = trajectory.times >= delay
+    np.testing.assert_allclose(trajectory.times[after], planned.times + delay, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(trajectory.positions[after], planned.positions, rtol=0, atol=1e-12)
+    assert np.ptp(trajectory.positions[after, 0]) == pytest.approx(0.3, abs=0.005)
+    robot, stamp = TrajectoryFollower(JOINTS, current), 100.0
+    robot.accept(JOINTS, trajectory.times, trajectory.positions, trajectory.velocities, stamp=stamp, now=stamp)
+    assert np.abs(robot.state(stamp + delay - 0.01)[0] - current).max() <= 0.01
+    for t, point in zip(ZIGZAG.times, ZIGZAG.points, strict=True):
+        assert np.allclose(robot.state(stamp + delay + t)[0], point, atol=0.05), t
+
+
+@pytest.mark.parametrize("velocity", [None, np.array([0.3, -0.2])])
+def test_the_approach_goes_from_the_joints_and_their_velocity_to_the_first_point_without_a_jolt(velocity):
+    current = np.array([0.4, -0.2])
+    trajectory = plan_from(PATH, 0.25, JOINTS, current, velocity, 0.05, hold=0.2, delay=1.0)
+    start = np.zeros(2) if velocity is None else velocity
+    assert trajectory.times[0] == 0.25 and np.all(np.diff(trajectory.times) > 0)
+    assert np.array_equal(trajectory.positions[0], current) and np.array_equal(trajectory.velocities[0], start)
+    junction = int(np.flatnonzero(trajectory.times == 1.0)[0])  # the first point, due at 1 s
+    assert np.array_equal(trajectory.positions[junction], PATH.points[0])
+    assert np.array_equal(trajectory.velocities[junction], np.zeros(2))
+    # Positions and velocities change across the junction no more than between any other samples;
+    # the acceleration steps to the path's first, as a path due at 0 starts from rest.
+    steps = [np.abs(np.diff(field, axis=0)).max(axis=1) for field in (trajectory.positions, trajectory.velocities)]
+    for step in steps:
+        assert step[junction - 1] <= step.max() and step[junction - 1] < 0.5 * step[: junction - 1].max() + 1e-12
+    from_rest = plan_trajectory(PATH, JOINTS, PATH.points[0], None, 0.05)
+    assert np.array_equal(trajectory.accelerations[junction], from_rest.accelerations[0])
+
+
+def test_the_approach_from_rest_peaks_at_1_875_times_its_mean_speed():
+    distance, nothing = np.array([0.6, -0.3]), np.zeros(2)
+    assert approach_speed(distance, nothing, 2.0) == pytest.approx(1.875 * np.abs(distance) / 2.0)
+    assert approach_duration(distance, nothing, 0.3, np.array([0.45, np.inf])) == pytest.approx(2.5)
+    assert approach_duration(distance, nothing, 3.0, np.array([0.45, np.inf])) == 3.0  # the lead allows it
+    moving = np.array([0.2, 0.0])  # already moving towards it: the formula's time is not enough
+    duration = approach_duration(distance, moving, 0.3, np.array([0.45, np.inf]))
+    assert approach_speed(distance, moving, duration)[0] <= 0.45
+    samples = approach(nothing, nothing, distance, 2.0, 0.01)
+    assert np.abs(samples.velocities).max(axis=0) == pytest.approx(1.875 * np.abs(distance) / 2.0)
+
+
+LIMITED = JointLimits(("*",), (-np.inf,), (np.inf,), (0.45,))
+STEADY = TimedPath(np.arange(6) * 2.0, np.column_stack([np.linspace(0.6, 1.2, 6), np.zeros(6)]), 10.0)  # 0.06 rad/s
+
+
+def test_under_a_speed_limit_only_the_approach_is_late():
+    """0.6 rad due in 0.3 s at 0.45 rad/s: time scaling the whole trajectory made every point late
+    (the last 2.9 s); the approach alone takes the 2.5 s a minimum-jerk move needs, the path follows
+    from there at its own pace."""
+    safety = SafetyConfig(LIMITED, "clamp")
+    path, due = robot_path(JOINTS, STEADY.times + 0.3, STEADY.points, 60.0)
+    trajectory = plan_from(path, 0.0, JOINTS, np.zeros(2), None, 0.05, hold=0.2, delay=due, safety=safety)
+    safe = make_safe(trajectory, JOINTS, np.zeros(2), safety)
+    assert np.array_equal(safe.times, trajectory.times)  # nothing left to slow down
+    assert np.abs(trajectory.velocities).max() <= 0.45 * (1 + 1e-6)
+    assert implied_speed(trajectory.times, trajectory.positions).max() <= 0.45 * (1 + 1e-6)
+    planned = plan_trajectory(STEADY, JOINTS, STEADY.points[0], None, 0.05)
+    after = trajectory.times >= 2.5
+    np.testing.assert_allclose(trajectory.times[after], planned.times + 2.5, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(trajectory.positions[after], planned.positions, rtol=0, atol=1e-12)
+    # A path over the limit itself is slowed on its own: the approach is not.
+    fast = SafetyConfig(JointLimits(("*",), (-np.inf,), (np.inf,), (0.05,)), "clamp")
+    slowed = plan_from(path, 0.0, JOINTS, np.zeros(2), None, 0.05, hold=0.2, delay=due, safety=fast)
+    arrival = 1.875 * 0.6 / 0.05
+    assert np.array_equal(slowed.positions[slowed.times == arrival], STEADY.points[:1])
+    assert make_safe(slowed, JOINTS, np.zeros(2), fast).times[-1] == pytest.approx(slowed.times[-1])
+
+
+def test_in_refuse_mode_an_approach_too_fast_for_the_limits_is_refused_and_named():
+    path, due = robot_path(JOINTS, STEADY.times + 0.3, STEADY.points, 60.0)
+    refuse = SafetyConfig(LIMITED, "refuse")
+    with pytest.raises(
+        PlanningError, match=r"the approach to the first point is too fast: joint_1 moves 0.6 in the 0.3"
+    ):
+        plan_from(path, 0.0, JOINTS, np.zeros(2), None, 0.05, delay=due, safety=refuse)
+    # With time enough, refuse mode lets the approach through as planned.
+    path, due = robot_path(JOINTS, STEADY.times + 3.0, STEADY.points, 60.0)
+    trajectory = plan_from(path, 0.0, JOINTS, np.zeros(2), None, 0.05, delay=due, safety=refuse)
+    assert trajectory.times[np.flatnonzero(np.all(trajectory.positions == STEADY.points[0], axis=1))[0]] == 3.0
+    assert make_safe(trajectory, JOINTS, np.zeros(2), refuse) is trajectory
 
 
 @pytest.mark.parametrize(("elapsed", "delay"), [(0.0, 1.0), (0.05, 1.0), (0.5, 1.0), (1.5, 1.0), (0.0, 0.3)])

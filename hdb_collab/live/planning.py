@@ -1,10 +1,10 @@
 """From a timed robot path to the trajectory sent to the robot: DMP synthesis, then joint limits.
 
 A path whose first point is due after the trajectory starts is planned in two segments: the
-approach, a minimum-jerk move from the robot's joints and velocity to the first point (a hold when
-it is there at rest), then the path itself, synthesised exactly as one whose first point is due at
-0, from that point. One DMP over both would spend its basis functions on the wait and lose the
-path's shape.
+approach, a minimum-jerk move from the robot's joints to the first point, its velocity brought to
+rest within ``SETTLE`` s (a hold when it is there at rest), then the path itself, synthesised
+exactly as one whose first point is due at 0, from that point. One DMP over both would spend its
+basis functions on the wait and lose the path's shape.
 """
 
 from __future__ import annotations
@@ -99,12 +99,15 @@ def still_ahead(path: TimedPath, elapsed: float) -> TimedPath:
 
 # Peak speed of a minimum-jerk move from rest to rest, per unit of distance over duration.
 MIN_JERK_PEAK = 1.875
-_GRID = np.linspace(0.0, 1.0, 201)  # where the approach's speed is checked, as a share of it
+# Seconds (at most) in which the approach brings the robot's own velocity to rest: over a long lead
+# that velocity would carry the robot off the point (velocity * lead * 0.16), noise included.
+SETTLE = 0.5
+_GRID = np.linspace(0.0, 1.0, 2001)  # where the approach's speed is checked, as a share of it
 
 
-def _min_jerk(s: np.ndarray, order: int) -> tuple[np.ndarray, np.ndarray]:
+def _quintics(s: np.ndarray, order: int) -> tuple[np.ndarray, np.ndarray]:
     """The quintic from rest to rest (0 to 1) and the one from unit velocity to rest (0 to 0), or
-    their ``order``-th derivatives with respect to ``s`` in [0, 1]; each ``(len(s),)``."""
+    their ``order``-th derivatives, at ``s`` in [0, 1]; each ``(len(s),)``, both 0 past 1."""
     if order == 0:
         return 10 * s**3 - 15 * s**4 + 6 * s**5, s - 6 * s**3 + 8 * s**4 - 3 * s**5
     if order == 1:
@@ -112,12 +115,23 @@ def _min_jerk(s: np.ndarray, order: int) -> tuple[np.ndarray, np.ndarray]:
     return 60 * s - 180 * s**2 + 120 * s**3, -36 * s + 96 * s**2 - 60 * s**3
 
 
+def _approach_at(
+    times: np.ndarray, distance: np.ndarray, velocity: np.ndarray, duration: float, order: int
+) -> np.ndarray:
+    """The approach's change from its start (``order`` 0), velocity (1) or acceleration (2) at
+    ``times`` ``(K,)`` in [0, duration], ``(K, J)``: the move over ``duration``, the start velocity
+    brought to rest over ``min(duration, SETTLE)``."""
+    settle = min(duration, SETTLE)
+    to_point = _quintics(times / duration, order)[0]
+    from_velocity = _quintics(np.minimum(times / settle, 1.0), order)[1]
+    return np.outer(to_point, distance) / duration**order + np.outer(from_velocity, velocity) * settle ** (1 - order)
+
+
 def approach_speed(distance: np.ndarray, velocity: np.ndarray, duration: float) -> np.ndarray:
     """The peak speed per joint ``(J,)`` of the approach moving ``distance`` ``(J,)`` from
     ``velocity`` ``(J,)`` to rest in ``duration`` s (``1.875 * distance / duration`` from rest)."""
-    to_point, from_velocity = _min_jerk(_GRID, 1)
-    speeds = np.outer(to_point, distance) / duration + np.outer(from_velocity, velocity)
-    return np.max(np.abs(speeds), axis=0)
+    times = np.concatenate([_GRID * duration, _GRID * min(duration, SETTLE)])
+    return np.max(np.abs(_approach_at(times, distance, velocity, duration, 1)), axis=0)
 
 
 def approach_duration(distance: np.ndarray, velocity: np.ndarray, lead: float, max_velocity: np.ndarray) -> float:
@@ -127,10 +141,8 @@ def approach_duration(distance: np.ndarray, velocity: np.ndarray, lead: float, m
         needed = np.where(np.isfinite(max_velocity), MIN_JERK_PEAK * np.abs(distance) / max_velocity, 0.0)
     duration = max(lead, float(np.max(needed, initial=0.0)))
     if np.any(velocity != 0) and np.all(np.abs(velocity) <= max_velocity):
-        # From a velocity the peak is not the formula's: lengthen until within (with a margin, as
-        # the grid's peak may fall short of the samples').
-        for _ in range(60):
-            if np.all(approach_speed(distance, velocity, duration) <= max_velocity * (1 - 1e-4)):
+        for _ in range(60):  # from a velocity the peak is not the formula's: lengthen until within
+            if np.all(approach_speed(distance, velocity, duration) <= max_velocity):
                 break
             duration *= 1.05
     return duration
@@ -142,15 +154,10 @@ def approach(
     """The minimum-jerk move from ``current`` at ``velocity`` to ``target`` at rest over ``duration``
     s, sampled at most ``period`` apart from 0, its end (where the path takes over) left out."""
     count = max(1, int(np.ceil(duration / period - 1e-9)))
-    s = np.arange(count) / count
+    times = np.arange(count) / count * duration
     distance = np.asarray(target, dtype=float) - current
-    shape, (speed, from_speed), (bend, from_bend) = _min_jerk(s, 0), _min_jerk(s, 1), _min_jerk(s, 2)
-    return Trajectory(
-        s * duration,
-        current + np.outer(shape[0], distance) + np.outer(shape[1], velocity) * duration,
-        np.outer(speed, distance) / duration + np.outer(from_speed, velocity),
-        np.outer(bend, distance) / duration**2 + np.outer(from_bend, velocity) / duration,
-    )
+    moved = [_approach_at(times, distance, velocity, duration, order) for order in (0, 1, 2)]
+    return Trajectory(times, current + moved[0], moved[1], moved[2])
 
 
 def plan_from(
@@ -169,11 +176,12 @@ def plan_from(
     ``path`` runs from its first point, due ``delay`` s after the stamp (its ``time_from_start``).
     ``current`` are the joints at ``elapsed``; the trajectory starts there (``time_from_start``
     ``elapsed``). Once the first point is due, it follows the part of the path still ahead (one
-    DMP, as it always did). Before, it approaches the first point (minimum jerk from ``current`` and
-    ``velocity``), reached at ``delay``, and then follows the path planned as one due at 0 from that
-    point. A controller reads the times from the path's stamp: a trajectory planned from 0 and sent
-    ``elapsed`` s late would have its motion behind it, and the controller would jump to wherever it
-    should be by then; one planned from the first point would run ``delay`` s early.
+    DMP, as it always did). Before, it approaches the first point (minimum jerk from ``current``,
+    ``velocity`` brought to rest within ``SETTLE`` s), reached at ``delay``, and then follows the
+    path planned as one due at 0 from that point. A controller reads the times from the path's
+    stamp: a trajectory planned from 0 and sent ``elapsed`` s late would have its motion behind it,
+    and the controller would jump to wherever it should be by then; one planned from the first
+    point would run ``delay`` s early.
 
     The approach lasts at least one ``period`` (a shorter one would be a jump), and with
     ``safety``'s speed limits at least the shortest time they allow: the first point is then reached

@@ -8,6 +8,7 @@ from hdb_collab.core.trajectory import TimedPath, Trajectory
 from hdb_collab.live.controller import JointLimits, implied_speed, limit_trajectory
 from hdb_collab.live.follower import TrajectoryFollower
 from hdb_collab.live.planning import (
+    SETTLE,
     PathError,
     PlanningError,
     approach,
@@ -119,6 +120,19 @@ def test_the_robot_waits_at_a_first_point_due_long_after_the_stamp_and_then_foll
     assert np.abs(robot.state(stamp + delay - 0.01)[0] - current).max() <= 0.01
     for t, point in zip(ZIGZAG.times, ZIGZAG.points, strict=True):
         assert np.allclose(robot.state(stamp + delay + t)[0], point, atol=0.05), t
+
+
+@pytest.mark.parametrize("delay", [10.0, 30.0])
+def test_a_robot_drifting_slowly_at_the_first_point_is_stopped_there_for_a_long_wait(delay):
+    """Its velocity (joint-state noise, say) is brought to rest within ``SETTLE`` s: carried over the
+    whole wait it would take the robot 0.16 * velocity * wait off the point (0.1 rad at 30 s)."""
+    path, due = robot_path(JOINTS, ZIGZAG.times + delay, ZIGZAG.points, 60.0)
+    drift = np.array([0.02, -0.02])
+    trajectory = plan_from(path, 0.0, JOINTS, ZIGZAG.points[0], drift, 0.05, hold=0.2, delay=due)
+    assert np.array_equal(trajectory.velocities[0], drift)
+    waiting = trajectory.times < delay
+    assert np.abs(trajectory.positions[waiting] - ZIGZAG.points[0]).max() <= 0.01
+    assert np.all(trajectory.velocities[waiting & (trajectory.times >= SETTLE)] == 0)
 
 
 @pytest.mark.parametrize("velocity", [None, np.array([0.3, -0.2])])

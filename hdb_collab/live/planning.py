@@ -1,10 +1,13 @@
 """From a timed robot path to the trajectory sent to the robot: DMP synthesis, then joint limits.
 
-A path whose first point is due after the trajectory starts is planned in two segments: the
-approach, a minimum-jerk move from the robot's joints to the first point, its velocity brought to
-rest within ``SETTLE`` s (a hold when it is there at rest), then the path itself, synthesised
-exactly as one whose first point is due at 0, from that point. One DMP over both would spend its
-basis functions on the wait and lose the path's shape.
+A path whose first point is due ``SETTLE`` s or more after the trajectory starts, or sooner than
+the speed limits can reach it, is planned in two segments: the approach, a minimum-jerk move from
+the robot's joints to the first point, its velocity brought to rest within ``SETTLE`` s (a hold
+when it is there at rest), then the path itself, synthesised exactly as one whose first point is
+due at 0, from that point. One DMP over both would spend its basis functions on a long wait and
+lose the path's shape. A first point due sooner is one DMP from the joints through the path,
+shifted by the lead: an approach of its own would have to cover any distance in that lead, a jump
+when it is short, where the DMP's lead-in is as smooth as for a first point due at once.
 """
 
 from __future__ import annotations
@@ -160,6 +163,12 @@ def approach(
     return Trajectory(times, current + moved[0], moved[1], moved[2])
 
 
+def lead_in(path: TimedPath, lead: float, current: np.ndarray) -> TimedPath:
+    """``path`` with its first point due ``lead`` s after a first point at the joints ``current``."""
+    times = np.concatenate([[0.0], path.times + lead])
+    return TimedPath(times, np.vstack([current, path.points]), path.duration + lead)
+
+
 def plan_from(
     path: TimedPath,
     elapsed: float,
@@ -176,9 +185,12 @@ def plan_from(
     ``path`` runs from its first point, due ``delay`` s after the stamp (its ``time_from_start``).
     ``current`` are the joints at ``elapsed``; the trajectory starts there (``time_from_start``
     ``elapsed``). Once the first point is due, it follows the part of the path still ahead (one
-    DMP, as it always did). Before, it approaches the first point (minimum jerk from ``current``,
-    ``velocity`` brought to rest within ``SETTLE`` s), reached at ``delay``, and then follows the
-    path planned as one due at 0 from that point. A controller reads the times from the path's
+    DMP, as it always did). Before, when the first point is due ``SETTLE`` s or more ahead, or
+    sooner than the speed limits allow, it approaches the first point (minimum jerk from
+    ``current``, ``velocity`` brought to rest within ``SETTLE`` s), reached at ``delay``, and then
+    follows the path planned as one due at 0 from that point; a first point due sooner is one DMP
+    from ``current`` through the path shifted by the lead (``lead_in``), smooth however short the
+    lead. A controller reads the times from the path's
     stamp: a trajectory planned from 0 and sent ``elapsed`` s late would have its motion behind it,
     and the controller would jump to wherever it should be by then; one planned from the first
     point would run ``delay`` s early.
@@ -202,12 +214,17 @@ def plan_from(
         raise PlanningError(f"the current joints {current.tolist()} are not one value per joint of the path")
     speed = safety.limits.for_joints(joint_names)[2] if safety is not None else np.full(len(current), np.inf)
     duration = approach_duration(first - current, moving, lead, speed)
+    if lead < SETTLE and duration <= lead:  # soon, and the limits allow it: one DMP, as for a lead of 0
+        planned = plan_trajectory(lead_in(path, lead, current), joint_names, current, velocity, period)
+        trajectory = Trajectory(planned.times + start, planned.positions, planned.velocities, planned.accelerations)
+        return held_until(trajectory, start + hold)
     if duration > lead and safety is not None and safety.mode == "refuse":
-        joint = int(np.argmax(np.abs(first - current) / speed))
+        needs = [approach_duration(first[[j]] - current[[j]], moving[[j]], lead, speed[[j]]) for j in range(len(first))]
+        joint = int(np.argmax(needs))  # the joint whose move needs the longest, its velocity counted
         raise PlanningError(
             f"the approach to the first point is too fast: {joint_names[joint]} moves "
             f"{abs(first[joint] - current[joint]):.6g} in the {lead:.6g} s before it is due, which needs "
-            f"{duration:.6g} s at its limit {speed[joint]:.6g} (limit_mode refuse)"
+            f"{needs[joint]:.6g} s at its limit {speed[joint]:.6g} (limit_mode refuse)"
         )
     duration = max(duration, period)
     tail = plan_trajectory(path, joint_names, first, None, period)

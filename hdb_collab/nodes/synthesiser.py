@@ -7,11 +7,13 @@ joint-state period old) to the stamp, and the trajectory starts there at 0, when
 ``max_extrapolation`` ago; a later path's trajectory starts now, at the joints moved on to now, on
 the part of the path still ahead: from 0 its motion would be behind it on arrival and the robot
 would jump. Each point of a path is reached at the stamp plus its ``time_from_start``, as
-joint_trajectory_controller runs it: when the first point's is later than the trajectory's start
-(0, or now for a late path), the trajectory goes from the joints to that point by then (a
-minimum-jerk approach; later only when the speed limits need longer, ``limit_mode`` clamp, or
-refused naming the approach, refuse), and follows the path from there, planned as one due at 0 (a
-negative ``time_from_start`` is refused as malformed). No trajectory is made
+joint_trajectory_controller runs it: a path whose first point's is later is planned from now (at
+the joints moved on to now, even within ``max_extrapolation``: from the stamp, part of the way to
+that point would be gone on arrival), the trajectory going from the joints to that point by then
+and following the path from there (``planning.plan_from``: a minimum-jerk approach when it is due
+``SETTLE`` s or more ahead, later only when the speed limits need longer, ``limit_mode`` clamp, or
+refused naming the approach, refuse; one DMP through the path when it is due sooner). A negative
+``time_from_start`` is refused as malformed. No trajectory is made
 from an unknown start: without joint states, with a stale one (older than ``max_joint_state_age``
 since it arrived, or since its stamp when that reads this node's clock) or
 one lacking the path's joints, the path is dropped and the reason logged (throttled) and counted
@@ -262,8 +264,10 @@ class SynthesiserNode(Node):
         # stamp's clock from 0, the few ms gone skipped by the controller; a later path from now.
         # Both are what the robot runs; the first followed the left-out demonstration better live
         # (make demo: executed MSE 5.3-5.7 in four runs, against 6.4-6.7 in five from now). Either
-        # reaches a first point due ``delay`` after the stamp then, from the joints it starts at.
-        since = elapsed if elapsed > self.max_extrapolation else 0.0
+        # reaches a first point due ``delay`` after the stamp then, from the joints it starts at. A
+        # path whose first point is due later is planned from now even then: planned from the stamp,
+        # the way to that point would be partly gone on arrival and the robot jump along it.
+        since = max(elapsed, 0.0) if delay > 0 or elapsed > self.max_extrapolation else 0.0
         try:
             current, velocity = self.current_joints(names, stamp + round(since * NS) if stamp != 0 else 0)
         except NoStart as error:

@@ -259,3 +259,34 @@ def test_a_path_answered_late_is_run_as_it_was_checked_from_where_the_robot_is(e
     assert np.allclose(run[0], current)
     assert np.abs(np.diff(run, axis=0)).max() <= 0.5 * 0.005 * (1 + 1e-6)
     assert np.allclose(run[-1], PATH.goal)
+
+
+@pytest.mark.parametrize("lead", [1e-9, 0.06, 0.3])
+def test_a_first_point_due_soon_is_approached_as_smoothly_as_one_due_at_once(lead):
+    """Without speed limits a separate approach would cover 0.5 rad in one period when the first point
+    is due 1e-9 s ahead (declared 0 at both ends, implied 10 rad/s); one DMP through the path is as
+    smooth as for a first point due at once."""
+    current = PATH.points[0] - [0.5, 0.2]
+    at_once = plan_from(PATH, 0.0, JOINTS, current, None, 0.05, hold=0.2)
+    soon = plan_from(PATH, 0.0, JOINTS, current, None, 0.05, hold=0.2, delay=lead)
+    assert np.array_equal(soon.positions[0], current)
+    for trajectory in (at_once, soon):
+        assert implied_speed(trajectory.times, trajectory.positions).max() < 2.5
+        assert np.abs(trajectory.velocities).max() < 2.5
+    assert (
+        implied_speed(soon.times, soon.positions).max() <= 1.5 * implied_speed(at_once.times, at_once.positions).max()
+    )
+
+
+def test_a_refusal_names_the_joint_whose_own_move_needs_the_longest():
+    """Joint b has the larger distance for its limit, but joint a, moving away from its first point,
+    is the one that cannot reach it in time (found among 3000 random cases; the distance ratio
+    named b)."""
+    lead, distance = 0.6866058786407934, np.array([0.28573893263545824, 0.5973088750622644])
+    velocity = np.array([-0.5765885919174865, 0.10321361308359256])
+    limits = SafetyConfig(
+        JointLimits(("a", "b"), (-np.inf,) * 2, (np.inf,) * 2, (1.0123046400937448, 1.6826449511661854)), "refuse"
+    )
+    path = TimedPath(np.array([0.0, 0.5]), np.vstack([distance, distance]), 0.5)
+    with pytest.raises(PlanningError, match=r"too fast: a moves 0\.285739 in the 0\.686606 s"):
+        plan_from(path, 0.0, ["a", "b"], np.zeros(2), velocity, 0.05, delay=lead, safety=limits)

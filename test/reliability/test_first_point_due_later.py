@@ -85,8 +85,24 @@ def test_a_late_path_whose_first_point_is_still_to_come_is_run_on_its_stamps_clo
     assert np.allclose(robot(2.0), points[1], atol=NEAR), robot(2.0)
 
 
+def test_a_first_point_due_soon_after_a_path_a_few_ms_late_is_approached_from_where_the_robot_is(rig):
+    """Stamped 0.06 s ago (within max_extrapolation), first point 0.5 rad away due at 0.09 s: planned
+    from the stamp, most of the way to it was gone on arrival and the robot jumped 0.16 rad in one
+    joint-state period; planned from now it moves there smoothly (0.025 rad a period at most)."""
+    group, driver = rig
+    start = np.array([0.7, 0.2])  # the goal of the path before
+    points = np.array([[0.2, 0.0], [0.2, 0.0]])
+    before = driver.now_ns()
+    robot = run_path(driver, [0.09, 1.09], points, late=0.06)
+    stamps, positions = robot_states(driver, before)
+    assert np.allclose(positions[0], start, atol=NEAR), positions[0]
+    steps = np.abs(np.diff(positions, axis=0)).max(axis=1)
+    assert steps.max() < 0.1, steps.max()  # rad in one 10 ms period
+    assert np.allclose(robot(1.5), points[-1], atol=NEAR), robot(1.5)
+
+
 def test_the_paths_were_all_synthesised(rig):
     group, driver = rig
     assert group.stop("hdb_synthesiser") == 0
     counts = synthesiser_counts(group.log("hdb_synthesiser", 30))
-    assert counts["published"] == len(driver.since("/joint_trajectory", 0)) == 3, counts
+    assert counts["published"] == len(driver.since("/joint_trajectory", 0)) == 4, counts

@@ -268,7 +268,9 @@ MIN_GAP_BOUND = 0.15
 # gap is the median): its bound is ``MIN_GAP_BOUND``.
 MIN_RATE_INTERVALS = 10
 # A joint-state gap whose two ends have the same positions (to this, radians or metres) is bridged
-# exactly: a robot standing still while its driver publishes on change only. It is never refused.
+# exactly when the driver publishes on change only, as a robot standing still: it is never refused.
+# A driver publishing at a fixed rate repeats equal messages while the robot stands still; in its
+# stream a gap with equal ends is a dropout like any other (the robot may have gone and come back).
 STILL_TOLERANCE = 1e-9
 
 
@@ -378,7 +380,8 @@ def _check_gaps(
     the curvature): a gap is as long as its worst sample makes it, and one only grazing the kept span
     at its edge (a stale first message) costs little. ``used`` ``None`` (the poses, resampled
     everywhere in ``span``): every gap within ``span`` counts in full. A gap whose end ``values``
-    ``(len(stamps), J)`` are equal within ``STILL_TOLERANCE`` is bridged exactly and counts nothing.
+    ``(len(stamps), J)`` are equal within ``STILL_TOLERANCE`` is bridged exactly and counts nothing,
+    in a stream published on change (no two consecutive messages equal at its own pace).
     The message names the first gap over the bound, from ``origin``.
     """
     steps = np.diff(stamps)
@@ -393,7 +396,10 @@ def _check_gaps(
         bridged = np.zeros(len(steps))
         np.maximum.at(bridged, k, length)
     if values is not None:
-        bridged[np.all(np.abs(np.diff(values, axis=0)) <= STILL_TOLERANCE, axis=1)] = 0.0
+        same = np.all(np.abs(np.diff(values, axis=0)) <= STILL_TOLERANCE, axis=1)
+        # Published on change (no equal messages at the stream's own pace): equal ends are a still robot.
+        if not np.any(same & (steps <= 2 * np.median(steps)) & (bridged <= bound)):
+            bridged[same] = 0.0
     gaps = np.flatnonzero(bridged > bound)
     if gaps.size == 0:
         return

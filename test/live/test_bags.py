@@ -369,14 +369,22 @@ def moving(t) -> np.ndarray:
 
 
 def test_a_joint_state_pause_while_the_robot_stands_still_is_bridged_exactly(tmp_path):
-    # The robot moves 1-2 s, stands still 2-2.5 s and moves on; its driver publishes on change only,
+    # The robot moves 0-2 s, stands still 2-2.5 s and moves on; its driver publishes on change only,
     # so joint_states pause 0.5 s (a reviewer's reproduction: refused until now).
-    q = np.column_stack([np.clip(ROBOT - 1, 0, 1) - np.clip(ROBOT - 2.5, 0, 1), np.zeros_like(ROBOT)])
+    joint = np.minimum(ROBOT, 2.0) + np.maximum(ROBOT - 2.5, 0.0)
+    q = np.column_stack([joint, 0.1 * joint])
     pause = (ROBOT > 2.0) & (ROBOT < 2.5)
     assert np.ptp(q[(ROBOT >= 2.0) & (ROBOT <= 2.5)], axis=0).max() == 0
     recorded = bags.read_demonstration(write_streams(tmp_path / "still", POSES, ROBOT[~pause], q[~pause]))
     want = np.column_stack([np.interp(POSES, ROBOT, c) for c in q.T])
     np.testing.assert_allclose(recorded.robot, want, atol=1e-12)  # bridged exactly
+    # A driver at a fixed rate repeats equal messages while the robot stands still: there equal ends
+    # do not show that it stood still. Out 1 rad and back home during 1.5 s lost (a second reviewer's
+    # reproduction: read, the excursion gone) is refused.
+    out = (ROBOT > 1.0) & (ROBOT < 2.5)
+    home = np.column_stack([np.where(out, np.sin(np.pi * (ROBOT - 1.0) / 1.5), 0.0), np.zeros_like(ROBOT)])
+    with pytest.raises(BagError, match=r"/joint_states has a gap of 1\.50\d s"):
+        bags.read_demonstration(write_streams(tmp_path / "out_and_back", POSES, ROBOT[~out], home[~out]))
     # The same 0.5 s stall while the robot moves is a real dropout, still refused.
     moved = moving(ROBOT)
     with pytest.raises(BagError, match=r"/joint_states has a gap of 0\.500 s between messages 1000 and 1001"):

@@ -332,9 +332,10 @@ def test_a_bound_that_is_not_a_positive_number_of_seconds_is_refused_once(demo_b
             bags.read_demonstration_bags([folder], max_stream_gap=bound)
 
 
-def write_streams(path: Path, pose_times, robot_times, joints) -> Path:
+def write_streams(path: Path, pose_times, robot_times, joints, velocities=None) -> Path:
     """A bag with poses (x = sin t) at ``pose_times`` and joint states ``joints`` ``(len(robot_times), 2)``
-    at ``robot_times``, both in seconds from ``START``: any stamps a driver or tracker might give."""
+    (and ``velocities``, if given) at ``robot_times``, both in seconds from ``START``: any stamps a
+    driver or tracker might give."""
     store = bags.typestore().types
     Time, Header = store["builtin_interfaces/msg/Time"], store["std_msgs/msg/Header"]  # noqa: N806
     Point, Quaternion, Pose = (store[f"geometry_msgs/msg/{n}"] for n in ("Point", "Quaternion", "Pose"))  # noqa: N806
@@ -351,7 +352,8 @@ def write_streams(path: Path, pose_times, robot_times, joints) -> Path:
         for stamp, robot, i in sorted(events):
             if robot:
                 values = np.asarray(joints[i], dtype=float)
-                state = JointState(header(stamp, ""), ["j1", "j2"], values, np.zeros(0), np.zeros(0))
+                velocity = np.zeros(0) if velocities is None else np.asarray(velocities[i], dtype=float)
+                state = JointState(header(stamp, ""), ["j1", "j2"], values, velocity, np.zeros(0))
                 writer.write_message("/joint_states", stamp, state)
             else:
                 position = Point(x=float(np.sin(pose_times[i])), y=0.0, z=0.0)
@@ -469,3 +471,15 @@ def test_a_stale_first_joint_state_grazing_the_first_pose_costs_what_it_does_to_
         r"the bound of 0\.150 s",
     ):
         bags.read_demonstration(write_streams(tmp_path / "late", POSES, late, np.vstack([[0, 0], moving(late[1:])])))
+
+
+def test_a_nan_joint_velocity_is_refused_naming_the_message(tmp_path):
+    """It used to pass the reader and be refused after resampling, naming a resampled sample."""
+    velocities = np.column_stack([np.cos(ROBOT), -np.sin(ROBOT)])
+    good = bags.read_demonstration(write_streams(tmp_path / "good", POSES, ROBOT, moving(ROBOT), velocities))
+    np.testing.assert_allclose(good.robot_velocities[:, 0], np.cos((good.stamps - START) / 1e9), atol=1e-6)
+    velocities[700, 1] = np.nan
+    with pytest.raises(
+        BagError, match=r"bag .*nan_velocity: message 700 on /joint_states has NaN or infinite velocities"
+    ):
+        bags.read_demonstration(write_streams(tmp_path / "nan_velocity", POSES, ROBOT, moving(ROBOT), velocities))

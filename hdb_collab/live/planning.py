@@ -190,10 +190,9 @@ def plan_from(
     ``current``, ``velocity`` brought to rest within ``SETTLE`` s), reached at ``delay``, and then
     follows the path planned as one due at 0 from that point; a first point due sooner is one DMP
     from ``current`` through the path shifted by the lead (``lead_in``), smooth however short the
-    lead. A controller reads the times from the path's
-    stamp: a trajectory planned from 0 and sent ``elapsed`` s late would have its motion behind it,
-    and the controller would jump to wherever it should be by then; one planned from the first
-    point would run ``delay`` s early.
+    lead. A controller reads the times from the path's stamp: a trajectory planned from 0 and sent
+    ``elapsed`` s late would have its motion behind it, and the controller would jump to wherever it
+    should be by then; one planned from the first point would run ``delay`` s early.
 
     The approach lasts at least one ``period`` (a shorter one would be a jump), and with
     ``safety``'s speed limits at least the shortest time they allow: the first point is then reached
@@ -205,8 +204,23 @@ def plan_from(
     lead = delay - start
     if lead <= 0:
         planned = plan_trajectory(still_ahead(path, -lead), joint_names, current, velocity, period)
-        trajectory = Trajectory(planned.times + start, planned.positions, planned.velocities, planned.accelerations)
-        return held_until(trajectory, start + hold)
+    else:
+        planned = _before_first_point(path, lead, joint_names, current, velocity, period, safety)
+    trajectory = Trajectory(planned.times + start, planned.positions, planned.velocities, planned.accelerations)
+    return held_until(trajectory, start + hold)
+
+
+def _before_first_point(
+    path: TimedPath,
+    lead: float,
+    joint_names: Sequence[str],
+    current: np.ndarray,
+    velocity: np.ndarray | None,
+    period: float,
+    safety: SafetyConfig | None,
+) -> Trajectory:
+    """``plan_from``'s trajectory from 0 for a first point due ``lead`` > 0 s ahead: one DMP through
+    ``lead_in`` when that is soon and within the limits, else the approach and then the path."""
     current = np.asarray(current, dtype=float)
     moving = np.zeros_like(current) if velocity is None or not np.all(np.isfinite(velocity)) else velocity
     first = path.points[0]
@@ -215,9 +229,7 @@ def plan_from(
     speed = safety.limits.for_joints(joint_names)[2] if safety is not None else np.full(len(current), np.inf)
     duration = approach_duration(first - current, moving, lead, speed)
     if lead < SETTLE and duration <= lead:  # soon, and the limits allow it: one DMP, as for a lead of 0
-        planned = plan_trajectory(lead_in(path, lead, current), joint_names, current, velocity, period)
-        trajectory = Trajectory(planned.times + start, planned.positions, planned.velocities, planned.accelerations)
-        return held_until(trajectory, start + hold)
+        return plan_trajectory(lead_in(path, lead, current), joint_names, current, velocity, period)
     if duration > lead and safety is not None and safety.mode == "refuse":
         needs = [approach_duration(first[[j]] - current[[j]], moving[[j]], lead, speed[[j]]) for j in range(len(first))]
         joint = int(np.argmax(needs))  # the joint whose move needs the longest, its velocity counted
@@ -231,13 +243,12 @@ def plan_from(
     if safety is not None and safety.mode == "clamp":
         tail = limit_trajectory(tail, joint_names, safety.limits)  # here, not with the approach
     moved = approach(current, moving, first, duration, period)
-    trajectory = Trajectory(
-        np.concatenate([moved.times, tail.times + duration]) + start,
+    return Trajectory(
+        np.concatenate([moved.times, tail.times + duration]),
         np.vstack([moved.positions, tail.positions]),
         np.vstack([moved.velocities, tail.velocities]),
         np.vstack([moved.accelerations, tail.accelerations]),
     )
-    return held_until(trajectory, start + hold)
 
 
 def held_until(trajectory: Trajectory, end: float) -> Trajectory:

@@ -515,11 +515,11 @@ def read_demonstration(
         )
     except ConversionError as error:
         raise BagError(f"bag {bag}: {error}") from error
-    streams = [(human_topic, human, ""), (robot_topic, robot, ""), (robot_topic, velocity, " velocities")]
+    streams = [(human_topic, human, "values"), (robot_topic, robot, "values"), (robot_topic, velocity, "velocities")]
     for topic, values, which in streams:
         if values is not None and not np.all(np.isfinite(values)):
             k = int(np.flatnonzero(~np.all(np.isfinite(values), axis=1))[0])
-            raise BagError(f"bag {bag}: message {k} on {topic} has NaN or infinite{which or ' values'}")
+            raise BagError(f"bag {bag}: message {k} on {topic} has NaN or infinite {which}")
     for topic, stamps in ((human_topic, h_stamps), (robot_topic, r_stamps)):
         _check_rising(bag, topic, stamps)
     covered = _covered_poses(bag, human_topic, robot_topic, h_stamps, r_stamps, max_uncovered_share)

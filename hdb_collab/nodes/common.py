@@ -13,6 +13,7 @@ from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import (
     DurabilityPolicy,
     HistoryPolicy,
@@ -62,10 +63,38 @@ def sensor_qos(depth: int = 5) -> QoSProfile:
     )
 
 
+# An integer given for a floating-point parameter, and the type it is read as.
+_WIDENED = {
+    (Parameter.Type.INTEGER, Parameter.Type.DOUBLE): float,
+    (Parameter.Type.INTEGER_ARRAY, Parameter.Type.DOUBLE_ARRAY): lambda values: [float(v) for v in values],
+}
+
+
 def declare(node: Node, name: str, default: object, description: str, read_only: bool = False) -> object:
-    """Declare one parameter with its default and description; returns its value."""
+    """Declare one parameter with its default and description; returns its value.
+
+    ROS refuses ``-p hold_duration:=2`` (or ``max_velocity:=[1, 2]``) for a floating-point
+    parameter as the wrong type; here an integer given for one, at start or at runtime, is read as
+    the float it names.
+    """
     descriptor = ParameterDescriptor(description=description, read_only=read_only)
-    return node.declare_parameter(name, default, descriptor).value
+    if not hasattr(node, "_hdb_widens_integers"):
+        node._hdb_widens_integers = True
+        node.add_pre_set_parameters_callback(lambda parameters: [_as_declared(node, p) for p in parameters])
+    kind = Parameter.Type.from_parameter_value(default)
+    override = node._parameter_overrides.get(name)  # rclpy's own record (as in warn_unknown_parameters)
+    widen = None if override is None else _WIDENED.get((override.type_, kind))
+    if widen is None:
+        return node.declare_parameter(name, default, descriptor).value
+    return node.declare_parameter(name, widen(override.value), descriptor, ignore_override=True).value
+
+
+def _as_declared(node: Node, parameter: Parameter) -> Parameter:
+    """``parameter`` as the floating-point type it was declared with, if it is an integer for one."""
+    if not node.has_parameter(parameter.name):
+        return parameter
+    widen = _WIDENED.get((parameter.type_, Parameter.Type(node.describe_parameter(parameter.name).type)))
+    return parameter if widen is None else Parameter(parameter.name, value=widen(parameter.value))
 
 
 def declare_realtime_settings(node: Node) -> None:

@@ -119,6 +119,15 @@ def test_a_parameter_the_node_does_not_have_is_named_and_the_node_runs_on(tmp_pa
     tally.bad_input("parameter the node does not have")
 
 
+def test_an_integer_for_a_floating_point_parameter_is_read_as_that_float(tmp_path):
+    """ROS itself refuses ``rate:=50`` for a parameter declared 50.0 as the wrong type."""
+    with ros_domain() as domain, ProcessGroup(domain, tmp_path / "logs") as group:
+        arguments = ["-p", "rate:=40", "-p", "initial_positions:=[1, -2]"]
+        group.start("hdb_sim_robot", node_command("sim_robot", "--ros-args", *arguments))
+        wait_for_log(group, "hdb_sim_robot", re.escape("ready: joints ['joint_1', 'joint_2'] at [1.0, -2.0], 40.0 Hz"))
+        assert group.children["hdb_sim_robot"].poll() is None
+
+
 AT_RUNTIME = {
     "hdb_recogniser": {
         "window": (0, "window must be at least 1"),
@@ -148,8 +157,8 @@ AT_RUNTIME = {
 }
 VALID = {
     "hdb_recogniser": {"window": 5},
-    "hdb_synthesiser": {"max_velocity": [2.0]},
-    "hdb_sim_robot": {"rate": 50.0},
+    "hdb_synthesiser": {"max_velocity": [2]},  # integers for floating-point parameters: read as floats
+    "hdb_sim_robot": {"rate": 50},
 }
 
 

@@ -22,6 +22,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from hdb_collab.core.demonstrations import first_repeated
+
 if TYPE_CHECKING:
     from hdb_collab.core.database import HierarchicalDatabase
 
@@ -212,8 +214,9 @@ def load(path: str | Path) -> HierarchicalDatabase:
     for field in ("human_axes", "joint_names", "demo_names"):
         if not isinstance(header[field], list) or not all(isinstance(name, str) for name in header[field]):
             raise ModelFileError(f"model file {path}: header {field!r} must be a list of strings")
-        if field != "demo_names" and len(set(header[field])) != len(header[field]):  # bags of two tasks may share names
-            raise ModelFileError(f"model file {path}: header {field!r} names one more than once")
+        repeated = None if field == "demo_names" else first_repeated(header[field])  # two tasks' bags may share names
+        if repeated is not None:
+            raise ModelFileError(f"model file {path}: header {field!r} names {repeated!r} more than once")
     if not isinstance(header["sources"], dict) or not isinstance(header["parameters"], dict):
         raise ModelFileError(f"model file {path}: header 'sources' and 'parameters' must be objects")
     _check_parameters(path, header["parameters"], DatabaseConfig)

@@ -15,6 +15,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from hdb_collab.core.demonstrations import first_repeated
 from hdb_collab.core.trajectory import Trajectory
 
 FLOAT_EPSILON = float(np.finfo(np.float32).eps)  # the controller's zero for the final velocity
@@ -42,8 +43,8 @@ def check_joint_trajectory(
     names = list(joint_names)
     if not names:
         problems.append("empty joint names")
-    if len(set(names)) != len(names):
-        problems.append(f"repeated joint names {names}")
+    if (repeated := first_repeated(names)) is not None:
+        problems.append(f"repeated joint name {repeated!r} in {names}")
     if controller_joints is not None:
         unknown = [name for name in names if name not in controller_joints]
         if unknown:
@@ -98,8 +99,8 @@ class JointLimits:
                 raise ValueError(f"{field} has {len(values)} values for {n} limit joint names {list(self.joint_names)}")
             object.__setattr__(self, field, values)
         object.__setattr__(self, "joint_names", tuple(self.joint_names))
-        if len(set(self.joint_names)) != n:
-            raise ValueError(f"limit joint names repeat: {list(self.joint_names)}")
+        if (repeated := first_repeated(self.joint_names)) is not None:
+            raise ValueError(f"limit joint names repeat {repeated!r}: {list(self.joint_names)}")
         low, high, speed = (np.array(getattr(self, f)) for f in ("position_min", "position_max", "max_velocity"))
         if np.any(np.isnan(low)) or np.any(np.isnan(high)) or np.any(low > high):
             raise ValueError("position_min must not exceed position_max")

@@ -13,6 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hdb_collab.core.demonstrations import first_repeated
+
 AXES = ("x", "y", "z")
 NS = 1_000_000_000
 
@@ -35,8 +37,12 @@ def split_ns(ns: int) -> tuple[int, int]:
 def check_axes(axes: Sequence[str]) -> tuple[str, ...]:
     """Human axes must be distinct names among x, y, z (the position fields of a pose)."""
     axes = tuple(axes)
-    if not axes or len(set(axes)) != len(axes) or any(axis not in AXES for axis in axes):
+    if not axes or any(axis not in AXES for axis in axes):
         raise ConversionError(f"human axes must be distinct names among {list(AXES)}, got {list(axes)}")
+    if (repeated := first_repeated(axes)) is not None:
+        raise ConversionError(
+            f"human axes must be distinct names among {list(AXES)}: {repeated!r} twice in {list(axes)}"
+        )
     return axes
 
 

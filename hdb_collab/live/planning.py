@@ -16,6 +16,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from hdb_collab.core.demonstrations import first_repeated
 from hdb_collab.core.synthesis import synthesise
 from hdb_collab.core.trajectory import TimedPath, Trajectory
 from hdb_collab.live.controller import JointLimits, limit_trajectory
@@ -48,8 +49,8 @@ def robot_path(
     names = list(joint_names)
     if not names:
         raise PathError("the path has no joint names")
-    if len(set(names)) != len(names):
-        raise PathError(f"the path's joint names repeat: {names}")
+    if (repeated := first_repeated(names)) is not None:
+        raise PathError(f"the path's joint names repeat {repeated!r}: {names}")
     times = np.asarray(times, dtype=float)
     delay = float(times[0])
     if delay < 0:

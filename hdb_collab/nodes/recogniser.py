@@ -36,6 +36,7 @@ from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory
 
 from hdb_collab.core import HierarchicalDatabase, ModelFileError, RecognitionConfig
+from hdb_collab.core.demonstrations import first_repeated
 from hdb_collab.core.methods import METHODS
 from hdb_collab.core.model_file import file_sha256
 from hdb_collab.core.stream import MAX_POSE_GAP, check_max_pose_gap
@@ -137,8 +138,8 @@ def check_parameters(values: dict[str, object]) -> RecognitionConfig:
     if not (np.isfinite(values["diagnostics_period"]) and values["diagnostics_period"] > 0):
         raise ValueError(f"diagnostics_period must be positive, got {values['diagnostics_period']}")
     joints = [j for j in values["robot_joint_names"] if j]
-    if len(set(joints)) != len(joints):
-        raise ValueError(f"robot_joint_names repeat a joint: {joints}")
+    if (repeated := first_repeated(joints)) is not None:
+        raise ValueError(f"robot_joint_names repeat a joint: {repeated!r} in {joints}")
     return config
 
 

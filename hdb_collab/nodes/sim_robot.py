@@ -13,6 +13,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
+from hdb_collab.core.demonstrations import first_repeated
 from hdb_collab.live.conversions import NS, ConversionError, decode_joint_trajectory
 from hdb_collab.live.follower import FollowerError, TrajectoryFollower
 from hdb_collab.nodes.common import (
@@ -33,8 +34,10 @@ STATIC = ("joint_names", "initial_positions")
 def check_parameters(values: dict[str, object]) -> tuple[list[str], list[float], float]:
     """Joint names, one start position per joint and the rate, once usable (``ValueError`` says why not)."""
     names, initial, rate = list(values["joint_names"]), list(values["initial_positions"]), values["rate"]
-    if not names or any(not name for name in names) or len(set(names)) != len(names):
+    if not names or any(not name for name in names):
         raise ValueError(f"joint_names must be distinct non-empty names, got {names}")
+    if (repeated := first_repeated(names)) is not None:
+        raise ValueError(f"joint_names must be distinct non-empty names: {repeated!r} is named twice in {names}")
     if len(initial) == 1:
         initial = initial * len(names)
     if len(initial) != len(names) or not np.all(np.isfinite(initial)):

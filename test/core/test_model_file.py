@@ -259,7 +259,7 @@ def test_a_garbled_array_header_inside_a_valid_zip_is_refused(saved):
         (lambda h, m: h["parameters"].update(min_node_size=2.5), "parameter 'min_node_size' must be int, got 2.5"),
         (lambda h, m: h["parameters"].update(seed="x"), "parameter 'seed' must be int, got 'x'"),
         (lambda h, m: h["parameters"].update(depth=3), "parameter 'depth' is not one of min_node_size"),
-        (lambda h, m: h.update(joint_names=["a", "a"]), "header 'joint_names' names one more than once"),
+        (lambda h, m: h.update(joint_names=["a", "a"]), "header 'joint_names' names 'a' more than once"),
         (
             lambda h, m: m.update({"level2_labels.npy": npy_bytes(1 - np.load(io.BytesIO(m["level2_labels.npy"])))}),
             "'level3_labels' do not nest under level 2's nodes",

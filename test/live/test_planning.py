@@ -36,7 +36,7 @@ def test_a_received_path_runs_from_its_first_point_due_at_its_time_from_start():
     ("names", "times", "reason"),
     [
         ([], [0.0, 1.0], "the path has no joint names"),
-        (["joint_1", "joint_1"], [0.0, 1.0], r"joint names repeat: \['joint_1', 'joint_1'\]"),
+        (["joint_1", "joint_1"], [0.0, 1.0], r"joint names repeat 'joint_1': \['joint_1', 'joint_1'\]"),
         (JOINTS, [0.0, 1e5], "ends 100000 s after its stamp, later than max_path_duration 60 s$"),
         (
             JOINTS,

@@ -80,6 +80,8 @@ AT_START = {
         ["initial_positions:=[0.0, 1.0, 2.0]"],
         "initial_positions must be one finite value, or one per joint",
     ),
+    "sim robot repeated joint": ("sim_robot", ["joint_names:=[a, b, a]"], "'a' is named twice in ['a', 'b', 'a']"),
+    "builder repeated axis": ("builder", ["human_axes:=[x, z, x]"], "'x' twice in ['x', 'z', 'x']"),
     "builder min_node_size < 2": ("builder", ["min_node_size:=1"], "min_node_size must be at least 2"),
     "builder negative sample period": ("builder", ["sample_period:=-0.01"], "sample_period must be finite"),
     "builder unknown axis": ("builder", ["human_axes:=[x, q]"], "human axes must be distinct names"),
@@ -137,7 +139,7 @@ AT_RUNTIME = {
         "method_options": (["blend_tasks=1"], "method hdb takes no method_options"),
         "low_confidence_action": ("panic", "low_confidence_action must be one of"),
         "hold_duration": (-1.0, "hold_duration must be positive"),
-        "robot_joint_names": (["a", "a"], "robot_joint_names repeat a joint"),
+        "robot_joint_names": (["a", "a"], "robot_joint_names repeat a joint: 'a' in"),
         "pose_queue_depth": (10, "pose_queue_depth only take(s) effect at start"),
     },
     "hdb_synthesiser": {

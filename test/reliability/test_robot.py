@@ -136,7 +136,11 @@ def test_a_malformed_path_is_refused(rig, tally):
     [
         ("too long", (JOINTS, [0.0, 1000.0], np.array([[0.0, 0.0], [0.05, 0.0]])), "ends 1000 s after its stamp"),
         ("without joint names", ([], [0.0, 0.5], np.zeros((2, 0))), "the path has no joint names"),
-        ("with a joint twice", (["joint_1"] * 2, [0.0, 0.5], np.zeros((2, 2))), "joint names repeat: ['joint_1', "),
+        (
+            "with a joint twice",
+            (["joint_1"] * 2, [0.0, 0.5], np.zeros((2, 2))),
+            "joint names repeat 'joint_1': ['joint_1', ",
+        ),
         ("due before its stamp", (JOINTS, [-0.5, 0.5], np.zeros((2, 2))), "negative time_from_start (-0.5 s)"),
     ],
 )

@@ -22,14 +22,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import platform
 import sys
 import time
 from collections import Counter
 from pathlib import Path
 
 import numpy as np
-from output import RESULTS, timing_ms, write_json
+from output import RESULTS, machine, timing_ms, write_json
 
 from hdb_collab.core import DatabaseConfig, HierarchicalDatabase, Recogniser, RecognitionConfig
 from hdb_collab.core.methods import make_method
@@ -171,7 +170,7 @@ def main(argv: list[str] | None = None) -> int:
         "nodes_per_level": [level.size for level in db.levels],
         "build_seconds_median": float(np.median(build_seconds)),
         "build_seconds_all": build_seconds,
-        "machine": {"python": platform.python_version(), "processor": platform.processor() or platform.machine()},
+        "machine": machine(),
     }
 
     hierarchical: dict = {"dp": {}, "exhaustive": {}, "identical": {}, "calls": {}, "passes": args.passes}

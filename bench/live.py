@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
 import tempfile
 import threading
 import time
@@ -36,7 +35,7 @@ import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
-from output import RESULTS, write_json
+from output import RESULTS, machine, write_json
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -218,7 +217,7 @@ def main(argv: list[str] | None = None) -> int:
     truth = read_demonstration(bags[6])
     window = RecognitionConfig().window
     results: dict = {
-        "machine": {"platform": platform.platform(), "cpus": os.cpu_count(), "load_before": os.getloadavg()},
+        "machine": machine(),
         "realtime_priority": args.realtime_priority,
         "cpu_dma_latency": args.cpu_dma_latency,
         "model": {"bags": str(args.bags), "period_ms": db.t_D * 1e3, "levels": db.depth},

@@ -18,7 +18,7 @@ import time
 from pathlib import Path
 
 import rclpy
-from output import RESULTS, timing_ms, write_json
+from output import RESULTS, machine, timing_ms, write_json
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 
@@ -96,6 +96,7 @@ def main(argv: list[str] | None = None) -> int:
     if synthesiser.published != 2 * len(paths):
         raise SystemExit(f"{synthesiser.published} of {2 * len(paths)} paths synthesised: not timings of synthesis")
     results = {
+        "machine": machine(),
         **{f"recogniser_process_batch_{pacing}": timing_ms(seconds) for pacing, seconds in batch_seconds.items()},
         **{f"recogniser_on_batch_{pacing}": timing_ms(seconds) for pacing, seconds in send_seconds.items()},
         **{f"synthesiser_synthesise_{pacing}": timing_ms(seconds) for pacing, seconds in synthesis_seconds.items()},

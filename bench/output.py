@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import os
+import platform
 from pathlib import Path
 
 import numpy as np
@@ -14,6 +16,26 @@ def write_json(path: Path, document: dict) -> None:
     """``document`` as indented JSON at ``path``, its folder made if needed."""
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(document, indent=2) + "\n")
+
+
+def machine() -> dict[str, object]:
+    """What the figures were measured on: the same code moves 1.5-3 x between two of our hosts
+    (numpy's AVX-512 kernels on one, not on the other), so every result file says which it was."""
+    from numpy._core._multiarray_umath import __cpu_dispatch__, __cpu_features__
+
+    cpuinfo = Path("/proc/cpuinfo")
+    models = [
+        line.split(":", 1)[1].strip() for line in cpuinfo.read_text().splitlines() if line.startswith("model name")
+    ]
+    return {
+        "python": platform.python_version(),
+        "platform": platform.platform(),
+        "cpu": models[0] if models else platform.processor() or platform.machine(),
+        "cpus": os.cpu_count(),
+        "numpy": np.__version__,
+        "numpy_simd": [name for name in __cpu_dispatch__ if __cpu_features__.get(name)],
+        "load_before": os.getloadavg(),
+    }
 
 
 def timing_ms(seconds: np.ndarray | list[float]) -> dict[str, float]:

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import platform
 import resource
 import subprocess
 import sys
@@ -27,7 +26,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from output import RESULTS, write_json
+from output import RESULTS, machine, write_json
 
 from hdb_collab.core import DatabaseConfig, Demonstration, HierarchicalDatabase, Recogniser, RecognitionConfig
 
@@ -154,7 +153,7 @@ def main(argv: list[str] | None = None) -> int:
             f"peak RSS {r['peak_rss_mib']:6.0f} MiB, "
             f"update median {r['update_median_ms']:.3f} ms, p99 {r['update_p99_ms']:.3f} ms"
         )
-    results = {"machine": {"python": platform.python_version(), "processor": platform.processor()}, "runs": runs}
+    results = {"machine": machine(), "runs": runs}
     write_json(args.out, results)
     plot(runs, args.plot)
     print(f"wrote {args.out} and {args.plot}")

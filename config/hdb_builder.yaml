@@ -16,13 +16,13 @@ hdb_builder:
     # k-means initialisations per split
     kmeans_restarts: 3
     # deepest level of the tree
-    max_levels: 8
+    max_levels: 7
     # seconds; refuse a bag whose poses or joint states pause longer (0: 10 x the stream's median interval, 0.15 s at least)
     max_stream_gap: 0.0
     # refuse a bag whose robot misses more of the poses' span
     max_uncovered_share: 0.1
     # a node with fewer samples is a leaf
-    min_node_size: 20
+    min_node_size: 200
     # refuse a bag shorter than this x the median
     min_relative_duration: 0.25
     # model file to write
@@ -36,4 +36,4 @@ hdb_builder:
     # k-means seed (builds are deterministic)
     seed: 0
     # leaf below this x root variability
-    variability_threshold: 0.05
+    variability_threshold: 0.15

@@ -118,11 +118,12 @@ class BuilderNode(Node):
             f"seconds; refuse a bag whose poses or joint states pause longer (0: {MAX_GAP_INTERVALS:g} x the "
             f"stream's median interval, {MIN_GAP_BOUND:g} s at least)",
         )
-        declare(self, "min_node_size", 20, "a node with fewer samples is a leaf")
-        declare(self, "variability_threshold", 0.05, "leaf below this x root variability")
-        declare(self, "max_levels", 8, "deepest level of the tree")
-        declare(self, "seed", 0, "k-means seed (builds are deterministic)")
-        declare(self, "kmeans_restarts", 3, "k-means initialisations per split")
+        tree = DatabaseConfig()  # the defaults chosen by LOOCV, as offline
+        declare(self, "min_node_size", tree.min_node_size, "a node with fewer samples is a leaf")
+        declare(self, "variability_threshold", tree.variability_threshold, "leaf below this x root variability")
+        declare(self, "max_levels", tree.max_levels, "deepest level of the tree")
+        declare(self, "seed", tree.seed, "k-means seed (builds are deterministic)")
+        declare(self, "kmeans_restarts", tree.kmeans_restarts, "k-means initialisations per split")
         self.config = check_parameters({name: self.get_parameter(name).value for name in PARAMETERS})
         self.add_on_set_parameters_callback(self._refuse_changes)
         # Made first, so subscribers are discovered while the database builds.

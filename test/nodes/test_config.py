@@ -7,6 +7,7 @@ import pytest
 import rclpy
 import yaml
 
+from hdb_collab.core import DatabaseConfig
 from hdb_collab.nodes.builder import BuilderNode
 from hdb_collab.nodes.recogniser import RecogniserNode
 from hdb_collab.nodes.sim_robot import SimRobotNode
@@ -43,5 +44,16 @@ def test_every_parameter_and_default_is_in_the_yaml(node_class, context):
         for parameter, value in declared.items():
             assert same(value, parameters[parameter]), parameter
             assert node.describe_parameter(parameter).description, f"{parameter} has no description"
+    finally:
+        node.destroy_node()
+
+
+def test_the_builder_builds_the_tree_the_python_api_builds(context):
+    """The tree's defaults were tuned by LOOCV (DatabaseConfig); the builder once kept older ones."""
+    node = BuilderNode(context=context)
+    try:
+        tree = DatabaseConfig()
+        for field in ("min_node_size", "variability_threshold", "max_levels", "seed", "kmeans_restarts"):
+            assert node.get_parameter(field).value == getattr(tree, field), field
     finally:
         node.destroy_node()

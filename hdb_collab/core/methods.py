@@ -88,6 +88,7 @@ class HDBMethod:
         self.recogniser.observe(human_state)
 
     def predict(self, robot_state: np.ndarray) -> Prediction:
+        checked_state(robot_state, self.db.robot.shape[1], "robot state")  # unused, but refused as the others refuse it
         result = self.recogniser.recognise()
         shares = self._tasks_of_nodes(result.level - 1)[result.sequence[-1]]
         task = int(np.argmax(shares))
@@ -129,7 +130,7 @@ class MeanDemonstrationMethod:
         phase = np.linspace(0.0, 1.0, self.phase_samples)
         curves = [at_phase(demo.robot_positions, phase) for demo in demos]
         self.period = demos[0].period
-        self.human_size = 2 * len(demos[0].human_axes)
+        self.human_size, self.robot_size = demos[0].human.shape[1], demos[0].robot.shape[1]
         self.duration = float(np.mean([demo.duration for demo in demos]))
         self.phase = phase
         self.mean_robot = np.mean(curves, axis=0)
@@ -143,6 +144,7 @@ class MeanDemonstrationMethod:
         self._observed += 1
 
     def predict(self, robot_state: np.ndarray) -> Prediction:
+        checked_state(robot_state, self.robot_size, "robot state")  # unused, but refused as the others refuse it
         elapsed = max(self._observed - 1, 0) * self.period
         now = min(elapsed / self.duration, 1.0)
         ahead = self.phase > now

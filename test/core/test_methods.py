@@ -119,8 +119,13 @@ def test_every_method_refuses_a_bad_state_by_name_and_keeps_answering(name, demo
         with pytest.raises(ValueError, match=message):
             method.observe(bad)
     np.testing.assert_array_equal(method.predict(test.robot[39]).robot_path.points, before)
-    if name.startswith(("hdb_track", "ip")):  # the methods that read the robot's state
-        with pytest.raises(ValueError, match=r"robot state has shape \(3,\)"):
-            method.predict(test.robot[39, :3])
+    bad_robot = test.robot[39].copy()
+    bad_robot[1] = np.nan
+    for bad, message in (
+        (bad_robot, "robot state contains NaN"),
+        (test.robot[39, :3], r"robot state has shape \(3,\)"),
+    ):
+        with pytest.raises(ValueError, match=message):  # also by the methods that do not read it
+            method.predict(bad)
     method.observe(test.human[40])
     assert np.all(np.isfinite(method.predict(test.robot[40]).robot_path.points))

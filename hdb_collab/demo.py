@@ -21,8 +21,9 @@ from pathlib import Path
 
 import numpy as np
 
-from hdb_collab.bags import RecordedDemonstration, bag_folders, read_demonstration
+from hdb_collab.bags import BagError, RecordedDemonstration, bag_folders, read_demonstration
 from hdb_collab.core import HierarchicalDatabase, RecognitionConfig
+from hdb_collab.core.methods import METHODS, method_arguments
 from hdb_collab.core.metrics import arc_length_mse
 from hdb_collab.live.accounting import recogniser_counts, synthesiser_counts, unaccounted
 from hdb_collab.live.closed_loop import run_closed_loop
@@ -195,6 +196,10 @@ def run_pipeline(
 ) -> tuple[PipelineResult, RecordedRun]:
     """``make demo``: build from all of a pair's bags but ``left_out``, run it live, write the figure and JSON."""
     bags = bag_folders([pair_bags])
+    if not 0 <= left_out < len(bags):
+        raise ValueError(
+            f"left_out must index one of the {len(bags)} bags of {pair_bags} (0-{len(bags) - 1}), got {left_out}"
+        )
     training = [b for i, b in enumerate(bags) if i != left_out]
     live = run_live(
         training,
@@ -221,7 +226,9 @@ def _closing_counts(read, log: Path) -> dict[str, int]:
 
 def add_method_arguments(parser: argparse.ArgumentParser, default: str, note: str) -> None:
     """``--method`` and ``--option``: which registered method the recogniser runs, with which hyper-parameters."""
-    parser.add_argument("--method", default=default, help=f"registered method the recogniser runs ({note})")
+    parser.add_argument(
+        "--method", default=default, choices=sorted(METHODS), help=f"registered method the recogniser runs ({note})"
+    )
     parser.add_argument(
         "--option",
         action="append",
@@ -229,6 +236,14 @@ def add_method_arguments(parser: argparse.ArgumentParser, default: str, note: st
         metavar="FIELD=VALUE",
         help="a hyper-parameter of the method (repeatable), e.g. --option blend_tasks=1",
     )
+
+
+def check_method_arguments(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """Refuse unusable ``--option`` settings before anything is built (the recogniser would refuse them later)."""
+    try:
+        method_arguments(args.method, args.option)
+    except ValueError as error:
+        parser.error(f"--option: {error}")
 
 
 def method_label(result: PipelineResult) -> str:
@@ -308,10 +323,14 @@ def main(argv: list[str] | None = None) -> int:
     add_method_arguments(parser, "hdb", "hdb: the paper's")
     parser.add_argument("--out", type=Path, default=Path("results/demo"))
     args = parser.parse_args(argv)
-    with ros_domain() as domain:
-        result, _ = run_pipeline(
-            args.bags, args.left_out, args.out, domain, method=args.method, method_options=args.option
-        )
+    check_method_arguments(parser, args)
+    try:
+        with ros_domain() as domain:
+            result, _ = run_pipeline(
+                args.bags, args.left_out, args.out, domain, method=args.method, method_options=args.option
+            )
+    except (ValueError, BagError) as error:
+        parser.error(str(error))
     print(f"{result.pair}, demonstration {result.left_out} replayed as {result.poses} poses, {method_label(result)}")
     print("\n".join(accounting_lines(result)))
     print(f"  executed robot path MSE {result.live_mse:.3f} (offline closed loop {result.offline_mse:.3f})")

@@ -22,7 +22,14 @@ import numpy as np
 
 from hdb_collab.bags import bag_folders, write_demonstration_bag
 from hdb_collab.datasets.handover import DEFAULT_SEED, FAMILIES, HUMAN_AXES, HandoverConfig, HandoverDemo, generate
-from hdb_collab.demo import LiveRun, accounting_lines, add_method_arguments, method_label, run_live
+from hdb_collab.demo import (
+    LiveRun,
+    accounting_lines,
+    add_method_arguments,
+    check_method_arguments,
+    method_label,
+    run_live,
+)
 from hdb_collab.live.conversions import NS
 from hdb_collab.live.processes import ros_domain
 
@@ -108,7 +115,8 @@ def run_handover(
     """Build from every family's bags under ``bags``, replay an unseen ``family`` handover, write figure and JSON."""
     demo = unseen_demonstration(family, seed)
     out.mkdir(parents=True, exist_ok=True)
-    test_bag = out / "unseen" / demo.demonstration.name.replace(":", "_").replace("#", "_")
+    # Kept per seed: a bag written for one seed must never be replayed for another.
+    test_bag = out / "unseen" / f"seed_{seed}" / demo.demonstration.name.replace(":", "_").replace("#", "_")
     if not test_bag.exists():
         write_demonstration_bag(test_bag, demo.demonstration, START * NS)
     training = bag_folders(sorted(p for p in bags.iterdir() if p.is_dir()))
@@ -143,6 +151,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=UNSEEN_SEED, help="seed of the unseen demonstration")
     parser.add_argument("--out", type=Path, default=Path("results/demo_handover"))
     args = parser.parse_args(argv)
+    check_method_arguments(parser, args)
     with ros_domain() as domain:
         live, summary = run_handover(args.bags, args.family, args.method, args.out, domain, args.seed, args.option)
     result = live.result

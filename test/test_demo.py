@@ -2,7 +2,10 @@
 
 from pathlib import Path
 
+import numpy as np
+
 from hdb_collab import demo
+from hdb_collab.bags import read_demonstration
 from hdb_collab.demo import PipelineResult, accounting_lines
 from hdb_collab.live.accounting import recogniser_counts, recogniser_line, synthesiser_counts, synthesiser_line
 
@@ -56,3 +59,56 @@ class _Domain:
 
     def __exit__(self, *exc: object) -> None:
         return None
+
+
+def _usage_error(main, argv, capsys) -> str:
+    """What ``main(argv)`` says as it exits with argparse's usage error (status 2)."""
+    try:
+        main(argv)
+    except SystemExit as stop:
+        assert stop.code == 2
+        return capsys.readouterr().err
+    raise AssertionError(f"{argv} was accepted")
+
+
+def test_the_demo_refuses_an_unusable_command_line_before_it_builds_anything(capsys, tmp_path):
+    out = ["--out", str(tmp_path)]
+    for argv, reason in (
+        (["--left-out", "7"], "left_out must index one of the 7 bags of bags/GShape_JShape (0-6), got 7"),
+        (["--left-out", "-1"], "got -1"),  # not Python's last bag: that would train on the replayed one
+        (["--method", "nosuch"], "argument --method: invalid choice: 'nosuch'"),
+        (["--method", "hdb_track", "--option", "blend_tasks=0"], "--option: hdb_track options"),
+    ):
+        assert reason in _usage_error(demo.main, argv + out, capsys), argv
+    assert not any(tmp_path.iterdir())
+
+
+def test_the_handover_demo_refuses_unusable_options_before_it_builds_anything(capsys, tmp_path):
+    from hdb_collab import demo_handover
+
+    error = _usage_error(demo_handover.main, ["--option", "nope=1", "--out", str(tmp_path)], capsys)
+    assert "'nope' is not a setting of it" in error
+    assert not any(tmp_path.iterdir())
+
+
+def test_the_handover_demo_replays_the_handover_of_the_seed_it_is_given(monkeypatch, tmp_path):
+    """The unseen bag was kept under one name for every seed: a second seed replayed the first's poses."""
+    from hdb_collab import demo_handover
+
+    replayed = []
+
+    def run_live(training, test_bag, out, domain, **options):
+        replayed.append(read_demonstration(test_bag, human_axes=("x", "y", "z")).human)
+        raise _Stop
+
+    monkeypatch.setattr(demo_handover, "run_live", run_live)
+    for seed in (1009, 42):
+        try:
+            demo_handover.run_handover(Path("bags/handover"), "chest", "hdb_track", tmp_path, 0, seed)
+        except _Stop:
+            pass
+    assert replayed[0].shape != replayed[1].shape or not np.allclose(replayed[0], replayed[1])
+
+
+class _Stop(Exception):
+    pass

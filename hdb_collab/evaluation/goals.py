@@ -167,6 +167,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--tolerance", type=float, default=TOLERANCE, help="data units (default 3 cm)")
     args = parser.parse_args(argv)
     methods = sorted(METHODS) if args.methods == ["all"] else args.methods
+    if unknown := [name for name in methods if name not in METHODS]:
+        parser.error(f"unknown method(s) {unknown}; registered methods: {', '.join(sorted(METHODS))} or all")
+    if args.jobs < 1:
+        parser.error(f"--jobs must be at least 1, got {args.jobs}")
+    try:
+        for spec in args.specs:
+            load_pair(spec)  # DemonstrationError names an unknown spec
+    except ValueError as error:
+        parser.error(str(error))
     rows = evaluate_goals(args.specs, methods, args.jobs)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps({"specs": args.specs, "methods": methods, "rows": rows}, indent=1) + "\n")

@@ -20,7 +20,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import asdict, dataclass, field, is_dataclass
+from dataclasses import asdict, dataclass, field, is_dataclass, replace
 from functools import lru_cache
 
 import numpy as np
@@ -341,6 +341,16 @@ def describe(method: Method) -> dict:
     return described
 
 
+def task_specs(pairs: Sequence[str], timing: str) -> tuple[str, ...]:
+    """One spec a task, as multi-task mode scores them: a spec holding several (``handover:all``)
+    stands for its tasks (``handover:chest``, ...), each a spec of its own."""
+    specs = []
+    for pair in pairs:
+        tasks = list(dict.fromkeys(demo.task for demo in load_pair(pair, timing)))
+        specs.extend(tasks if len(tasks) > 1 else [pair])
+    return tuple(dict.fromkeys(specs))
+
+
 def evaluate(
     config: EvaluationConfig,
     factories: Mapping[str, MethodFactory] | None = None,
@@ -355,6 +365,8 @@ def evaluate(
     if jobs < 1:
         raise ValueError(f"jobs must be at least 1, got {jobs}")
     used = {name: factories[name] for name in config.methods}
+    if config.multi:
+        config = replace(config, pairs=task_specs(config.pairs, config.timing))
     tasks = [
         FoldTask(config, pair, fold, used)
         for pair in config.pairs

@@ -68,3 +68,21 @@ def test_a_coupled_pair_s_goal_is_the_mirrored_human_end():
     assert k == round(0.5 * (len(demos[1]) - 1))
     end = np.mean([d.robot_positions[-1] for i, d in enumerate(demos) if i != 1], axis=0)
     assert row["executed_error"] == pytest.approx(np.linalg.norm(end + demos[1].human_positions[-1]), abs=1e-9)
+
+
+@pytest.mark.parametrize(
+    ("argv", "reason"),
+    [
+        (["--methods", "nosuch"], "unknown method(s) ['nosuch']"),  # was a bare KeyError
+        (["--jobs", "0"], "--jobs must be at least 1"),
+        (["--specs", "handover:nope"], "unknown handover family 'nope'"),
+    ],
+)
+def test_an_unusable_command_line_is_refused_with_the_reason(argv, reason, capsys, tmp_path):
+    from hdb_collab.evaluation.goals import main
+
+    with pytest.raises(SystemExit) as stop:
+        main([*argv, "--out", str(tmp_path / "goals.json")])
+    assert stop.value.code == 2
+    assert reason in capsys.readouterr().err
+    assert not (tmp_path / "goals.json").exists()

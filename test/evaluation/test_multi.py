@@ -56,6 +56,22 @@ def test_a_spec_holding_several_tasks_is_one_pair_outside_multi_mode():
     assert sorted({run["fold"] for run in results.runs}) == list(range(72))
 
 
+def test_in_multi_mode_a_spec_holding_several_tasks_stands_for_its_tasks():
+    """``--multi --pairs handover:all`` looked for folds of a task named ``handover:all`` and raised
+    an IndexError; it is the three families, each a task of the one database."""
+    from hdb_collab.evaluation.runner import EvaluationConfig, evaluate
+
+    families = ("handover:chest", "handover:bin", "handover:shelf")
+    runs = {}
+    for pairs in (("handover:all",), families):
+        config = EvaluationConfig(pairs=pairs, conditions=(50,), methods=("mean",), multi=True)
+        results = evaluate(config, progress=False)
+        assert sorted(results.config.pairs) == sorted(families)
+        runs[pairs] = sorted((run["pair"], run["fold"], run["task_true"], run["mse"]) for run in results.runs)
+    assert runs[("handover:all",)] == runs[families]
+    assert len(runs[families]) == 72 and {pair for pair, _, task, _ in runs[families] if pair == task} == set(families)
+
+
 def test_a_pair_given_twice_is_refused_and_a_spaced_spec_is_its_own_task():
     """A repeated pair would count its folds twice and, in multi mode, train on copies of the left-out
     demonstration; specs overlapping in their demonstrations likewise."""

@@ -62,6 +62,12 @@ def _check_states(name: str, field: str, states: object, names: Sequence[str]) -
         )
     if array.shape[0] < 2:
         raise DemonstrationError(f"demonstration {name!r}: {field} has {array.shape[0]} sample(s), needs at least 2")
+    _check_finite(name, field, array)
+    array.setflags(write=False)
+    return array
+
+
+def _check_finite(name: str, field: str, array: np.ndarray) -> None:
     bad = ~np.isfinite(array)
     if bad.any():
         row, col = np.argwhere(bad)[0]
@@ -69,8 +75,6 @@ def _check_states(name: str, field: str, states: object, names: Sequence[str]) -
             f"demonstration {name!r}: {field} has {int(bad.sum())} non-finite value(s), "
             f"first at sample {row}, column {col}"
         )
-    array.setflags(write=False)
-    return array
 
 
 @dataclass(frozen=True)
@@ -128,6 +132,7 @@ class Demonstration:
                 raise DemonstrationError(
                     f"demonstration {name!r}: {field} must be (T >= 2, k), got shape {array.shape}"
                 )
+            _check_finite(name, field, array)  # before the differences spread it to the velocities
         return cls(
             name=name,
             human=state_vectors(human_positions, period),

@@ -55,3 +55,10 @@ def test_demonstration_arrays_are_read_only():
     demo = make()
     with pytest.raises(ValueError):
         demo.human[0, 0] = 1.0
+
+
+def test_a_nan_position_is_named_where_the_user_put_it_not_in_the_velocities_it_spreads_to():
+    human = np.zeros((6, 2))
+    human[1, 0] = np.nan  # the differences spread it to the velocities of samples 0 and 2
+    with pytest.raises(DemonstrationError, match="human positions has 1 non-finite value.*first at sample 1, column 0"):
+        Demonstration.from_positions("d", human, np.zeros((6, 1)), 0.1, ("x", "y"), ("a",))

@@ -32,12 +32,15 @@ def check_joint_trajectory(
     controller_joints: Sequence[str] | None = None,
     stamp: float = 0.0,
     now: float | None = None,
-    effort: bool = False,
+    field_lengths: np.ndarray | None = None,
 ) -> list[str]:
     """Every reason the controller would reject this trajectory (empty when it is accepted).
 
     ``times`` ``(K,)`` are the points' ``time_from_start`` in seconds, ``positions`` ``(K, J)``;
     ``stamp`` and ``now`` are seconds on one clock (``stamp`` 0 means "start now").
+    ``field_lengths`` ``(K, 4)``, a received message's count of positions, velocities,
+    accelerations and effort per point (``DecodedTrajectory.field_lengths``), is checked too:
+    a decoder drops what it cannot use, the controller rejects it.
     """
     problems: list[str] = []
     names = list(joint_names)
@@ -71,8 +74,15 @@ def check_joint_trajectory(
             problems.append(f"{field} have shape {values.shape}, expected ({times.shape[0]}, {len(names)})")
         elif not np.all(np.isfinite(values)):
             problems.append(f"{field} contain NaN or infinite values")
-    if effort:
-        problems.append("effort is not supported")
+    if field_lengths is not None:
+        counts = np.asarray(field_lengths)
+        for column, field in ((1, "velocities"), (2, "accelerations")):
+            wrong = np.flatnonzero((counts[:, column] != 0) & (counts[:, column] != len(names)))
+            if wrong.size:
+                k = int(wrong[0])
+                problems.append(f"point {k} has {int(counts[k, column])} {field} for {len(names)} joints")
+        if np.any(counts[:, 3] != 0):
+            problems.append(f"point {int(np.flatnonzero(counts[:, 3])[0])} has effort, which is not supported")
     if velocities is not None and np.asarray(velocities).shape[:1] == times.shape:
         last = np.abs(np.asarray(velocities, dtype=float)[-1])
         if np.any(~(last <= FLOAT_EPSILON)):

@@ -53,9 +53,14 @@ def pose_position(pose_stamped: object, axes: Sequence[str]) -> np.ndarray:
 
 
 def joint_values(names: Sequence[str], values: Sequence[float], wanted: Sequence[str], field: str) -> np.ndarray:
-    """``values`` (one per entry of ``names``) reordered as ``wanted``; raises naming a missing joint."""
+    """``values`` (one per entry of ``names``) reordered as ``wanted``; raises naming a missing joint.
+
+    A joint named twice is refused: which of its values is the joint's cannot be told.
+    """
     if len(values) != len(names):
         raise ConversionError(f"{field} has {len(values)} values for {len(names)} joint names")
+    if (repeated := first_repeated(names)) is not None:
+        raise ConversionError(f"{field} names joint {repeated!r} more than once ({list(names)})")
     index = {name: i for i, name in enumerate(names)}
     missing = [name for name in wanted if name not in index]
     if missing:
@@ -241,6 +246,10 @@ class DecodedTrajectory:
     times: np.ndarray  # (K,) seconds from start
     positions: np.ndarray  # (K, J)
     velocities: np.ndarray | None  # (K, J), None unless every point has one per joint
+    # (K, 4): each point's positions, velocities, accelerations and effort as sent, counted (a
+    # controller rejects a point whose velocities or accelerations are neither empty nor one per
+    # joint, or that has any effort)
+    field_lengths: np.ndarray
 
 
 class _CdrReader:
@@ -337,7 +346,7 @@ def decode_joint_trajectory(data: bytes) -> DecodedTrajectory:
     nanoseconds = np.ascontiguousarray(time_bytes[:, 4:]).view("<u4")[:, 0].astype(np.int64)
     times = (seconds * NS + nanoseconds) / NS
     velocities = gathered(1) if np.all(lengths[:, 1] == joints) else None
-    return DecodedTrajectory(sec * NS + nanosec, frame_id, names, times, gathered(0), velocities)
+    return DecodedTrajectory(sec * NS + nanosec, frame_id, names, times, gathered(0), velocities, lengths)
 
 
 def _repeated_points(

@@ -43,10 +43,21 @@ class TrajectoryFollower:
         velocities: np.ndarray | None,
         stamp: float,
         now: float,
+        field_lengths: np.ndarray | None = None,
     ) -> None:
-        """Replace the current trajectory; times are from ``stamp`` (seconds; 0 means start at ``now``)."""
+        """Replace the current trajectory; times are from ``stamp`` (seconds; 0 means start at ``now``).
+
+        ``field_lengths``: a received message's point fields as counted (``check_joint_trajectory``).
+        """
         problems = check_joint_trajectory(
-            joint_names, times, positions, velocities, controller_joints=self.joint_names, stamp=stamp, now=now
+            joint_names,
+            times,
+            positions,
+            velocities,
+            controller_joints=self.joint_names,
+            stamp=stamp,
+            now=now,
+            field_lengths=field_lengths,
         )
         if not problems and set(joint_names) != set(self.joint_names):
             problems.append(f"joints {list(joint_names)} are not all of {list(self.joint_names)}")

@@ -74,7 +74,9 @@ class SimRobotNode(Node):
         now = now_ns(self) / NS
         try:
             t = decode_joint_trajectory(data)
-            self.follower.accept(t.joint_names, t.times, t.positions, t.velocities, stamp=t.stamp_ns / NS, now=now)
+            self.follower.accept(
+                t.joint_names, t.times, t.positions, t.velocities, t.stamp_ns / NS, now, t.field_lengths
+            )
         except (ConversionError, FollowerError) as error:
             self.rejected += 1
             self.get_logger().error(f"joint_trajectory rejected: {error}", throttle_duration_sec=THROTTLE)

@@ -154,6 +154,9 @@ def assert_decodes_as_the_message(data: bytes) -> None:
         assert decoded.velocities is None
     else:
         np.testing.assert_array_equal(decoded.velocities, velocities)
+    fields = ("positions", "velocities", "accelerations", "effort")
+    counted = [[len(getattr(point, field)) for field in fields] for point in message.points]
+    np.testing.assert_array_equal(decoded.field_lengths, counted)
 
 
 @pytest.mark.parametrize("seed", range(40))

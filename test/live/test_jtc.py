@@ -72,3 +72,17 @@ def test_limits_say_which_joints_they_bound_and_leave_an_unbounded_trajectory_as
     fast = Trajectory(np.array([0.0, 0.1]), np.array([[0.0], [100.0]]), np.array([[0.0], [0.0]]), np.zeros((2, 1)))
     assert limit_trajectory(fast, ["c"], JointLimits()) is fast  # nothing to slow down or clip
     assert limit_trajectory(fast, ["b"], limits).times[-1] > 0.1  # a finite speed limit slows it down
+
+
+def test_point_fields_a_decoder_drops_are_rejected_as_the_controller_rejects_them():
+    names, times, positions, velocities = valid()
+    counts = np.tile([len(names), len(names), 0, 0], (len(times), 1))
+    assert check_joint_trajectory(names, times, positions, velocities, field_lengths=counts) == []
+    counts[1, 1] = 1
+    counts[2, 2] = len(names) + 1
+    counts[0, 3] = len(names)
+    assert check_joint_trajectory(names, times, positions, velocities, field_lengths=counts) == [
+        f"point 1 has 1 velocities for {len(names)} joints",
+        f"point 2 has {len(names) + 1} accelerations for {len(names)} joints",
+        "point 0 has effort, which is not supported",
+    ]

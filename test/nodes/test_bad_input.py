@@ -104,11 +104,14 @@ def test_the_synthesiser_and_the_robot_skip_what_they_cannot_use(context):
         on_path(path)  # no joint state yet: logged
         synthesiser.on_joint_state(JointState(name=["joint_1"], position=[0.0]))
         on_path(path)  # joint_2 missing: logged
+        synthesiser.on_joint_state(JointState(name=["joint_1", "joint_1", "joint_2"], position=[0.0, 2.0, 0.0]))
+        on_path(path)  # joint_1 named twice: which is it? logged
+        assert "names joint 'joint_1' more than once" in synthesiser.last_problem
         synthesiser.on_joint_state(JointState(name=["joint_2", "joint_1"], position=[0.0, 0.0]))
         on_path(trajectory(["joint_1", "joint_2"], [], np.zeros((0, 2))))  # no points: logged
         on_path(path[: len(path) // 2])  # truncated bytes: logged
         assert synthesiser.published == 0 and synthesiser.malformed == 2
-        assert synthesiser.no_start == {"missing": 1, "joints missing": 1}
+        assert synthesiser.no_start == {"missing": 1, "joints missing": 2}
         on_path(path)
         assert synthesiser.published == 1
         # The robot refuses what a controller would refuse and keeps its place.
@@ -116,7 +119,15 @@ def test_the_synthesiser_and_the_robot_skip_what_they_cannot_use(context):
         robot.on_trajectory(trajectory(["joint_1", "joint_2"], [0.0, 0.0], np.zeros((2, 2))))
         robot.on_trajectory(trajectory(["joint_1", "joint_2"], [0.0, 1.0], np.zeros((2, 2)), np.ones((2, 2))))
         robot.on_trajectory(b"\x00\x01\x00\x00garbage")
-        assert robot.rejected == 4 and robot.follower.accepted == 0
+        # One velocity for two joints, and an effort: decoded as no velocities, rejected as the
+        # controller rejects them.
+        stopped = np.array([[0.0, 0.0], [1.0, 1.0]])
+        robot.on_trajectory(trajectory(["joint_1", "joint_2"], [0.0, 1.0], stopped, np.zeros((2, 1))))
+        with_effort = JointTrajectory(joint_names=["joint_1", "joint_2"])
+        with_effort.points = [JointTrajectoryPoint(positions=[0.0, 0.0], effort=[1.0, 1.0])]
+        with_effort.points[0].time_from_start.sec = 1
+        robot.on_trajectory(serialize_message(with_effort))
+        assert robot.rejected == 6 and robot.follower.accepted == 0
         robot.on_trajectory(trajectory(["joint_2", "joint_1"], [0.0, 1.0], np.array([[0.0, 0.0], [1.0, 2.0]])))
         assert robot.follower.accepted == 1
     finally:

@@ -258,16 +258,24 @@ class LatestWorker(SurvivingThread):
         min_period: Callable[[], float] = lambda: 0.0,
         idle: float = 0.05,
     ) -> None:
-        super().__init__("latest_worker", slot.wake)
+        super().__init__("latest_worker", self.wake)
         self.slot, self._handle, self._min_period, self.idle = slot, handle, min_period, idle
+        self._changed = threading.Condition()
         self._last = -np.inf
         self.handled = 0
 
+    def wake(self) -> None:
+        """Re-read ``min_period()`` now (it changed, or the worker stops): a wait on the old one
+        (600 s, say) would outlast it."""
+        with self._changed:
+            self._changed.notify_all()
+        self.slot.wake()
+
     def step(self) -> bool:
         """Wait out ``min_period`` since the last one, then handle the newest item; False if none came."""
-        wait = self._last + self._min_period() - time.monotonic()
-        if wait > 0:
-            self._stop.wait(wait)
+        with self._changed:
+            while not self._stop.is_set() and (wait := self._last + self._min_period() - time.monotonic()) > 0:
+                self._changed.wait(wait)
         item = self.slot.take(self.idle)
         if item is None:
             return False

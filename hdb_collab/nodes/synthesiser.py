@@ -187,6 +187,8 @@ class SynthesiserNode(Node):
         self.max_path_age = self.get_parameter("max_path_age").value
         if changed:
             self.get_logger().info(f"parameters {sorted(changed)} changed")
+        if "min_publish_period" in changed:
+            self.worker.wake()  # waiting out the old period, it would not see the new one
 
     @property
     def superseded(self) -> int:

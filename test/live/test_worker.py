@@ -245,6 +245,35 @@ def test_the_latest_slot_keeps_the_newest_and_counts_the_rest():
     assert not worker.step()
 
 
+def until(condition, timeout: float = 2.0) -> bool:
+    deadline = time.monotonic() + timeout
+    while not condition() and time.monotonic() < deadline:
+        time.sleep(0.005)
+    return condition()
+
+
+def test_a_shorter_min_period_applies_at_once_and_stop_ends_a_long_wait():
+    """Set to 600 s and back to 0, the worker slept out the 600 s before it read 0 again."""
+    slot, handled, period = LatestSlot(), [], [600.0]
+    worker = LatestWorker(slot, handled.append, lambda: period[0]).start()
+    slot.put(1)
+    assert until(lambda: handled == [1])
+    slot.put(2)
+    time.sleep(0.1)
+    assert handled == [1]  # waiting out the 600 s
+    period[0] = 0.0
+    worker.wake()
+    assert until(lambda: handled == [1, 2]), "the worker still waits out the old period"
+    worker.stop()
+    waiting = LatestWorker(slot, handled.append, lambda: 600.0).start()
+    slot.put(3)
+    assert until(lambda: handled == [1, 2, 3])
+    time.sleep(0.1)  # waiting out the 600 s
+    started = time.monotonic()
+    waiting.stop()
+    assert not waiting.alive and time.monotonic() - started < 1.0
+
+
 def test_the_cost_scale_skips_windows_the_method_refuses(database, demos):
     """A window the method cannot answer (an exhaustive search too large) is no evidence of the
     demonstrations' cost: calibration skips it instead of refusing the model."""

@@ -183,6 +183,22 @@ def test_a_start_outside_the_limits_would_jump_and_is_refused(rig, tally):
     tally.bad_input("robot: first point would jump from the current joints")
 
 
+def test_min_publish_period_set_back_applies_at_once(rig):
+    """Set to 600 s and back to 0, no trajectory came for the 600 s: the worker slept out the old period."""
+    group, driver = rig
+    driver.keep_joints(JOINTS, [0.0, 0.0])
+    time.sleep(0.1)
+    small = (JOINTS, [0.0, 0.5], np.array([[0.0, 0.0], [0.3, 0.3]]))
+    driver.wait_for(lambda: answered(driver, send_path(driver, small)), 10, "a trajectory")
+    (result,) = driver.set_parameters("hdb_synthesiser", {"min_publish_period": 600.0})
+    assert result.successful, result.reason
+    assert not answered(driver, send_path(driver, small))  # within 600 s of the last one
+    (result,) = driver.set_parameters("hdb_synthesiser", {"min_publish_period": 0.0})
+    assert result.successful, result.reason
+    stamp = driver.path(*small)
+    driver.wait_for(lambda: answered(driver, stamp), 3, "a trajectory once min_publish_period is 0 again")
+
+
 def test_every_trajectory_sent_was_safe_and_the_node_stayed_up(rig, tally):
     group, driver = rig
     driver.keep_joints(None)

@@ -5,6 +5,8 @@ velocity at its last point, positions and velocities within the joint limits, an
 within ``max_start_step`` of the joints it starts from (no jump). ``make_safe`` either clamps a
 trajectory into the limits (time scaling for speed, clipping for position) or, in ``refuse`` mode,
 refuses any that is outside them; both then check the result and refuse what still fails.
+``start_state`` gives the joints it starts from: as measured, moved on at velocities within the
+speed limits (clipped, or refused), so the start too is no further from them than the limits allow.
 """
 
 from __future__ import annotations
@@ -31,6 +33,10 @@ class UnsafeTrajectory(ValueError):
     """A trajectory that must not be sent; the message lists every reason."""
 
 
+class UnsafeStart(ValueError):
+    """Joints no trajectory may start from (the message names the joint and why)."""
+
+
 @dataclass(frozen=True)
 class SafetyConfig:
     """Joint limits, what to do with a trajectory outside them, and the largest start step allowed."""
@@ -44,6 +50,43 @@ class SafetyConfig:
             raise ValueError(f"limit_mode must be one of {list(SAFETY_MODES)}, got {self.mode!r}")
         if not (self.max_start_step > 0):
             raise ValueError(f"max_start_step must be positive (inf: unchecked), got {self.max_start_step}")
+
+
+def over_limit(speed: np.ndarray, limit: np.ndarray) -> np.ndarray:
+    """Which speeds ``(J,)`` are over their limits, beyond what time scaling rounds to."""
+    return speed > limit * (1 + 1e-6) + FLOAT_EPSILON
+
+
+def start_state(
+    joint_names: Sequence[str],
+    positions: np.ndarray,
+    velocities: np.ndarray | None,
+    ahead: float,
+    config: SafetyConfig,
+) -> tuple[np.ndarray, np.ndarray | None, str]:
+    """The joints measured at ``positions`` ``(J,)`` moved on ``ahead`` s at ``velocities`` ``(J,)``
+    (None, or not finite: not moved, None), those velocities, within the speed limits, and what was
+    clipped ("" if nothing).
+
+    A velocity over its limit (a spike in the measurement) is clipped to it (``clamp``) or refused
+    (``refuse``): moved on at 50 rad/s for 0.1 s, the trajectory started 5 rad from the joints. So
+    the start is within the limits' speed times ``|ahead|`` of the joints as measured. Raises
+    ``UnsafeStart`` for that refusal.
+    """
+    positions = np.asarray(positions, dtype=float)
+    if velocities is not None and not np.all(np.isfinite(velocities)):
+        velocities = None
+    if velocities is None:
+        return positions, None, ""
+    velocities = np.asarray(velocities, dtype=float)
+    speed = config.limits.for_joints(joint_names)[2]
+    over = np.flatnonzero(over_limit(np.abs(velocities), speed))
+    clipped = ", ".join(f"{joint_names[j]} velocity {velocities[j]:.6g} over its limit {speed[j]:.6g}" for j in over)
+    if clipped and config.mode == "refuse":
+        raise UnsafeStart(f"{clipped} (limit_mode refuse)")
+    if clipped:
+        velocities = np.clip(velocities, -speed, speed)
+    return (positions + velocities * ahead if ahead else positions), velocities, clipped
 
 
 def safety_problems(
@@ -70,7 +113,7 @@ def safety_problems(
         declared = np.max(np.abs(velocities), axis=0) if velocities is not None else np.zeros(len(joint_names))
         peak = np.maximum(declared, implied_speed(times, positions))
         for joint, name in enumerate(joint_names):
-            if peak[joint] > speed[joint] * (1 + 1e-6) + FLOAT_EPSILON:  # time scaling rounds
+            if over_limit(peak[joint], speed[joint]):
                 problems.append(f"{name} speed {peak[joint]:.6g} over its limit {speed[joint]:.6g}")
     current = np.asarray(current, dtype=float)
     if current.shape != (len(joint_names),) or not np.all(np.isfinite(current)):

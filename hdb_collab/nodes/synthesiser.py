@@ -1,26 +1,26 @@
 """hdb_synthesiser: the newest robot path becomes a DMP trajectory from the robot's current joints.
 
 A path stamped more than ``max_path_age`` from now is refused (counted). Otherwise the trajectory
-keeps the path's stamp, which a controller reads ``time_from_start`` from. The joints are read
-from ``joint_states`` by name and moved on with their velocities (the state is up to one
-joint-state period old) to the stamp, and the trajectory starts there at 0, when that is at most
-``max_extrapolation`` ago; a later path's trajectory starts now, at the joints moved on to now, on
-the part of the path still ahead: from 0 its motion would be behind it on arrival and the robot
-would jump. Each point of a path is reached at the stamp plus its ``time_from_start``, as
-joint_trajectory_controller runs it: a path whose first point's is later is planned from now (at
-the joints moved on to now, even within ``max_extrapolation``: from the stamp, part of the way to
-that point would be gone on arrival), the trajectory going from the joints to that point by then
-and following the path from there (``planning.plan_from``: a minimum-jerk approach when it is due
-``SETTLE`` s or more ahead, later only when the speed limits need longer, ``limit_mode`` clamp, or
-refused naming the approach, refuse; one DMP through the path when it is due sooner). A negative
-``time_from_start`` is refused as malformed. No trajectory is made
-from an unknown start: without joint states, with a stale one (older than ``max_joint_state_age``
-since it arrived, or since its stamp when that reads this node's clock) or
-one lacking the path's joints, the path is dropped and the reason logged (throttled) and counted
-on ``/diagnostics``. Every trajectory is made safe (``live.safety``: within the joint limits,
-clamped or refused by ``limit_mode``; no NaN; strictly increasing time; at rest at the end; a first
-point within ``max_start_step`` of the joints) and checked as joint_trajectory_controller checks
-it before it is sent on ``joint_trajectory``.
+keeps the path's stamp, which a controller reads ``time_from_start`` from. The joints are read from
+``joint_states`` by name and moved on with their velocities (the state is up to one joint-state
+period old; a velocity over its limit is clipped, or refused, by ``limit_mode``) to the stamp, and
+the trajectory starts there at 0, when that is at most ``max_extrapolation`` ago; a later path's
+trajectory starts now, at the joints moved on to now, on the part of the path still ahead: from 0
+its motion would be behind it on arrival and the robot would jump. Each point of a path is reached
+at the stamp plus its ``time_from_start``, as joint_trajectory_controller runs it: a path whose
+first point's is later is planned from now (at the joints moved on to now, even within
+``max_extrapolation``: from the stamp, part of the way to that point would be gone on arrival), the
+trajectory going from the joints to that point by then and following the path from there
+(``planning.plan_from``: a minimum-jerk approach when it is due ``SETTLE`` s or more ahead, later
+only when the speed limits need longer, ``limit_mode`` clamp, or refused naming the approach,
+refuse; one DMP through the path when it is due sooner). A negative ``time_from_start`` is refused
+as malformed. No trajectory is made from an unknown start: without joint states, with a stale one
+(older than ``max_joint_state_age`` since it arrived, or since its stamp when that reads this node's
+clock) or one lacking the path's joints, the path is dropped and the reason logged (throttled) and
+counted on ``/diagnostics``. Every trajectory is made safe (``live.safety``: within the joint
+limits, clamped or refused by ``limit_mode``; no NaN; strictly increasing time; at rest at the end;
+a first point within ``max_start_step`` of the joints) and checked as joint_trajectory_controller
+checks it before it is sent on ``joint_trajectory``.
 
 Newest wins: paths are taken by a worker thread from a one-item slot, so when synthesis falls
 behind the paths in between are superseded (counted) instead of queueing up latency.
@@ -55,7 +55,7 @@ from hdb_collab.live.planning import (
     plan_from,
     robot_path,
 )
-from hdb_collab.live.safety import SafetyConfig, UnsafeTrajectory, make_safe
+from hdb_collab.live.safety import SafetyConfig, UnsafeStart, UnsafeTrajectory, make_safe, start_state
 from hdb_collab.live.worker import LatestSlot, LatestWorker
 from hdb_collab.nodes.common import (
     DIAGNOSTICS_QOS,
@@ -161,7 +161,7 @@ class SynthesiserNode(Node):
         self.create_subscription(JointState, "joint_states", self.on_joint_state, sensor_qos(10))
         self.create_timer(diagnostics_period, self.publish_diagnostics)
         self.joint_state: tuple[JointState, int] | None = None  # the newest, with its receive time
-        self.published = self.rejected = self.malformed = self.too_old = 0
+        self.published = self.rejected = self.malformed = self.too_old = self.clipped = 0
         self.no_start: dict[str, int] = {}
         self.last_problem = ""
         self.slot = LatestSlot()
@@ -200,10 +200,14 @@ class SynthesiserNode(Node):
     def on_path(self, data: bytes) -> None:
         self.slot.put(data)  # the worker takes the newest (decoded there: the executor only queues)
 
-    def current_joints(self, names: list[str], stamp: int) -> tuple[np.ndarray, np.ndarray | None]:
-        """The robot's joints at ``stamp``: the newest joint state moved on with its velocities.
+    def current_joints(
+        self, names: list[str], stamp: int, safety: SafetyConfig
+    ) -> tuple[np.ndarray, np.ndarray | None]:
+        """The robot's joints at ``stamp``: the newest joint state moved on with its velocities,
+        within ``safety``'s speed limits (``start_state``).
 
-        Raises ``NoStart`` when there is no joint state, it is stale, lacks a joint or is not finite.
+        Raises ``NoStart`` when there is no joint state, it is stale, lacks a joint, is not finite
+        or gives no safe start.
         """
         if self.joint_state is None:
             raise NoStart("missing", "no joint_states received yet")
@@ -225,11 +229,17 @@ class SynthesiserNode(Node):
             raise NoStart("joints missing", f"joint_states does not give the path's joints: {error}") from None
         if not np.all(np.isfinite(positions)):
             raise NoStart("not finite", f"joint_states has non-finite positions {positions.tolist()} for {names}")
-        if velocities is not None and not np.all(np.isfinite(velocities)):
-            velocities = None
-        if velocities is not None and state_stamp != 0 and stamp != 0:
+        ahead = 0.0
+        if state_stamp != 0 and stamp != 0:
             ahead = np.clip((stamp - state_stamp) / NS, -self.max_extrapolation, self.max_extrapolation)
-            positions = positions + velocities * ahead
+        try:
+            positions, velocities, clipped = start_state(names, positions, velocities, ahead, safety)
+        except UnsafeStart as error:
+            raise NoStart("unsafe", f"joint_states gives no safe start: {error}") from None
+        if clipped:
+            self.clipped += 1
+            self.last_problem = f"joint_states gives {clipped}: clipped (limit_mode clamp)"
+            self.get_logger().warning(self.last_problem, throttle_duration_sec=THROTTLE)
         return positions, velocities if self.use_velocities else None
 
     def refuse(self, reason: str, kind: str) -> None:
@@ -271,7 +281,7 @@ class SynthesiserNode(Node):
         # the way to that point would be partly gone on arrival and the robot jump along it.
         since = max(elapsed, 0.0) if delay > 0 or elapsed > self.max_extrapolation else 0.0
         try:
-            current, velocity = self.current_joints(names, stamp + round(since * NS) if stamp != 0 else 0)
+            current, velocity = self.current_joints(names, stamp + round(since * NS) if stamp != 0 else 0, safety)
         except NoStart as error:
             self.refuse(str(error), error.kind)
             return
@@ -307,6 +317,7 @@ class SynthesiserNode(Node):
             "refused_unsafe": self.rejected,
             "malformed_paths": self.malformed,
             "paths_too_old": self.too_old,
+            "start_velocities_clipped": self.clipped,
             **{f"no_start_{kind.replace(' ', '_')}": count for kind, count in sorted(self.no_start.items())},
             "joint_state": state,
             "limit_mode": self.safety.mode,

@@ -10,7 +10,14 @@ from hypothesis import strategies as st
 from hdb_collab.core.trajectory import TimedPath, Trajectory
 from hdb_collab.live.controller import JointLimits
 from hdb_collab.live.planning import held_until, plan_trajectory
-from hdb_collab.live.safety import SafetyConfig, UnsafeTrajectory, make_safe, safety_problems
+from hdb_collab.live.safety import (
+    SafetyConfig,
+    UnsafeStart,
+    UnsafeTrajectory,
+    make_safe,
+    safety_problems,
+    start_state,
+)
 
 NAMES = ["joint_1", "joint_2"]
 finite = st.floats(-50, 50, allow_nan=False)
@@ -117,3 +124,37 @@ def test_a_trajectory_held_until_later_ends_then_at_rest_on_its_goal_and_stays_s
         return
     assert_safe(safe, current, config)
     assert safe.times[-1] >= held.times[-1]  # time scaling only ever ends later
+
+
+FAST = JointLimits(tuple(NAMES), (-10.0, -10.0), (10.0, 10.0), (5.0, 5.0))
+
+
+def test_a_measured_velocity_over_its_limit_is_clipped_or_refused():
+    """Moved on at a 50 rad/s spike for 0.1 s, the trajectory started 5 rad from the joints."""
+    measured = np.array([0.0, 1.0])
+    start, velocity, clipped = start_state(NAMES, measured, np.array([50.0, -1.0]), 0.1, SafetyConfig(FAST))
+    np.testing.assert_allclose(start, [0.5, 0.9], rtol=0, atol=1e-15)
+    assert velocity.tolist() == [5.0, -1.0] and clipped == "joint_1 velocity 50 over its limit 5"
+    with pytest.raises(UnsafeStart, match=r"^joint_1 velocity 50 over its limit 5 \(limit_mode refuse\)$"):
+        start_state(NAMES, measured, np.array([50.0, -1.0]), 0.1, SafetyConfig(FAST, "refuse"))
+    within = np.array([4.0, -5.0])  # as before: moved on at the velocity measured
+    for mode in ("clamp", "refuse"):
+        start, velocity, clipped = start_state(NAMES, measured, within, 0.1, SafetyConfig(FAST, mode))
+        assert np.array_equal(start, measured + within * 0.1) and velocity is within and clipped == ""
+    assert start_state(NAMES, measured, None, 0.1, SafetyConfig(FAST))[:2] == (measured, None)
+    assert start_state(NAMES, measured, np.array([np.nan, 0.0]), 0.1, SafetyConfig(FAST))[1] is None
+
+
+@settings(max_examples=300, deadline=None)
+@given(cases(), st.floats(1.0, 100.0), st.floats(-0.1, 0.1))
+def test_a_trajectory_starts_no_further_from_the_joints_measured_than_the_limits_allow(case, spike, ahead):
+    """``max_start_step`` from where the joints are moved on to, at most the speed limit for ``ahead`` s."""
+    path, measured, velocity, config, inside = case
+    try:
+        start, moving, _ = start_state(NAMES, measured, velocity * spike, ahead, config)
+        safe = make_safe(plan_trajectory(path, NAMES, start, moving, 0.05), NAMES, start, config)
+    except (UnsafeStart, UnsafeTrajectory):
+        return
+    speed = config.limits.for_joints(NAMES)[2]
+    reach = config.max_start_step + speed * abs(ahead) * (1 + 1e-6) + 1e-9
+    assert np.all(np.abs(safe.positions[0] - measured) <= reach)

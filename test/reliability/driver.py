@@ -135,10 +135,14 @@ class Driver:
         return sent
 
     def joints(
-        self, names: Sequence[str], positions: Sequence[float], velocities: Sequence[float] | None = None
+        self,
+        names: Sequence[str],
+        positions: Sequence[float],
+        velocities: Sequence[float] | None = None,
+        stamp_ns: int | None = None,
     ) -> None:
         msg = JointState()
-        msg.header.stamp = self.node.get_clock().now().to_msg()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = split_ns(self.now_ns() if stamp_ns is None else stamp_ns)
         msg.name = list(names)
         msg.position = [float(p) for p in positions]
         msg.velocity = [] if velocities is None else [float(v) for v in velocities]

@@ -14,6 +14,7 @@ from diagnostic_msgs.msg import DiagnosticStatus
 
 from hdb_collab.live.accounting import synthesiser_counts
 from hdb_collab.live.controller import JointLimits
+from hdb_collab.live.conversions import NS
 from hdb_collab.live.processes import ProcessGroup, node_command, ros_domain
 from hdb_collab.live.safety import SafetyConfig, safety_problems
 from test.nodes.conftest import wait_for_log
@@ -181,6 +182,30 @@ def test_a_start_outside_the_limits_would_jump_and_is_refused(rig, tally):
     assert int(after["refused_unsafe"]) == before + 1 and not answered(driver, stamp)
     assert "joint_1 first point 10 jumps 2 from the current 12" in after["last_problem"], after["last_problem"]
     tally.bad_input("robot: first point would jump from the current joints")
+
+
+def test_a_joint_velocity_over_its_limit_is_clipped_or_refused(rig, tally):
+    """Moved on at a 50 rad/s spike (limit 5) for 0.1 s, the first point was 5 rad from the joints."""
+    group, driver = rig
+    driver.keep_joints(None)
+    before = int(values(driver).get("start_velocities_clipped", 0))
+    driver.joints(JOINTS, [0.0, 0.0], [50.0, 0.0], stamp_ns=driver.now_ns() - NS // 10)
+    time.sleep(0.05)
+    stamp = driver.path(JOINTS, [0.0, 0.5], np.array([[0.0, 0.0], [0.1, 0.0]]))
+    driver.wait_for(lambda: answered(driver, stamp), 10, "a trajectory")
+    positions = answered(driver, stamp)[0].trajectory()[2]
+    assert np.abs(positions[0]).max() <= 0.1 + 5.0 * 0.1 + 1e-9, positions[0]  # max_start_step + 5 rad/s for 0.1 s
+    after = values(driver)
+    assert int(after["start_velocities_clipped"]) == before + 1, after
+    assert "joint_1 velocity 50 over its limit 5: clipped" in after["last_problem"], after["last_problem"]
+    (result,) = driver.set_parameters("hdb_synthesiser", {"limit_mode": "refuse"})
+    assert result.successful, result.reason
+    driver.joints(JOINTS, [0.0, 0.0], [50.0, 0.0])
+    time.sleep(0.05)
+    refused_for(driver, "unsafe", "joint_1 velocity 50 over its limit 5 (limit_mode refuse)")
+    (result,) = driver.set_parameters("hdb_synthesiser", {"limit_mode": "clamp"})
+    assert result.successful, result.reason
+    tally.bad_input("robot: joint_states velocity over its limit (clipped; refused in refuse mode)")
 
 
 def test_min_publish_period_set_back_applies_at_once(rig):

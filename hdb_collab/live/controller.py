@@ -52,7 +52,9 @@ def check_joint_trajectory(
     times = np.asarray(times, dtype=float)
     if times.ndim != 1 or times.shape[0] == 0:
         return problems + ["no points"]
-    if np.any(np.diff(times) <= 0):
+    if not np.all(np.isfinite(times)):
+        problems.append("time_from_start contain NaN or infinite values")
+    elif np.any(np.diff(times) <= 0):
         bad = int(np.flatnonzero(np.diff(times) <= 0)[0])
         problems.append(f"time_from_start not strictly increasing between points {bad} and {bad + 1}")
     if np.any(times < 0):
@@ -167,11 +169,12 @@ def limit_trajectory(trajectory: Trajectory, joints: Sequence[str], limits: Join
     velocities, accelerations = trajectory.velocities, trajectory.accelerations
     declared = np.max(np.abs(velocities), axis=0) if velocities.size else np.zeros(len(joints))
     peak = np.maximum(declared, implied_speed(times, trajectory.positions))
-    factor = float(np.max(np.where(np.isfinite(speed), peak / speed, 0.0), initial=1.0))
-    if factor > 1.0:
-        factor *= 1 + 1e-9  # rounding must not leave a speed a hair over its limit
-        times = times[0] + (times - times[0]) * factor
-        velocities, accelerations = velocities / factor, accelerations / factor**2
+    with np.errstate(over="ignore", invalid="ignore"):  # past a float's range: inf (inf times are refused)
+        factor = np.max(np.where(np.isfinite(speed), peak / speed, 0.0), initial=1.0)
+        if factor > 1.0:
+            factor *= 1 + 1e-9  # rounding must not leave a speed a hair over its limit
+            times = times[0] + (times - times[0]) * factor
+            velocities, accelerations = velocities / factor, accelerations / factor**2
     positions = np.clip(trajectory.positions, low, high)
     clipped = positions != trajectory.positions
     if clipped.any():

@@ -20,7 +20,7 @@ from hdb_collab.core.demonstrations import first_repeated
 from hdb_collab.core.synthesis import synthesise
 from hdb_collab.core.trajectory import TimedPath, Trajectory
 from hdb_collab.live.controller import JointLimits, limit_trajectory
-from hdb_collab.live.safety import SafetyConfig
+from hdb_collab.live.safety import SafetyConfig, beyond_magnitude
 
 # Seconds between trajectory points: joint_trajectory_controller splines between them, and rclpy
 # builds a message point by point, so fewer points keep the synthesiser ahead of the stream.
@@ -42,9 +42,10 @@ def robot_path(
     when that point is due: its ``time_from_start`` (each point is reached at the stamp plus its own).
 
     Raises ``PathError`` without joint names, with a name repeated, with a negative
-    ``time_from_start`` (a point due before the stamp), or ending more than ``max_duration``
-    seconds after its stamp (the planning time and the trajectory grow with that);
-    ``ValueError`` for what ``TimedPath`` refuses (NaN, times not rising).
+    ``time_from_start`` (a point due before the stamp), ending more than ``max_duration``
+    seconds after its stamp (the planning time and the trajectory grow with that), or with a
+    position beyond ``MAX_MAGNITUDE`` (no joint's: planning overflowed on 1e200); ``ValueError``
+    for what ``TimedPath`` refuses (NaN, times not rising).
     """
     names = list(joint_names)
     if not names:
@@ -61,7 +62,10 @@ def robot_path(
         raise PathError(
             f"the path ends {end:.6g} s after its stamp, later than max_path_duration {max_duration:.6g} s{due}"
         )
-    return TimedPath(times - delay, points, end - delay), delay
+    path = TimedPath(times - delay, points, end - delay)
+    if (problem := beyond_magnitude("position", names, path.points)) is not None:
+        raise PathError(f"the path's {problem}")
+    return path, delay
 
 
 def plan_trajectory(

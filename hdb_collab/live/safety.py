@@ -27,6 +27,9 @@ from hdb_collab.live.controller import (
 
 SAFETY_MODES = ("clamp", "refuse")
 TOLERANCE = 1e-9  # joint units of slack on a position bound
+# Joint units (rad, m), or per second: beyond any robot's joints. A larger finite value is no
+# measurement or plan, and planning overflows on it (time scaling squared 1e200 / 5 rad/s).
+MAX_MAGNITUDE = 1e9
 
 
 class UnsafeTrajectory(ValueError):
@@ -52,6 +55,18 @@ class SafetyConfig:
             raise ValueError(f"max_start_step must be positive (inf: unchecked), got {self.max_start_step}")
 
 
+def beyond_magnitude(field: str, joint_names: Sequence[str], values: np.ndarray) -> str | None:
+    """The first finite value of ``values`` ``(J,)`` or ``(K, J)`` beyond ``MAX_MAGNITUDE``, named
+    by joint (and point), or None."""
+    values = np.asarray(values, dtype=float)
+    huge = np.argwhere(np.isfinite(values) & (np.abs(values) > MAX_MAGNITUDE))
+    if len(huge) == 0:
+        return None
+    where = tuple(huge[0])
+    point = f" at point {where[0]}" if values.ndim == 2 else ""
+    return f"{joint_names[where[-1]]} {field} {values[where]:.6g}{point} is beyond ±{MAX_MAGNITUDE:.6g}, no joint's"
+
+
 def over_limit(speed: np.ndarray, limit: np.ndarray) -> np.ndarray:
     """Which speeds ``(J,)`` are over their limits, beyond what time scaling rounds to."""
     return speed > limit * (1 + 1e-6) + FLOAT_EPSILON
@@ -71,11 +86,14 @@ def start_state(
     A velocity over its limit (a spike in the measurement) is clipped to it (``clamp``) or refused
     (``refuse``): moved on at 50 rad/s for 0.1 s, the trajectory started 5 rad from the joints. So
     the start is within the limits' speed times ``|ahead|`` of the joints as measured. Raises
-    ``UnsafeStart`` for that refusal.
+    ``UnsafeStart`` for that refusal and for a value beyond ``MAX_MAGNITUDE``.
     """
     positions = np.asarray(positions, dtype=float)
     if velocities is not None and not np.all(np.isfinite(velocities)):
         velocities = None
+    for name, values in (("position", positions), ("velocity", velocities)):
+        if values is not None and (problem := beyond_magnitude(name, joint_names, values)):
+            raise UnsafeStart(problem)
     if velocities is None:
         return positions, None, ""
     velocities = np.asarray(velocities, dtype=float)

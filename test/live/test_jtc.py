@@ -22,6 +22,7 @@ def test_a_valid_trajectory_has_no_problems():
         (lambda n, t, p, v: ([], t, p, v), "empty joint names"),
         (lambda n, t, p, v: (["a", "a"], t, p, v), "repeated"),
         (lambda n, t, p, v: (n, np.array([0.0, 0.1, 0.1]), p, v), "strictly increasing between points 1 and 2"),
+        (lambda n, t, p, v: (n, np.array([0.0, 0.1, np.inf]), p, v), "time_from_start contain NaN or infinite"),
         (lambda n, t, p, v: (n, t, p[:, :1], v), "positions have shape"),
         (lambda n, t, p, v: (n, t, np.where(p == 0.2, np.nan, p), v), "positions contain NaN"),
         (lambda n, t, p, v: (n, t, p, v + 1.0), "last point is not zero"),

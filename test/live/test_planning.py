@@ -54,6 +54,15 @@ def test_a_path_without_distinct_joints_too_long_or_due_before_its_stamp_is_malf
     assert robot_path(JOINTS, np.array([30.0, 60.0]), np.zeros((2, 2)), 60.0)[0].duration == 30.0
 
 
+def test_a_path_point_beyond_any_joints_is_malformed():
+    """1e200 is finite, but planning overflowed on it (time scaling squared 1e200 / 5 rad/s)."""
+    points = np.array([[0.0, 0.0], [1e200, 0.0]])
+    with pytest.raises(PathError, match=r"the path's joint_1 position 1e\+200 at point 1 is beyond ±1e\+09"):
+        robot_path(JOINTS, np.array([0.0, 1.0]), points, 60.0)
+    points[1, 0] = -1e9
+    assert robot_path(JOINTS, np.array([0.0, 1.0]), points, 60.0)[0].goal.tolist() == [-1e9, 0.0]
+
+
 PATH = TimedPath(np.array([0.0, 1.0, 2.0]), np.array([[0.0, 0.0], [0.5, 0.2], [1.0, 0.4]]), 2.0)
 SLOW = SafetyConfig(JointLimits(("*",), (-np.inf,), (np.inf,), (0.5,)))
 

@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from hdb_collab.core.trajectory import TimedPath, Trajectory
-from hdb_collab.live.controller import JointLimits
+from hdb_collab.live.controller import JointLimits, limit_trajectory
 from hdb_collab.live.planning import held_until, plan_trajectory
 from hdb_collab.live.safety import (
     SafetyConfig,
@@ -145,6 +145,20 @@ def test_a_measured_velocity_over_its_limit_is_clipped_or_refused():
     assert start_state(NAMES, measured, np.array([np.nan, 0.0]), 0.1, SafetyConfig(FAST))[1] is None
 
 
+@pytest.mark.parametrize(
+    ("positions", "velocities", "reason"),
+    [
+        ([1e200, 0.0], [0.0, 0.0], r"joint_1 position 1e\+200 is beyond ±1e\+09"),
+        ([0.0, 0.0], [0.0, -1e160], r"joint_2 velocity -1e\+160 is beyond ±1e\+09"),
+    ],
+)
+def test_a_joint_state_beyond_any_joints_is_no_start(positions, velocities, reason):
+    """Finite, but squared in time scaling it overflowed a float (limit_mode clamp too)."""
+    for mode in ("clamp", "refuse"):
+        with pytest.raises(UnsafeStart, match=reason):
+            start_state(NAMES, np.array(positions), np.array(velocities), 0.1, SafetyConfig(FAST, mode))
+
+
 @settings(max_examples=300, deadline=None)
 @given(cases(), st.floats(1.0, 100.0), st.floats(-0.1, 0.1))
 def test_a_trajectory_starts_no_further_from_the_joints_measured_than_the_limits_allow(case, spike, ahead):
@@ -158,3 +172,14 @@ def test_a_trajectory_starts_no_further_from_the_joints_measured_than_the_limits
     speed = config.limits.for_joints(NAMES)[2]
     reach = config.max_start_step + speed * abs(ahead) * (1 + 1e-6) + 1e-9
     assert np.all(np.abs(safe.positions[0] - measured) <= reach)
+
+
+def test_a_speed_too_large_to_scale_is_refused_not_an_overflow():
+    """Time scaling squared the factor as a Python float: over 1.3e154 that raised OverflowError."""
+    times, positions = np.array([0.0, 1.0]), np.array([[0.0, 0.0], [1.0, 0.0]])
+    fast = np.array([[1e160, 0.0], [0.0, 0.0]])
+    slowed = limit_trajectory(Trajectory(times, positions, fast, np.ones((2, 2))), NAMES, FAST)
+    assert np.abs(slowed.velocities).max() <= 5.0 and np.all(slowed.accelerations == 0.0)
+    crawl = SafetyConfig(JointLimits(("*",), (-np.inf,), (np.inf,), (1e-200,)))
+    with pytest.raises(UnsafeTrajectory, match="time_from_start contain NaN or infinite values"):
+        make_safe(Trajectory(times, positions, fast * 1e140, np.ones((2, 2))), NAMES, np.zeros(2), crawl)

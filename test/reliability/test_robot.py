@@ -143,9 +143,16 @@ def test_a_malformed_path_is_refused(rig, tally):
             "joint names repeat 'joint_1': ['joint_1', ",
         ),
         ("due before its stamp", (JOINTS, [-0.5, 0.5], np.zeros((2, 2))), "negative time_from_start (-0.5 s)"),
+        (  # finite, but time scaling overflowed on it (worker_failures 1, nothing logged or counted)
+            "beyond any joint's",
+            (JOINTS, [0.0, 1.0], np.array([[0.0, 0.0], [1e200, 0.0]])),
+            "joint_1 position 1e+200 at point 1 is beyond ±1e+09",
+        ),
     ],
 )
-def test_a_path_too_long_due_before_its_stamp_or_without_distinct_joints_is_malformed(rig, tally, what, path, reason):
+def test_a_path_too_long_due_before_its_stamp_huge_or_without_distinct_joints_is_malformed(
+    rig, tally, what, path, reason
+):
     group, driver = rig
     driver.keep_joints(JOINTS, [0.0, 0.0])
     before = values(driver)
@@ -153,6 +160,7 @@ def test_a_path_too_long_due_before_its_stamp_or_without_distinct_joints_is_malf
     after = values(driver)
     assert int(after["malformed_paths"]) == int(before["malformed_paths"]) + 1, after
     assert int(after["refused_unsafe"]) == int(before["refused_unsafe"])
+    assert after["worker_failures"] == "0", after
     assert reason in after["last_problem"] and not answered(driver, stamp), after["last_problem"]
     tally.bad_input(f"robot: path {what}")
 
@@ -182,6 +190,17 @@ def test_a_start_outside_the_limits_would_jump_and_is_refused(rig, tally):
     assert int(after["refused_unsafe"]) == before + 1 and not answered(driver, stamp)
     assert "joint_1 first point 10 jumps 2 from the current 12" in after["last_problem"], after["last_problem"]
     tally.bad_input("robot: first point would jump from the current joints")
+
+
+def test_a_joint_state_beyond_any_joints_no_trajectory(rig, tally):
+    """A velocity of 1e160 is finite: squared in time scaling it raised OverflowError (worker_failures 1)."""
+    group, driver = rig
+    driver.keep_joints(None)
+    driver.joints(JOINTS, [0.0, 0.0], [1e160, 0.0])
+    time.sleep(0.1)
+    refused_for(driver, "unsafe", "joint_1 velocity 1e+160 is beyond ±1e+09")
+    assert values(driver)["worker_failures"] == "0"
+    tally.bad_input("robot: joint_states velocity beyond any joint's")
 
 
 def test_a_joint_velocity_over_its_limit_is_clipped_or_refused(rig, tally):

@@ -14,6 +14,7 @@ from diagnostic_msgs.msg import DiagnosticStatus
 
 from hdb_collab.live.accounting import synthesiser_counts
 from hdb_collab.live.controller import JointLimits
+from hdb_collab.live.conversions import NS
 from hdb_collab.live.processes import ProcessGroup, node_command, ros_domain
 from hdb_collab.live.safety import SafetyConfig, safety_problems
 from test.nodes.conftest import wait_for_log
@@ -142,9 +143,16 @@ def test_a_malformed_path_is_refused(rig, tally):
             "joint names repeat 'joint_1': ['joint_1', ",
         ),
         ("due before its stamp", (JOINTS, [-0.5, 0.5], np.zeros((2, 2))), "negative time_from_start (-0.5 s)"),
+        (  # finite, but time scaling overflowed on it (worker_failures 1, nothing logged or counted)
+            "beyond any joint's",
+            (JOINTS, [0.0, 1.0], np.array([[0.0, 0.0], [1e200, 0.0]])),
+            "joint_1 position 1e+200 at point 1 is beyond ±1e+09",
+        ),
     ],
 )
-def test_a_path_too_long_due_before_its_stamp_or_without_distinct_joints_is_malformed(rig, tally, what, path, reason):
+def test_a_path_too_long_due_before_its_stamp_huge_or_without_distinct_joints_is_malformed(
+    rig, tally, what, path, reason
+):
     group, driver = rig
     driver.keep_joints(JOINTS, [0.0, 0.0])
     before = values(driver)
@@ -152,6 +160,7 @@ def test_a_path_too_long_due_before_its_stamp_or_without_distinct_joints_is_malf
     after = values(driver)
     assert int(after["malformed_paths"]) == int(before["malformed_paths"]) + 1, after
     assert int(after["refused_unsafe"]) == int(before["refused_unsafe"])
+    assert after["worker_failures"] == "0", after
     assert reason in after["last_problem"] and not answered(driver, stamp), after["last_problem"]
     tally.bad_input(f"robot: path {what}")
 
@@ -181,6 +190,57 @@ def test_a_start_outside_the_limits_would_jump_and_is_refused(rig, tally):
     assert int(after["refused_unsafe"]) == before + 1 and not answered(driver, stamp)
     assert "joint_1 first point 10 jumps 2 from the current 12" in after["last_problem"], after["last_problem"]
     tally.bad_input("robot: first point would jump from the current joints")
+
+
+def test_a_joint_state_beyond_any_joints_no_trajectory(rig, tally):
+    """A velocity of 1e160 is finite: squared in time scaling it raised OverflowError (worker_failures 1)."""
+    group, driver = rig
+    driver.keep_joints(None)
+    driver.joints(JOINTS, [0.0, 0.0], [1e160, 0.0])
+    time.sleep(0.1)
+    refused_for(driver, "unsafe", "joint_1 velocity 1e+160 is beyond ±1e+09")
+    assert values(driver)["worker_failures"] == "0"
+    tally.bad_input("robot: joint_states velocity beyond any joint's")
+
+
+def test_a_joint_velocity_over_its_limit_is_clipped_or_refused(rig, tally):
+    """Moved on at a 50 rad/s spike (limit 5) for 0.1 s, the first point was 5 rad from the joints."""
+    group, driver = rig
+    driver.keep_joints(None)
+    before = int(values(driver).get("start_velocities_clipped", 0))
+    driver.joints(JOINTS, [0.0, 0.0], [50.0, 0.0], stamp_ns=driver.now_ns() - NS // 10)
+    time.sleep(0.05)
+    stamp = driver.path(JOINTS, [0.0, 0.5], np.array([[0.0, 0.0], [0.1, 0.0]]))
+    driver.wait_for(lambda: answered(driver, stamp), 10, "a trajectory")
+    positions = answered(driver, stamp)[0].trajectory()[2]
+    assert np.abs(positions[0]).max() <= 0.1 + 5.0 * 0.1 + 1e-9, positions[0]  # max_start_step + 5 rad/s for 0.1 s
+    after = values(driver)
+    assert int(after["start_velocities_clipped"]) == before + 1, after
+    assert "joint_1 velocity 50 over its limit 5: clipped" in after["last_problem"], after["last_problem"]
+    (result,) = driver.set_parameters("hdb_synthesiser", {"limit_mode": "refuse"})
+    assert result.successful, result.reason
+    driver.joints(JOINTS, [0.0, 0.0], [50.0, 0.0])
+    time.sleep(0.05)
+    refused_for(driver, "unsafe", "joint_1 velocity 50 over its limit 5 (limit_mode refuse)")
+    (result,) = driver.set_parameters("hdb_synthesiser", {"limit_mode": "clamp"})
+    assert result.successful, result.reason
+    tally.bad_input("robot: joint_states velocity over its limit (clipped; refused in refuse mode)")
+
+
+def test_min_publish_period_set_back_applies_at_once(rig):
+    """Set to 600 s and back to 0, no trajectory came for the 600 s: the worker slept out the old period."""
+    group, driver = rig
+    driver.keep_joints(JOINTS, [0.0, 0.0])
+    time.sleep(0.1)
+    small = (JOINTS, [0.0, 0.5], np.array([[0.0, 0.0], [0.3, 0.3]]))
+    driver.wait_for(lambda: answered(driver, send_path(driver, small)), 10, "a trajectory")
+    (result,) = driver.set_parameters("hdb_synthesiser", {"min_publish_period": 600.0})
+    assert result.successful, result.reason
+    assert not answered(driver, send_path(driver, small))  # within 600 s of the last one
+    (result,) = driver.set_parameters("hdb_synthesiser", {"min_publish_period": 0.0})
+    assert result.successful, result.reason
+    stamp = driver.path(*small)
+    driver.wait_for(lambda: answered(driver, stamp), 3, "a trajectory once min_publish_period is 0 again")
 
 
 def test_every_trajectory_sent_was_safe_and_the_node_stayed_up(rig, tally):

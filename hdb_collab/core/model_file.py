@@ -15,6 +15,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import stat
 import tempfile
 import typing
 from pathlib import Path
@@ -39,11 +40,51 @@ class ModelFileError(ValueError):
 
 def file_sha256(path: str | Path) -> str:
     """SHA-256 of a file's bytes (for the sources listed in the header)."""
-    digest = hashlib.sha256()
     with open(path, "rb") as handle:
-        for block in iter(lambda: handle.read(1 << 20), b""):
-            digest.update(block)
+        return _sha256(handle)
+
+
+def model_sha256(path: str | Path) -> str:
+    """SHA-256 of a model file's bytes; what is not a regular file is refused, as ``load`` refuses it."""
+    with open_model(path) as handle:
+        return _sha256(handle)
+
+
+def _sha256(handle: typing.BinaryIO) -> str:
+    digest = hashlib.sha256()
+    for block in iter(lambda: handle.read(1 << 20), b""):
+        digest.update(block)
     return digest.hexdigest()
+
+
+_KINDS = {
+    stat.S_ISDIR: "a folder",
+    stat.S_ISFIFO: "a FIFO (named pipe)",
+    stat.S_ISCHR: "a character device",
+    stat.S_ISBLK: "a block device",
+    stat.S_ISSOCK: "a socket",
+}
+
+
+def open_model(path: str | Path) -> typing.BinaryIO:
+    """A model file opened for reading, refused unless it is a regular file.
+
+    Opened non-blocking and checked on the open descriptor: a FIFO would block ``open`` until a
+    writer comes and a device such as ``/dev/zero`` never ends, so either would hang the reader.
+    """
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
+    except FileNotFoundError:
+        raise ModelFileError(f"model file {path} does not exist") from None
+    except OSError as error:
+        raise ModelFileError(f"model file {path} cannot be read: {error.strerror}") from None
+    mode = os.fstat(fd).st_mode
+    if not stat.S_ISREG(mode):
+        os.close(fd)
+        kind = next((name for test, name in _KINDS.items() if test(mode)), "of an unknown kind")
+        raise ModelFileError(f"model file {path} is {kind}, not a regular file: refusing to read it")
+    os.set_blocking(fd, True)
+    return os.fdopen(fd, "rb")
 
 
 def arrays_checksum(arrays: dict[str, np.ndarray]) -> str:
@@ -133,12 +174,13 @@ def read_header(path: str | Path) -> dict:
 
 
 def _read(path: Path) -> tuple[dict, dict[str, np.ndarray]]:
-    if not path.exists():
-        raise ModelFileError(f"model file {path} does not exist")
-    if not path.is_file():
-        raise ModelFileError(f"model file {path} is not a regular file")
-    with open(path, "rb") as handle:
-        magic = handle.read(6)
+    with open_model(path) as handle:
+        return _read_open(path, handle)
+
+
+def _read_open(path: Path, handle: typing.BinaryIO) -> tuple[dict, dict[str, np.ndarray]]:
+    magic = handle.read(6)
+    handle.seek(0)
     if not magic:
         raise ModelFileError(f"model file {path} is empty")
     if magic[:1] == b"\x80" and 2 <= magic[1] <= 5:  # a pickle's protocol opcode
@@ -149,7 +191,7 @@ def _read(path: Path) -> tuple[dict, dict[str, np.ndarray]]:
         raise ModelFileError(f"model file {path} is not an hdb_collab model: not an .npz archive (starts {magic!r})")
     arrays: dict[str, np.ndarray] = {}
     try:
-        with np.load(path, allow_pickle=False) as npz:
+        with np.load(handle, allow_pickle=False) as npz:
             if not isinstance(npz, np.lib.npyio.NpzFile):
                 raise ModelFileError(f"model file {path} is a bare .npy array, not an .npz model")
             for name in npz.files:

@@ -38,7 +38,7 @@ from trajectory_msgs.msg import JointTrajectory
 from hdb_collab.core import HierarchicalDatabase, ModelFileError, RecognitionConfig
 from hdb_collab.core.demonstrations import first_repeated
 from hdb_collab.core.methods import METHODS
-from hdb_collab.core.model_file import file_sha256
+from hdb_collab.core.model_file import model_sha256
 from hdb_collab.core.stream import MAX_POSE_GAP, check_max_pose_gap
 from hdb_collab.live.accounting import recogniser_line
 from hdb_collab.live.conversions import (
@@ -101,10 +101,7 @@ STATIC = ("pose_queue_depth", "diagnostics_period")
 
 def load_model(path: str, method: str, config: RecognitionConfig, options: Sequence[str] = ()) -> tuple[LiveModel, str]:
     """Read a model file and make the live model of ``method`` set by ``options`` (runs in the loader thread)."""
-    try:
-        sha = file_sha256(path)
-    except OSError as error:
-        raise ModelFileError(f"model file {path} cannot be read: {error}") from None
+    sha = model_sha256(path)
     db = HierarchicalDatabase.load(path)
     return LiveModel.of(db, method, config, label=path, options=options), sha
 
@@ -257,12 +254,17 @@ class RecogniserNode(Node):
             self.loading = self.loader.submit(load_model, path, self.method, self.config, self.method_options)
 
     def on_model(self, msg: String) -> None:
-        path = msg.data
+        """Hand the announcement to the loader thread: hashing a large file takes long, and this thread
+        must stay free for the poses and for Ctrl-C."""
+        self.loader.submit(self.announced, msg.data)
+
+    def announced(self, path: str) -> None:
+        """Load an announced model unless it is the one in use (a late-joining announcement of it)."""
         try:
-            if self.sha is not None and file_sha256(path) == self.sha:
-                return  # the model in use (a late-joining announcement of it)
-        except OSError as error:
-            self.refuse(f"hdb/model announced {path!r}, which cannot be read: {error}")
+            if model_sha256(path) == self.sha:
+                return
+        except ModelFileError as error:
+            self.refuse(f"hdb/model announced {path!r}: {error}")
             return
         self.request(path)
 

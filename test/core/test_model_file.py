@@ -92,6 +92,26 @@ def test_missing_file(tmp_path):
         HierarchicalDatabase.load(tmp_path / "nothing.hdb")
 
 
+@pytest.mark.parametrize(
+    ("make", "kind"),
+    [
+        (os.mkfifo, r"a FIFO \(named pipe\)"),  # open() blocks until a writer comes
+        (lambda path: path.symlink_to("/dev/zero"), "a character device"),  # reading never ends
+        (os.mkdir, "a folder"),
+    ],
+)
+def test_what_is_no_regular_file_is_refused_before_it_is_read(make, kind, tmp_path):
+    path = tmp_path / "model.hdb"
+    make(path)
+    for read in (HierarchicalDatabase.load, model_file.model_sha256):
+        with pytest.raises(ModelFileError, match=rf"model file {path} is {kind}, not a regular file"):
+            read(path)
+
+
+def test_the_sha_of_a_model_is_that_of_its_bytes(saved):
+    assert model_file.model_sha256(saved) == model_file.file_sha256(saved)
+
+
 def test_truncated_file(saved):
     data = saved.read_bytes()
     saved.write_bytes(data[: len(data) // 2])

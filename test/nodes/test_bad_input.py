@@ -58,6 +58,7 @@ def test_the_recogniser_survives_a_missing_model_nan_poses_and_bad_announcements
             tmp_path / "m.hdb"
         )
         node.on_model(String(data=str(tmp_path / "m.hdb")))
+        node.loader.submit(lambda: None).result(timeout=30)  # the loader thread has taken the announcement
         node.loading.result(timeout=30)
         node.take_loaded()
         assert node.live is not None

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import io
 import json
+import os
 import pickle
 import re
 import shutil
@@ -80,12 +81,22 @@ def not_a_model(good: Path, out: Path) -> None:
     out.write_text(json.dumps({"format": "something else"}))
 
 
+def fifo(good: Path, out: Path) -> None:
+    os.mkfifo(out)  # opened for reading, it blocks until a writer comes
+
+
+def endless(good: Path, out: Path) -> None:
+    out.symlink_to("/dev/zero")  # read, it never ends
+
+
 def other_joints(good: Path, out: Path) -> None:
     HierarchicalDatabase(DatabaseConfig(min_node_size=10, max_levels=4)).fit(synthetic_demos(3)).save(out)
 
 
 BAD_MODELS = {
-    "missing file": (None, r"missing.hdb', which cannot be read: .*No such file"),
+    "missing file": (None, r"missing.hdb': model file .*missing.hdb does not exist"),
+    "a FIFO": (fifo, r"a_FIFO.hdb is a FIFO \(named pipe\), not a regular file"),
+    "/dev/zero": (endless, r"dev_zero.hdb is a character device, not a regular file"),
     "truncated": (truncated, r"truncated or corrupt"),
     "corrupted byte": (corrupted, r"truncated or corrupt"),
     "tampered arrays": (tampered_arrays, r"checksum mismatch, the arrays are not the ones saved"),
@@ -105,7 +116,7 @@ def bad_models(gshape, tmp_path_factory):
     folder = tmp_path_factory.mktemp("bad_models")
     made = {}
     for kind, (make, pattern) in BAD_MODELS.items():
-        path = folder / f"{kind.replace(' ', '_')}.hdb"
+        path = folder / f"{re.sub(r'[ /]+', '_', kind).strip('_')}.hdb"
         if kind == "missing file":
             path = folder / "missing.hdb"
         if make is not None:
@@ -161,7 +172,7 @@ def test_started_with_a_corrupt_model_it_stays_up_and_waits(rig, bad_models, tal
 
 def test_bad_announcements_without_a_model_in_use_are_refused(rig, bad_models, tally):
     group, driver = rig
-    for kind in ("truncated", "newer version", "built for other joints"):
+    for kind in ("truncated", "a FIFO", "newer version", "built for other joints"):
         path, pattern = bad_models[kind]
         line = announce_and_expect_refusal(group, driver, path, pattern)
         assert "no model in use, waiting for an announcement" in line
@@ -189,3 +200,22 @@ def test_a_good_announcement_is_used_and_bad_ones_after_it_keep_it(rig, bad_mode
         tally.bad_input(f"model file: {kind} (model in use kept)")
     assert file_sha256(gshape.model) == sha
     tally.lost("the model in use changed by a refused announcement", 0)
+
+
+def test_a_model_path_that_is_no_regular_file_is_refused_at_start_and_at_runtime(bad_models, gshape, tmp_path, tally):
+    path, pattern = bad_models["a FIFO"]
+    with ros_domain() as domain, ProcessGroup(domain, tmp_path / "logs") as group, Driver(domain) as driver:
+        group.start("hdb_recogniser", node_command("recogniser", "--ros-args", "-p", f"model_path:={path}"))
+        wait_for_log(group, "hdb_recogniser", "ready: model None", timeout=30)
+        assert re.search(
+            r"model refused \(no model in use, waiting for an announcement\): .*" + pattern,
+            group.log_path("hdb_recogniser").read_text(),
+        )
+        (result,) = driver.set_parameters("hdb_recogniser", {"model_path": str(gshape.model)})
+        assert result.successful, result.reason
+        wait_for_log(group, "hdb_recogniser", f"using model {gshape.model}")
+        (result,) = driver.set_parameters("hdb_recogniser", {"model_path": str(path)})
+        assert result.successful, result.reason
+        wait_for_log(group, "hdb_recogniser", rf"model refused \(keeping {re.escape(str(gshape.model))}\): .*{pattern}")
+        assert group.alive("hdb_recogniser")
+    tally.bad_input("model file: a FIFO as model_path (at start and at runtime)")

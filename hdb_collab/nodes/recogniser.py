@@ -77,6 +77,7 @@ LOW_CONFIDENCE_ACTIONS = ("hold", "none")
 STALE_JOINT_STATE = 0.5  # seconds: an older joint state is not used as the robot's state
 RELOAD = {"method", "method_options", "window", "start_level", "cut_off", "transition_weight", "solver", "max_pose_gap"}
 STARVED = 3  # window restarts in a row without an update: the poses are too far apart to be answered
+FAILING = 3  # failed window updates in a row above which the method cannot answer at all (not one odd window)
 PARAMETERS = (
     "model_path",
     "method",
@@ -198,6 +199,7 @@ class RecogniserNode(Node):
         self.stage_times = StageTimes()  # of the answers published
         self.last_stamp: int | None = None
         self.last_refusal = ""
+        self.failures_in_a_row, self.last_failure = 0, ""  # window updates failed since the last prediction
         self.last_level = OK
         self.task: str | None = None  # the recognised task, and the method's confidence in it
         self.task_confidence: float | None = None
@@ -299,6 +301,7 @@ class RecogniserNode(Node):
             self.live.max_pose_gap = self.max_pose_gap
             replayed = self.live.swap(model)
         self.gate.reset()
+        self.failures_in_a_row = 0  # the failures were the previous model's or configuration's
         self.sha, self.model_in_use, self.last_refusal = sha, model.label, ""
         options = "".join(f", {o.strip()}" for o in self.method_options if o.strip())
         self.get_logger().info(
@@ -388,8 +391,10 @@ class RecogniserNode(Node):
             return
         if batch.error is not None:
             self.counts["failed"] += 1
+            self.failures_in_a_row, self.last_failure = self.failures_in_a_row + 1, batch.error
             log.warning(f"no prediction for this window: {batch.error}", throttle_duration_sec=THROTTLE)
             return
+        self.failures_in_a_row = 0
         live, prediction = self.live, batch.prediction
         verdict = self.gate.judge(live.model, prediction, live.recent_states)
         if not verdict.confident:
@@ -476,6 +481,8 @@ class RecogniserNode(Node):
             return ERROR, f"the model's joints {list(self.live.model.joint_names)} are not the robot's {robot}"
         if self.live.restarts_in_a_row >= STARVED:
             return WARN, self.starved_message()
+        if self.failures_in_a_row > FAILING:
+            return WARN, f"no answers: the last {self.failures_in_a_row} predictions failed: {self.last_failure}"
         if self.gate.low:
             return (
                 WARN,
@@ -508,6 +515,7 @@ class RecogniserNode(Node):
             "withheld_low_confidence": self.counts["withheld"],
             "holds_sent": self.counts["holds"],
             "prediction_failures": self.counts["failed"],
+            "prediction_failures_in_a_row": self.failures_in_a_row,
             "window_restarts": live.restarts if live else 0,
             "clock_jumps_backwards": live.clock_jumps if live else 0,
             "window_restarts_in_a_row": live.restarts_in_a_row if live else 0,

@@ -5,6 +5,7 @@ from __future__ import annotations
 import re
 
 import pytest
+from diagnostic_msgs.msg import DiagnosticStatus
 
 from hdb_collab.live.processes import ProcessGroup, node_command, ros_domain
 from test.nodes.conftest import BAGS, wait_for_log
@@ -218,3 +219,34 @@ def test_invalid_parameters_at_runtime_are_refused_with_the_reason(running, tall
     wait_for_log(group, "hdb_sim_robot", "publishing joint_states at 50.0 Hz")
     for name in ("hdb_recogniser", "hdb_synthesiser", "hdb_sim_robot", "hdb_builder"):
         assert group.alive(name), group.log(name)
+
+
+def test_window_updates_that_keep_failing_turn_diagnostics_to_warn_until_one_succeeds(gshape, tmp_path, tally):
+    """An exhaustive search over 8 states runs at level 3 (4^8 sequences), but a cut_off keeping
+    every node leaves all 8 of level 4 to search: 8^8 is more than max_sequences, every update fails."""
+    failing = ["solver:=exhaustive", "window:=8", "cut_off:=1000.0", "diagnostics_period:=0.2"]
+    arguments = [a for value in [f"model_path:={gshape.model}", *failing] for a in ("-p", value)]
+    with ros_domain() as domain, ProcessGroup(domain, tmp_path / "logs") as group, Driver(domain) as driver:
+        group.start("hdb_recogniser", node_command("recogniser", "--ros-args", *arguments))
+        wait_for_log(group, "hdb_recogniser", "ready: model")
+        driver.wait_for_subscribers(driver.pose_pub)
+        began = driver.now_ns()
+        driver.stream(gshape.human[:100], gshape.period)
+
+        def level(since: int) -> bytes | None:
+            status = driver.status("hdb_recogniser", since)
+            return None if status is None else status.level
+
+        driver.wait_for(lambda: level(began) == DiagnosticStatus.WARN, 10, "a warning about the failing updates")
+        status = driver.status("hdb_recogniser", began)
+        assert re.search(r"no answers: the last \d+ predictions failed: exhaustive search over 8\^8", status.message)
+        assert int(driver.status_values("hdb_recogniser", began)["prediction_failures_in_a_row"]) > 3
+        assert not driver.count("/hdb/robot_path")
+        (result,) = driver.set_parameters("hdb_recogniser", {"cut_off": 2.0})
+        assert result.successful, result.reason
+        wait_for_log(group, "hdb_recogniser", "using model", count=2)
+        began = driver.now_ns()
+        driver.stream(gshape.human[100:200], gshape.period)
+        driver.wait_for(lambda: driver.count("/hdb/robot_path") > 0, 10, "answers")
+        driver.wait_for(lambda: level(began) == DiagnosticStatus.OK, 10, "diagnostics back to OK")
+    tally.bad_input("parameter: a search every update fails (told, WARN)")

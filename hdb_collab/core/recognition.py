@@ -28,6 +28,10 @@ class RecognitionError(RuntimeError):
     """Recognition cannot answer (no observation yet, or no allowed sequence at the first level)."""
 
 
+class SearchConfigError(ValueError):
+    """A recognition configuration the tree cannot run: it would fail on every window."""
+
+
 @dataclass(frozen=True)
 class RecognitionConfig:
     """Sliding window, search and scoring; ``transition_weight`` is the paper's lambda."""
@@ -50,6 +54,21 @@ class RecognitionConfig:
             raise ValueError(f"transition_weight must be finite and non-negative, got {self.transition_weight}")
         if self.solver not in SOLVERS:
             raise ValueError(f"unknown solver {self.solver!r}; choose one of {list(SOLVERS)}")
+
+
+def check_search(level_sizes: Sequence[int], config: RecognitionConfig) -> None:
+    """Refuse an exhaustive search the tree cannot run (``SearchConfigError``): the first level searched
+    considers all its ``K`` nodes, ``K^window`` sequences, in every window."""
+    if config.solver != "exhaustive":
+        return
+    level = min(config.start_level, len(level_sizes))
+    k, n = level_sizes[level - 1], config.window
+    if k**n > config.max_sequences:
+        raise SearchConfigError(
+            f"solver exhaustive with window {n} cannot run on this model: the first level searched, {level}, "
+            f"has {k} nodes, so {k}^{n} = {k**n} sequences, more than max_sequences={config.max_sequences}; "
+            "use solver dp, a smaller window or a lower start_level"
+        )
 
 
 @dataclass(frozen=True, eq=False)
@@ -166,6 +185,7 @@ class SearchTables:
     ) -> None:
         self.db, self.config = db, config
         levels = db.levels
+        check_search([level.size for level in levels], config)
         if weights is None:
             weights = [transition_weights(level.log_transitions, config.transition_weight) for level in levels]
         self.weights = tuple(weights)

@@ -72,6 +72,7 @@ class LiveModel:
     scaler_scale: np.ndarray | None = None
     node_means: np.ndarray | None = None  # (K, d_h) standardised means of the deepest level's nodes
     cost_scale: float = 1.0  # the raw cost per state the demonstrations themselves reach (its 99th percentile)
+    level_sizes: tuple[int, ...] = ()  # nodes per tree level: what a new search configuration must fit
 
     @classmethod
     def of(
@@ -95,6 +96,7 @@ class LiveModel:
             scaler_mean=db.scaler.mean,
             scaler_scale=db.scaler.scale,
             node_means=db.levels[-1].human_mean_std,
+            level_sizes=tuple(level.size for level in db.levels),
         )
         return replace(model, cost_scale=model.calibrate(db.demonstrations()))
 

@@ -39,6 +39,7 @@ from hdb_collab.core import HierarchicalDatabase, ModelFileError, RecognitionCon
 from hdb_collab.core.demonstrations import first_repeated
 from hdb_collab.core.methods import METHODS
 from hdb_collab.core.model_file import model_sha256
+from hdb_collab.core.recognition import SearchConfigError, check_search
 from hdb_collab.core.stream import MAX_POSE_GAP, check_max_pose_gap
 from hdb_collab.live.accounting import recogniser_line
 from hdb_collab.live.conversions import (
@@ -171,7 +172,8 @@ class RecogniserNode(Node):
         declare(self, "robot_joint_names", [""], "the robot's joints (empty: those on joint_states)")
         diagnostics_period = declare(self, "diagnostics_period", 1.0, "seconds between /diagnostics messages")
         declare(self, "task_min_confidence", 0.9, "announce a new task on hdb/task once this confident (0: at once)")
-        self.config = guard_parameters(self, PARAMETERS, check_parameters, self.apply_parameters, STATIC)
+        self.live: LiveRecognition | None = None
+        self.config = guard_parameters(self, PARAMETERS, self.check_parameters, self.apply_parameters, STATIC)
         self.gate = ConfidenceGate(self.get_parameter("max_cost").value)
 
         self.path_pub = self.create_publisher(JointTrajectory, "hdb/robot_path", STREAM_QOS)
@@ -183,7 +185,6 @@ class RecogniserNode(Node):
         self.create_subscription(String, "hdb/model", self.on_model, MODEL_QOS)
         self.create_timer(diagnostics_period, self.publish_diagnostics)
 
-        self.live: LiveRecognition | None = None
         self.model_in_use: str | None = None
         self.sha: str | None = None
         self.joint_state: tuple[JointState, int] | None = None  # the newest, with its receive time
@@ -211,6 +212,8 @@ class RecogniserNode(Node):
         if self.model_path:
             self.request(self.model_path)
             wait([self.loading])  # ready before the first pose; a failure is logged by take_loaded
+            if isinstance(error := self.loading.exception(), SearchConfigError):
+                raise ValueError(f"model_path {self.model_path}: {error}")  # the parameters are wrong, not the model
             self.take_loaded()
         if self.live is None:
             self.get_logger().warning("no usable model: waiting for one to be announced on hdb/model")
@@ -222,6 +225,13 @@ class RecogniserNode(Node):
         )
 
     # --- parameters ---------------------------------------------------------------------------
+
+    def check_parameters(self, values: dict[str, object]) -> RecognitionConfig:
+        """``check_parameters``, and a search configuration the model in use can run (HDB's)."""
+        config = check_parameters(values)
+        if self.live is not None and values["method"] == "hdb":
+            check_search(self.live.model.level_sizes, config)
+        return config
 
     def apply_parameters(self, config: RecognitionConfig, changed: set[str]) -> None:
         """An accepted change: a new recognition configuration reloads the model in use with it."""

@@ -8,7 +8,15 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from hdb_collab.core import DatabaseConfig, HierarchicalDatabase, RecognitionConfig
-from hdb_collab.core.recognition import hierarchical_search, solve_dp, solve_exhaustive, transition_weights
+from hdb_collab.core.recognition import (
+    Recogniser,
+    SearchConfigError,
+    check_search,
+    hierarchical_search,
+    solve_dp,
+    solve_exhaustive,
+    transition_weights,
+)
 from test.conftest import synthetic_demos
 
 
@@ -71,6 +79,21 @@ def test_infeasible_windows_give_no_solution():
 def test_exhaustive_refuses_an_explosion():
     with pytest.raises(ValueError, match="exceeds max_sequences"):
         solve_exhaustive(np.ones((8, 10)), np.zeros((10, 10)), 1.0, max_sequences=1000)
+
+
+def test_an_exhaustive_search_the_first_level_cannot_run_is_refused_before_any_window(database):
+    """The first level searched considers all its nodes in every window: K^window sequences."""
+    first = min(3, database.depth)
+    k = database.levels[first - 1].size
+    window = next(n for n in range(1, 64) if k**n > 4_000_000)
+    config = RecognitionConfig(window=window, solver="exhaustive")
+    message = rf"solver exhaustive with window {window} .* level searched, {first}, has {k} nodes, so {k}\^{window}"
+    with pytest.raises(SearchConfigError, match=message):
+        Recogniser(database, config)
+    with pytest.raises(SearchConfigError, match=message):
+        check_search([level.size for level in database.levels], config)
+    check_search([level.size for level in database.levels], RecognitionConfig(window=window - 1, solver="exhaustive"))
+    Recogniser(database, RecognitionConfig(window=window))  # dp runs any window
 
 
 @settings(max_examples=40, deadline=None)

@@ -250,3 +250,27 @@ def test_window_updates_that_keep_failing_turn_diagnostics_to_warn_until_one_suc
         driver.wait_for(lambda: driver.count("/hdb/robot_path") > 0, 10, "answers")
         driver.wait_for(lambda: level(began) == DiagnosticStatus.OK, 10, "diagnostics back to OK")
     tally.bad_input("parameter: a search every update fails (told, WARN)")
+
+
+def test_a_search_the_model_cannot_run_is_refused_at_start_and_at_runtime(gshape, tmp_path, tally):
+    """Level 3 of the model, the first searched, has 4 nodes: an exhaustive search of 11 states
+    would score 4^11 sequences in every window, more than max_sequences."""
+    reason = "solver exhaustive with window 11 cannot run on this model: the first level searched, 3, has 4 nodes"
+    with ros_domain() as domain, ProcessGroup(domain, tmp_path / "logs") as group, Driver(domain) as driver:
+        model = ["-p", f"model_path:={gshape.model}"]
+        group.start(
+            "p", node_command("recogniser", "--ros-args", *model, "-p", "solver:=exhaustive", "-p", "window:=11")
+        )
+        code = group.children["p"].wait(120)
+        log = group.log("p", 40)
+        assert code == 1 and reason in log and "Traceback" not in log, f"exit {code}\n{log}"
+        tally.bad_input("parameter at start: an exhaustive search the model cannot run")
+        group.start("hdb_recogniser", node_command("recogniser", "--ros-args", *model, "-p", "solver:=exhaustive"))
+        wait_for_log(group, "hdb_recogniser", "ready: model")
+        (result,) = driver.set_parameters("hdb_recogniser", {"window": 11})
+        assert not result.successful and reason in result.reason, result.reason
+        (result,) = driver.set_parameters("hdb_recogniser", {"window": 6})
+        assert result.successful, result.reason
+        wait_for_log(group, "hdb_recogniser", "using model", count=2)
+        assert group.alive("hdb_recogniser")
+        tally.bad_input("parameter at runtime: an exhaustive search the model cannot run")

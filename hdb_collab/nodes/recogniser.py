@@ -38,7 +38,8 @@ from trajectory_msgs.msg import JointTrajectory
 from hdb_collab.core import HierarchicalDatabase, ModelFileError, RecognitionConfig
 from hdb_collab.core.demonstrations import first_repeated
 from hdb_collab.core.methods import METHODS
-from hdb_collab.core.model_file import file_sha256
+from hdb_collab.core.model_file import model_sha256
+from hdb_collab.core.recognition import SearchConfigError, check_search
 from hdb_collab.core.stream import MAX_POSE_GAP, check_max_pose_gap
 from hdb_collab.live.accounting import recogniser_line
 from hdb_collab.live.conversions import (
@@ -77,6 +78,7 @@ LOW_CONFIDENCE_ACTIONS = ("hold", "none")
 STALE_JOINT_STATE = 0.5  # seconds: an older joint state is not used as the robot's state
 RELOAD = {"method", "method_options", "window", "start_level", "cut_off", "transition_weight", "solver", "max_pose_gap"}
 STARVED = 3  # window restarts in a row without an update: the poses are too far apart to be answered
+FAILING = 3  # failed window updates in a row above which the method cannot answer at all (not one odd window)
 PARAMETERS = (
     "model_path",
     "method",
@@ -101,10 +103,7 @@ STATIC = ("pose_queue_depth", "diagnostics_period")
 
 def load_model(path: str, method: str, config: RecognitionConfig, options: Sequence[str] = ()) -> tuple[LiveModel, str]:
     """Read a model file and make the live model of ``method`` set by ``options`` (runs in the loader thread)."""
-    try:
-        sha = file_sha256(path)
-    except OSError as error:
-        raise ModelFileError(f"model file {path} cannot be read: {error}") from None
+    sha = model_sha256(path)
     db = HierarchicalDatabase.load(path)
     return LiveModel.of(db, method, config, label=path, options=options), sha
 
@@ -173,7 +172,8 @@ class RecogniserNode(Node):
         declare(self, "robot_joint_names", [""], "the robot's joints (empty: those on joint_states)")
         diagnostics_period = declare(self, "diagnostics_period", 1.0, "seconds between /diagnostics messages")
         declare(self, "task_min_confidence", 0.9, "announce a new task on hdb/task once this confident (0: at once)")
-        self.config = guard_parameters(self, PARAMETERS, check_parameters, self.apply_parameters, STATIC)
+        self.live: LiveRecognition | None = None
+        self.config = guard_parameters(self, PARAMETERS, self.check_parameters, self.apply_parameters, STATIC)
         self.gate = ConfidenceGate(self.get_parameter("max_cost").value)
 
         self.path_pub = self.create_publisher(JointTrajectory, "hdb/robot_path", STREAM_QOS)
@@ -185,7 +185,6 @@ class RecogniserNode(Node):
         self.create_subscription(String, "hdb/model", self.on_model, MODEL_QOS)
         self.create_timer(diagnostics_period, self.publish_diagnostics)
 
-        self.live: LiveRecognition | None = None
         self.model_in_use: str | None = None
         self.sha: str | None = None
         self.joint_state: tuple[JointState, int] | None = None  # the newest, with its receive time
@@ -201,6 +200,7 @@ class RecogniserNode(Node):
         self.stage_times = StageTimes()  # of the answers published
         self.last_stamp: int | None = None
         self.last_refusal = ""
+        self.failures_in_a_row, self.last_failure = 0, ""  # window updates failed since the last prediction
         self.last_level = OK
         self.task: str | None = None  # the recognised task, and the method's confidence in it
         self.task_confidence: float | None = None
@@ -212,6 +212,8 @@ class RecogniserNode(Node):
         if self.model_path:
             self.request(self.model_path)
             wait([self.loading])  # ready before the first pose; a failure is logged by take_loaded
+            if isinstance(error := self.loading.exception(), SearchConfigError):
+                raise ValueError(f"model_path {self.model_path}: {error}")  # the parameters are wrong, not the model
             self.take_loaded()
         if self.live is None:
             self.get_logger().warning("no usable model: waiting for one to be announced on hdb/model")
@@ -223,6 +225,13 @@ class RecogniserNode(Node):
         )
 
     # --- parameters ---------------------------------------------------------------------------
+
+    def check_parameters(self, values: dict[str, object]) -> RecognitionConfig:
+        """``check_parameters``, and a search configuration the model in use can run (HDB's)."""
+        config = check_parameters(values)
+        if self.live is not None and values["method"] == "hdb":
+            check_search(self.live.model.level_sizes, config)
+        return config
 
     def apply_parameters(self, config: RecognitionConfig, changed: set[str]) -> None:
         """An accepted change: a new recognition configuration reloads the model in use with it."""
@@ -257,12 +266,17 @@ class RecogniserNode(Node):
             self.loading = self.loader.submit(load_model, path, self.method, self.config, self.method_options)
 
     def on_model(self, msg: String) -> None:
-        path = msg.data
+        """Hand the announcement to the loader thread: hashing a large file takes long, and this thread
+        must stay free for the poses and for Ctrl-C."""
+        self.loader.submit(self.announced, msg.data)
+
+    def announced(self, path: str) -> None:
+        """Load an announced model unless it is the one in use (a late-joining announcement of it)."""
         try:
-            if self.sha is not None and file_sha256(path) == self.sha:
-                return  # the model in use (a late-joining announcement of it)
-        except OSError as error:
-            self.refuse(f"hdb/model announced {path!r}, which cannot be read: {error}")
+            if model_sha256(path) == self.sha:
+                return
+        except ModelFileError as error:
+            self.refuse(f"hdb/model announced {path!r}: {error}")
             return
         self.request(path)
 
@@ -297,6 +311,7 @@ class RecogniserNode(Node):
             self.live.max_pose_gap = self.max_pose_gap
             replayed = self.live.swap(model)
         self.gate.reset()
+        self.failures_in_a_row = 0  # the failures were the previous model's or configuration's
         self.sha, self.model_in_use, self.last_refusal = sha, model.label, ""
         options = "".join(f", {o.strip()}" for o in self.method_options if o.strip())
         self.get_logger().info(
@@ -386,8 +401,10 @@ class RecogniserNode(Node):
             return
         if batch.error is not None:
             self.counts["failed"] += 1
+            self.failures_in_a_row, self.last_failure = self.failures_in_a_row + 1, batch.error
             log.warning(f"no prediction for this window: {batch.error}", throttle_duration_sec=THROTTLE)
             return
+        self.failures_in_a_row = 0
         live, prediction = self.live, batch.prediction
         verdict = self.gate.judge(live.model, prediction, live.recent_states)
         if not verdict.confident:
@@ -474,6 +491,8 @@ class RecogniserNode(Node):
             return ERROR, f"the model's joints {list(self.live.model.joint_names)} are not the robot's {robot}"
         if self.live.restarts_in_a_row >= STARVED:
             return WARN, self.starved_message()
+        if self.failures_in_a_row > FAILING:
+            return WARN, f"no answers: the last {self.failures_in_a_row} predictions failed: {self.last_failure}"
         if self.gate.low:
             return (
                 WARN,
@@ -506,6 +525,7 @@ class RecogniserNode(Node):
             "withheld_low_confidence": self.counts["withheld"],
             "holds_sent": self.counts["holds"],
             "prediction_failures": self.counts["failed"],
+            "prediction_failures_in_a_row": self.failures_in_a_row,
             "window_restarts": live.restarts if live else 0,
             "clock_jumps_backwards": live.clock_jumps if live else 0,
             "window_restarts_in_a_row": live.restarts_in_a_row if live else 0,

@@ -68,16 +68,6 @@ def joint_values(names: Sequence[str], values: Sequence[float], wanted: Sequence
     return np.asarray(values, dtype=float)[[index[name] for name in wanted]]
 
 
-def joint_state_arrays(joint_state: object, wanted: Sequence[str]) -> tuple[np.ndarray, np.ndarray | None]:
-    """Positions ``(J,)`` of ``wanted`` joints from a ``sensor_msgs/JointState``, velocities if it has them."""
-    names = list(joint_state.name)
-    positions = joint_values(names, joint_state.position, wanted, "JointState.position")
-    velocities = None
-    if len(joint_state.velocity) == len(names) and len(names) > 0:
-        velocities = joint_values(names, joint_state.velocity, wanted, "JointState.velocity")
-    return positions, velocities
-
-
 def durations_ns(times: np.ndarray) -> np.ndarray:
     """Seconds from the start as integer nanoseconds."""
     return np.round(np.asarray(times, dtype=float) * NS).astype(np.int64)

@@ -79,7 +79,8 @@ def start_state(
     ahead: float,
     config: SafetyConfig,
 ) -> tuple[np.ndarray, np.ndarray | None, str]:
-    """The joints measured at ``positions`` ``(J,)`` moved on ``ahead`` s at ``velocities`` ``(J,)``
+    """The joints measured at ``positions`` ``(J,)`` moved on ``ahead`` s (each joint its own, or one
+    for all) at ``velocities`` ``(J,)``
     (None, or not finite: not moved, None), those velocities, within the speed limits, and what was
     clipped ("" if nothing).
 
@@ -104,7 +105,7 @@ def start_state(
         raise UnsafeStart(f"{clipped} (limit_mode refuse)")
     if clipped:
         velocities = np.clip(velocities, -speed, speed)
-    return (positions + velocities * ahead if ahead else positions), velocities, clipped
+    return positions + velocities * ahead, velocities, clipped
 
 
 def safety_problems(

@@ -47,11 +47,11 @@ from hdb_collab.live.conversions import (
     ConversionError,
     encode_joint_trajectory,
     encode_path,
-    joint_state_arrays,
     path_points,
     pose_position,
     stamp_ns,
 )
+from hdb_collab.live.joint_states import JointStates
 from hdb_collab.live.latency import StageTimes
 from hdb_collab.live.recognition import ConfidenceGate, LiveModel, LiveRecognition, check_method_options
 from hdb_collab.live.worker import Batch, PoseInbox, RecognitionWorker, Sample
@@ -187,7 +187,7 @@ class RecogniserNode(Node):
 
         self.model_in_use: str | None = None
         self.sha: str | None = None
-        self.joint_state: tuple[JointState, int] | None = None  # the newest, with its receive time
+        self.joint_states = JointStates()  # each joint's newest value, from every publisher
         self.loader = ThreadPoolExecutor(max_workers=1, thread_name_prefix="model_loader")
         self._load_lock = threading.Lock()
         self.loading: Future | None = None
@@ -251,8 +251,8 @@ class RecogniserNode(Node):
         named = [j for j in self.get_parameter("robot_joint_names").value if j]
         if named:
             return named
-        if self.joint_state is not None:
-            return list(self.joint_state[0].name)
+        if self.joint_states.names:
+            return self.joint_states.names
         return None
 
     def expected_frame(self) -> str:
@@ -323,35 +323,45 @@ class RecogniserNode(Node):
     # --- input --------------------------------------------------------------------------------
 
     def on_joint_state(self, msg: JointState) -> None:
-        self.joint_state = (msg, now_ns(self))
+        try:
+            self.joint_states.update(msg.name, msg.position, msg.velocity, stamp_ns(msg.header.stamp), now_ns(self))
+        except ConversionError as error:
+            self.get_logger().warning(f"a joint_states message not used: {error}", throttle_duration_sec=THROTTLE)
+            return
         live = self.live
-        if live is not None and not set(live.model.joint_names) <= set(msg.name):
+        if live is not None and not set(live.model.joint_names) <= set(self.joint_states.names):
             self.get_logger().error(
-                f"joint_states names {list(msg.name)}, the model in use is built for {list(live.model.joint_names)}: "
-                "its paths cannot be executed by this robot; announce a model built for its joints",
+                f"joint_states names {self.joint_states.names}, the model in use is built for "
+                f"{list(live.model.joint_names)}: its paths cannot be executed by this robot; announce a model "
+                "built for its joints",
                 throttle_duration_sec=THROTTLE,
             )
 
     def robot_state(self) -> np.ndarray | None:
-        """The robot's latest state ``[p, v, ...]`` in the model's joints, if known and fresh."""
-        held, live = self.joint_state, self.live
-        if held is None or live is None:
-            return None
-        msg, received = held
-        if (now_ns(self) - received) / NS > STALE_JOINT_STATE:
+        """The robot's latest state ``[p, v, ...]`` in the model's joints, if known and fresh.
+
+        Velocities a driver does not measure (none, or NaN) count as 0; positions must be finite.
+        """
+        live = self.live
+        if live is None:
             return None
         try:
-            positions, velocities = joint_state_arrays(msg, live.model.joint_names)
-        except ConversionError as error:
+            state = self.joint_states.reading(live.model.joint_names)
+        except ConversionError:
+            return None  # joints never heard: on_joint_state says so
+        if np.any((now_ns(self) - state.received_ns) / NS > STALE_JOINT_STATE):
+            return None
+        if not np.all(np.isfinite(state.positions)):
             self.get_logger().warning(
-                f"joint_states not used as the robot's state: {error}", throttle_duration_sec=THROTTLE
+                f"joint_states not used as the robot's state: non-finite positions {state.positions.tolist()}",
+                throttle_duration_sec=THROTTLE,
             )
             return None
-        state = np.zeros(2 * positions.shape[0])
-        state[0::2] = positions
-        if velocities is not None:
-            state[1::2] = velocities
-        return state if np.all(np.isfinite(state)) else None
+        robot = np.zeros(2 * state.positions.shape[0])
+        robot[0::2] = state.positions
+        if state.velocities is not None:
+            robot[1::2] = state.velocities
+        return robot
 
     def on_pose(self, msg: PoseStamped) -> None:
         """Queue the pose for the recognition thread (never blocks, never predicts)."""

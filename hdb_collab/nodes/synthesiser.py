@@ -44,9 +44,9 @@ from hdb_collab.live.conversions import (
     ConversionError,
     decode_joint_trajectory,
     encode_joint_trajectory,
-    joint_state_arrays,
     stamp_ns,
 )
+from hdb_collab.live.joint_states import JointStates
 from hdb_collab.live.latency import StageTimes
 from hdb_collab.live.planning import (
     DEFAULT_OUTPUT_PERIOD,
@@ -160,7 +160,7 @@ class SynthesiserNode(Node):
         self.create_subscription(JointTrajectory, "hdb/robot_path", self.on_path, STREAM_QOS, raw=True)
         self.create_subscription(JointState, "joint_states", self.on_joint_state, sensor_qos(10))
         self.create_timer(diagnostics_period, self.publish_diagnostics)
-        self.joint_state: tuple[JointState, int] | None = None  # the newest, with its receive time
+        self.joint_states = JointStates()  # each joint's newest value, from every publisher
         self.published = self.rejected = self.malformed = self.too_old = self.clipped = 0
         self.no_start: dict[str, int] = {}
         self.last_problem = ""
@@ -195,7 +195,11 @@ class SynthesiserNode(Node):
         return self.slot.superseded
 
     def on_joint_state(self, msg: JointState) -> None:
-        self.joint_state = (msg, now_ns(self))
+        try:
+            self.joint_states.update(msg.name, msg.position, msg.velocity, stamp_ns(msg.header.stamp), now_ns(self))
+        except ConversionError as error:
+            self.last_problem = f"a joint_states message not used: {error}"
+            self.get_logger().warning(self.last_problem, throttle_duration_sec=THROTTLE)
 
     def on_path(self, data: bytes) -> None:
         self.slot.put(data)  # the worker takes the newest (decoded there: the executor only queues)
@@ -209,29 +213,30 @@ class SynthesiserNode(Node):
         Raises ``NoStart`` when there is no joint state, it is stale, lacks a joint, is not finite
         or gives no safe start.
         """
-        if self.joint_state is None:
+        if self.joint_states.newest_received_ns is None:
             raise NoStart("missing", "no joint_states received yet")
-        msg, received = self.joint_state
-        now, state_stamp = now_ns(self), stamp_ns(msg.header.stamp)
-        age, since = (now - received) / NS, "arrived"
-        # A state measured long ago is stale however late it arrived (a stalled process hands it on
-        # late): judged by its stamp too, when the stamp is on this node's clock.
-        if state_stamp and abs(received - state_stamp) <= CLOCK_AGREEMENT * NS and now - state_stamp > now - received:
-            age, since = (now - state_stamp) / NS, "was stamped"
-        if age > self.max_age:
-            raise NoStart(
-                "stale",
-                f"joint_states is stale: the newest {since} {age:.2f} s ago (max_joint_state_age {self.max_age})",
-            )
         try:
-            positions, velocities = joint_state_arrays(msg, names)
+            state = self.joint_states.reading(names)
         except ConversionError as error:
             raise NoStart("joints missing", f"joint_states does not give the path's joints: {error}") from None
+        now, stamps, received = now_ns(self), state.stamps_ns, state.received_ns
+        # A state measured long ago is stale however late it arrived (a stalled process hands it on
+        # late): judged by its stamp too, when the stamp is on this node's clock.
+        by_stamp = (stamps != 0) & (np.abs(received - stamps) <= CLOCK_AGREEMENT * NS) & (stamps < received)
+        ages = (now - np.where(by_stamp, stamps, received)) / NS
+        oldest = int(np.argmax(ages))
+        if ages[oldest] > self.max_age:
+            since = "was stamped" if by_stamp[oldest] else "arrived"
+            raise NoStart(
+                "stale",
+                f"joint_states is stale: {names[oldest]}'s newest {since} {ages[oldest]:.2f} s ago "
+                f"(max_joint_state_age {self.max_age})",
+            )
+        positions, velocities = state.positions, state.velocities
         if not np.all(np.isfinite(positions)):
             raise NoStart("not finite", f"joint_states has non-finite positions {positions.tolist()} for {names}")
-        ahead = 0.0
-        if state_stamp != 0 and stamp != 0:
-            ahead = np.clip((stamp - state_stamp) / NS, -self.max_extrapolation, self.max_extrapolation)
+        limit = self.max_extrapolation
+        ahead = np.where((stamps != 0) & (stamp != 0), np.clip((stamp - stamps) / NS, -limit, limit), 0.0)
         try:
             positions, velocities, clipped = start_state(names, positions, velocities, ahead, safety)
         except UnsafeStart as error:
@@ -306,9 +311,10 @@ class SynthesiserNode(Node):
 
     def publish_diagnostics(self) -> None:
         state = "no joint_states yet"
-        if self.joint_state is not None:
-            state = f"newest {(now_ns(self) - self.joint_state[1]) / NS:.2f} s ago"
-        fresh = self.joint_state is not None and (now_ns(self) - self.joint_state[1]) / NS <= self.max_age
+        newest = self.joint_states.newest_received_ns
+        if newest is not None:
+            state = f"newest {(now_ns(self) - newest) / NS:.2f} s ago"
+        fresh = newest is not None and (now_ns(self) - newest) / NS <= self.max_age
         level, message = (OK, "synthesising") if fresh else (WARN, f"no trajectory from an unknown start: {state}")
         values = {
             "paths_received": self.slot.received,

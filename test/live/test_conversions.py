@@ -6,7 +6,6 @@ import pytest
 from hdb_collab.live.conversions import (
     ConversionError,
     check_axes,
-    joint_state_arrays,
     joint_trajectory_arrays,
     path_points,
     pose_position,
@@ -32,19 +31,6 @@ def test_pose_positions_are_read_along_the_axes():
         check_axes(["x", "w"])
     with pytest.raises(ConversionError):
         check_axes(["x", "x"])
-
-
-def test_joint_states_are_matched_by_name():
-    state = NS(name=["b", "a", "c"], position=[2.0, 1.0, 3.0], velocity=[0.2, 0.1, 0.3])
-    positions, velocities = joint_state_arrays(state, ["a", "b"])
-    np.testing.assert_array_equal(positions, [1.0, 2.0])
-    np.testing.assert_array_equal(velocities, [0.1, 0.2])
-    no_velocity = NS(name=["a", "b"], position=[1.0, 2.0], velocity=[])
-    assert joint_state_arrays(no_velocity, ["a"])[1] is None
-    with pytest.raises(ConversionError, match=r"\['d'\] missing"):
-        joint_state_arrays(state, ["a", "d"])
-    with pytest.raises(ConversionError, match="2 values for 3"):
-        joint_state_arrays(NS(name=["a", "b", "c"], position=[1.0, 2.0], velocity=[]), ["a"])
 
 
 def test_joint_trajectories_read_back_from_the_encoding():

@@ -106,8 +106,8 @@ def test_the_synthesiser_and_the_robot_skip_what_they_cannot_use(context):
         synthesiser.on_joint_state(JointState(name=["joint_1"], position=[0.0]))
         on_path(path)  # joint_2 missing: logged
         synthesiser.on_joint_state(JointState(name=["joint_1", "joint_1", "joint_2"], position=[0.0, 2.0, 0.0]))
-        on_path(path)  # joint_1 named twice: which is it? logged
-        assert "names joint 'joint_1' more than once" in synthesiser.last_problem
+        assert "names joint 'joint_1' more than once" in synthesiser.last_problem  # which is it? not used
+        on_path(path)  # joint_2 still unknown: logged
         synthesiser.on_joint_state(JointState(name=["joint_2", "joint_1"], position=[0.0, 0.0]))
         on_path(trajectory(["joint_1", "joint_2"], [], np.zeros((0, 2))))  # no points: logged
         on_path(path[: len(path) // 2])  # truncated bytes: logged

@@ -204,14 +204,29 @@ def test_a_tracker_too_slow_to_answer_is_told_why(rig, gshape, tally):
     tally.bad_input("pose: tracker slower than max_pose_gap (told, WARN)")
 
 
-def test_a_pose_far_outside_the_demonstrations_sends_one_hold_and_reports_low_confidence(rig, gshape, tally):
+@pytest.mark.parametrize(
+    ("velocities", "gripper"),
+    [(None, False), ([np.nan, np.nan], False), (None, True)],
+    ids=["no velocities", "NaN velocities", "a gripper publishing apart, last"],
+)
+def test_a_pose_far_outside_the_demonstrations_sends_one_hold_and_reports_low_confidence(
+    rig, gshape, tally, velocities, gripper
+):
+    """Drivers that do not measure velocity publish NaN, and a gripper's driver may publish its own
+    joint_states: the arm's positions are known either way, and the hold is sent (it was not)."""
     group, driver = rig
-    driver.joints(JOINTS, [1.5, -2.5])
+
+    def robot_speaks() -> None:
+        driver.joints(JOINTS, [1.5, -2.5], velocities)
+        if gripper:
+            driver.joints(["gripper"], [0.02])
+
+    robot_speaks()
     driver.stream(segment(gshape, 600, 40), gshape.period)
     before = counters(driver, settled(driver))
     span = np.ptp(gshape.human, axis=0)
     far = segment(gshape, 640, 100) + 3 * span
-    driver.joints(JOINTS, [1.5, -2.5])
+    robot_speaks()
     began = driver.now_ns()
     stamps = driver.stream(far, gshape.period, steady=True)  # one restart only: the pause before
     driver.wait_for(lambda: level(driver, began) == DiagnosticStatus.WARN, 10, "a low-confidence warning")
@@ -231,6 +246,7 @@ def test_a_pose_far_outside_the_demonstrations_sends_one_hold_and_reports_low_co
     assert len(holds) == 1 and np.allclose(holds[0].trajectory()[2][0], [1.5, -2.5])
     assert len(answered) - len(holds) <= 4  # only while the window still held states near the demonstrations
     assert "low confidence: hold sent" in group.log("hdb_recogniser", 300)
+    assert "cannot be executed by this robot" not in group.log("hdb_recogniser", 300)
     # Back near the demonstrations: answered again, and the diagnostics say OK.
     began = driver.now_ns()
     stamps = driver.stream(segment(gshape, 740, 80), gshape.period)

@@ -6,6 +6,7 @@ the synthesiser sent, refused and why is read from ``joint_trajectory`` and ``/d
 
 from __future__ import annotations
 
+import threading
 import time
 
 import numpy as np
@@ -120,6 +121,32 @@ def test_a_fresh_joint_state_gives_a_safe_trajectory_clamped_into_the_limits(rig
     assert safety_problems(names, times, positions, velocities, np.array([1.0, -1.0]), SafetyConfig(LIMITS)) == []
     assert positions.max() <= 10.0 and positions.min() >= -10.0 and np.abs(velocities).max() <= 5.0 + 1e-6
     tally.bad_input("robot: path beyond the position and speed limits (clamped)")
+
+
+def test_an_arm_and_a_gripper_publishing_apart_on_joint_states_make_one_robot(rig, tally):
+    """The newest message was the robot's state: with a gripper's driver speaking last, the arm's
+    joints were missing and no trajectory was made."""
+    group, driver = rig
+    driver.keep_joints(JOINTS, [1.0, -1.0], rate=20.0)  # as the tests around it leave the robot
+    stop = threading.Event()
+
+    def gripper() -> None:
+        while not stop.wait(0.002):
+            driver.joints(["gripper"], [0.02])
+
+    thread = threading.Thread(target=gripper, daemon=True)
+    thread.start()
+    try:
+        before = values(driver)
+        stamps = [send_path(driver) for _ in range(5)]
+        after = values(driver)
+    finally:
+        stop.set()
+        thread.join()
+    assert all(answered(driver, stamp) for stamp in stamps), after["last_problem"]
+    missing = "no_start_joints_missing"
+    assert int(after.get(missing, 0)) == int(before.get(missing, 0)), after
+    tally.bad_input("robot: an arm and a gripper publishing apart on joint_states")
 
 
 def test_a_malformed_path_is_refused(rig, tally):

@@ -27,6 +27,11 @@ from hdb_collab.live.safety import SafetyConfig, beyond_magnitude
 DEFAULT_OUTPUT_PERIOD = 0.05
 
 
+# What one trajectory may hold: planning time, memory and the message grow with it (a 1e5 s path
+# at 0.05 s once took 5 s and 2.4 GB).
+MAX_TRAJECTORY_POINTS = 100_000
+
+
 class PlanningError(ValueError):
     """No valid trajectory could be made (the message says why)."""
 
@@ -244,6 +249,11 @@ def _before_first_point(
             f"{needs[joint]:.6g} s at its limit {speed[joint]:.6g} (limit_mode refuse)"
         )
     duration = max(duration, period)
+    if duration / period > MAX_TRAJECTORY_POINTS:  # speed limits near 0 stretch it without bound
+        raise PlanningError(
+            f"the approach to the first point would take {duration:.6g} s at the speed limits: "
+            f"{duration / period:.6g} points at the output period, more than {MAX_TRAJECTORY_POINTS}"
+        )
     tail = plan_trajectory(path, joint_names, first, None, period)
     if safety is not None and safety.mode == "clamp":
         tail = limit_trajectory(tail, joint_names, safety.limits)  # here, not with the approach

@@ -50,6 +50,7 @@ from hdb_collab.live.joint_states import JointStates
 from hdb_collab.live.latency import StageTimes
 from hdb_collab.live.planning import (
     DEFAULT_OUTPUT_PERIOD,
+    MAX_TRAJECTORY_POINTS,
     PathError,
     PlanningError,
     plan_from,
@@ -74,9 +75,6 @@ from hdb_collab.nodes.common import (
     spin,
 )
 
-# What one trajectory may hold: planning time, memory and the message grow with it (a 1e5 s path
-# at 0.05 s once took 5 s and 2.4 GB).
-MAX_TRAJECTORY_POINTS = 100_000
 HOLD = 0.2  # a trajectory lasts at least this long (s) beyond now, held at its goal: it does not end in the past
 # Seconds within which a joint state's stamp and its arrival agree when both read one clock; stamps
 # further off (a bag replayed without --restamp, another machine's clock) are not used for its age.

@@ -202,6 +202,16 @@ def test_under_a_speed_limit_only_the_approach_is_late():
     assert make_safe(slowed, JOINTS, np.zeros(2), fast).times[-1] == pytest.approx(slowed.times[-1])
 
 
+@pytest.mark.parametrize("limit", [1e-5, 1e-160])
+def test_an_approach_the_speed_limits_stretch_beyond_a_trajectorys_points_is_refused(limit):
+    """0.6 rad at 1e-5 rad/s took 112 500 s: 2.25 million points planned for 8 s; at 1e-160 numpy
+    could not allocate them and the error escaped the node's handling."""
+    path, due = robot_path(JOINTS, STEADY.times + 0.3, STEADY.points, 60.0)
+    crawling = SafetyConfig(JointLimits(("*",), (-np.inf,), (np.inf,), (limit,)), "clamp")
+    with pytest.raises(PlanningError, match=r"the approach to the first point would take .* more than 100000"):
+        plan_from(path, 0.0, JOINTS, np.zeros(2), None, 0.05, delay=due, safety=crawling)
+
+
 def test_in_refuse_mode_an_approach_too_fast_for_the_limits_is_refused_and_named():
     path, due = robot_path(JOINTS, STEADY.times + 0.3, STEADY.points, 60.0)
     refuse = SafetyConfig(LIMITED, "refuse")

@@ -18,6 +18,7 @@ import numpy as np
 from hdb_collab.core.demonstrations import first_repeated
 from hdb_collab.core.trajectory import Trajectory
 
+MAX_SECONDS = 2.0**31  # a Duration's int32 seconds: time scaled past it would be sent garbled
 FLOAT_EPSILON = float(np.finfo(np.float32).eps)  # the controller's zero for the final velocity
 ANY_JOINT = "*"
 
@@ -62,6 +63,8 @@ def check_joint_trajectory(
         problems.append(f"time_from_start not strictly increasing between points {bad} and {bad + 1}")
     if np.any(times < 0):
         problems.append("negative time_from_start")
+    if np.any(times >= MAX_SECONDS):
+        problems.append(f"time_from_start {np.max(times):.6g} s beyond a message's range (2^31 s)")
     for field, values, required in (
         ("positions", positions, True),
         ("velocities", velocities, False),

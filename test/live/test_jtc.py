@@ -87,3 +87,11 @@ def test_point_fields_a_decoder_drops_are_rejected_as_the_controller_rejects_the
         f"point 2 has {len(names) + 1} accelerations for {len(names)} joints",
         "point 0 has effort, which is not supported",
     ]
+
+
+def test_a_time_beyond_a_messages_range_is_rejected():
+    """Time scaled past 2^31 s (a Duration's int32 seconds) was encoded garbled."""
+    names, times, positions, velocities = valid()
+    assert check_joint_trajectory(names, times * 1e11, positions, velocities) == [
+        "time_from_start 2e+10 s beyond a message's range (2^31 s)"
+    ]

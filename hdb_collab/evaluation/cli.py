@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import functools
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 from hdb_collab.core.methods import METHODS, make_method, method_arguments
@@ -58,6 +59,18 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
+def check_run(methods: Sequence[str], specs: Sequence[str], jobs: int, timing: str = "recorded") -> None:
+    """What an evaluation command refuses before it runs (``ValueError``, the reason for its usage
+    error): a method not registered, a spec that loads no data, fewer than one job."""
+    unknown = [name for name in methods if name not in METHODS]
+    if unknown:
+        raise ValueError(f"unknown method(s) {unknown}; registered methods: {', '.join(sorted(METHODS))} or all")
+    if jobs < 1:
+        raise ValueError(f"--jobs must be at least 1, got {jobs}")
+    for spec in specs:
+        load_pair(spec, timing)  # DemonstrationError names an unknown shape or family
+
+
 def main(argv: list[str] | None = None) -> int:
     arguments = parser()
     args = arguments.parse_args(argv)
@@ -72,13 +85,7 @@ def main(argv: list[str] | None = None) -> int:
             update_every=args.update_every,
             multi=args.multi,
         )
-        unknown = [name for name in config.methods if name not in METHODS]
-        if unknown:
-            raise ValueError(f"unknown method(s) {unknown}; registered methods: {', '.join(sorted(METHODS))} or all")
-        if args.jobs < 1:
-            raise ValueError(f"--jobs must be at least 1, got {args.jobs}")
-        for pair in config.pairs:
-            load_pair(pair, config.timing)  # DemonstrationError names an unknown shape
+        check_run(config.methods, config.pairs, args.jobs, config.timing)
         options: dict[str, list[str]] = {}
         for name, setting in args.option:
             if name not in config.methods:

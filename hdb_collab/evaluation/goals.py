@@ -34,6 +34,7 @@ from hdb_collab.core.methods import METHODS
 from hdb_collab.core.metrics import arc_length_mse
 from hdb_collab.datasets import load_pair
 from hdb_collab.datasets.handover import PREFIX, SPECS, HandoverConfig, HandoverDemo, generated
+from hdb_collab.evaluation.cli import check_run
 from hdb_collab.evaluation.runner import PROTOCOLS, EvaluationConfig, run_closed_loop, run_paper
 
 TOLERANCE = 0.03  # metres: the handover target's "within 3 cm"
@@ -167,13 +168,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--tolerance", type=float, default=TOLERANCE, help="data units (default 3 cm)")
     args = parser.parse_args(argv)
     methods = sorted(METHODS) if args.methods == ["all"] else args.methods
-    if unknown := [name for name in methods if name not in METHODS]:
-        parser.error(f"unknown method(s) {unknown}; registered methods: {', '.join(sorted(METHODS))} or all")
-    if args.jobs < 1:
-        parser.error(f"--jobs must be at least 1, got {args.jobs}")
     try:
-        for spec in args.specs:
-            load_pair(spec)  # DemonstrationError names an unknown spec
+        check_run(methods, args.specs, args.jobs)
     except ValueError as error:
         parser.error(str(error))
     rows = evaluate_goals(args.specs, methods, args.jobs)

@@ -101,9 +101,12 @@ PARAMETERS = (
 STATIC = ("pose_queue_depth", "diagnostics_period")
 
 
-def load_model(path: str, method: str, config: RecognitionConfig, options: Sequence[str] = ()) -> tuple[LiveModel, str]:
-    """Read a model file and make the live model of ``method`` set by ``options`` (runs in the loader thread)."""
-    sha = model_sha256(path)
+def load_model(
+    path: str, method: str, config: RecognitionConfig, options: Sequence[str] = (), sha: str | None = None
+) -> tuple[LiveModel, str]:
+    """Read a model file and make the live model of ``method`` set by ``options`` (runs in the loader
+    thread); ``sha``: the file's hash, when the caller has just taken it."""
+    sha = sha or model_sha256(path)
     db = HierarchicalDatabase.load(path)
     return LiveModel.of(db, method, config, label=path, options=options), sha
 
@@ -260,10 +263,10 @@ class RecogniserNode(Node):
 
     # --- models -------------------------------------------------------------------------------
 
-    def request(self, path: str) -> None:
+    def request(self, path: str, sha: str | None = None) -> None:
         self.get_logger().info(f"loading model {path}")
         with self._load_lock:
-            self.loading = self.loader.submit(load_model, path, self.method, self.config, self.method_options)
+            self.loading = self.loader.submit(load_model, path, self.method, self.config, self.method_options, sha)
 
     def on_model(self, msg: String) -> None:
         """Hand the announcement to the loader thread: hashing a large file takes long, and this thread
@@ -273,12 +276,12 @@ class RecogniserNode(Node):
     def announced(self, path: str) -> None:
         """Load an announced model unless it is the one in use (a late-joining announcement of it)."""
         try:
-            if model_sha256(path) == self.sha:
-                return
+            sha = model_sha256(path)
         except ModelFileError as error:
             self.refuse(f"hdb/model announced {path!r}: {error}")
             return
-        self.request(path)
+        if sha != self.sha:
+            self.request(path, sha)  # hashed once: a model file is read in full for it
 
     def refuse(self, reason: str) -> None:
         kept = f"keeping {self.model_in_use}" if self.model_in_use else "no model in use, waiting for an announcement"

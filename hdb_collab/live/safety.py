@@ -76,13 +76,12 @@ def start_state(
     joint_names: Sequence[str],
     positions: np.ndarray,
     velocities: np.ndarray | None,
-    ahead: float,
+    ahead: float | np.ndarray,
     config: SafetyConfig,
 ) -> tuple[np.ndarray, np.ndarray | None, str]:
-    """The joints measured at ``positions`` ``(J,)`` moved on ``ahead`` s (each joint its own, or one
-    for all) at ``velocities`` ``(J,)``
-    (None, or not finite: not moved, None), those velocities, within the speed limits, and what was
-    clipped ("" if nothing).
+    """The joints measured at ``positions`` ``(J,)`` moved on ``ahead`` s (one for all, or each
+    joint its own ``(J,)``) at ``velocities`` ``(J,)`` (None, or not finite: not moved, None), those
+    velocities, within the speed limits, and what was clipped ("" if nothing).
 
     A velocity over its limit (a spike in the measurement) is clipped to it (``clamp``) or refused
     (``refuse``): moved on at 50 rad/s for 0.1 s, the trajectory started 5 rad from the joints. So

@@ -1,4 +1,4 @@
-"""Evidence for the README: the folds where a method fails worst, with every method's answers drawn.
+"""Evidence for the docs: the folds where a method fails worst, with every method's answers drawn.
 
 Reads a results.json written by ``hdb_evaluate`` (paper protocol), picks the ``--count`` folds
 with the largest mean MSE of ``--method`` over the conditions, replays them exactly as the runner

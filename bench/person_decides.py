@@ -1,7 +1,7 @@
 """Tables and figures of the benchmarks where the person decides (coupled LASA pairs, 3-D handovers).
 
 Reads the runner's results.json of every run and the goal errors (``hdb_collab.evaluation.goals``)
-from ``--results`` (the layout the README's commands write), writes compact summaries (no per-run
+from ``--results`` (the layout the commands of docs/HDB_TRACK.md write), writes compact summaries (no per-run
 records: those are reproduced by the commands), figures and ``tables.md`` to ``--out``.
 """
 
@@ -44,7 +44,7 @@ def pair_means(doc: dict, key: str) -> dict[str, dict[str, float]]:
 
 
 def compact(doc: dict) -> dict:
-    """What the README quotes: summary, executed per fold, per-pair means per condition."""
+    """What docs/HDB_TRACK.md quotes: summary, executed per fold, per-pair means per condition."""
     means = {
         m: {
             p: {

@@ -1,4 +1,4 @@
-"""Hyper-parameter search by the evaluation's own LOOCV on the default pairs (README, "Hyper-parameters").
+"""Hyper-parameter search by the evaluation's own LOOCV on the default pairs (docs/EVALUATION.md, "Hyper-parameters").
 
 Every configuration of a method's grid is evaluated on all default pairs and folds (paper
 protocol, recorded timing unless told otherwise) and scored by its mean MSE over pairs, folds and

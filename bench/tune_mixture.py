@@ -3,7 +3,7 @@
 Each of the 70 demonstrations is left out of ``load_tasks(DEFAULT_PAIRS)``, the mixture is
 fitted on the other 69 with each ``selection_noise`` given (a fraction of the pooled human std),
 and the left-out human movement is observed up to each condition. Prints the accuracy per
-condition; the README quotes it. ``python bench/tune_mixture.py 0.03 0.1 0.3 1.0``.
+condition; docs/HDB_TRACK.md quotes it. ``python bench/tune_mixture.py 0.03 0.1 0.3 1.0``.
 """
 
 from __future__ import annotations

@@ -23,7 +23,7 @@ from hdb_collab.core.demonstrations import Demonstration, check_consistent
 class DatabaseConfig:
     """When to stop splitting; ``seed`` makes every build of the same demos identical.
 
-    The defaults were chosen by LOOCV on the ten default LASA pairs (README, "Hyper-parameters").
+    The defaults were chosen by LOOCV on the ten default LASA pairs (docs/EVALUATION.md, "Hyper-parameters").
     """
 
     min_node_size: int = 200

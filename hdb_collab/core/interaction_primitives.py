@@ -31,7 +31,7 @@ class IPConfig:
     (scale-free shrinkage: weights and goals have different units); ``observation_noise`` is the
     std of an observed human position as a fraction of the training positions' std.
     ``duration_margin`` widens the demonstrated durations that bound the DTW time scale. The
-    defaults were chosen by LOOCV on the ten default LASA pairs (README, "Hyper-parameters").
+    defaults were chosen by LOOCV on the ten default LASA pairs (docs/EVALUATION.md, "Hyper-parameters").
     """
 
     n_basis: int = 20
@@ -275,7 +275,7 @@ class InteractionPrimitives:
         )
 
 
-SELECTION_NOISE = 0.1  # the mixture's task-scoring noise, a fraction of the pooled human std (README)
+SELECTION_NOISE = 0.1  # the mixture's task-scoring noise, a fraction of the pooled human std (docs/HDB_TRACK.md)
 
 
 class IPMixture:

@@ -39,7 +39,7 @@ _NEGLIGIBLE = 1e-3  # posterior, relative to the best task's, below which a task
 
 @dataclass(frozen=True)
 class TrackingConfig:
-    """Alignment model, demonstration weights, pace and conditioning (chosen by LOOCV; README)."""
+    """Alignment model, demonstration weights, pace and conditioning (chosen by LOOCV; docs/HDB_TRACK.md)."""
 
     emission_scale: float = 1.0  # std of an observed human state around a sample's, standardised units
     step_log_probs: tuple[float, float, float] = (-1.0, 0.0, -1.0)  # stay, advance one sample, skip one
@@ -47,7 +47,7 @@ class TrackingConfig:
     sharpness: float = 3.0  # demo weights ~ exp(sharpness * mean log-likelihood per observed sample)
     # Samples of prior belief in the demonstrated pace. Strong: the alignment already follows the
     # person's phase, and extrapolating a pace measured on a few hundred samples rushed the robot in
-    # closed loop (LOOCV on the ten default pairs, 20 / 100 / 400 / 1000 / 3000; README).
+    # closed loop (LOOCV on the ten default pairs, 20 / 100 / 400 / 1000 / 3000; docs/HDB_TRACK.md).
     pace_prior: float = 1000.0
     pace_bounds: tuple[float, float] = (0.5, 2.0)  # the person's pace relative to a demonstration
     path_points: int = 100
@@ -62,7 +62,7 @@ class TrackingConfig:
     noise_phases: int = 20  # phases at which the robot noise level is chosen by leave-one-out
     noise_smoothing: int = 1  # neighbouring phases on either side whose leave-one-out errors a choice pools
     # Along-path noise: this fraction of the remaining duration at robot speed (LOOCV on the ten
-    # default pairs over 0 / 0.1 / 0.2 / 0.3 / 0.5 by the mean MSE over conditions, both protocols; README).
+    # default pairs over 0 / 0.1 / 0.2 / 0.3 / 0.5 by the mean MSE over conditions, both protocols; docs/HDB_TRACK.md).
     phase_uncertainty: float = 0.2
     state_beam: float = 30.0  # nats below its demonstration's best at which an alignment state is dropped
     demo_beam: float = 12.0  # tempered log-weight below its task's best at which a demonstration is dropped
@@ -72,7 +72,7 @@ class TrackingConfig:
     task_beam: float = np.inf
     # The answer blends the answers of this many most probable tasks by their posterior (1: the most
     # probable task alone): under doubt between tasks the posterior mean has the least expected
-    # squared error (multi-task LOOCV, README), and the count bounds the cost of an update.
+    # squared error (multi-task LOOCV, docs/HDB_TRACK.md), and the count bounds the cost of an update.
     blend_tasks: int = 3
     use_human: bool = True  # False: the ablation, the elapsed time alone drives the alignment
 
@@ -388,7 +388,7 @@ class HDBTrackMethod:
         leave-one-out keeps it weak. Unlike the robot's position, which measures the very quantity
         predicted, the person's is evidence only where the task makes it so: the level is chosen by
         the one-standard-error rule (on the ten LASA pairs, six demonstrations each, the plain
-        minimum made the answers worse at 5-15 % observed; README).
+        minimum made the answers worse at 5-15 % observed; docs/HDB_TRACK.md).
         """
         levels = np.array(self.config.current_noise_levels) * self._human_variance
         return self._noise_by_phase(

@@ -14,7 +14,7 @@ measures it directly. Per left-out demonstration (leave-one-out within a spec, e
 - ``executed_error``: where the closed-loop robot ends after the whole movement, and
   ``executed_mse``, the runner's arc-length MSE of the executed joints.
 
-``python -m hdb_collab.evaluation.goals`` writes ``goals.json`` and prints the table the README
+``python -m hdb_collab.evaluation.goals`` writes ``goals.json`` and prints the table docs/HDB_TRACK.md
 shows. Recorded timing only: the handover instants are the generator's.
 """
 

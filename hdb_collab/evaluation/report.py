@@ -1,4 +1,4 @@
-"""Writing results: results.json, results.csv, and the markdown tables the README shows."""
+"""Writing results: results.json, results.csv, and the markdown tables the README and docs/ show."""
 
 from __future__ import annotations
 
@@ -190,7 +190,7 @@ def render_readme(text: str, root: Path) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Print the README tables of one or more results.json files, or refill the README's blocks."""
+    """Print the README tables of one or more results.json files, or refill the blocks of documents."""
     parser = argparse.ArgumentParser(description=main.__doc__)
     parser.add_argument("results", nargs="*", type=Path)
     parser.add_argument("--per-pair", nargs=2, metavar=("FIRST", "SECOND"), help="also compare two methods per pair")
@@ -200,16 +200,23 @@ def main(argv: list[str] | None = None) -> int:
         metavar="AT_LEAST",
         help="with --per-pair: the chance of being lower on at least this many pairs, if better by a margin",
     )
-    parser.add_argument("--readme", type=Path, help="refill this README's '<!-- results: ... -->' blocks in place")
+    parser.add_argument(
+        "--readme",
+        type=Path,
+        nargs="+",
+        default=[],
+        metavar="DOCUMENT",
+        help="refill these documents' '<!-- results: ... -->' blocks in place (paths relative to each document)",
+    )
     args = parser.parse_args(argv)
     if args.pairs_target is not None and not args.per_pair:
         parser.error("--pairs-target compares the two methods of --per-pair: give --per-pair FIRST SECOND")
-    if args.readme:
-        text = args.readme.read_text()
-        rendered = render_readme(text, args.readme.parent)
+    for document in args.readme:
+        text = document.read_text()
+        rendered = render_readme(text, document.parent)
         if rendered != text:
-            _write_atomically(args.readme, rendered)
-        print(f"{args.readme}: {'refilled' if rendered != text else 'already current'}")
+            _write_atomically(document, rendered)
+        print(f"{document}: {'refilled' if rendered != text else 'already current'}")
     for path in args.results:
         results = Results.from_json(json.loads(path.read_text()))
         print(f"### {path} ({results.config.protocol} protocol, {results.config.timing} timing)\n")

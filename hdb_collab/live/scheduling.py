@@ -1,6 +1,6 @@
 """Real-time settings of a live process: every thread under ``SCHED_FIFO``; CPUs kept awake.
 
-The latency of the live pipeline was mostly waiting, not computing (README, Performance): in the
+The latency of the live pipeline was mostly waiting, not computing (docs/PERFORMANCE.md): in the
 kernel's run queue behind whatever else runs, and for a CPU to wake from idle at every message.
 A robot cell runs its control path at a real-time priority (ros2_control's loop is
 ``SCHED_FIFO``) with the CPUs' wake-up latency bounded (a PM QoS request on

@@ -100,7 +100,14 @@ def test_the_paper_protocol_writes_results_and_figures(tmp_path, capsys):
         "<!-- results: results.json per-pair hdb ip -->\n<!-- /results -->\n"
         "<!-- results: results.json pairs-target hdb ip 1 -->\n<!-- /results -->\nafter\n"
     )
-    assert report.main(["--readme", str(readme)]) == 0
+    beside = tmp_path / "docs" / "more.md"  # a second document: its block's path is relative to it
+    beside.parent.mkdir()
+    beside.write_text("<!-- results: ../results.json -->\n<!-- /results -->\n")
+    assert report.main(["--readme", str(readme), str(beside)]) == 0
+    assert (
+        beside.read_text()
+        == f"<!-- results: ../results.json -->\n{report.markdown_summary(results)}\n<!-- /results -->\n"
+    )
     assert readme.read_text() == (
         f"before\n<!-- results: results.json -->\n{report.markdown_summary(results)}\n<!-- /results -->\n"
         f"<!-- results: results.json per-pair hdb ip -->\n{report.markdown_per_pair(results, 'hdb', 'ip')}\n"
@@ -125,11 +132,17 @@ def test_the_paper_protocol_writes_results_and_figures(tmp_path, capsys):
 
 
 def test_the_readme_tables_are_those_of_the_committed_results():
-    """Every README result table is generated from the docs/ results.json it names; a copy typed by hand drifts."""
+    """Every result table of the README and docs/ is generated from the results.json it names; a copy
+    typed by hand drifts."""
     root = Path(__file__).resolve().parents[2]
-    text = (root / "README.md").read_text()
-    assert text.count("<!-- results: ") >= 8
-    assert report.render_readme(text, root) == text, "run: python -m hdb_collab.evaluation.report --readme README.md"
+    documents = [root / "README.md", *sorted((root / "docs").glob("*.md"))]
+    texts = {document: document.read_text() for document in documents}
+    assert texts[root / "README.md"].count("<!-- results: ") >= 2
+    assert sum(text.count("<!-- results: ") for text in texts.values()) >= 10
+    for document, text in texts.items():
+        assert report.render_readme(text, document.parent) == text, (
+            f"{document.name} has drifted; run: python -m hdb_collab.evaluation.report --readme README.md docs/*.md"
+        )
 
 
 def test_the_closed_loop_protocol_writes_executed_errors(tmp_path):

@@ -22,7 +22,10 @@ from rclpy.qos import (
     qos_profile_sensor_data,
 )
 from rclpy.signals import SignalHandlerOptions
+from sensor_msgs.msg import JointState
 
+from hdb_collab.live.conversions import ConversionError, stamp_ns
+from hdb_collab.live.joint_states import JointStates
 from hdb_collab.live.scheduling import (
     check_cpu_latency,
     check_priority,
@@ -246,6 +249,17 @@ def publish_diagnostics(node: Node, publisher: object, statuses: list[Diagnostic
 
 def now_ns(node: Node) -> int:
     return node.get_clock().now().nanoseconds
+
+
+def take_joint_state(node: Node, joint_states: JointStates, msg: JointState) -> str | None:
+    """Take ``msg`` into ``joint_states``; if it cannot be used, the reason (warned, throttled)."""
+    try:
+        joint_states.update(msg.name, msg.position, msg.velocity, stamp_ns(msg.header.stamp), now_ns(node))
+    except ConversionError as error:
+        problem = f"a joint_states message not used: {error}"
+        node.get_logger().warning(problem, throttle_duration_sec=THROTTLE)
+        return problem
+    return None
 
 
 def init(args: list[str] | None, name: str, signals: SignalHandlerOptions | None = None) -> bool:

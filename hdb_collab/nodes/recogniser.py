@@ -72,6 +72,7 @@ from hdb_collab.nodes.common import (
     published,
     sensor_qos,
     spin,
+    take_joint_state,
 )
 
 LOW_CONFIDENCE_ACTIONS = ("hold", "none")
@@ -196,7 +197,19 @@ class RecogniserNode(Node):
         self.loading: Future | None = None
         self.inbox = PoseInbox()
         self.counts = dict.fromkeys(
-            ("published", "superseded", "withheld", "holds", "failed", "unsent", "no_model", "wrong_frame", "repeated"),
+            (
+                "published",
+                "superseded",
+                "withheld",
+                "holds",
+                "failed",
+                "unsent",
+                "no_model",
+                "wrong_frame",
+                "repeated",
+                "joint_states_rejected",
+                "no_robot_state",
+            ),
             0,
         )
         self.rejected: dict[str, int] = {}
@@ -210,7 +223,7 @@ class RecogniserNode(Node):
         self.latest_task: str | None = None  # the newest answer's task, announced or not
         self.task_changes = 0
         self.worker = RecognitionWorker(
-            self.inbox, lambda: self.live, self.robot_state, self.on_batch, before_batch=self.take_loaded
+            self.inbox, lambda: self.live, self.robot_state_for_prediction, self.on_batch, before_batch=self.take_loaded
         )
         if self.model_path:
             self.request(self.model_path)
@@ -326,10 +339,8 @@ class RecogniserNode(Node):
     # --- input --------------------------------------------------------------------------------
 
     def on_joint_state(self, msg: JointState) -> None:
-        try:
-            self.joint_states.update(msg.name, msg.position, msg.velocity, stamp_ns(msg.header.stamp), now_ns(self))
-        except ConversionError as error:
-            self.get_logger().warning(f"a joint_states message not used: {error}", throttle_duration_sec=THROTTLE)
+        if take_joint_state(self, self.joint_states, msg) is not None:
+            self.counts["joint_states_rejected"] += 1
             return
         live = self.live
         if live is not None and not set(live.model.joint_names) <= set(self.joint_states.names):
@@ -365,6 +376,13 @@ class RecogniserNode(Node):
         if state.velocities is not None:
             robot[1::2] = state.velocities
         return robot
+
+    def robot_state_for_prediction(self) -> np.ndarray | None:
+        """``robot_state()``, counting the predictions it leaves to the demonstrations' mean start state."""
+        state = self.robot_state()
+        if state is None:
+            self.counts["no_robot_state"] += 1
+        return state
 
     def on_pose(self, msg: PoseStamped) -> None:
         """Queue the pose for the recognition thread (never blocks, never predicts)."""
@@ -547,6 +565,8 @@ class RecogniserNode(Node):
             "poses_without_model": self.counts["no_model"],
             "poses_wrong_frame": self.counts["wrong_frame"],
             "poses_repeated_stamp": self.counts["repeated"],
+            "joint_states_rejected": self.counts["joint_states_rejected"],
+            "predictions_without_robot_state": self.counts["no_robot_state"],
             "poses_rejected": sum(self.rejected.values()),
             **{f"poses_rejected_{kind.replace(' ', '_')}": count for kind, count in sorted(self.rejected.items())},
             "inbox_length": len(self.inbox),

@@ -44,7 +44,6 @@ from hdb_collab.live.conversions import (
     ConversionError,
     decode_joint_trajectory,
     encode_joint_trajectory,
-    stamp_ns,
 )
 from hdb_collab.live.joint_states import JointStates
 from hdb_collab.live.latency import StageTimes
@@ -73,6 +72,7 @@ from hdb_collab.nodes.common import (
     published,
     sensor_qos,
     spin,
+    take_joint_state,
 )
 
 HOLD = 0.2  # a trajectory lasts at least this long (s) beyond now, held at its goal: it does not end in the past
@@ -159,7 +159,7 @@ class SynthesiserNode(Node):
         self.create_subscription(JointState, "joint_states", self.on_joint_state, sensor_qos(10))
         self.create_timer(diagnostics_period, self.publish_diagnostics)
         self.joint_states = JointStates()  # each joint's newest value, from every publisher
-        self.published = self.rejected = self.malformed = self.too_old = self.clipped = 0
+        self.published = self.rejected = self.malformed = self.too_old = self.clipped = self.joint_states_rejected = 0
         self.no_start: dict[str, int] = {}
         self.last_problem = ""
         self.slot = LatestSlot()
@@ -193,11 +193,10 @@ class SynthesiserNode(Node):
         return self.slot.superseded
 
     def on_joint_state(self, msg: JointState) -> None:
-        try:
-            self.joint_states.update(msg.name, msg.position, msg.velocity, stamp_ns(msg.header.stamp), now_ns(self))
-        except ConversionError as error:
-            self.last_problem = f"a joint_states message not used: {error}"
-            self.get_logger().warning(self.last_problem, throttle_duration_sec=THROTTLE)
+        problem = take_joint_state(self, self.joint_states, msg)
+        if problem is not None:
+            self.joint_states_rejected += 1
+            self.last_problem = problem
 
     def on_path(self, data: bytes) -> None:
         self.slot.put(data)  # the worker takes the newest (decoded there: the executor only queues)
@@ -322,6 +321,7 @@ class SynthesiserNode(Node):
             "malformed_paths": self.malformed,
             "paths_too_old": self.too_old,
             "start_velocities_clipped": self.clipped,
+            "joint_states_rejected": self.joint_states_rejected,
             **{f"no_start_{kind.replace(' ', '_')}": count for kind, count in sorted(self.no_start.items())},
             "joint_state": state,
             "limit_mode": self.safety.mode,

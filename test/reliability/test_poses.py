@@ -255,6 +255,31 @@ def test_a_pose_far_outside_the_demonstrations_sends_one_hold_and_reports_low_co
     tally.bad_input("pose: far outside the demonstrated space (hold, low confidence)")
 
 
+def test_predictions_without_the_robots_state_and_unreadable_joint_states_are_counted(rig, gshape, tally):
+    """With NaN joint positions every answer is made for a robot at the demonstrations' mean start;
+    that was a throttled warning only, and an unreadable joint_states message was counted nowhere."""
+    group, driver = rig
+    try:
+        for positions, answered_without in (([1.5, -2.5], False), ([np.nan, -2.5], True)):
+            driver.keep_joints(JOINTS, positions)
+            driver.stream(segment(gshape, 300, 10), gshape.period)
+            before = counters(driver, settled(driver))
+            stamps = driver.stream(segment(gshape, 310, 60), gshape.period)
+            driver.wait_for(lambda stamps=stamps: len(paths_for(driver, stamps)) >= 30, 10, "answers")
+            after = counters(driver, settled(driver))
+            delta = {k: int(after[k]) - int(before[k]) for k in before if before[k].lstrip("-").isdigit()}
+            made = delta["paths_published"] + delta["withheld_low_confidence"] + delta["prediction_failures"]
+            assert made >= 30 and delta["predictions_without_robot_state"] == (made if answered_without else 0), delta
+        before = counters(driver, settled(driver))
+        driver.joints(["joint_1", "joint_1"], [0.0, 2.0])
+        driver.joints(JOINTS, [0.0])
+        after = counters(driver, settled(driver))
+        assert int(after["joint_states_rejected"]) == int(before["joint_states_rejected"]) + 2, after
+    finally:
+        driver.keep_joints(None)
+    tally.bad_input("robot: NaN or unreadable joint_states at the recogniser (counted)")
+
+
 def test_a_cost_hovering_at_max_cost_sends_one_hold(rig, gshape, tally):
     """A person standing still alternately just above and just below max_cost: one hold, not one per flip."""
     group, driver = rig

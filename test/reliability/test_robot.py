@@ -149,6 +149,23 @@ def test_an_arm_and_a_gripper_publishing_apart_on_joint_states_make_one_robot(ri
     tally.bad_input("robot: an arm and a gripper publishing apart on joint_states")
 
 
+def test_an_unreadable_joint_state_is_counted_and_the_one_before_kept(rig, tally):
+    """A JointState naming a joint twice or with fewer positions than names was refused with a
+    warning but counted nowhere on /diagnostics."""
+    group, driver = rig
+    driver.keep_joints(JOINTS, [1.0, -1.0], rate=20.0)
+    before = values(driver)
+    driver.joints(["joint_1", "joint_1"], [0.0, 2.0])
+    driver.joints(JOINTS, [0.0])
+    after = values(driver)
+    assert int(after["joint_states_rejected"]) == int(before["joint_states_rejected"]) + 2, after
+    assert "a joint_states message not used" in after["last_problem"], after["last_problem"]
+    stamp = send_path(driver)
+    assert answered(driver, stamp)  # from the robot's joints as they were
+    assert np.allclose(answered(driver, stamp)[0].trajectory()[2][0], [1.0, -1.0], atol=0.05)
+    tally.bad_input("robot: unreadable joint_states (counted, the one before kept)")
+
+
 def test_a_malformed_path_is_refused(rig, tally):
     group, driver = rig
     before = int(values(driver)["malformed_paths"])

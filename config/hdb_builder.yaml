@@ -3,7 +3,7 @@ hdb_builder:
   ros__parameters:
     # seconds to wait for subscribers to get it
     announce_timeout: 5.0
-    # bag folders, or one folder of bag folders
+    # bag folders, folders of bag folders (one a task), or folders of those
     demonstrations: [""]
     # pose position axes used, among x, y, z
     human_axes: ["x", "y"]

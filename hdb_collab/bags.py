@@ -93,7 +93,8 @@ def is_bag(path: Path) -> bool:
 
 
 def find_bag_folders(paths: Iterable[str | Path]) -> tuple[list[Path], dict[str, str]]:
-    """Bag folders among ``paths`` (each a bag folder, or a folder of bag folders, taken in name order).
+    """Bag folders among ``paths``: each a bag folder, a folder of bag folders (a task's, taken in
+    name order), or a folder of such task folders (``bags/handover``: ``chest``, ``bin``, ...).
 
     Returns the bags and, for every path that is not usable, why: missing, not a bag, a sub-folder
     with MCAP files but no metadata, a bag given twice.
@@ -106,13 +107,15 @@ def find_bag_folders(paths: Iterable[str | Path]) -> tuple[list[Path], dict[str,
             bad[str(path)] = f"{path} does not exist"
         elif is_bag(path):
             bags.append(path)
-        elif path.is_dir() and (inner := sorted(p for p in path.iterdir() if is_bag(p))):
+        elif inner := _bags_in(path, bad):
             bags.extend(inner)
-            for broken in sorted(p for p in path.iterdir() if p.is_dir() and not is_bag(p)):
-                if any(broken.glob("*.mcap")):
-                    bad[str(broken)] = f"bag {broken} has MCAP files but no {METADATA}"
+        elif tasks := [folder for folder in _sub_folders(path) if _bags_in(folder, {})]:
+            for task in tasks:
+                bags.extend(_bags_in(task, bad))
         else:
-            bad[str(path)] = f"{path} is neither a bag folder (with {METADATA}) nor a folder of bag folders"
+            bad[str(path)] = (
+                f"{path} is neither a bag folder (with {METADATA}) nor a folder of bag folders, nor of such folders"
+            )
     unique: list[Path] = []
     for bag in bags:
         if bag.resolve() in {b.resolve() for b in unique}:
@@ -122,8 +125,24 @@ def find_bag_folders(paths: Iterable[str | Path]) -> tuple[list[Path], dict[str,
     return unique, bad
 
 
+def _sub_folders(path: Path) -> list[Path]:
+    return sorted(p for p in path.iterdir() if p.is_dir()) if path.is_dir() else []
+
+
+def _bags_in(folder: Path, bad: dict[str, str]) -> list[Path]:
+    """The bag folders directly in ``folder``, in name order; sub-folders that hold MCAP files but no
+    metadata go into ``bad`` when there are bags beside them."""
+    folders = _sub_folders(folder)
+    inner = [p for p in folders if is_bag(p)]
+    if inner:
+        for broken in folders:
+            if not is_bag(broken) and any(broken.glob("*.mcap")):
+                bad[str(broken)] = f"bag {broken} has MCAP files but no {METADATA}"
+    return inner
+
+
 def bag_folders(paths: Iterable[str | Path]) -> list[Path]:
-    """Each path is a bag folder, or a folder whose sub-folders are bags (taken in name order)."""
+    """Each path a bag folder, a folder of bag folders or a folder of those (``find_bag_folders``)."""
     bags, bad = find_bag_folders(paths)
     if bad:
         raise BagError("; ".join(bad.values()))

@@ -66,6 +66,24 @@ def test_robot_joints_are_matched_by_name_and_interpolated_at_the_human_stamps(t
     ]
 
 
+def test_a_folder_of_task_folders_gives_every_task_s_bags(demo_bags, tmp_path):
+    """``demonstrations:=[bags/handover]`` was refused (neither a bag nor a folder of bags): the
+    bags of a folder of task folders are each task's, in name order."""
+    folder, demos = demo_bags
+    for task, picked in (("reach", [0, 2]), ("place", [1])):
+        for i in picked:
+            bags.write_demonstration_bag(tmp_path / "tasks" / task / f"demo_{i}", demos[i], START + i * 100 * 10**9)
+    (tmp_path / "tasks" / "notes.txt").write_text("not a bag")
+    (tmp_path / "tasks" / "place" / "broken").mkdir()
+    (tmp_path / "tasks" / "place" / "broken" / "broken.mcap").write_bytes(b"")
+    found, bad = bags.find_bag_folders([tmp_path / "tasks"])
+    assert [(b.parent.name, b.name) for b in found] == [("place", "demo_1"), ("reach", "demo_0"), ("reach", "demo_2")]
+    assert list(bad.values()) == [f"bag {tmp_path / 'tasks' / 'place' / 'broken'} has MCAP files but no metadata.yaml"]
+    (tmp_path / "tasks" / "place" / "broken" / "broken.mcap").unlink()
+    read, _ = bags.demonstrations_from_bags([tmp_path / "tasks"])
+    assert [(d.task, d.name) for d in read] == [("place", "demo_1"), ("reach", "demo_0"), ("reach", "demo_2")]
+
+
 def test_a_given_sample_period_resamples_every_demonstration(demo_bags):
     folder, demos = demo_bags
     read, _ = bags.demonstrations_from_bags([folder / "demo_1"], sample_period=0.02)

@@ -93,9 +93,8 @@ def check_parameters(values: dict[str, object]) -> DatabaseConfig:
 class BuilderNode(Node):
     def __init__(self, **node_options: object) -> None:
         super().__init__("hdb_builder", **node_options)
-        self.demonstrations = [
-            d for d in declare(self, "demonstrations", [""], "bag folders, folders of bag folders (one a task), or folders of those") if d
-        ]
+        folders = declare(self, "demonstrations", [""], "bag folders, folders of them (a task each), or of those")
+        self.demonstrations = [d for d in folders if d]
         self.human_topic = declare(self, "human_topic", "/human/pose", "geometry_msgs/PoseStamped of the human")
         self.human_axes = list(declare(self, "human_axes", ["x", "y"], "pose position axes used, among x, y, z"))
         self.robot_topic = declare(self, "robot_topic", "/joint_states", "sensor_msgs/JointState of the robot")
@@ -142,7 +141,7 @@ class BuilderNode(Node):
         log = self.get_logger()
         output = Path(self.output).absolute()
         if not self.demonstrations:
-            raise BuildError("parameter demonstrations is empty: give bag folders, folders of bag folders or folders of those")
+            raise BuildError("parameter demonstrations is empty: give bag folders or folders of them")
         if not output.parent.is_dir():
             raise BuildError(f"cannot write {output}: folder {output.parent} does not exist")
         started = time.perf_counter()

@@ -45,7 +45,12 @@ class DatabaseConfig:
 
 @dataclass(frozen=True)
 class Scaler:
-    """Per-dimension standardisation of human states: ``(x - mean) / scale``."""
+    """Per-dimension standardisation of human states: ``(x - mean) / scale``.
+
+    A dimension constant over all samples keeps its raw units (scale 1): its std is rounding noise
+    (about 1e-15 of its value, not 0), and dividing by it would make a live state a micron off that
+    value millions of standard deviations away from every node.
+    """
 
     mean: np.ndarray
     scale: np.ndarray
@@ -53,7 +58,8 @@ class Scaler:
     @classmethod
     def fit(cls, states: np.ndarray) -> Scaler:
         scale = states.std(axis=0)
-        return cls(mean=states.mean(axis=0), scale=np.where(scale > 0, scale, 1.0))
+        constant = ~(states != states[0]).any(axis=0)
+        return cls(mean=states.mean(axis=0), scale=np.where(constant | (scale == 0), 1.0, scale))
 
     def transform(self, states: np.ndarray) -> np.ndarray:
         return (np.asarray(states, dtype=float) - self.mean) / self.scale

@@ -2,7 +2,7 @@ from collections import Counter
 
 import numpy as np
 
-from hdb_collab.core import DatabaseConfig, HierarchicalDatabase
+from hdb_collab.core import DatabaseConfig, Demonstration, HierarchicalDatabase, Recogniser, RecognitionConfig
 from hdb_collab.core.database import _variability
 
 
@@ -102,3 +102,31 @@ def test_max_levels_one_is_just_the_root(demos):
     assert db.depth == 1
     assert db.levels[0].size == 1
     np.testing.assert_allclose(db.levels[0].transitions, [[1.0]])
+
+
+def test_a_human_axis_constant_over_all_demonstrations_is_not_standardised_by_rounding_noise(demos):
+    """Its std is rounding noise (about 1e-15, not 0): standardised by it, a live state a micron off the
+    constant was 1e8 standard deviations from every node, and recognition answered from the wrong node."""
+    flat = [
+        Demonstration.from_positions(
+            d.name,
+            np.column_stack([d.human_positions[:, 0], np.full(len(d), 0.3)]),
+            d.robot_positions,
+            d.period,
+            d.human_axes,
+            d.joint_names,
+        )
+        for d in demos
+    ]
+    db = HierarchicalDatabase(DatabaseConfig(min_node_size=10, max_levels=6)).fit(flat[:-1])
+    assert db.scaler.scale[2] == 1.0
+    observed = flat[-1].human[40:44]
+    off = observed.copy()
+    off[:, 2] += 1e-6
+    sequences = []
+    for window in (observed, off):
+        recogniser = Recogniser(db, RecognitionConfig())
+        for state in window:
+            recogniser.observe(state)
+        sequences.append(recogniser.recognise().sequence)
+    np.testing.assert_array_equal(sequences[1], sequences[0])

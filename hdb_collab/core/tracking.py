@@ -242,8 +242,12 @@ class HDBTrackMethod:
         self._human_noise = self.config.human_noise * self._human_variance
         task_of_demo = self._tracker.task_of_demo
         tasks = [np.flatnonzero(task_of_demo == t) for t in range(len(db.tasks))]
-        self._robot_noise = [self._robot_noise_by_phase(demos) for demos in tasks]
-        self._current_noise = [self._current_noise_by_phase(demos) for demos in tasks] if self.config.use_human else []
+        # Positions no demonstration moves tell nothing, and their variance (0) would scale every
+        # noise level to 0 and make the conditioning on them singular: they are not conditioned on.
+        self._robot_moves = _moves(self._robot_positions)
+        self._human_moves = self.config.use_human and _moves(self._human_positions)
+        self._robot_noise = [self._robot_noise_by_phase(demos) for demos in tasks] if self._robot_moves else []
+        self._current_noise = [self._current_noise_by_phase(demos) for demos in tasks] if self._human_moves else []
         self.reset()
         return self
 
@@ -320,18 +324,19 @@ class HDBTrackMethod:
         blend = weights @ flat  # (M * d_r,)
 
         phase = float(weights @ (index / (lengths - 1)))
-        if cfg.use_human:
+        if self._human_moves:
             features = self._human_features(demos, index)
             observed = self._observed[np.linspace(0, self._count - 1, cfg.human_features).round().astype(int)]
             observed = np.append(observed.ravel(), self._observed[self._count - 1])
             noise = np.diag(self._human_feature_noise(_at_phase(self._current_noise[task], phase)))
             blend = blend + _correction(features, flat, observed - weights @ features, noise, cfg.condition_ridge)
 
-        along = state[1::2] * cfg.phase_uncertainty * duration
-        level = _at_phase(self._robot_noise[task], phase)
         d_r = state.shape[0] // 2
-        noise = level * np.eye(d_r) + np.outer(along, along)
-        blend = blend + _correction(flat[:, :d_r], flat, state[0::2] - blend[:d_r], noise, cfg.condition_ridge)
+        if self._robot_moves:
+            along = state[1::2] * cfg.phase_uncertainty * duration
+            level = _at_phase(self._robot_noise[task], phase)
+            noise = level * np.eye(d_r) + np.outer(along, along)
+            blend = blend + _correction(flat[:, :d_r], flat, state[0::2] - blend[:d_r], noise, cfg.condition_ridge)
         made_of = {
             "demonstrations": demos.tolist(),
             "weights": weights.tolist(),
@@ -442,6 +447,11 @@ class HDBTrackMethod:
                 best = int(np.flatnonzero(within)[np.argmax(levels[within])])  # the weakest of them
             chosen[g] = levels[best]
         return chosen
+
+
+def _moves(positions: np.ndarray) -> bool:
+    """Whether positions ``(N, k)`` change at all (exactly: a still one's variance is 0 or rounding noise)."""
+    return bool((positions != positions[0]).any())
 
 
 def _at_phase(by_phase: np.ndarray, phase: float) -> float:

@@ -338,3 +338,34 @@ def test_a_task_the_person_has_ruled_out_is_not_blended():
         assert prediction.task == "up" and prediction.info["blended_tasks"] == ["up"]
         answers.append(prediction.robot_path.points)
     np.testing.assert_array_equal(answers[0], answers[1])
+
+
+@pytest.mark.parametrize("name", ["hdb_track", "hdb_track_no_human"])
+def test_a_robot_no_demonstration_moves_is_answered_where_it_holds(demos, name):
+    """Its variance is 0, and noise levels scaled by it made the conditioning singular (LinAlgError)."""
+    held = [
+        Demonstration.from_positions(
+            d.name, d.human_positions, np.tile([1.0, 2.0], (len(d), 1)), d.period, d.human_axes, d.joint_names
+        )
+        for d in demos
+    ]
+    method = make_method(name).fit(held[:-1])
+    observe(method, held[-1], 50)
+    np.testing.assert_allclose(method.predict(held[-1].robot[49]).robot_path.points, [[1.0, 2.0]] * 100, rtol=1e-12)
+
+
+def test_a_person_no_demonstration_moves_tells_nothing(demos):
+    """The answer is the ablation's, which ignores the person; before, the conditioning on the person's
+    positions (variance 0) was singular (LinAlgError)."""
+    still = [
+        Demonstration.from_positions(
+            d.name, np.tile([1.0, 2.0], (len(d), 1)), d.robot_positions, d.period, d.human_axes, d.joint_names
+        )
+        for d in demos
+    ]
+    answers = []
+    for name in ("hdb_track", "hdb_track_no_human"):
+        method = make_method(name).fit(still[:-1])
+        observe(method, still[-1], 50)
+        answers.append(method.predict(still[-1].robot[49]).robot_path.points)
+    np.testing.assert_allclose(answers[0], answers[1], atol=1e-9)

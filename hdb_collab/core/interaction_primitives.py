@@ -134,7 +134,10 @@ class InteractionPrimitives:
         centred = parameters - self.mean
         covariance = centred.T @ centred / max(len(demos) - 1, 1)
         variance = np.diag(covariance)
-        jitter = 1e-9 * max(float(variance.mean()), 1e-300)
+        # One demonstration, or identical ones, vary in nothing: the jitter is then scaled by the
+        # parameters themselves (a floor of 1e-300 gave a precision of 1e309, inf, and NaN answers).
+        spread = float(variance.mean()) or float(np.mean(self.mean**2)) or 1.0
+        jitter = 1e-9 * spread
         precision = np.linalg.inv(covariance + np.diag(cfg.ridge * variance + jitter))
         self.precision = (precision + precision.T) / 2  # exactly symmetric, for the Cholesky factors
         self.log_det_precision = 2.0 * float(np.sum(np.log(np.diag(np.linalg.cholesky(self.precision)))))

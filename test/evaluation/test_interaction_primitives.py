@@ -5,10 +5,18 @@ from hypothesis import strategies as st
 
 from hdb_collab.core.demonstrations import Demonstration, DemonstrationError, state_vectors
 from hdb_collab.core.dmp import DMP, DMPConfig
-from hdb_collab.core.interaction_primitives import InteractionPrimitives, IPConfig, dtw_costs, position_responses
+from hdb_collab.core.interaction_primitives import (
+    InteractionPrimitives,
+    IPConfig,
+    IPMixture,
+    dtw_costs,
+    position_responses,
+)
 from hdb_collab.core.methods import make_method
 from hdb_collab.core.metrics import arc_length_mse
+from hdb_collab.core.synthesis import synthesise
 from hdb_collab.datasets import load_pair
+from test.conftest import synthetic_demos
 
 
 @pytest.fixture(scope="module")
@@ -152,3 +160,22 @@ def test_invalid_configurations_are_named():
         IPConfig(observation_noise=0.0)
     with pytest.raises(ValueError, match="duration_margin"):
         IPConfig(duration_margin=1.5)
+
+
+@pytest.mark.parametrize("copies", [1, 2])
+def test_one_demonstration_or_identical_ones_are_answered_with_that_demonstration(copies):
+    """Their parameters vary in nothing; the covariance's jitter, floored at 1e-300 of a zero variance,
+    made the precision inf and every answer NaN ("a timed path must be finite")."""
+    demo = synthetic_demos()[2]
+    training = [
+        Demonstration(f"copy{i}", demo.human, demo.robot, demo.period, demo.human_axes, demo.joint_names)
+        for i in range(copies)
+    ]
+    k = len(demo) // 2
+    for method in (InteractionPrimitives(), IPMixture())[:copies]:  # the mixture needs two per task
+        method.fit(training)
+        for state in demo.human[:k]:
+            method.observe(state)
+        trajectory = synthesise(method.predict(demo.robot[k - 1]).robot_path, demo.robot_positions[k - 1], demo.period)
+        span = np.ptp(demo.robot_positions, axis=0).max()
+        assert np.sqrt(arc_length_mse(trajectory.positions, demo.robot_positions[k - 1 :])) < 0.01 * span

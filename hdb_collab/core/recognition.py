@@ -137,15 +137,18 @@ def solve_exhaustive(
     for i in range(1, n):
         cost = cost[..., None] + weights
         cost = cost + distances[i]
-    flat = int(np.argmin(cost))
-    best = float(cost.flat[flat])
+    # Among equally good sequences, the one whose last node is lowest, then the one before it, and so
+    # on: the dynamic programme's choice (its backtrack takes the first minimum from the end).
+    backwards = cost.transpose(tuple(range(n - 1, -1, -1)))
+    flat = int(np.argmin(backwards))
+    best = float(backwards.flat[flat])
     if not np.isfinite(best):
         return None
     within = cost <= _threshold(best, cut_off)
     kept = np.zeros(k, dtype=bool)
     for axis in range(n):
         kept |= within.any(axis=tuple(a for a in range(n) if a != axis))
-    sequence = np.array(np.unravel_index(flat, cost.shape), dtype=np.int64)
+    sequence = np.array(np.unravel_index(flat, backwards.shape)[::-1], dtype=np.int64)
     return LevelSolution(sequence=sequence, cost=best, kept=kept)
 
 

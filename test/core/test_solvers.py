@@ -20,10 +20,16 @@ from hdb_collab.core.recognition import (
 from test.conftest import synthetic_demos
 
 
-def random_problem(seed: int, k: int, n: int, sparsity: float, weight: float):
+def random_problem(seed: int, k: int, n: int, sparsity: float, weight: float, ties: bool = False):
+    """Distances and transition costs of one level; with ``ties`` both are drawn from a few values (whole
+    distances, whole transition counts), so that several sequences share the best cost."""
     rng = np.random.default_rng(seed)
-    distances = rng.gamma(2.0, 1.0, size=(n, k))
-    p = rng.random((k, k)) * (rng.random((k, k)) > sparsity)
+    if ties:
+        distances = rng.integers(0, 3, size=(n, k)).astype(float)
+        p = rng.integers(1, 3, size=(k, k)) * (rng.random((k, k)) > sparsity) + 0.0
+    else:
+        distances = rng.gamma(2.0, 1.0, size=(n, k))
+        p = rng.random((k, k)) * (rng.random((k, k)) > sparsity)
     np.fill_diagonal(p, np.maximum(np.diag(p), rng.random(k) * (rng.random(k) > sparsity / 2)))
     rows = p.sum(axis=1, keepdims=True)
     p = np.where(rows > 0, p / np.where(rows > 0, rows, 1), 0.0)
@@ -40,9 +46,11 @@ def random_problem(seed: int, k: int, n: int, sparsity: float, weight: float):
     sparsity=st.sampled_from([0.0, 0.3, 0.6]),
     weight=st.sampled_from([0.0, 0.5, 1.0, 3.0]),
     cut_off=st.sampled_from([0.0, 0.5, 2.0, 10.0]),
+    ties=st.booleans(),
 )
-def test_dp_and_exhaustive_agree(seed, k, n, sparsity, weight, cut_off):
-    distances, weights = random_problem(seed, k, n, sparsity, weight)
+def test_dp_and_exhaustive_agree(seed, k, n, sparsity, weight, cut_off, ties):
+    """Also where several sequences are best: both take the one whose last node is lowest, then the one before."""
+    distances, weights = random_problem(seed, k, n, sparsity, weight, ties)
     dp = solve_dp(distances, weights, cut_off)
     ex = solve_exhaustive(distances, weights, cut_off)
     if ex is None:

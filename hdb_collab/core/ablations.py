@@ -55,6 +55,7 @@ class ElapsedTimeHDB(HDBMethod):
         self._observed = 0
 
     def observe(self, human_state: np.ndarray) -> None:
+        self.recogniser  # noqa: B018 - refuses an unfitted method
         checked_state(human_state, self.human_size, "human state")  # unused, but refused as the others refuse it
         super().observe(np.array([self._observed * self.db.t_D, 1.0]))
         self._observed += 1

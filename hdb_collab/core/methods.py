@@ -88,8 +88,9 @@ class HDBMethod:
         self.recogniser.observe(human_state)
 
     def predict(self, robot_state: np.ndarray) -> Prediction:
+        recogniser = self.recogniser  # refuses an unfitted method
         checked_state(robot_state, self.db.robot.shape[1], "robot state")  # unused, but refused as the others refuse it
-        result = self.recogniser.recognise()
+        result = recogniser.recognise()
         shares = self._tasks_of_nodes(result.level - 1)[result.sequence[-1]]
         task = int(np.argmax(shares))
         return Prediction(
@@ -139,11 +140,17 @@ class MeanDemonstrationMethod:
     def reset(self) -> None:
         self._observed = 0
 
+    def _check_fitted(self) -> None:
+        if not hasattr(self, "mean_robot"):
+            raise RuntimeError("the method is not fitted: call fit(demos)")
+
     def observe(self, human_state: np.ndarray) -> None:
+        self._check_fitted()
         checked_state(human_state, self.human_size, "human state")  # unused, but refused as the others refuse it
         self._observed += 1
 
     def predict(self, robot_state: np.ndarray) -> Prediction:
+        self._check_fitted()
         checked_state(robot_state, self.robot_size, "robot state")  # unused, but refused as the others refuse it
         elapsed = max(self._observed - 1, 0) * self.period
         now = min(elapsed / self.duration, 1.0)

@@ -129,3 +129,13 @@ def test_every_method_refuses_a_bad_state_by_name_and_keeps_answering(name, demo
             method.predict(bad)
     method.observe(test.human[40])
     assert np.all(np.isfinite(method.predict(test.robot[40]).robot_path.points))
+
+
+@pytest.mark.parametrize("name", sorted(METHODS))
+def test_every_method_used_before_fit_says_so(name, demos):
+    """hdb's predict, hdb_no_human's and mean's observe and predict raised AttributeError on a missing attribute."""
+    method = make_method(name)
+    with pytest.raises(RuntimeError, match="not fitted"):
+        method.observe(demos[0].human[0])
+    with pytest.raises(RuntimeError, match="not fitted"):
+        method.predict(demos[0].robot[0])

@@ -36,3 +36,22 @@ def test_time_aligned_mse_holds_the_shorter_series_at_its_end():
     a = np.array([[0.0], [1.0], [2.0]])
     b = np.array([[0.0], [1.0]])
     assert time_aligned_mse(a, b) == pytest.approx(1.0 / 3.0)
+
+
+@pytest.mark.parametrize(
+    ("a", "b", "n", "message"),
+    [
+        (np.zeros((3, 2)), np.zeros((4, 2)), 0, "n must be at least 1"),
+        (np.array([[0.0, np.nan], [1.0, 1.0]]), np.zeros((4, 2)), 100, "trajectory a has NaN or infinite values"),
+        (np.zeros((3, 2)), np.array([[np.inf, 0.0]]), 100, "trajectory b has NaN or infinite values"),
+        (np.zeros((3, 2)), np.zeros((3, 3)), 100, "different dimensions compared: 2 and 3"),
+        (np.zeros((0, 2)), np.zeros((3, 2)), 100, r"trajectory a must be \(M >= 1, d\)"),
+    ],
+)
+def test_unusable_trajectories_are_refused_by_name(a, b, n, message):
+    """Before, no points or a NaN gave a silent NaN error and other dimensions a numpy broadcast error."""
+    with pytest.raises(ValueError, match=message):
+        arc_length_mse(a, b, n)
+    if n > 0:
+        with pytest.raises(ValueError, match=message):
+            time_aligned_mse(a, b)

@@ -6,6 +6,7 @@ human (Cartesian axes) and for the robot (joints) alike.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
@@ -49,6 +50,18 @@ def checked_state(state: object, size: int, what: str) -> np.ndarray:
     if not np.all(np.isfinite(array)):
         raise ValueError(f"{what} contains NaN or infinite values")
     return array
+
+
+def checked_distance(standardised: np.ndarray, what: str) -> np.ndarray:
+    """``standardised`` unless its squared norm overflows, else ``ValueError`` naming ``what``.
+
+    A state some 1e154 standard deviations from the data is finite, but no squared distance to it
+    is: every distance would be inf, and the methods' beliefs NaN.
+    """
+    # Python floats overflow to inf without a warning; np.errstate would cost ten times as much per sample.
+    if not math.isfinite(sum(value * value for value in standardised.tolist())):
+        raise ValueError(f"{what} is too far from the demonstrations to compare (its squared distance overflows)")
+    return standardised
 
 
 def _check_states(name: str, field: str, states: object, names: Sequence[str]) -> np.ndarray:

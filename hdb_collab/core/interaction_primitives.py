@@ -17,7 +17,13 @@ from dataclasses import dataclass, replace
 import numpy as np
 import scipy.linalg
 
-from hdb_collab.core.demonstrations import Demonstration, DemonstrationError, check_consistent, checked_state
+from hdb_collab.core.demonstrations import (
+    Demonstration,
+    DemonstrationError,
+    check_consistent,
+    checked_distance,
+    checked_state,
+)
 from hdb_collab.core.dmp import DMP, DMPConfig
 from hdb_collab.core.methods import Prediction
 from hdb_collab.core.trajectory import at_phase
@@ -167,7 +173,9 @@ class InteractionPrimitives:
 
     def observe(self, human_state: np.ndarray) -> None:
         self._check_fitted()
-        self._observed.append(checked_state(human_state, 2 * self.d_h, "human state")[0::2])
+        position = checked_state(human_state, 2 * self.d_h, "human state")[0::2]
+        checked_distance(position / self.human_scale, "human state")
+        self._observed.append(position)
 
     def phase(self) -> tuple[float, float]:
         """Estimated ``(phase now, duration)``: open-end DTW against the mean human demonstration.

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from hdb_collab.core.database import HierarchicalDatabase
-from hdb_collab.core.demonstrations import checked_state, positions_of
+from hdb_collab.core.demonstrations import checked_distance, checked_state, positions_of
 from hdb_collab.core.trajectory import TimedPath
 
 SOLVERS = ("dp", "exhaustive")
@@ -325,7 +325,7 @@ class Recogniser:
     def observe(self, state: np.ndarray) -> None:
         """Append one raw human state ``(d_h,)`` sampled on the database period."""
         state = checked_state(state, self.db.human.shape[1], "human state")
-        self._window.append(self.db.scaler.transform(state))
+        self._window.append(checked_distance(self.db.scaler.transform(state), "human state"))
 
     @property
     def window(self) -> np.ndarray:

@@ -30,7 +30,7 @@ from functools import lru_cache
 import numpy as np
 
 from hdb_collab.core.database import DatabaseConfig, HierarchicalDatabase
-from hdb_collab.core.demonstrations import Demonstration, checked_state
+from hdb_collab.core.demonstrations import Demonstration, checked_distance, checked_state
 from hdb_collab.core.methods import Prediction
 from hdb_collab.core.trajectory import TimedPath
 
@@ -152,7 +152,7 @@ class DemonstrationTracker:
         else:
             states, values = self._advanced()
         if cfg.use_human:
-            z = self.db.scaler.transform(human_state)
+            z = checked_distance(self.db.scaler.transform(human_state), "human state")
             values = values - 0.5 * np.sum((self.states[states] - z) ** 2, axis=1) / cfg.emission_scale**2
         values = values - values.max()
         self.observed += 1

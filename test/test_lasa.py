@@ -150,3 +150,11 @@ def test_coupled_robot_ends_at_the_mirrored_human_end_point(spec, timing):
 def test_unknown_pair_variant():
     with pytest.raises(DemonstrationError, match="unknown variant 'mirrored'.*'coupled'"):
         load_pair("GShape:JShape@mirrored")
+
+
+def test_no_pairs_are_refused():
+    """Before: an empty list of demonstrations and numpy's 'Mean of empty slice' warning."""
+    from hdb_collab.datasets import load_tasks
+
+    with pytest.raises(DemonstrationError, match="no pairs given"):
+        load_tasks([])

@@ -198,6 +198,8 @@ def load_tasks(specs: Sequence[str], timing: str = "recorded") -> list[Demonstra
     The period is the mean of the pairs' own; each demo keeps its recorded duration (``recorded``)
     or its 1000 samples (``samples``).
     """
+    if not specs:
+        raise DemonstrationError("no pairs given: name at least one, e.g. 'GShape:JShape'")
     period = float(np.mean([pair_period(spec) for spec in specs]))
     return [demo for spec in specs for demo in load_pair(spec, timing, period=period)]
 

@@ -123,6 +123,8 @@ class MeanDemonstrationMethod:
     name = "mean"
 
     def __init__(self, phase_samples: int = 200) -> None:
+        if phase_samples < 2:
+            raise ValueError(f"phase_samples must be at least 2 (the start and the end), got {phase_samples}")
         self.phase_samples = phase_samples
         self._observed = 0
 

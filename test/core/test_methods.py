@@ -54,6 +54,12 @@ def test_mean_method_reads_the_mean_demo_at_the_elapsed_time(demos):
     np.testing.assert_allclose(late.goal, end, atol=1e-9)
 
 
+def test_the_mean_method_refuses_a_curve_of_fewer_than_two_phases():
+    """With one phase sample its mean curve was the start alone, and it answered 'stay there' to the end."""
+    with pytest.raises(ValueError, match="phase_samples must be at least 2"):
+        MeanDemonstrationMethod(phase_samples=1)
+
+
 def test_unknown_methods_are_named():
     with pytest.raises(
         ValueError,

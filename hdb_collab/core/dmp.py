@@ -36,7 +36,12 @@ class DMPConfig:
     def __post_init__(self) -> None:
         if self.n_basis < 1:
             raise ValueError(f"n_basis must be at least 1, got {self.n_basis}")
-        if self.alpha_z <= 0 or not 0 < self.final_phase < 1 or self.width <= 0 or self.ridge < 0:
+        if not (
+            0 < self.alpha_z < np.inf
+            and 0 < self.final_phase < 1
+            and 0 < self.width < np.inf
+            and 0 <= self.ridge < np.inf
+        ):
             raise ValueError(f"invalid DMP configuration {self}")
 
     @property

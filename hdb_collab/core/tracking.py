@@ -77,6 +77,9 @@ class TrackingConfig:
     use_human: bool = True  # False: the ablation, the elapsed time alone drives the alignment
 
     def __post_init__(self) -> None:
+        finite = ("emission_scale", "start_spread", "sharpness", "pace_prior", "condition_ridge", "human_noise")
+        if bad := [name for name in (*finite, "phase_uncertainty") if not np.isfinite(getattr(self, name))]:
+            raise ValueError(f"{', '.join(bad)} must be finite, got {self}")
         if not self.emission_scale > 0:
             raise ValueError(f"emission_scale must be positive, got {self.emission_scale}")
         if len(self.step_log_probs) != 3 or not np.all(np.isfinite(self.step_log_probs)):
@@ -98,13 +101,13 @@ class TrackingConfig:
         if (
             not self.robot_noise_levels
             or not self.current_noise_levels
-            or min(levels) <= 0
+            or not all(0 < level < np.inf for level in levels)
             or self.phase_uncertainty < 0
         ):
             raise ValueError(f"invalid conditioning parameters in {self}")
         if self.blend_tasks < 1:
             raise ValueError(f"blend_tasks must be at least 1, got {self.blend_tasks}")
-        if not min(self.state_beam, self.demo_beam, self.task_beam) > 0:
+        if not all(beam > 0 for beam in (self.state_beam, self.demo_beam, self.task_beam)):
             raise ValueError(f"beams must be positive (inf: no pruning), got {self}")
 
 

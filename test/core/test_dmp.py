@@ -98,6 +98,15 @@ def test_synthesis_refuses_bad_input():
         DMPConfig(n_basis=0)
 
 
+@pytest.mark.parametrize("field", ["alpha_z", "width", "ridge"])
+@pytest.mark.parametrize("value", [np.nan, np.inf])
+def test_a_dmp_setting_that_is_not_finite_is_refused(field, value):
+    """Before, they were taken: synthesise returned NaN positions but for the settled last point (alpha_z,
+    ridge), or the basis raised a bare 'cannot convert float NaN to integer' (width)."""
+    with pytest.raises(ValueError, match="invalid DMP configuration"):
+        DMPConfig(**{field: value})
+
+
 @pytest.mark.parametrize("n_basis", [1, 2, 5, 30, 60])
 def test_the_banded_basis_equals_the_dense_formula(n_basis):
     config = DMPConfig(n_basis=n_basis)

@@ -139,6 +139,31 @@ def test_invalid_configurations_are_refused():
         HDBTrackMethod().use(HDBTrackMethod().fit(_two_demos()).db).predict(np.zeros(4))
 
 
+@pytest.mark.parametrize(
+    "field", ["emission_scale", "start_spread", "sharpness", "pace_prior", "condition_ridge", "phase_uncertainty"]
+)
+@pytest.mark.parametrize("value", [np.nan, np.inf])
+def test_a_setting_that_is_not_finite_is_refused(field, value):
+    """Before, all but emission_scale=nan were taken, and most failed at fit or predict with an unrelated error
+    (IndexError, 'a timed path must be finite', 'attempt to get argmax of an empty sequence')."""
+    with pytest.raises(ValueError, match=f"{field} must be finite"):
+        TrackingConfig(**{field: value})
+
+
+@pytest.mark.parametrize(
+    "setting",
+    [
+        {"demo_beam": np.nan},
+        {"task_beam": np.nan},
+        {"robot_noise_levels": (0.1, np.nan)},
+        {"current_noise_levels": (np.inf,)},
+    ],
+)
+def test_a_beam_or_noise_level_that_is_nan_is_refused(setting):
+    with pytest.raises(ValueError):
+        TrackingConfig(**setting)
+
+
 def _two_demos():
     from test.conftest import synthetic_demos
 

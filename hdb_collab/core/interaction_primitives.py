@@ -17,6 +17,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 import scipy.linalg
 
+from hdb_collab.core.database import Scaler
 from hdb_collab.core.demonstrations import (
     Demonstration,
     DemonstrationError,
@@ -150,7 +151,9 @@ class InteractionPrimitives:
         self.responses = position_responses(self.dmp_config, cfg.phase_grid)
 
         human = np.concatenate([d.human_positions for d in demos])
-        self.human_scale = np.maximum(human.std(axis=0), 1e-12)
+        # A dimension the person never moves keeps raw units, as in the database's scaler: a std of 0 (or
+        # rounding noise) floored at 1e-12 made the observation noise so small that the conditioning failed.
+        self.human_scale = Scaler.fit(human).scale
         phase = np.linspace(0.0, 1.0, cfg.dtw_points)
         self.reference = np.mean([at_phase(d.human_positions, phase) for d in demos], axis=0) / self.human_scale
         self.stride = sample_stride(self.mean_duration, self.period, cfg.dtw_points)
@@ -326,8 +329,7 @@ class IPMixture:
         self.primitives = tuple(InteractionPrimitives(self.config).fit(group) for group in groups.values())
         mean_duration = float(np.mean([demo.duration for demo in demos]))
         self.stride = sample_stride(mean_duration, demos[0].period, self.config.dtw_points)
-        pooled = np.concatenate([demo.human_positions for demo in demos]).std(axis=0)
-        self.noise = self.selection_noise * np.maximum(pooled, 1e-12)
+        self.noise = self.selection_noise * Scaler.fit(np.concatenate([demo.human_positions for demo in demos])).scale
         return self
 
     def _check_fitted(self) -> None:

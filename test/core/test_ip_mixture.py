@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 import scipy.stats
 
-from hdb_collab.core.demonstrations import DemonstrationError
+from hdb_collab.core.demonstrations import Demonstration, DemonstrationError
 from hdb_collab.core.interaction_primitives import InteractionPrimitives, IPConfig, IPMixture
 from hdb_collab.datasets import load_tasks
 from test.conftest import synthetic_demos
@@ -91,3 +91,17 @@ def test_tasks_are_scored_with_one_noise_whatever_their_spread(two_tasks):
         assert mixture.predict(test.robot[len(test) // 10 - 1]).task == test.task
     with pytest.raises(ValueError, match="selection_noise"):
         IPMixture(selection_noise=0.0)
+
+
+def test_a_person_who_never_moves_is_scored_without_a_singular_factor():
+    """The person stands at (3000, 3000) in every demonstration (found by fuzzing): the human std 0 was
+    floored at 1e-12, the observations weighed 1e26 against a prior precision near 1e-8, and the
+    likelihood's Cholesky factor failed (LinAlgError: not positive definite)."""
+    demos = [
+        Demonstration.from_positions(f"d{i}", np.full((n, 2), 3000.0), np.full((n, 1), goal), 0.01, ("x", "y"), ("j1",))
+        for i, (n, goal) in enumerate([(3, 7000.0), (5, 0.0), (3, 7000.0), (5, 10000.0)])
+    ]
+    mixture = IPMixture().fit(demos)
+    observe(mixture, demos[1], 5)
+    prediction = mixture.predict(demos[1].robot[4])
+    assert np.all(np.isfinite(prediction.robot_path.points)) and prediction.task_confidence == 1.0

@@ -157,6 +157,7 @@ class InteractionPrimitives:
         phase = np.linspace(0.0, 1.0, cfg.dtw_points)
         self.reference = np.mean([at_phase(d.human_positions, phase) for d in demos], axis=0) / self.human_scale
         self.stride = sample_stride(self.mean_duration, self.period, cfg.dtw_points)
+        self.reset()
         return self
 
     def _parameters(self, demo: Demonstration) -> np.ndarray:

@@ -137,6 +137,7 @@ class MeanDemonstrationMethod:
         self.duration = float(np.mean([demo.duration for demo in demos]))
         self.phase = phase
         self.mean_robot = np.mean(curves, axis=0)
+        self.reset()
         return self
 
     def reset(self) -> None:

@@ -159,3 +159,18 @@ def test_a_human_state_too_far_to_compare_is_refused_and_the_state_kept(name, de
     with pytest.raises(ValueError, match="human state is too far from the demonstrations to compare"):
         method.observe(np.full(4, 1e155))
     np.testing.assert_array_equal(method.predict(test.robot[39]).robot_path.points, before)
+
+
+@pytest.mark.parametrize("name", sorted(METHODS))
+def test_fitting_again_forgets_what_was_observed(name, demos):
+    """ip, ip_no_human and mean answered from the states observed before the new fit as well."""
+    refitted = make_method(name).fit(demos[:-1])
+    for state in demos[-1].human[:80]:
+        refitted.observe(state)
+    fresh = make_method(name).fit(demos[:-1])
+    answers = []
+    for method in (refitted.fit(demos[:-1]), fresh):
+        for state in demos[-1].human[:10]:
+            method.observe(state)
+        answers.append(method.predict(demos[-1].robot[9]).robot_path.points)
+    np.testing.assert_array_equal(answers[0], answers[1])

@@ -276,6 +276,12 @@ def method_arguments(name: str, options: Sequence[str]) -> dict[str, object]:
             arguments[group] = dataclasses.replace(defaults.get(groups[group], groups[group]()), **values)
         except (TypeError, ValueError) as error:
             raise ValueError(f"{name} options {sorted(values)}: {error}") from None
+    plain_set = sorted(key for key in arguments if key in plain)
+    if plain_set:  # a constructor argument is validated by the constructor: build one now, not in a worker later
+        try:
+            make_method(name, **arguments)
+        except (TypeError, ValueError) as error:
+            raise ValueError(f"{name} options {plain_set}: {error}") from None
     return arguments
 
 

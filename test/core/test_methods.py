@@ -111,6 +111,23 @@ def test_unusable_method_options_are_refused_with_the_reason(options, reason):
         method_arguments("hdb_track", options)
 
 
+@pytest.mark.parametrize(
+    ("name", "option", "reason"),
+    [
+        (
+            "ip_mixture",
+            "selection_noise=0.0",
+            "ip_mixture options ['selection_noise']: selection_noise must be positive",
+        ),
+        ("mean", "phase_samples=1", "mean options ['phase_samples']: phase_samples must be at least 2"),
+    ],
+)
+def test_an_unusable_constructor_argument_is_refused_with_the_options(name, option, reason):
+    """Only the dataclass fields were checked: hdb_evaluate ran, and its workers raised a traceback."""
+    with pytest.raises(ValueError, match=re.escape(reason)):
+        method_arguments(name, [option])
+
+
 @pytest.mark.parametrize("name", sorted(METHODS))
 def test_every_method_refuses_a_bad_state_by_name_and_keeps_answering(name, demos):
     """A NaN or wrong-sized state is refused with its name, and the method's state is left intact."""

@@ -2,8 +2,11 @@ import re
 
 import numpy as np
 import pytest
+from hypothesis import example, given, settings
+from hypothesis import strategies as st
 
-from hdb_collab.core import DatabaseConfig, HierarchicalDatabase
+from hdb_collab.core import DatabaseConfig, Demonstration, HierarchicalDatabase, synthesise
+from hdb_collab.core.demonstrations import DemonstrationError
 from hdb_collab.core.methods import METHODS, HDBMethod, MeanDemonstrationMethod, make_method, method_arguments
 
 
@@ -191,3 +194,57 @@ def test_fitting_again_forgets_what_was_observed(name, demos):
             method.observe(state)
         answers.append(method.predict(demos[-1].robot[9]).robot_path.points)
     np.testing.assert_array_equal(answers[0], answers[1])
+
+
+def _edge_demos(seed: int, n_demos: int, kind: str, magnitude: int) -> list[Demonstration]:
+    """A few short demonstrations of one kind, at ``10**magnitude`` units: smooth, noisy, motionless (each
+    robot holding its own position), stepwise (many ties), or with samples repeated."""
+    rng = np.random.default_rng(seed)
+    scale, demos = 10.0**magnitude, []
+    for i in range(n_demos):
+        n = int(rng.choice([2, 3, 5, 12, 40]))
+        s = np.linspace(0.0, 1.0, n)[:, None]
+        if kind == "smooth":
+            human, robot = s * rng.normal(size=2) + 0.1 * np.sin(3 * s), s**2 * rng.normal(size=1)
+        elif kind == "noisy":
+            human, robot = rng.normal(size=(n, 2)), rng.normal(size=(n, 1))
+        elif kind == "motionless":
+            human, robot = np.full((n, 2), 0.3), np.full((n, 1), rng.choice([0.0, 0.7, 1.0]))
+        elif kind == "steps":
+            human, robot = np.round(2 * rng.random((n, 2))), np.round(2 * rng.random((n, 1)))
+        else:
+            human = np.repeat(rng.normal(size=((n + 2) // 3, 2)), 3, axis=0)[:n]
+            robot = human[:, :1]
+        demos.append(Demonstration.from_positions(f"d{i}", scale * human, scale * robot, 0.01, ("x", "y"), ("j",)))
+    return demos
+
+
+@settings(max_examples=15, deadline=None)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    n_demos=st.integers(1, 4),
+    kind=st.sampled_from(["smooth", "noisy", "motionless", "steps", "repeated"]),
+    magnitude=st.integers(-6, 6),
+    observed=st.integers(1, 100),
+)
+@example(seed=10, n_demos=4, kind="motionless", magnitude=4, observed=10)  # ip_mixture, hdb_track: LinAlgError
+@example(seed=6, n_demos=4, kind="motionless", magnitude=4, observed=10)  # identical: ip NaN, hdb_track LinAlgError
+@example(seed=0, n_demos=1, kind="smooth", magnitude=0, observed=10)  # one demonstration: ip NaN
+def test_every_method_answers_edge_demonstrations_or_refuses_them_by_name(seed, n_demos, kind, magnitude, observed):
+    """Short, single, motionless, tied or repeated demonstrations at any scale: a finite answer that
+    synthesises, or a DemonstrationError naming what the method cannot use (IP's DMP needs 3 samples, the
+    mixture two demonstrations of a task)."""
+    demos = _edge_demos(seed, n_demos, kind, magnitude)
+    test = demos[-1]
+    k = min(observed, len(test))
+    for name in sorted(METHODS):
+        try:
+            method = make_method(name).fit(demos)
+        except DemonstrationError:
+            assert name.startswith("ip")
+            continue
+        for j in range(observed):
+            method.observe(test.human[min(j, len(test) - 1)])
+        path = method.predict(test.robot[k - 1]).robot_path
+        trajectory = synthesise(path, test.robot_positions[k - 1], test.period)
+        assert np.all(np.isfinite(trajectory.positions)), name

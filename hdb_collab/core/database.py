@@ -157,12 +157,26 @@ class NotFittedError(RuntimeError):
     """The database was used before ``fit`` or ``load``."""
 
 
+_NOT_FITTED = "the database is empty: call fit(demos) or HierarchicalDatabase.load(path)"
+# What fit or load installs (``_set_state``): reading one before is refused by name, not by a bare AttributeError.
+_STATE = frozenset(
+    ("human", "robot", "offsets", "demo_names", "demo_tasks", "period", "human_axes", "joint_names", "scaler")
+    + ("sources", "human_frame")
+)
+
+
 class HierarchicalDatabase:
     """The HDB of Deniša, Nemec and Ude (ICAR 2017); build with ``fit``, restore with ``load``."""
 
     def __init__(self, config: DatabaseConfig | None = None) -> None:
         self.config = config or DatabaseConfig()
         self._levels: tuple[Level, ...] | None = None
+
+    def __getattr__(self, name: str) -> object:
+        """Only called for an attribute not set: the model's state before ``fit`` or ``load``."""
+        if name in _STATE:
+            raise NotFittedError(f"{_NOT_FITTED} (reading {name!r})")
+        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
 
     # --- building -----------------------------------------------------------------------------
 
@@ -305,7 +319,7 @@ class HierarchicalDatabase:
     def levels(self) -> tuple[Level, ...]:
         """Level 1 (the root) is ``levels[0]``."""
         if self._levels is None:
-            raise NotFittedError("the database is empty: call fit(demos) or HierarchicalDatabase.load(path)")
+            raise NotFittedError(_NOT_FITTED)
         return self._levels
 
     @property

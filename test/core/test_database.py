@@ -1,9 +1,11 @@
 from collections import Counter
 
 import numpy as np
+import pytest
 
 from hdb_collab.core import DatabaseConfig, Demonstration, HierarchicalDatabase, Recogniser, RecognitionConfig
-from hdb_collab.core.database import _variability
+from hdb_collab.core.database import NotFittedError, _variability
+from hdb_collab.core.tracking import HDBTrackMethod
 
 
 def members(level, node):
@@ -130,3 +132,19 @@ def test_a_human_axis_constant_over_all_demonstrations_is_not_standardised_by_ro
             recogniser.observe(state)
         sequences.append(recogniser.recognise().sequence)
     np.testing.assert_array_equal(sequences[1], sequences[0])
+
+
+def test_an_empty_database_says_it_is_not_fitted(tmp_path):
+    """Its levels and t_D did; its samples, demonstrations, save and hdb_track's use raised AttributeError."""
+    db = HierarchicalDatabase()
+    for use in (
+        lambda: db.n_samples,
+        lambda: db.tasks,
+        db.demonstrations,
+        lambda: db.save(tmp_path / "empty.hdb"),
+        lambda: HDBTrackMethod().use(db),
+    ):
+        with pytest.raises(NotFittedError, match="the database is empty: call fit"):
+            use()
+    with pytest.raises(AttributeError, match="no attribute 'level'"):
+        db.level  # noqa: B018 - a name the database never has is an ordinary AttributeError

@@ -78,7 +78,8 @@ class TrackingConfig:
 
     def __post_init__(self) -> None:
         finite = ("emission_scale", "start_spread", "sharpness", "pace_prior", "condition_ridge", "human_noise")
-        if bad := [name for name in (*finite, "phase_uncertainty") if not np.isfinite(getattr(self, name))]:
+        finite += ("phase_uncertainty",)
+        if bad := [name for name in finite if not np.isfinite(getattr(self, name))]:
             raise ValueError(f"{', '.join(bad)} must be finite, got {self}")
         if not self.emission_scale > 0:
             raise ValueError(f"emission_scale must be positive, got {self.emission_scale}")

@@ -80,6 +80,11 @@ def _check_states(name: str, field: str, states: object, names: Sequence[str]) -
     return array
 
 
+def _check_period(name: str, period: float) -> None:
+    if not (np.isfinite(period) and period > 0):
+        raise DemonstrationError(f"demonstration {name!r}: period must be positive and finite, got {period}")
+
+
 def _check_finite(name: str, field: str, array: np.ndarray) -> None:
     bad = ~np.isfinite(array)
     if bad.any():
@@ -113,10 +118,7 @@ class Demonstration:
         for field, names in (("human_axes", self.human_axes), ("joint_names", self.joint_names)):
             if (repeated := first_repeated(names)) is not None:
                 raise DemonstrationError(f"demonstration {self.name!r}: {field} names {repeated!r} more than once")
-        if not (np.isfinite(self.period) and self.period > 0):
-            raise DemonstrationError(
-                f"demonstration {self.name!r}: period must be positive and finite, got {self.period}"
-            )
+        _check_period(self.name, self.period)
         human = _check_states(self.name, "human states", self.human, self.human_axes)
         robot = _check_states(self.name, "robot states", self.robot, self.joint_names)
         if human.shape[0] != robot.shape[0]:
@@ -139,6 +141,7 @@ class Demonstration:
         task: str = "",
     ) -> Demonstration:
         """Build from positions only; velocities come from central differences at ``period``."""
+        _check_period(name, period)  # before the differences divide by it
         for field, positions in (("human positions", human_positions), ("robot positions", robot_positions)):
             array = np.asarray(positions, dtype=float)
             if array.ndim != 2 or array.shape[0] < 2:

@@ -62,3 +62,10 @@ def test_a_nan_position_is_named_where_the_user_put_it_not_in_the_velocities_it_
     human[1, 0] = np.nan  # the differences spread it to the velocities of samples 0 and 2
     with pytest.raises(DemonstrationError, match="human positions has 1 non-finite value.*first at sample 1, column 0"):
         Demonstration.from_positions("d", human, np.zeros((6, 1)), 0.1, ("x", "y"), ("a",))
+
+
+@pytest.mark.filterwarnings("error")
+def test_from_positions_refuses_a_zero_period_before_dividing_by_it():
+    """Before: numpy's 'invalid value encountered in divide' from the central differences came first."""
+    with pytest.raises(DemonstrationError, match="'d': period must be positive and finite, got 0.0"):
+        Demonstration.from_positions("d", np.zeros((5, 2)), np.zeros((5, 1)), 0.0, ("x", "y"), ("a",))

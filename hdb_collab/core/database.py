@@ -45,7 +45,12 @@ class DatabaseConfig:
 
 @dataclass(frozen=True)
 class Scaler:
-    """Per-dimension standardisation of human states: ``(x - mean) / scale``."""
+    """Per-dimension standardisation of human states: ``(x - mean) / scale``.
+
+    A dimension constant over all samples keeps its raw units (scale 1): its std is rounding noise
+    (about 1e-15 of its value, not 0), and dividing by it would make a live state a micron off that
+    value millions of standard deviations away from every node.
+    """
 
     mean: np.ndarray
     scale: np.ndarray
@@ -53,7 +58,8 @@ class Scaler:
     @classmethod
     def fit(cls, states: np.ndarray) -> Scaler:
         scale = states.std(axis=0)
-        return cls(mean=states.mean(axis=0), scale=np.where(scale > 0, scale, 1.0))
+        constant = ~(states != states[0]).any(axis=0)
+        return cls(mean=states.mean(axis=0), scale=np.where(constant | (scale == 0), 1.0, scale))
 
     def transform(self, states: np.ndarray) -> np.ndarray:
         return (np.asarray(states, dtype=float) - self.mean) / self.scale
@@ -151,12 +157,26 @@ class NotFittedError(RuntimeError):
     """The database was used before ``fit`` or ``load``."""
 
 
+_NOT_FITTED = "the database is empty: call fit(demos) or HierarchicalDatabase.load(path)"
+# What fit or load installs (``_set_state``): reading one before is refused by name, not by a bare AttributeError.
+_STATE = frozenset(
+    ("human", "robot", "offsets", "demo_names", "demo_tasks", "period", "human_axes", "joint_names", "scaler")
+    + ("sources", "human_frame")
+)
+
+
 class HierarchicalDatabase:
     """The HDB of Deniša, Nemec and Ude (ICAR 2017); build with ``fit``, restore with ``load``."""
 
     def __init__(self, config: DatabaseConfig | None = None) -> None:
         self.config = config or DatabaseConfig()
         self._levels: tuple[Level, ...] | None = None
+
+    def __getattr__(self, name: str) -> object:
+        """Only called for an attribute not set: the model's state before ``fit`` or ``load``."""
+        if name in _STATE:
+            raise NotFittedError(f"{_NOT_FITTED} (reading {name!r})")
+        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
 
     # --- building -----------------------------------------------------------------------------
 
@@ -299,7 +319,7 @@ class HierarchicalDatabase:
     def levels(self) -> tuple[Level, ...]:
         """Level 1 (the root) is ``levels[0]``."""
         if self._levels is None:
-            raise NotFittedError("the database is empty: call fit(demos) or HierarchicalDatabase.load(path)")
+            raise NotFittedError(_NOT_FITTED)
         return self._levels
 
     @property

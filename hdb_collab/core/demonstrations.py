@@ -6,6 +6,7 @@ human (Cartesian axes) and for the robot (joints) alike.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
@@ -51,6 +52,18 @@ def checked_state(state: object, size: int, what: str) -> np.ndarray:
     return array
 
 
+def checked_distance(standardised: np.ndarray, what: str) -> np.ndarray:
+    """``standardised`` unless its squared norm overflows, else ``ValueError`` naming ``what``.
+
+    A state some 1e154 standard deviations from the data is finite, but no squared distance to it
+    is: every distance would be inf, and the methods' beliefs NaN.
+    """
+    # Python floats overflow to inf without a warning; np.errstate would cost ten times as much per sample.
+    if not math.isfinite(sum(value * value for value in standardised.tolist())):
+        raise ValueError(f"{what} is too far from the demonstrations to compare (its squared distance overflows)")
+    return standardised
+
+
 def _check_states(name: str, field: str, states: object, names: Sequence[str]) -> np.ndarray:
     array = np.asarray(states, dtype=float)
     if array.ndim != 2:
@@ -65,6 +78,11 @@ def _check_states(name: str, field: str, states: object, names: Sequence[str]) -
     _check_finite(name, field, array)
     array.setflags(write=False)
     return array
+
+
+def _check_period(name: str, period: float) -> None:
+    if not (np.isfinite(period) and period > 0):
+        raise DemonstrationError(f"demonstration {name!r}: period must be positive and finite, got {period}")
 
 
 def _check_finite(name: str, field: str, array: np.ndarray) -> None:
@@ -100,10 +118,7 @@ class Demonstration:
         for field, names in (("human_axes", self.human_axes), ("joint_names", self.joint_names)):
             if (repeated := first_repeated(names)) is not None:
                 raise DemonstrationError(f"demonstration {self.name!r}: {field} names {repeated!r} more than once")
-        if not (np.isfinite(self.period) and self.period > 0):
-            raise DemonstrationError(
-                f"demonstration {self.name!r}: period must be positive and finite, got {self.period}"
-            )
+        _check_period(self.name, self.period)
         human = _check_states(self.name, "human states", self.human, self.human_axes)
         robot = _check_states(self.name, "robot states", self.robot, self.joint_names)
         if human.shape[0] != robot.shape[0]:
@@ -126,6 +141,7 @@ class Demonstration:
         task: str = "",
     ) -> Demonstration:
         """Build from positions only; velocities come from central differences at ``period``."""
+        _check_period(name, period)  # before the differences divide by it
         for field, positions in (("human positions", human_positions), ("robot positions", robot_positions)):
             array = np.asarray(positions, dtype=float)
             if array.ndim != 2 or array.shape[0] < 2:

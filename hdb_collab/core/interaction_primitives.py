@@ -17,7 +17,14 @@ from dataclasses import dataclass, replace
 import numpy as np
 import scipy.linalg
 
-from hdb_collab.core.demonstrations import Demonstration, DemonstrationError, check_consistent, checked_state
+from hdb_collab.core.database import Scaler
+from hdb_collab.core.demonstrations import (
+    Demonstration,
+    DemonstrationError,
+    check_consistent,
+    checked_distance,
+    checked_state,
+)
 from hdb_collab.core.dmp import DMP, DMPConfig
 from hdb_collab.core.methods import Prediction
 from hdb_collab.core.trajectory import at_phase
@@ -134,17 +141,23 @@ class InteractionPrimitives:
         centred = parameters - self.mean
         covariance = centred.T @ centred / max(len(demos) - 1, 1)
         variance = np.diag(covariance)
-        jitter = 1e-9 * max(float(variance.mean()), 1e-300)
+        # One demonstration, or identical ones, vary in nothing: the jitter is then scaled by the
+        # parameters themselves (a floor of 1e-300 gave a precision of 1e309, inf, and NaN answers).
+        spread = float(variance.mean()) or float(np.mean(self.mean**2)) or 1.0
+        jitter = 1e-9 * spread
         precision = np.linalg.inv(covariance + np.diag(cfg.ridge * variance + jitter))
         self.precision = (precision + precision.T) / 2  # exactly symmetric, for the Cholesky factors
         self.log_det_precision = 2.0 * float(np.sum(np.log(np.diag(np.linalg.cholesky(self.precision)))))
         self.responses = position_responses(self.dmp_config, cfg.phase_grid)
 
         human = np.concatenate([d.human_positions for d in demos])
-        self.human_scale = np.maximum(human.std(axis=0), 1e-12)
+        # A dimension the person never moves keeps raw units, as in the database's scaler: a std of 0 (or
+        # rounding noise) floored at 1e-12 made the observation noise so small that the conditioning failed.
+        self.human_scale = Scaler.fit(human).scale
         phase = np.linspace(0.0, 1.0, cfg.dtw_points)
         self.reference = np.mean([at_phase(d.human_positions, phase) for d in demos], axis=0) / self.human_scale
         self.stride = sample_stride(self.mean_duration, self.period, cfg.dtw_points)
+        self.reset()
         return self
 
     def _parameters(self, demo: Demonstration) -> np.ndarray:
@@ -164,7 +177,9 @@ class InteractionPrimitives:
 
     def observe(self, human_state: np.ndarray) -> None:
         self._check_fitted()
-        self._observed.append(checked_state(human_state, 2 * self.d_h, "human state")[0::2])
+        position = checked_state(human_state, 2 * self.d_h, "human state")[0::2]
+        checked_distance(position / self.human_scale, "human state")
+        self._observed.append(position)
 
     def phase(self) -> tuple[float, float]:
         """Estimated ``(phase now, duration)``: open-end DTW against the mean human demonstration.
@@ -315,8 +330,7 @@ class IPMixture:
         self.primitives = tuple(InteractionPrimitives(self.config).fit(group) for group in groups.values())
         mean_duration = float(np.mean([demo.duration for demo in demos]))
         self.stride = sample_stride(mean_duration, demos[0].period, self.config.dtw_points)
-        pooled = np.concatenate([demo.human_positions for demo in demos]).std(axis=0)
-        self.noise = self.selection_noise * np.maximum(pooled, 1e-12)
+        self.noise = self.selection_noise * Scaler.fit(np.concatenate([demo.human_positions for demo in demos])).scale
         return self
 
     def _check_fitted(self) -> None:

@@ -88,8 +88,9 @@ class HDBMethod:
         self.recogniser.observe(human_state)
 
     def predict(self, robot_state: np.ndarray) -> Prediction:
+        recogniser = self.recogniser  # refuses an unfitted method
         checked_state(robot_state, self.db.robot.shape[1], "robot state")  # unused, but refused as the others refuse it
-        result = self.recogniser.recognise()
+        result = recogniser.recognise()
         shares = self._tasks_of_nodes(result.level - 1)[result.sequence[-1]]
         task = int(np.argmax(shares))
         return Prediction(
@@ -122,6 +123,8 @@ class MeanDemonstrationMethod:
     name = "mean"
 
     def __init__(self, phase_samples: int = 200) -> None:
+        if phase_samples < 2:
+            raise ValueError(f"phase_samples must be at least 2 (the start and the end), got {phase_samples}")
         self.phase_samples = phase_samples
         self._observed = 0
 
@@ -134,16 +137,23 @@ class MeanDemonstrationMethod:
         self.duration = float(np.mean([demo.duration for demo in demos]))
         self.phase = phase
         self.mean_robot = np.mean(curves, axis=0)
+        self.reset()
         return self
 
     def reset(self) -> None:
         self._observed = 0
 
+    def _check_fitted(self) -> None:
+        if not hasattr(self, "mean_robot"):
+            raise RuntimeError("the method is not fitted: call fit(demos)")
+
     def observe(self, human_state: np.ndarray) -> None:
+        self._check_fitted()
         checked_state(human_state, self.human_size, "human state")  # unused, but refused as the others refuse it
         self._observed += 1
 
     def predict(self, robot_state: np.ndarray) -> Prediction:
+        self._check_fitted()
         checked_state(robot_state, self.robot_size, "robot state")  # unused, but refused as the others refuse it
         elapsed = max(self._observed - 1, 0) * self.period
         now = min(elapsed / self.duration, 1.0)
@@ -266,6 +276,12 @@ def method_arguments(name: str, options: Sequence[str]) -> dict[str, object]:
             arguments[group] = dataclasses.replace(defaults.get(groups[group], groups[group]()), **values)
         except (TypeError, ValueError) as error:
             raise ValueError(f"{name} options {sorted(values)}: {error}") from None
+    plain_set = sorted(key for key in arguments if key in plain)
+    if plain_set:  # a constructor argument is validated by the constructor: build one now, not in a worker later
+        try:
+            make_method(name, **arguments)
+        except (TypeError, ValueError) as error:
+            raise ValueError(f"{name} options {plain_set}: {error}") from None
     return arguments
 
 

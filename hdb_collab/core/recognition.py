@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from hdb_collab.core.database import HierarchicalDatabase
-from hdb_collab.core.demonstrations import checked_state, positions_of
+from hdb_collab.core.demonstrations import checked_distance, checked_state, positions_of
 from hdb_collab.core.trajectory import TimedPath
 
 SOLVERS = ("dp", "exhaustive")
@@ -137,15 +137,18 @@ def solve_exhaustive(
     for i in range(1, n):
         cost = cost[..., None] + weights
         cost = cost + distances[i]
-    flat = int(np.argmin(cost))
-    best = float(cost.flat[flat])
+    # Among equally good sequences, the one whose last node is lowest, then the one before it, and so
+    # on: the dynamic programme's choice (its backtrack takes the first minimum from the end).
+    backwards = cost.transpose(tuple(range(n - 1, -1, -1)))
+    flat = int(np.argmin(backwards))
+    best = float(backwards.flat[flat])
     if not np.isfinite(best):
         return None
     within = cost <= _threshold(best, cut_off)
     kept = np.zeros(k, dtype=bool)
     for axis in range(n):
         kept |= within.any(axis=tuple(a for a in range(n) if a != axis))
-    sequence = np.array(np.unravel_index(flat, cost.shape), dtype=np.int64)
+    sequence = np.array(np.unravel_index(flat, backwards.shape)[::-1], dtype=np.int64)
     return LevelSolution(sequence=sequence, cost=best, kept=kept)
 
 
@@ -322,7 +325,7 @@ class Recogniser:
     def observe(self, state: np.ndarray) -> None:
         """Append one raw human state ``(d_h,)`` sampled on the database period."""
         state = checked_state(state, self.db.human.shape[1], "human state")
-        self._window.append(self.db.scaler.transform(state))
+        self._window.append(checked_distance(self.db.scaler.transform(state), "human state"))
 
     @property
     def window(self) -> np.ndarray:

@@ -2,8 +2,11 @@ import re
 
 import numpy as np
 import pytest
+from hypothesis import example, given, settings
+from hypothesis import strategies as st
 
-from hdb_collab.core import DatabaseConfig, HierarchicalDatabase
+from hdb_collab.core import DatabaseConfig, Demonstration, HierarchicalDatabase, synthesise
+from hdb_collab.core.demonstrations import DemonstrationError
 from hdb_collab.core.methods import METHODS, HDBMethod, MeanDemonstrationMethod, make_method, method_arguments
 
 
@@ -52,6 +55,12 @@ def test_mean_method_reads_the_mean_demo_at_the_elapsed_time(demos):
     late = method.predict(demos[0].robot[-1]).robot_path
     assert late.duration == 0.0
     np.testing.assert_allclose(late.goal, end, atol=1e-9)
+
+
+def test_the_mean_method_refuses_a_curve_of_fewer_than_two_phases():
+    """With one phase sample its mean curve was the start alone, and it answered 'stay there' to the end."""
+    with pytest.raises(ValueError, match="phase_samples must be at least 2"):
+        MeanDemonstrationMethod(phase_samples=1)
 
 
 def test_unknown_methods_are_named():
@@ -105,6 +114,23 @@ def test_unusable_method_options_are_refused_with_the_reason(options, reason):
         method_arguments("hdb_track", options)
 
 
+@pytest.mark.parametrize(
+    ("name", "option", "reason"),
+    [
+        (
+            "ip_mixture",
+            "selection_noise=0.0",
+            "ip_mixture options ['selection_noise']: selection_noise must be positive",
+        ),
+        ("mean", "phase_samples=1", "mean options ['phase_samples']: phase_samples must be at least 2"),
+    ],
+)
+def test_an_unusable_constructor_argument_is_refused_with_the_options(name, option, reason):
+    """Only the dataclass fields were checked: hdb_evaluate ran, and its workers raised a traceback."""
+    with pytest.raises(ValueError, match=re.escape(reason)):
+        method_arguments(name, [option])
+
+
 @pytest.mark.parametrize("name", sorted(METHODS))
 def test_every_method_refuses_a_bad_state_by_name_and_keeps_answering(name, demos):
     """A NaN or wrong-sized state is refused with its name, and the method's state is left intact."""
@@ -129,3 +155,96 @@ def test_every_method_refuses_a_bad_state_by_name_and_keeps_answering(name, demo
             method.predict(bad)
     method.observe(test.human[40])
     assert np.all(np.isfinite(method.predict(test.robot[40]).robot_path.points))
+
+
+@pytest.mark.parametrize("name", sorted(METHODS))
+def test_every_method_used_before_fit_says_so(name, demos):
+    """hdb's predict, hdb_no_human's and mean's observe and predict raised AttributeError on a missing attribute."""
+    method = make_method(name)
+    with pytest.raises(RuntimeError, match="not fitted"):
+        method.observe(demos[0].human[0])
+    with pytest.raises(RuntimeError, match="not fitted"):
+        method.predict(demos[0].robot[0])
+
+
+@pytest.mark.parametrize("name", ["hdb", "hdb_track", "ip", "ip_mixture"])
+def test_a_human_state_too_far_to_compare_is_refused_and_the_state_kept(name, demos):
+    """Finite, but its squared distance to everything overflows: hdb answered 'no allowed node sequence',
+    hdb_track lost every alignment state (IndexError from then on) and ip divided by a phase of 0."""
+    method = make_method(name).fit(demos[:-1])
+    test = demos[-1]
+    for state in test.human[:40]:
+        method.observe(state)
+    before = method.predict(test.robot[39]).robot_path.points
+    with pytest.raises(ValueError, match="human state is too far from the demonstrations to compare"):
+        method.observe(np.full(4, 1e155))
+    np.testing.assert_array_equal(method.predict(test.robot[39]).robot_path.points, before)
+
+
+@pytest.mark.parametrize("name", sorted(METHODS))
+def test_fitting_again_forgets_what_was_observed(name, demos):
+    """ip, ip_no_human and mean answered from the states observed before the new fit as well."""
+    refitted = make_method(name).fit(demos[:-1])
+    for state in demos[-1].human[:80]:
+        refitted.observe(state)
+    fresh = make_method(name).fit(demos[:-1])
+    answers = []
+    for method in (refitted.fit(demos[:-1]), fresh):
+        for state in demos[-1].human[:10]:
+            method.observe(state)
+        answers.append(method.predict(demos[-1].robot[9]).robot_path.points)
+    np.testing.assert_array_equal(answers[0], answers[1])
+
+
+def _edge_demos(seed: int, n_demos: int, kind: str, magnitude: int) -> list[Demonstration]:
+    """A few short demonstrations of one kind, at ``10**magnitude`` units: smooth, noisy, motionless (each
+    robot holding its own position), stepwise (many ties), or with samples repeated."""
+    rng = np.random.default_rng(seed)
+    scale, demos = 10.0**magnitude, []
+    for i in range(n_demos):
+        n = int(rng.choice([2, 3, 5, 12, 40]))
+        s = np.linspace(0.0, 1.0, n)[:, None]
+        if kind == "smooth":
+            human, robot = s * rng.normal(size=2) + 0.1 * np.sin(3 * s), s**2 * rng.normal(size=1)
+        elif kind == "noisy":
+            human, robot = rng.normal(size=(n, 2)), rng.normal(size=(n, 1))
+        elif kind == "motionless":
+            human, robot = np.full((n, 2), 0.3), np.full((n, 1), rng.choice([0.0, 0.7, 1.0]))
+        elif kind == "steps":
+            human, robot = np.round(2 * rng.random((n, 2))), np.round(2 * rng.random((n, 1)))
+        else:
+            human = np.repeat(rng.normal(size=((n + 2) // 3, 2)), 3, axis=0)[:n]
+            robot = human[:, :1]
+        demos.append(Demonstration.from_positions(f"d{i}", scale * human, scale * robot, 0.01, ("x", "y"), ("j",)))
+    return demos
+
+
+@settings(max_examples=15, deadline=None)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    n_demos=st.integers(1, 4),
+    kind=st.sampled_from(["smooth", "noisy", "motionless", "steps", "repeated"]),
+    magnitude=st.integers(-6, 6),
+    observed=st.integers(1, 100),
+)
+@example(seed=10, n_demos=4, kind="motionless", magnitude=4, observed=10)  # ip_mixture, hdb_track: LinAlgError
+@example(seed=6, n_demos=4, kind="motionless", magnitude=4, observed=10)  # identical: ip NaN, hdb_track LinAlgError
+@example(seed=0, n_demos=1, kind="smooth", magnitude=0, observed=10)  # one demonstration: ip NaN
+def test_every_method_answers_edge_demonstrations_or_refuses_them_by_name(seed, n_demos, kind, magnitude, observed):
+    """Short, single, motionless, tied or repeated demonstrations at any scale: a finite answer that
+    synthesises, or a DemonstrationError naming what the method cannot use (IP's DMP needs 3 samples, the
+    mixture two demonstrations of a task)."""
+    demos = _edge_demos(seed, n_demos, kind, magnitude)
+    test = demos[-1]
+    k = min(observed, len(test))
+    for name in sorted(METHODS):
+        try:
+            method = make_method(name).fit(demos)
+        except DemonstrationError:
+            assert name.startswith("ip")
+            continue
+        for j in range(observed):
+            method.observe(test.human[min(j, len(test) - 1)])
+        path = method.predict(test.robot[k - 1]).robot_path
+        trajectory = synthesise(path, test.robot_positions[k - 1], test.period)
+        assert np.all(np.isfinite(trajectory.positions)), name

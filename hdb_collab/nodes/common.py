@@ -10,6 +10,7 @@ from collections.abc import Callable, Iterable
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
@@ -279,10 +280,11 @@ def spin(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
     when all its threads exist; its CPU wake-up request ends with it.
 
     A signal's Python handler runs only when the executor next wakes: a timer of ``SIGNAL_CHECK``
-    s wakes it even when nothing arrives. What start-up made (imports, the node, its model: some
-    110 000 objects) is frozen out of the garbage collector, whose full collections over it
-    stalled a node for 40-90 ms now and then (``bench/live.py``: a 51 and an 82 ms latency
-    maximum in two runs without, 10-20 ms in three with).
+    s of the steady clock wakes it even when nothing arrives, and when sim time stands still. What
+    start-up made (imports, the node, its model: some 110 000 objects) is frozen out of the garbage
+    collector, whose full collections over it stalled a node for 40-90 ms now and then
+    (``bench/live.py``: a 51 and an 82 ms latency maximum in two runs without, 10-20 ms in three
+    with).
     """
     if not init(args, "hdb_collab", SignalHandlerOptions.NO):
         return 1
@@ -294,7 +296,10 @@ def spin(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
         held = apply_realtime_settings(node)
         gc.collect()
         gc.freeze()  # start-up's objects are never garbage: no collection need walk them again
-        node.create_timer(SIGNAL_CHECK, lambda: None)  # wakes the executor, so a signal's handler runs
+        # Wakes the executor, so a signal's handler runs; on the steady clock: on the node's, under
+        # use_sim_time with no /clock (a bag not playing yet, or over) it never fired, and SIGINT
+        # and SIGTERM left the node running.
+        node.create_timer(SIGNAL_CHECK, lambda: None, clock=Clock(clock_type=ClockType.STEADY_TIME))
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

@@ -6,6 +6,9 @@ moves each message's header stamp by (its publish time - its recorded time), so 
 "now" at any ``--rate`` and a trajectory stamped from them is not in the past for a controller.
 The publish time is the one scheduled (the playback start plus the recorded time since the bag's
 start, divided by the rate): the stamps keep the recording's spacing, without the sleep's jitter.
+``--clock HZ`` publishes ``/clock`` (rosgraph_msgs/Clock) at HZ, as ``ros2 bag play --clock`` does:
+the bag's recorded time, running at ``--rate``, for nodes run with ``use_sim_time:=true``; the
+stamps stay as recorded.
 """
 
 from __future__ import annotations
@@ -20,11 +23,19 @@ import rclpy
 from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.utilities import remove_ros_args
+from rosgraph_msgs.msg import Clock
 
 from hdb_collab.bags import BagError, BagMessage, read_messages, read_topics, restamp
+from hdb_collab.live.conversions import split_ns
 from hdb_collab.nodes.common import now_ns
 from hdb_collab.nodes.qos_convert import adapted_profile
+
+CLOCK_TOPIC = "/clock"
+# As ros2 bag play publishes it (rclcpp::ClockQoS) and rclpy's TimeSource subscribes: the newest only.
+CLOCK_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
+DEFAULT_CLOCK_RATE = 40.0  # Hz, ros2 bag play's own
 
 
 def message_class(msgtype: str) -> type:
@@ -34,17 +45,21 @@ def message_class(msgtype: str) -> type:
 
 
 class ReplayNode(Node):
-    def __init__(self, bag: Path, topics: list[str] | None) -> None:
+    def __init__(self, bag: Path, topics: list[str] | None, clock: bool = False) -> None:
         super().__init__("hdb_replay")
         recorded = [t for t in read_topics(bag) if topics is None or t.name in topics]
         missing = sorted(set(topics or []) - {t.name for t in recorded})
         if missing:
             raise BagError(f"bag {bag} has no topic {missing}")
+        if clock and any(t.name == CLOCK_TOPIC for t in recorded):
+            raise BagError(f"bag {bag} has a {CLOCK_TOPIC} of its own: play it without --clock, or leave it out")
         self.messages: list[BagMessage] = read_messages(bag, [t.name for t in recorded])
         self.publishers_ = {
             t.name: self.create_publisher(message_class(t.msgtype), t.name, adapted_profile(t.offered_qos))
             for t in recorded
         }
+        if clock:
+            self.publishers_[CLOCK_TOPIC] = self.create_publisher(Clock, CLOCK_TOPIC, CLOCK_QOS)
 
     def wait_for_subscribers(self, count: int, timeout: float) -> bool:
         """Wait until every topic has ``count`` subscribers (graph events only: no spinning needed)."""
@@ -58,25 +73,43 @@ class ReplayNode(Node):
                 return False
             time.sleep(0.01)
 
-    def play(self, rate: float, stamps: bool) -> int:
+    def play(self, rate: float, stamps: bool, clock_rate: float | None = None) -> int:
         """Publish every message at its recorded time (divided by ``rate``); returns the count.
 
         With ``stamps`` each message is restamped by its own (scheduled) publish time: one offset for
         the whole bag holds only at rate 1 (at rate 0.5 the stamps fell behind the clock by half the
-        time played).
+        time played). With ``clock_rate`` the bag's time is published on ``/clock`` that many times a
+        second of playback, from the first message's time on, until the last message is out.
         """
         if not self.messages:
             return 0
         bag_start = self.messages[0].timestamp
         wall_start, clock_start = time.monotonic(), now_ns(self)
+        ticks = 0  # /clock messages published
         for message in self.messages:
             since_start = (message.timestamp - bag_start) / rate  # ns of playback
-            delay = wall_start + since_start / 1e9 - time.monotonic()
-            if delay > 0:
-                time.sleep(delay)
+            due = wall_start + since_start / 1e9
+            while clock_rate is not None and (tick := wall_start + ticks / clock_rate) <= due:
+                self.sleep_until(tick)
+                self.publish_clock(bag_start + round(ticks / clock_rate * rate * 1e9))
+                ticks += 1
+            self.sleep_until(due)
             offset = clock_start + round(since_start) - message.timestamp if stamps else 0
             self.publishers_[message.topic].publish(restamp(message, offset))
         return len(self.messages)
+
+    @staticmethod
+    def sleep_until(when: float) -> None:
+        """Sleep until ``time.monotonic()`` reads ``when`` (at once if it has)."""
+        delay = when - time.monotonic()
+        if delay > 0:
+            time.sleep(delay)
+
+    def publish_clock(self, bag_time_ns: int) -> None:
+        sec, nanosec = split_ns(bag_time_ns)
+        clock = Clock()
+        clock.clock.sec, clock.clock.nanosec = sec, nanosec
+        self.publishers_[CLOCK_TOPIC].publish(clock)
 
     def drain(self, timeout: float = 5.0) -> None:
         """Give reliable subscribers the last messages before the publishers go away."""
@@ -92,18 +125,30 @@ def main(args: list[str] | None = None) -> int:
     parser.add_argument("--topics", nargs="+", help="topics to play (default: all)")
     parser.add_argument("--loop", action="store_true", help="play again and again")
     parser.add_argument("--restamp", action="store_true", help="move header stamps to the playback time")
+    parser.add_argument(
+        "--clock",
+        type=float,
+        nargs="?",
+        const=DEFAULT_CLOCK_RATE,
+        metavar="HZ",
+        help=f"publish the bag's time on /clock at HZ (default {DEFAULT_CLOCK_RATE:g}), for use_sim_time",
+    )
     parser.add_argument("--wait", type=float, default=10.0, help="seconds to wait for subscribers")
     parser.add_argument("--subscribers", type=int, default=1, help="subscribers to wait for on each topic")
     options = parser.parse_args(remove_ros_args(argv)[1:])
     if not options.rate > 0:
         parser.error("--rate must be positive")
+    if options.clock is not None and not 0 < options.clock < float("inf"):
+        parser.error("--clock must be a positive rate in Hz")
+    if options.clock is not None and options.restamp:
+        parser.error("--clock and --restamp exclude each other: on the bag's clock the stamps stay as recorded")
     rclpy.init(args=argv)
     node = None
     try:
-        node = ReplayNode(options.bag, options.topics)
+        node = ReplayNode(options.bag, options.topics, clock=options.clock is not None)
         node.wait_for_subscribers(options.subscribers, options.wait)
         while True:
-            count = node.play(options.rate, options.restamp)
+            count = node.play(options.rate, options.restamp, options.clock)
             node.get_logger().info(f"played {count} messages from {options.bag}")
             if not options.loop:
                 break

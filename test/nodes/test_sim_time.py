@@ -4,9 +4,13 @@ import signal
 
 import pytest
 
+from hdb_collab.bags import bag_folders, demonstrations_from_bags, read_messages
+from hdb_collab.core import DatabaseConfig, HierarchicalDatabase
+from hdb_collab.live.accounting import recogniser_counts, synthesiser_counts, unaccounted
 from hdb_collab.live.processes import node_command
-from test.nodes.conftest import wait_for_log
-from test.reliability.driver import Driver
+from hdb_collab.nodes.probe import GraphProbe
+from test.nodes.conftest import BAGS, wait_for_log
+from test.reliability.driver import Driver, header_stamp
 
 SIM_TIME = ("--ros-args", "-p", "use_sim_time:=true")
 
@@ -21,3 +25,38 @@ def test_a_node_on_sim_time_with_no_clock_stops_on_a_signal(module, sig, group, 
         assert driver.set_parameters(f"hdb_{module}", {}) == []  # answered: the node is spinning
     child.send_signal(sig)
     assert child.wait(10) == 0, group.log(module)
+
+
+@pytest.fixture(scope="module")
+def model(tmp_path_factory):
+    """GShape:JShape from six bags (a small tree: built in seconds); the seventh is replayed."""
+    demos, _ = demonstrations_from_bags(bag_folders([BAGS / "GShape_JShape"])[:6])
+    path = tmp_path_factory.mktemp("model") / "gj.hdb"
+    return HierarchicalDatabase(DatabaseConfig(max_levels=4, kmeans_restarts=1)).fit(demos).save(path)
+
+
+def test_a_bag_replayed_with_its_clock_runs_the_pipeline_on_sim_time(model, group, domain, tmp_path):
+    """``hdb_replay --clock`` without ``--restamp``, every node on ``use_sim_time``: the paths, stamped
+    hours ago by the wall clock, are current on the bag's, and the robot follows them."""
+    bag = bag_folders([BAGS / "GShape_JShape"])[6]
+    group.start("hdb_recogniser", node_command("recogniser", *SIM_TIME, "-p", f"model_path:={model}"))
+    group.start("hdb_synthesiser", node_command("synthesiser", *SIM_TIME))
+    group.start("hdb_sim_robot", node_command("sim_robot", *SIM_TIME))
+    group.start("hdb_record", node_command("record", str(tmp_path / "run"), "--topics", "/joint_trajectory"))
+    with GraphProbe(domain) as probe:
+        for topic, count in (("/clock", 3), ("/hdb/robot_path", 1), ("/joint_states", 2), ("/joint_trajectory", 2)):
+            probe.wait_for_subscribers(topic, count)
+    group.run("hdb_replay", node_command("replay", str(bag), "--topics", "/human/pose", "--clock"), timeout=120)
+    for name in ("hdb_record", "hdb_recogniser", "hdb_synthesiser", "hdb_sim_robot"):
+        assert group.stop(name) == 0, group.log(name)
+    recogniser = recogniser_counts(group.log_path("hdb_recogniser").read_text())
+    synthesiser = synthesiser_counts(group.log_path("hdb_synthesiser").read_text())
+    assert unaccounted(recogniser) == 0 and recogniser["published"] > 500, recogniser
+    assert synthesiser["too_old"] == synthesiser["no_start"] == synthesiser["rejected"] == 0, synthesiser
+    assert synthesiser["published"] + synthesiser["superseded"] == synthesiser["received"] == recogniser["published"]
+    # The trajectories carry the bag's stamps, which the sim robot's clock reads as now.
+    bag_span = [m.timestamp for m in read_messages(bag, ["/human/pose"])]
+    trajectories = read_messages(tmp_path / "run", ["/joint_trajectory"])
+    assert len(trajectories) > 500
+    assert all(bag_span[0] <= header_stamp(t.data) <= bag_span[-1] for t in trajectories)
+    assert "0 rejected" in group.log("hdb_sim_robot", 5)

@@ -1,5 +1,5 @@
 # Every parameter of hdb_builder with its default (ros2 run hdb_collab hdb_builder --ros-args --params-file ...).
-hdb_builder:
+/**/hdb_builder:
   ros__parameters:
     # seconds to wait for subscribers to get it
     announce_timeout: 5.0

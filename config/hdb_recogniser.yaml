@@ -1,5 +1,5 @@
 # Every parameter of hdb_recogniser with its default (ros2 run hdb_collab hdb_recogniser --ros-args --params-file ...).
-hdb_recogniser:
+/**/hdb_recogniser:
   ros__parameters:
     # while the node runs, every CPU wakes within this many microseconds (0: polling idle; needs root); -1: the system's setting
     cpu_dma_latency: -1

@@ -1,5 +1,5 @@
 # Every parameter of hdb_sim_robot with its default (ros2 run hdb_collab hdb_sim_robot --ros-args --params-file ...).
-hdb_sim_robot:
+/**/hdb_sim_robot:
   ros__parameters:
     # while the node runs, every CPU wakes within this many microseconds (0: polling idle; needs root); -1: the system's setting
     cpu_dma_latency: -1

@@ -1,5 +1,5 @@
 # Every parameter of hdb_synthesiser with its default (ros2 run hdb_collab hdb_synthesiser --ros-args --params-file ...).
-hdb_synthesiser:
+/**/hdb_synthesiser:
   ros__parameters:
     # while the node runs, every CPU wakes within this many microseconds (0: polling idle; needs root); -1: the system's setting
     cpu_dma_latency: -1

@@ -38,12 +38,37 @@ def test_every_parameter_and_default_is_in_the_yaml(node_class, context):
     node = node_class(context=context)
     try:
         name = node.get_name()
-        parameters = yaml.safe_load((CONFIG / f"{name}.yaml").read_text())[name]["ros__parameters"]
+        parameters = yaml.safe_load((CONFIG / f"{name}.yaml").read_text())[f"/**/{name}"]["ros__parameters"]
         declared = {p: node.get_parameter(p).value for p in node._parameters if p not in BUILT_IN}
         assert set(parameters) == set(declared)
         for parameter, value in declared.items():
             assert same(value, parameters[parameter]), parameter
             assert node.describe_parameter(parameter).description, f"{parameter} has no description"
+    finally:
+        node.destroy_node()
+
+
+@pytest.mark.parametrize("remap", [[], ["-r", "__ns:=/robot1"], ["-r", "__ns:=/cell/robot1"]])
+@pytest.mark.parametrize(
+    ("node_class", "name"),
+    [
+        (BuilderNode, "hdb_builder"),
+        (RecogniserNode, "hdb_recogniser"),
+        (SynthesiserNode, "hdb_synthesiser"),
+        (SimRobotNode, "hdb_sim_robot"),
+    ],
+)
+def test_the_installed_params_file_applies_in_any_namespace(node_class, name, remap, context):
+    """``--params-file config/<node>.yaml``, as the README runs it; a robot's nodes run in a namespace.
+
+    Keyed ``hdb_synthesiser:`` the file matched ``/hdb_synthesiser`` only: under ``-r __ns:=/robot1``
+    it was ignored without a word, every parameter left at its default.
+    """
+    config = CONFIG / f"{name}.yaml"
+    node = node_class(context=context, cli_args=["--ros-args", "--params-file", str(config), *remap])
+    try:
+        parameters = next(iter(yaml.safe_load(config.read_text()).values()))["ros__parameters"]
+        assert set(node._parameter_overrides) == set(parameters), node.get_fully_qualified_name()
     finally:
         node.destroy_node()
 

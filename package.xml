@@ -11,6 +11,7 @@
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
@@ -21,6 +22,12 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-sklearn</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
+  <!-- hdb_evaluate's progress and figures, the demos' figures -->
+  <exec_depend>python3-tqdm</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <!-- the process helper of the demos (hdb_collab.live.processes) -->
+  <exec_depend>domain_coordinator</exec_depend>
+  <!-- rosbags and mcap (bags: hdb_builder, hdb_replay, hdb_record) have no rosdep key: pip, requirements.txt -->
 
   <test_depend>python3-pytest</test_depend>
 

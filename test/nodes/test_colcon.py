@@ -1,10 +1,13 @@
 """``colcon build`` installs the executables where ``ros2 run`` looks, and the installed recogniser works."""
 
+import ast
+import importlib.metadata
 import os
 import shutil
 import subprocess
 import sys
 from pathlib import Path
+from xml.etree import ElementTree
 
 from hdb_collab.bags import bag_folders, demonstrations_from_bags, read_messages
 from hdb_collab.core import DatabaseConfig, HierarchicalDatabase
@@ -71,3 +74,24 @@ def test_colcon_build_installs_the_nodes_and_the_installed_recogniser_publishes(
     paths = read_messages(tmp_path / "run", ["/hdb/robot_path"])
     assert unaccounted(counts) == counts["withheld"] == counts["failed"] == 0 and counts["updates"] > 1000, counts
     assert len(paths) > 500  # what the recorder got of them once it had matched the recogniser
+
+
+def ros_packages_imported() -> set[str]:
+    """The ROS packages (those installed from ros-* distributions) the installed package imports."""
+    distributions = importlib.metadata.packages_distributions()
+    found = set()
+    for source in (REPO / "hdb_collab").rglob("*.py"):
+        for node in ast.walk(ast.parse(source.read_text())):
+            names = [a.name for a in node.names] if isinstance(node, ast.Import) else []
+            if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                names = [node.module]
+            found.update(name.split(".")[0] for name in names)
+    return {name for name in found if any(d.startswith("ros-") for d in distributions.get(name, ()))}
+
+
+def test_package_xml_declares_every_ros_package_the_nodes_import():
+    """rosdep installs what package.xml names: rcl_interfaces (every node's parameters) was missing."""
+    declared = {e.text for e in ElementTree.parse(REPO / "package.xml").getroot().iter("exec_depend")}
+    imported = ros_packages_imported()
+    assert {"rclpy", "rcl_interfaces", "sensor_msgs"} <= imported  # the scan finds them
+    assert imported - declared == set()

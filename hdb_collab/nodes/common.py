@@ -213,6 +213,16 @@ def guard_parameters(
     return checked
 
 
+def status_name(node: Node) -> str:
+    """A node's status name on ``/diagnostics``: its fully qualified name without the leading slash.
+
+    ``hdb_recogniser`` as started; ``robot1/hdb_recogniser`` under ``-r __ns:=/robot1``, ``left`` under
+    ``-r __node:=left``: every robot's nodes publish on the one absolute ``/diagnostics``, and a
+    fixed name left a monitor unable to tell whose status it was.
+    """
+    return node.get_fully_qualified_name().lstrip("/")
+
+
 def diagnostic_status(name: str, level: bytes, message: str, values: dict[str, object]) -> DiagnosticStatus:
     """One ``diagnostic_msgs/DiagnosticStatus``; values become key-value strings."""
     return DiagnosticStatus(

@@ -72,6 +72,7 @@ from hdb_collab.nodes.common import (
     published,
     sensor_qos,
     spin,
+    status_name,
 )
 
 LOW_CONFIDENCE_ACTIONS = ("hold", "none")
@@ -564,7 +565,7 @@ class RecogniserNode(Node):
             "busy_seconds": f"{self.worker.busy:.3f}",
             **self.stage_times.summary(),
         }
-        publish_diagnostics(self, self.diagnostics_pub, [diagnostic_status("hdb_recogniser", level, message, values)])
+        publish_diagnostics(self, self.diagnostics_pub, [diagnostic_status(status_name(self), level, message, values)])
 
     def destroy_node(self) -> None:
         self.worker.stop()

@@ -73,6 +73,7 @@ from hdb_collab.nodes.common import (
     published,
     sensor_qos,
     spin,
+    status_name,
 )
 
 HOLD = 0.2  # a trajectory lasts at least this long (s) beyond now, held at its goal: it does not end in the past
@@ -330,7 +331,7 @@ class SynthesiserNode(Node):
             "worker_failures": len(self.worker.failures),
             **self.stage_times.summary(),
         }
-        publish_diagnostics(self, self.diagnostics_pub, [diagnostic_status("hdb_synthesiser", level, message, values)])
+        publish_diagnostics(self, self.diagnostics_pub, [diagnostic_status(status_name(self), level, message, values)])
 
     def destroy_node(self) -> None:
         self.worker.stop()

@@ -4,8 +4,7 @@ import signal
 
 import pytest
 
-from hdb_collab.bags import bag_folders, demonstrations_from_bags, read_messages
-from hdb_collab.core import DatabaseConfig, HierarchicalDatabase
+from hdb_collab.bags import bag_folders, read_messages
 from hdb_collab.live.accounting import recogniser_counts, synthesiser_counts, unaccounted
 from hdb_collab.live.processes import node_command
 from hdb_collab.nodes.probe import GraphProbe
@@ -27,19 +26,11 @@ def test_a_node_on_sim_time_with_no_clock_stops_on_a_signal(module, sig, group, 
     assert child.wait(10) == 0, group.log(module)
 
 
-@pytest.fixture(scope="module")
-def model(tmp_path_factory):
-    """GShape:JShape from six bags (a small tree: built in seconds); the seventh is replayed."""
-    demos, _ = demonstrations_from_bags(bag_folders([BAGS / "GShape_JShape"])[:6])
-    path = tmp_path_factory.mktemp("model") / "gj.hdb"
-    return HierarchicalDatabase(DatabaseConfig(max_levels=4, kmeans_restarts=1)).fit(demos).save(path)
-
-
-def test_a_bag_replayed_with_its_clock_runs_the_pipeline_on_sim_time(model, group, domain, tmp_path):
+def test_a_bag_replayed_with_its_clock_runs_the_pipeline_on_sim_time(gshape_model, group, domain, tmp_path):
     """``hdb_replay --clock`` without ``--restamp``, every node on ``use_sim_time``: the paths, stamped
     hours ago by the wall clock, are current on the bag's, and the robot follows them."""
     bag = bag_folders([BAGS / "GShape_JShape"])[6]
-    group.start("hdb_recogniser", node_command("recogniser", *SIM_TIME, "-p", f"model_path:={model}"))
+    group.start("hdb_recogniser", node_command("recogniser", *SIM_TIME, "-p", f"model_path:={gshape_model}"))
     group.start("hdb_synthesiser", node_command("synthesiser", *SIM_TIME))
     group.start("hdb_sim_robot", node_command("sim_robot", *SIM_TIME))
     group.start("hdb_record", node_command("record", str(tmp_path / "run"), "--topics", "/joint_trajectory"))

@@ -212,7 +212,7 @@ def main(args: list[str] | None = None) -> int:
     code = 0
     try:
         node = BuilderNode()
-        warn_unknown_parameters(node)
+        warn_unknown_parameters(node, args)
         try:
             path = node.build()
         except BuildError as error:

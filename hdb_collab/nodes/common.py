@@ -4,10 +4,13 @@ from __future__ import annotations
 
 import gc
 import os
+import re
 import signal
-from collections.abc import Callable, Iterable
+import sys
+from collections.abc import Callable, Iterable, Iterator, Sequence
 
 import rclpy
+import yaml
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.clock import Clock, ClockType
@@ -149,12 +152,71 @@ def apply_realtime_settings(node: Node) -> int | None:
     return held
 
 
-def warn_unknown_parameters(node: Node) -> list[str]:
+def params_files(args: Sequence[str]) -> list[str]:
+    """The files of every ``--params-file`` among the ROS arguments of a command line."""
+    files, ros, rest = [], False, iter(args)
+    for arg in rest:
+        if arg == "--ros-args":
+            ros = True
+        elif arg == "--":
+            ros = False
+        elif ros and arg == "--params-file":
+            files.append(next(rest, ""))
+    return files
+
+
+def params_sections(tree: object, prefix: str = "") -> Iterator[str]:
+    """The node names a params file gives parameters to (nested keys are namespaces, as rcl reads them)."""
+    if not isinstance(tree, dict):
+        return
+    for key, value in tree.items():
+        if not isinstance(value, dict):
+            continue
+        name = f"{prefix}/{str(key).strip('/')}"
+        if "ros__parameters" in value:
+            yield name
+        else:
+            yield from params_sections(value, name)
+
+
+def section_applies(section: str, fully_qualified_name: str) -> bool:
+    """Whether a params file's section applies to a node, by rcl's wildcards (``/**``: any tokens, ``/*``: one)."""
+    tokens = {"**": "(/[^/]+)*", "*": "/[^/]+"}
+    pattern = "".join(tokens.get(part, "/" + re.escape(part)) for part in section.strip("/").split("/"))
+    return re.fullmatch(pattern, fully_qualified_name) is not None
+
+
+def warn_unmatched_params_files(node: Node, args: Sequence[str]) -> list[str]:
+    """Say which ``--params-file`` has no section for ``node``; returns them.
+
+    ROS ignores such a file without a word: a node renamed (``-r __node:=left``) or put in a
+    namespace the file's keys do not match runs on its defaults.
+    """
+    name, unmatched = node.get_fully_qualified_name(), []
+    for path in params_files(args):
+        try:
+            with open(path) as file:
+                sections = list(params_sections(yaml.safe_load(file)))
+        except (OSError, yaml.YAMLError):
+            continue  # rcl read it, or refused it itself
+        if sections and not any(section_applies(section, name) for section in sections):
+            unmatched.append(path)
+            node.get_logger().warning(
+                f"--params-file {path} sets nothing for {name}: it has sections for {', '.join(sections)} only "
+                f"(one for this node is keyed /**/{node.get_name()} or {name})"
+            )
+    return unmatched
+
+
+def warn_unknown_parameters(node: Node, args: Sequence[str] | None = None) -> list[str]:
     """Say which overrides (``-p``, a params file) name no parameter of ``node``; returns them.
 
     ROS keeps an override for a parameter nobody declares and says nothing: a typo, or a parameter
     since renamed, would silently leave the default in force. Call once every parameter is declared.
+    A params file with no section for the node is named too (``warn_unmatched_params_files``,
+    ``args``: the command line, ``sys.argv`` if not given).
     """
+    warn_unmatched_params_files(node, sys.argv if args is None else args)
     overrides = node._parameter_overrides  # rclpy's own record of them; no public reader exists
     unknown = sorted(name for name in overrides if not node.has_parameter(name))
     if unknown:
@@ -302,7 +364,7 @@ def spin(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
     node = held = None
     try:
         node = make_node()
-        warn_unknown_parameters(node)
+        warn_unknown_parameters(node, args)
         held = apply_realtime_settings(node)
         gc.collect()
         gc.freeze()  # start-up's objects are never garbage: no collection need walk them again

@@ -9,6 +9,7 @@ import yaml
 
 from hdb_collab.core import DatabaseConfig
 from hdb_collab.nodes.builder import BuilderNode
+from hdb_collab.nodes.common import params_sections, section_applies, warn_unmatched_params_files
 from hdb_collab.nodes.recogniser import RecogniserNode
 from hdb_collab.nodes.sim_robot import SimRobotNode
 from hdb_collab.nodes.synthesiser import SynthesiserNode
@@ -80,5 +81,38 @@ def test_the_builder_builds_the_tree_the_python_api_builds(context):
         tree = DatabaseConfig()
         for field in ("min_node_size", "variability_threshold", "max_levels", "seed", "kmeans_restarts"):
             assert node.get_parameter(field).value == getattr(tree, field), field
+    finally:
+        node.destroy_node()
+
+
+@pytest.mark.parametrize(
+    ("section", "node", "applies"),
+    [
+        ("/**/hdb_synthesiser", "/hdb_synthesiser", True),
+        ("/**/hdb_synthesiser", "/cell/robot1/hdb_synthesiser", True),
+        ("/**/hdb_synthesiser", "/left", False),
+        ("/**", "/robot1/left", True),
+        ("/hdb_synthesiser", "/hdb_synthesiser", True),
+        ("/hdb_synthesiser", "/robot1/hdb_synthesiser", False),
+        ("/*/hdb_synthesiser", "/robot1/hdb_synthesiser", True),
+        ("/*/hdb_synthesiser", "/cell/robot1/hdb_synthesiser", False),
+    ],
+)
+def test_a_params_file_section_applies_by_rcls_wildcards(section, node, applies):
+    assert section_applies(section, node) == applies
+
+
+def test_nested_params_file_keys_are_namespaces():
+    tree = yaml.safe_load("robot1:\n  left:\n    ros__parameters: {rate: 1.0}\n/**:\n  ros__parameters: {}\n")
+    assert list(params_sections(tree)) == ["/robot1/left", "/**"]
+
+
+@pytest.mark.parametrize(("remap", "unmatched"), [("__ns:=/robot1", False), ("__node:=left", True)])
+def test_a_params_file_with_no_section_for_the_node_is_named(remap, unmatched, context):
+    config = str(CONFIG / "hdb_sim_robot.yaml")
+    args = ["--ros-args", "--params-file", config, "-r", remap]
+    node = SimRobotNode(context=context, cli_args=args)
+    try:
+        assert warn_unmatched_params_files(node, args) == ([config] if unmatched else [])
     finally:
         node.destroy_node()

@@ -4,7 +4,7 @@ from hdb_collab.bags import bag_folders, read_messages
 from hdb_collab.live.accounting import recogniser_counts, synthesiser_counts, unaccounted
 from hdb_collab.live.processes import node_command
 from hdb_collab.nodes.probe import GraphProbe
-from test.nodes.conftest import BAGS, REPO
+from test.nodes.conftest import BAGS, REPO, wait_for_log
 from test.reliability.driver import Driver
 
 NAMESPACE = ("-r", "__ns:=/robot1")
@@ -68,3 +68,12 @@ def test_the_pipeline_runs_in_a_namespace_with_remapped_poses_and_says_whose_dia
     assert synthesiser["no_start"] == synthesiser["too_old"] == synthesiser["rejected"] == 0, synthesiser
     assert synthesiser["published"] > 500, synthesiser
     assert len(read_messages(tmp_path / "run", ["/robot1/joint_trajectory"])) > 500
+
+
+def test_a_renamed_node_says_the_installed_params_file_sets_nothing_for_it(group):
+    """ROS ignores a params file with no section for the node without a word: the node names it."""
+    config = REPO / "config" / "hdb_synthesiser.yaml"
+    command = node_command("synthesiser", "--ros-args", "--params-file", str(config), "-r", "__node:=left")
+    group.start("left", command)
+    wait_for_log(group, "left", "ready")
+    wait_for_log(group, "left", rf"--params-file {config} sets nothing for /left: .* /\*\*/hdb_synthesiser only")

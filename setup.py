@@ -1,8 +1,19 @@
+import os
 from glob import glob
 
 from setuptools import find_packages, setup
 
 package_name = "hdb_collab"
+
+
+def tree(folder):
+    """``data_files`` entries installing ``folder`` (every file under it) to share/hdb_collab/folder."""
+    return [
+        (f"share/{package_name}/{root}", sorted(os.path.join(root, name) for name in files))
+        for root, _, files in sorted(os.walk(folder))
+        if files
+    ]
+
 
 setup(
     name=package_name,
@@ -12,6 +23,7 @@ setup(
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
         ("share/" + package_name + "/config", glob("config/*.yaml") + glob("config/*.xml")),
+        *tree("bags"),  # the demonstrations the README builds from, for an install without the sources
     ],
     install_requires=["setuptools"],
     zip_safe=True,

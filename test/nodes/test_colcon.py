@@ -24,7 +24,7 @@ EXECUTABLES = (
     "hdb_sim_robot",
     "hdb_make_bags",
 )
-NOT_SOURCES = (".venv", ".git", "build", "install", "log", "results", "bags", "test", "bench", "*.egg-info")
+NOT_SOURCES = (".venv", ".git", "build", "install", "log", "results", "test", "bench", "*.egg-info")
 
 
 def test_colcon_build_installs_the_nodes_and_the_installed_recogniser_publishes(group, tmp_path):
@@ -43,7 +43,13 @@ def test_colcon_build_installs_the_nodes_and_the_installed_recogniser_publishes(
     lib = workspace / "install" / "hdb_collab" / "lib" / "hdb_collab"
     for name in EXECUTABLES:
         assert os.access(lib / name, os.X_OK), f"{name} not installed in {lib}"
-    assert (workspace / "install" / "hdb_collab" / "share" / "hdb_collab" / "config" / "hdb_recogniser.yaml").is_file()
+    share = workspace / "install" / "hdb_collab" / "share" / "hdb_collab"
+    assert (share / "config" / "hdb_recogniser.yaml").is_file()
+    # The demonstrations, for an install without the sources (they were not installed).
+    files = sorted(p.relative_to(REPO) for p in BAGS.rglob("*") if p.is_file())
+    assert (
+        len(files) > 100 and sorted(p.relative_to(share) for p in (share / "bags").rglob("*") if p.is_file()) == files
+    )
 
     # The installed package, not this checkout, is what runs once the workspace is sourced.
     setup = workspace / "install" / "setup.sh"

@@ -14,6 +14,7 @@ import time
 from pathlib import Path
 
 import rclpy
+from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.utilities import remove_ros_args
@@ -32,7 +33,9 @@ class RecordNode(Node):
         self.subscriptions_ = {}
         self.count = 0
         self.deadline = None if duration is None else time.monotonic() + duration
-        self.create_timer(0.05, self.discover)
+        # On the steady clock, as --duration is: on the node's, under use_sim_time with no /clock, it
+        # never fired, so no topic was subscribed and --duration never ended the recording.
+        self.create_timer(0.05, self.discover, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.discover()
 
     def discover(self) -> None:

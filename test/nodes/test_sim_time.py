@@ -51,3 +51,9 @@ def test_a_bag_replayed_with_its_clock_runs_the_pipeline_on_sim_time(gshape_mode
     assert len(trajectories) > 500
     assert all(bag_span[0] <= header_stamp(t.data) <= bag_span[-1] for t in trajectories)
     assert "0 rejected" in group.log("hdb_sim_robot", 5)
+
+
+def test_a_recording_on_sim_time_with_no_clock_ends_after_its_duration(group, tmp_path):
+    """``hdb_record --duration`` on sim time (as ``ros2 bag record --use-sim-time``) with no /clock."""
+    command = node_command("record", str(tmp_path / "run"), "--topics", "/joint_states", "--duration", "1", *SIM_TIME)
+    assert group.run("hdb_record", command, timeout=30) == 0

@@ -156,6 +156,10 @@ class SurvivingThread:
     def alive(self) -> bool:
         return self._thread.is_alive()
 
+    @property
+    def stopping(self) -> bool:
+        return self._stop.is_set()
+
     def _run(self) -> None:
         while not self._stop.is_set():
             try:

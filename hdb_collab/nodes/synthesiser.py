@@ -80,6 +80,7 @@ HOLD = 0.2  # a trajectory lasts at least this long (s) beyond now, held at its 
 # Seconds within which a joint state's stamp and its arrival agree when both read one clock; stamps
 # further off (a bag replayed without --restamp, another machine's clock) are not used for its age.
 CLOCK_AGREEMENT = 10.0
+CLOCK_POLL = 0.01  # seconds between looks at a sim-time clock that has not started
 PARAMETERS = (
     "output_period",
     "min_publish_period",
@@ -246,6 +247,19 @@ class SynthesiserNode(Node):
             self.get_logger().warning(self.last_problem, throttle_duration_sec=THROTTLE)
         return positions, velocities if self.use_velocities else None
 
+    def wait_for_clock(self) -> bool:
+        """On sim time, wait for the first /clock; False if the node stops first.
+
+        Until then the clock reads 0: a path arriving first (a bag's first, before its /clock reached
+        this node) was refused as 1.7e9 s ahead of the clock.
+        """
+        clock = self.get_clock()
+        while clock.ros_time_is_active and clock.now().nanoseconds == 0:
+            if self.worker.stopping or not self.context.ok():
+                return False
+            time.sleep(CLOCK_POLL)
+        return True
+
     def refuse(self, reason: str, kind: str) -> None:
         self.no_start[kind] = self.no_start.get(kind, 0) + 1
         self.last_problem = reason
@@ -265,6 +279,9 @@ class SynthesiserNode(Node):
             self.malformed += 1
             self.last_problem = f"the path is malformed: {error}"
             log.warning(f"hdb/robot_path not synthesised: {self.last_problem}", throttle_duration_sec=THROTTLE)
+            return
+        if not self.wait_for_clock():
+            self.refuse("use_sim_time is true and no /clock came: the path's age is unknown", "no clock")
             return
         # The controller reads time_from_start from the stamp: what make_safe checks must be what the
         # robot runs from the moment the trajectory arrives.

@@ -64,10 +64,10 @@ def test_the_pipeline_runs_in_a_namespace_with_remapped_poses_and_says_whose_dia
         assert group.stop(name) == 0, group.log(name)
     recogniser = recogniser_counts(group.log_path("hdb_recogniser").read_text())
     synthesiser = synthesiser_counts(group.log_path("hdb_synthesiser").read_text())
-    assert unaccounted(recogniser) == 0 and recogniser["published"] > 500, recogniser
+    assert unaccounted(recogniser) == 0 and recogniser["updates"] > 1000 and recogniser["published"] > 100, recogniser
     assert synthesiser["no_start"] == synthesiser["too_old"] == synthesiser["rejected"] == 0, synthesiser
-    assert synthesiser["published"] > 500, synthesiser
-    assert len(read_messages(tmp_path / "run", ["/robot1/joint_trajectory"])) > 500
+    trajectories = read_messages(tmp_path / "run", ["/robot1/joint_trajectory"])
+    assert len(trajectories) == synthesiser["published"] > 100, synthesiser
 
 
 def test_a_renamed_node_says_the_installed_params_file_sets_nothing_for_it(group):

@@ -4,12 +4,16 @@ from __future__ import annotations
 
 import gc
 import os
+import re
 import signal
-from collections.abc import Callable, Iterable
+import sys
+from collections.abc import Callable, Iterable, Iterator, Sequence
 
 import rclpy
+import yaml
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
@@ -151,12 +155,71 @@ def apply_realtime_settings(node: Node) -> int | None:
     return held
 
 
-def warn_unknown_parameters(node: Node) -> list[str]:
+def params_files(args: Sequence[str]) -> list[str]:
+    """The files of every ``--params-file`` among the ROS arguments of a command line."""
+    files, ros, rest = [], False, iter(args)
+    for arg in rest:
+        if arg == "--ros-args":
+            ros = True
+        elif arg == "--":
+            ros = False
+        elif ros and arg == "--params-file":
+            files.append(next(rest, ""))
+    return files
+
+
+def params_sections(tree: object, prefix: str = "") -> Iterator[str]:
+    """The node names a params file gives parameters to (nested keys are namespaces, as rcl reads them)."""
+    if not isinstance(tree, dict):
+        return
+    for key, value in tree.items():
+        if not isinstance(value, dict):
+            continue
+        name = f"{prefix}/{str(key).strip('/')}"
+        if "ros__parameters" in value:
+            yield name
+        else:
+            yield from params_sections(value, name)
+
+
+def section_applies(section: str, fully_qualified_name: str) -> bool:
+    """Whether a params file's section applies to a node, by rcl's wildcards (``/**``: any tokens, ``/*``: one)."""
+    tokens = {"**": "(/[^/]+)*", "*": "/[^/]+"}
+    pattern = "".join(tokens.get(part, "/" + re.escape(part)) for part in section.strip("/").split("/"))
+    return re.fullmatch(pattern, fully_qualified_name) is not None
+
+
+def warn_unmatched_params_files(node: Node, args: Sequence[str]) -> list[str]:
+    """Say which ``--params-file`` has no section for ``node``; returns them.
+
+    ROS ignores such a file without a word: a node renamed (``-r __node:=left``) or put in a
+    namespace the file's keys do not match runs on its defaults.
+    """
+    name, unmatched = node.get_fully_qualified_name(), []
+    for path in params_files(args):
+        try:
+            with open(path) as file:
+                sections = list(params_sections(yaml.safe_load(file)))
+        except (OSError, yaml.YAMLError):
+            continue  # rcl read it, or refused it itself
+        if sections and not any(section_applies(section, name) for section in sections):
+            unmatched.append(path)
+            node.get_logger().warning(
+                f"--params-file {path} sets nothing for {name}: it has sections for {', '.join(sections)} only "
+                f"(one for this node is keyed /**/{node.get_name()} or {name})"
+            )
+    return unmatched
+
+
+def warn_unknown_parameters(node: Node, args: Sequence[str] | None = None) -> list[str]:
     """Say which overrides (``-p``, a params file) name no parameter of ``node``; returns them.
 
     ROS keeps an override for a parameter nobody declares and says nothing: a typo, or a parameter
     since renamed, would silently leave the default in force. Call once every parameter is declared.
+    A params file with no section for the node is named too (``warn_unmatched_params_files``,
+    ``args``: the command line, ``sys.argv`` if not given).
     """
+    warn_unmatched_params_files(node, sys.argv if args is None else args)
     overrides = node._parameter_overrides  # rclpy's own record of them; no public reader exists
     unknown = sorted(name for name in overrides if not node.has_parameter(name))
     if unknown:
@@ -213,6 +276,16 @@ def guard_parameters(
     node.add_on_set_parameters_callback(on_set)
     node.add_post_set_parameters_callback(after_set)
     return checked
+
+
+def status_name(node: Node) -> str:
+    """A node's status name on ``/diagnostics``: its fully qualified name without the leading slash.
+
+    ``hdb_recogniser`` as started; ``robot1/hdb_recogniser`` under ``-r __ns:=/robot1``, ``left`` under
+    ``-r __node:=left``: every robot's nodes publish on the one absolute ``/diagnostics``, and a
+    fixed name left a monitor unable to tell whose status it was.
+    """
+    return node.get_fully_qualified_name().lstrip("/")
 
 
 def diagnostic_status(name: str, level: bytes, message: str, values: dict[str, object]) -> DiagnosticStatus:
@@ -293,10 +366,11 @@ def spin(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
     when all its threads exist; its CPU wake-up request ends with it.
 
     A signal's Python handler runs only when the executor next wakes: a timer of ``SIGNAL_CHECK``
-    s wakes it even when nothing arrives. What start-up made (imports, the node, its model: some
-    110 000 objects) is frozen out of the garbage collector, whose full collections over it
-    stalled a node for 40-90 ms now and then (``bench/live.py``: a 51 and an 82 ms latency
-    maximum in two runs without, 10-20 ms in three with).
+    s of the steady clock wakes it even when nothing arrives, and when sim time stands still. What
+    start-up made (imports, the node, its model: some 110 000 objects) is frozen out of the garbage
+    collector, whose full collections over it stalled a node for 40-90 ms now and then
+    (``bench/live.py``: a 51 and an 82 ms latency maximum in two runs without, 10-20 ms in three
+    with).
     """
     if not init(args, "hdb_collab", SignalHandlerOptions.NO):
         return 1
@@ -304,11 +378,14 @@ def spin(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
     node = held = None
     try:
         node = make_node()
-        warn_unknown_parameters(node)
+        warn_unknown_parameters(node, args)
         held = apply_realtime_settings(node)
         gc.collect()
         gc.freeze()  # start-up's objects are never garbage: no collection need walk them again
-        node.create_timer(SIGNAL_CHECK, lambda: None)  # wakes the executor, so a signal's handler runs
+        # Wakes the executor, so a signal's handler runs; on the steady clock: on the node's, under
+        # use_sim_time with no /clock (a bag not playing yet, or over) it never fired, and SIGINT
+        # and SIGTERM left the node running.
+        node.create_timer(SIGNAL_CHECK, lambda: None, clock=Clock(clock_type=ClockType.STEADY_TIME))
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

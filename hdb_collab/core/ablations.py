@@ -19,6 +19,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from hdb_collab.core.database import HierarchicalDatabase
 from hdb_collab.core.demonstrations import Demonstration, checked_state
 from hdb_collab.core.interaction_primitives import InteractionPrimitives
 from hdb_collab.core.methods import HDBMethod, Prediction
@@ -45,10 +46,17 @@ class ElapsedTimeHDB(HDBMethod):
             Demonstration(d.name, clock_states(len(d), d.period), d.robot, d.period, CLOCK_AXES, d.joint_names)
             for d in demos
         ]
-        super().fit(clocked)
+        super().use(HierarchicalDatabase(self.database_config).fit(clocked))
         self.human_size = demos[0].human.shape[1]
         self._observed = 0
         return self
+
+    def use(self, db: HierarchicalDatabase) -> ElapsedTimeHDB:
+        """Refused: its database is built on elapsed time, not on the human states a model holds."""
+        raise ValueError(
+            "hdb_no_human builds its own database on elapsed time from the demonstrations: "
+            f"fit(demos) it; a database of human states ({list(db.human_axes)}) cannot be used"
+        )
 
     def reset(self) -> None:
         super().reset()

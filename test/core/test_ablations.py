@@ -65,3 +65,10 @@ def test_ip_no_human_uses_the_prior_and_the_clock(demos):
     for _ in range(100):
         method.observe(demos[0].human[-1])
     assert method.phase()[0] == 1.0
+
+
+def test_hdb_no_human_refuses_a_database_of_human_states(demos):
+    """``use(db)`` on a model of human states raised AttributeError at the first observation."""
+    db = make_method("hdb").fit(demos).db
+    with pytest.raises(ValueError, match=r"hdb_no_human builds its own database on elapsed time.*\['x', 'y'\]"):
+        make_method("hdb_no_human").use(db)

@@ -242,7 +242,12 @@ def hierarchical_search(
             distances = _distances(window, tables.means[level][considered])
         else:
             distances = stacked[:, considered + tables.offsets[level]]
-        solution = solver(distances, tables.weights[level][considered[:, None], considered], cut_off)
+        try:
+            solution = solver(distances, tables.weights[level][considered[:, None], considered], cut_off)
+        except ValueError as error:  # an exhaustive search too large below the first level, on this window
+            raise ValueError(
+                f"level {level + 1} of {db.depth}, {considered.shape[0]} nodes considered: {error}"
+            ) from None
         if solution is None:
             break
         kept = considered[solution.kept]

@@ -104,6 +104,16 @@ def test_an_exhaustive_search_the_first_level_cannot_run_is_refused_before_any_w
     Recogniser(database, RecognitionConfig(window=window))  # dp runs any window
 
 
+def test_an_exhaustive_search_too_large_below_the_first_level_names_the_level(database):
+    """``check_search`` bounds the first level only; deeper, the cut-off may keep more nodes than it
+    can enumerate, and the error did not say where."""
+    config = RecognitionConfig(window=4, start_level=1, cut_off=1e9, solver="exhaustive", max_sequences=4**4)
+    window = database.scaler.transform(database.human[:4])
+    level = next(k for k, lv in enumerate(database.levels) if lv.size**4 > 4**4) + 1
+    with pytest.raises(ValueError, match=rf"level {level} of {database.depth}, \d+ nodes considered: exhaustive"):
+        hierarchical_search(database, window, config)
+
+
 @settings(max_examples=40, deadline=None)
 @given(
     seed=st.integers(0, 1000),

@@ -239,7 +239,8 @@ def test_window_updates_that_keep_failing_turn_diagnostics_to_warn_until_one_suc
 
         driver.wait_for(lambda: level(began) == DiagnosticStatus.WARN, 10, "a warning about the failing updates")
         status = driver.status("hdb_recogniser", began)
-        assert re.search(r"no answers: the last \d+ predictions failed: exhaustive search over 8\^8", status.message)
+        failed = r"no answers: the last \d+ predictions failed: level 4 of \d+, 8 nodes considered: "
+        assert re.search(failed + r"exhaustive search over 8\^8", status.message), status.message
         assert int(driver.status_values("hdb_recogniser", began)["prediction_failures_in_a_row"]) > 3
         assert not driver.count("/hdb/robot_path")
         (result,) = driver.set_parameters("hdb_recogniser", {"cut_off": 2.0})

@@ -109,9 +109,8 @@ def find_bag_folders(paths: Iterable[str | Path]) -> tuple[list[Path], dict[str,
             bags.append(path)
         elif inner := _bags_in(path, bad):
             bags.extend(inner)
-        elif tasks := [folder for folder in _sub_folders(path) if _bags_in(folder, {})]:
-            for task in tasks:
-                bags.extend(_bags_in(task, bad))
+        elif by_task := [bag for folder in _sub_folders(path) for bag in _bags_in(folder, bad)]:
+            bags.extend(by_task)
         else:
             bad[str(path)] = (
                 f"{path} is neither a bag folder (with {METADATA}) nor a folder of bag folders, nor of such folders"

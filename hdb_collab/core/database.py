@@ -43,6 +43,12 @@ class DatabaseConfig:
             raise ValueError(f"kmeans_restarts must be at least 1, got {self.kmeans_restarts}")
 
 
+def constant_columns(states: np.ndarray) -> np.ndarray:
+    """Which columns of ``states`` ``(N, d)`` never change, ``(d,)`` bool: exactly, as a still
+    column's std is 0 or rounding noise."""
+    return ~(states != states[0]).any(axis=0)
+
+
 @dataclass(frozen=True)
 class Scaler:
     """Per-dimension standardisation of human states: ``(x - mean) / scale``.
@@ -58,7 +64,7 @@ class Scaler:
     @classmethod
     def fit(cls, states: np.ndarray) -> Scaler:
         scale = states.std(axis=0)
-        constant = ~(states != states[0]).any(axis=0)
+        constant = constant_columns(states)
         return cls(mean=states.mean(axis=0), scale=np.where(constant | (scale == 0), 1.0, scale))
 
     def transform(self, states: np.ndarray) -> np.ndarray:

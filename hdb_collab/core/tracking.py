@@ -29,7 +29,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from hdb_collab.core.database import DatabaseConfig, HierarchicalDatabase
+from hdb_collab.core.database import DatabaseConfig, HierarchicalDatabase, constant_columns
 from hdb_collab.core.demonstrations import Demonstration, checked_distance, checked_state
 from hdb_collab.core.methods import Prediction
 from hdb_collab.core.trajectory import TimedPath
@@ -248,8 +248,8 @@ class HDBTrackMethod:
         tasks = [np.flatnonzero(task_of_demo == t) for t in range(len(db.tasks))]
         # Positions no demonstration moves tell nothing, and their variance (0) would scale every
         # noise level to 0 and make the conditioning on them singular: they are not conditioned on.
-        self._robot_moves = _moves(self._robot_positions)
-        self._human_moves = self.config.use_human and _moves(self._human_positions)
+        self._robot_moves = not constant_columns(self._robot_positions).all()
+        self._human_moves = self.config.use_human and not constant_columns(self._human_positions).all()
         self._robot_noise = [self._robot_noise_by_phase(demos) for demos in tasks] if self._robot_moves else []
         self._current_noise = [self._current_noise_by_phase(demos) for demos in tasks] if self._human_moves else []
         self.reset()
@@ -451,11 +451,6 @@ class HDBTrackMethod:
                 best = int(np.flatnonzero(within)[np.argmax(levels[within])])  # the weakest of them
             chosen[g] = levels[best]
         return chosen
-
-
-def _moves(positions: np.ndarray) -> bool:
-    """Whether positions ``(N, k)`` change at all (exactly: a still one's variance is 0 or rounding noise)."""
-    return bool((positions != positions[0]).any())
 
 
 def _at_phase(by_phase: np.ndarray, phase: float) -> float:

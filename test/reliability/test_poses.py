@@ -59,6 +59,11 @@ def counters(driver: Driver, after_ns: int) -> dict[str, str]:
     return driver.status_values("hdb_recogniser", after_ns)
 
 
+def changes(before: dict[str, str], after: dict[str, str]) -> dict[str, int]:
+    """How much each integer counter of the diagnostics grew from ``before`` to ``after``."""
+    return {k: int(after[k]) - int(before[k]) for k in before if before[k].lstrip("-").isdigit()}
+
+
 def settled(driver: Driver) -> int:
     """A moment after the poses sent so far have been processed (the worker drains within ms)."""
     time.sleep(0.3)
@@ -232,7 +237,7 @@ def test_a_pose_far_outside_the_demonstrations_sends_one_hold_and_reports_low_co
     driver.wait_for(lambda: level(driver, began) == DiagnosticStatus.WARN, 10, "a low-confidence warning")
     assert "low confidence" in driver.status("hdb_recogniser", began).message
     after = counters(driver, settled(driver))
-    delta = {k: int(after[k]) - int(before[k]) for k in before if before[k].lstrip("-").isdigit()}
+    delta = changes(before, after)
     # One restart (the pause before the stream), then every window update withheld, superseded or
     # answered while the window still held states near the demonstrations; none lost.
     assert delta["poses_received"] >= 90 and delta["window_restarts"] == 1, delta
@@ -267,7 +272,7 @@ def test_predictions_without_the_robots_state_and_unreadable_joint_states_are_co
             stamps = driver.stream(segment(gshape, 310, 60), gshape.period)
             driver.wait_for(lambda stamps=stamps: len(paths_for(driver, stamps)) >= 30, 10, "answers")
             after = counters(driver, settled(driver))
-            delta = {k: int(after[k]) - int(before[k]) for k in before if before[k].lstrip("-").isdigit()}
+            delta = changes(before, after)
             made = delta["paths_published"] + delta["withheld_low_confidence"] + delta["prediction_failures"]
             assert made >= 30 and delta["predictions_without_robot_state"] == (made if answered_without else 0), delta
         before = counters(driver, settled(driver))
@@ -302,7 +307,7 @@ def test_a_cost_hovering_at_max_cost_sends_one_hold(rig, gshape, tally):
         blocks = np.concatenate([still(1.1 if k % 2 == 0 else 1.0, 25) for k in range(6)])
         driver.stream(blocks, gshape.period, steady=True)
         after = counters(driver, settled(driver))
-        delta = {k: int(after[k]) - int(before[k]) for k in before if before[k].lstrip("-").isdigit()}
+        delta = changes(before, after)
         assert delta["holds_sent"] == 1 and delta["paths_published"] == 0, delta
         assert delta["withheld_low_confidence"] >= 100, delta
         assert level(driver, began) == DiagnosticStatus.WARN

@@ -7,6 +7,7 @@ import os
 import re
 import signal
 import sys
+import threading
 from collections.abc import Callable, Iterable, Iterator, Sequence
 
 import rclpy
@@ -345,18 +346,22 @@ def init(args: list[str] | None, name: str, signals: SignalHandlerOptions | None
     return True
 
 
-def shut_down_on_signals() -> dict[int, object]:
-    """SIGINT and SIGTERM shut the context down, which ends ``spin``; returns the handlers replaced.
+def stop_on_signals() -> tuple[threading.Event, dict[int, object]]:
+    """SIGINT and SIGTERM set the event returned; the handlers they replaced come with it.
 
     rclpy's own handler lets a ``KeyboardInterrupt`` fire wherever the main thread is; inside
     rclpy's taking of a message it surfaces as "Unable to convert call argument" and the node
-    exited with a traceback. Shutting the context down from the handler stops at a clean point.
+    exited with a traceback. Shutting the context down in the handler itself hung the node now and
+    then (2 of 40 stops of a busy node): the handler runs between two bytecodes of the main thread,
+    which can be inside ``Context.ok()`` holding the lock ``try_shutdown`` takes. So the handler
+    only records the request, and ``spin`` acts on it at a clean point.
     """
+    requested = threading.Event()
 
     def stop(signum: int, frame: object) -> None:
-        rclpy.try_shutdown()
+        requested.set()
 
-    return {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+    return requested, {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
 
 
 def spin(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
@@ -365,8 +370,8 @@ def spin(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
     A live node's real-time settings (``declare_realtime_settings``) are applied once it is made,
     when all its threads exist; its CPU wake-up request ends with it.
 
-    A signal's Python handler runs only when the executor next wakes: a timer of ``SIGNAL_CHECK``
-    s of the steady clock wakes it even when nothing arrives, and when sim time stands still. What
+    A stop signal is acted on by a timer of ``SIGNAL_CHECK`` s of the steady clock, between two
+    callbacks: it fires even when nothing arrives, and when sim time stands still. What
     start-up made (imports, the node, its model: some 110 000 objects) is frozen out of the garbage
     collector, whose full collections over it stalled a node for 40-90 ms now and then
     (``bench/live.py``: a 51 and an 82 ms latency maximum in two runs without, 10-20 ms in three
@@ -374,7 +379,12 @@ def spin(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
     """
     if not init(args, "hdb_collab", SignalHandlerOptions.NO):
         return 1
-    replaced = shut_down_on_signals()
+    requested, replaced = stop_on_signals()
+
+    def stop_if_requested() -> None:
+        if requested.is_set():
+            rclpy.try_shutdown()  # ends rclpy.spin
+
     node = held = None
     try:
         node = make_node()
@@ -382,10 +392,9 @@ def spin(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
         held = apply_realtime_settings(node)
         gc.collect()
         gc.freeze()  # start-up's objects are never garbage: no collection need walk them again
-        # Wakes the executor, so a signal's handler runs; on the steady clock: on the node's, under
-        # use_sim_time with no /clock (a bag not playing yet, or over) it never fired, and SIGINT
-        # and SIGTERM left the node running.
-        node.create_timer(SIGNAL_CHECK, lambda: None, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        # On the steady clock: on the node's, under use_sim_time with no /clock (a bag not playing
+        # yet, or over) it never fired, and SIGINT and SIGTERM left the node running.
+        node.create_timer(SIGNAL_CHECK, stop_if_requested, clock=Clock(clock_type=ClockType.STEADY_TIME))
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
@@ -395,8 +404,8 @@ def spin(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
     except Exception:
         if rclpy.ok():
             raise
-        # A signal shut the context down while a callback was running (its publish then fails): a
-        # normal stop.
+        # The context was shut down while a callback was running (its publish then fails): a normal
+        # stop.
     finally:
         if node is not None:
             node.destroy_node()

@@ -8,6 +8,8 @@ import ctypes
 import os
 import select
 import signal
+import subprocess
+import sys
 import threading
 import time
 from pathlib import Path
@@ -262,6 +264,29 @@ def test_nodes_stopped_by_sigint_or_sigterm_while_poses_stream_exit_cleanly(gsha
             assert unaccounted(recogniser_counts(group.log("hdb_recogniser", 40))) == 0
             assert "trajectories published" in group.log("hdb_synthesiser", 20)
             tally.fault(f"{signal.Signals(sig).name} while 1 kHz poses stream (clean exit)")
+
+
+STOP_UNDER_THE_CONTEXT_LOCK = """
+import os, signal, rclpy
+from rclpy.signals import SignalHandlerOptions
+from hdb_collab.nodes.common import stop_on_signals
+rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+requested, _ = stop_on_signals()
+with rclpy.get_default_context()._lock:  # where the executor's Context.ok() holds it between callbacks
+    os.kill(os.getpid(), signal.SIGTERM)  # the handler runs here, before the next line
+    inside = requested.is_set()
+print(inside, requested.is_set(), rclpy.ok())
+"""
+
+
+def test_a_stop_signal_landing_while_the_context_lock_is_held_is_recorded_not_deadlocked():
+    """The handler once shut the context down itself and hung for good when it ran inside
+    ``Context.ok()`` (2 of 40 stops of a busy node); it only records the request now."""
+    done = subprocess.run(
+        [sys.executable, "-c", STOP_UNDER_THE_CONTEXT_LOCK], capture_output=True, text=True, timeout=60
+    )
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == ["True", "True", "True"]  # recorded at once; the context is left to spin
 
 
 # --- models announced while the recogniser is busy -------------------------------------------

@@ -117,8 +117,26 @@ class ReplayNode(Node):
             publisher.wait_for_all_acked(Duration(seconds=timeout))
 
 
-def main(args: list[str] | None = None) -> int:
-    argv = sys.argv if args is None else args
+def clock_rate_given(argv: list[str]) -> list[str]:
+    """``argv`` with a bare ``--clock`` spelt ``--clock=<default rate>`` where the next argument is
+    no number: argparse read the bag of ``hdb_replay --clock BAG`` as the rate and refused it."""
+    out = list(argv)
+    for i, arg in enumerate(out):
+        if arg == "--clock" and (i + 1 == len(out) or not _is_number(out[i + 1])):
+            out[i] = f"--clock={DEFAULT_CLOCK_RATE:g}"
+    return out
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def parse_options(argv: list[str]) -> argparse.Namespace:
+    """The command line (ROS arguments removed, the program name first), checked."""
     parser = argparse.ArgumentParser(prog="hdb_replay", description=__doc__.splitlines()[0])
     parser.add_argument("bag", type=Path)
     parser.add_argument("--rate", type=float, default=1.0, help="playback speed factor")
@@ -135,13 +153,19 @@ def main(args: list[str] | None = None) -> int:
     )
     parser.add_argument("--wait", type=float, default=10.0, help="seconds to wait for subscribers")
     parser.add_argument("--subscribers", type=int, default=1, help="subscribers to wait for on each topic")
-    options = parser.parse_args(remove_ros_args(argv)[1:])
+    options = parser.parse_args(clock_rate_given(remove_ros_args(argv)[1:]))
     if not options.rate > 0:
         parser.error("--rate must be positive")
     if options.clock is not None and not 0 < options.clock < float("inf"):
         parser.error("--clock must be a positive rate in Hz")
     if options.clock is not None and options.restamp:
         parser.error("--clock and --restamp exclude each other: on the bag's clock the stamps stay as recorded")
+    return options
+
+
+def main(args: list[str] | None = None) -> int:
+    argv = sys.argv if args is None else args
+    options = parse_options(argv)
     rclpy.init(args=argv)
     node = None
     try:

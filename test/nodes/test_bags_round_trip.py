@@ -1,6 +1,8 @@
 """hdb_record of an hdb_replay gives back the bag's messages and stamps (restamped: the playback time at
 any rate); committed bags open with rosbags and mcap."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from mcap.reader import make_reader
@@ -9,6 +11,7 @@ from rosbags.rosbag2 import Reader
 from hdb_collab.bags import bag_folders, read_messages, read_topics
 from hdb_collab.live.conversions import NS, stamp_ns
 from hdb_collab.live.processes import node_command
+from hdb_collab.nodes.replay import DEFAULT_CLOCK_RATE, parse_options
 from test.nodes.conftest import BAGS
 
 
@@ -63,3 +66,25 @@ def test_committed_bags_open_with_rosbags_and_mcap(bag):
         seen = sum(1 for _ in reader.iter_messages())
     assert schemas == {"geometry_msgs/msg/PoseStamped": "ros2msg", "sensor_msgs/msg/JointState": "ros2msg"}
     assert seen == sum(counts.values())
+
+
+@pytest.mark.parametrize(
+    ("arguments", "clock"),
+    [
+        (["--clock", "b"], DEFAULT_CLOCK_RATE),  # the bag after a bare --clock: argparse took it for the rate
+        (["b", "--clock"], DEFAULT_CLOCK_RATE),
+        (["--clock", "100", "b"], 100.0),
+        (["--clock=5", "b"], 5.0),
+        (["b"], None),
+    ],
+)
+def test_hdb_replay_reads_clock_with_or_without_a_rate_before_or_after_the_bag(arguments, clock):
+    options = parse_options(["hdb_replay", *arguments, "--ros-args", "-r", "__ns:=/x"])
+    assert (options.bag, options.clock) == (Path("b"), clock)
+
+
+def test_hdb_replay_refuses_a_clock_rate_that_is_no_positive_number(capsys):
+    for rate in ("0", "-3", "inf"):
+        with pytest.raises(SystemExit):
+            parse_options(["hdb_replay", "b", "--clock", rate])
+        assert "--clock must be a positive rate in Hz" in capsys.readouterr().err

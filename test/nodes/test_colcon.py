@@ -9,8 +9,7 @@ import sys
 from pathlib import Path
 from xml.etree import ElementTree
 
-from hdb_collab.bags import bag_folders, demonstrations_from_bags, read_messages
-from hdb_collab.core import DatabaseConfig, HierarchicalDatabase
+from hdb_collab.bags import bag_folders, read_messages
 from hdb_collab.live.accounting import recogniser_counts, unaccounted
 from hdb_collab.live.processes import node_command
 from test.nodes.conftest import BAGS, REPO, wait_for_log
@@ -27,7 +26,7 @@ EXECUTABLES = (
 NOT_SOURCES = (".venv", ".git", "build", "install", "log", "results", "test", "bench", "*.egg-info")
 
 
-def test_colcon_build_installs_the_nodes_and_the_installed_recogniser_publishes(group, tmp_path):
+def test_colcon_build_installs_the_nodes_and_the_installed_recogniser_publishes(gshape_model, group, tmp_path):
     workspace = tmp_path / "ws"
     shutil.copytree(REPO, workspace / "src" / "hdb_collab", ignore=shutil.ignore_patterns(*NOT_SOURCES, "__pycache__"))
     colcon = Path(sys.executable).parent / "colcon"
@@ -62,16 +61,14 @@ def test_colcon_build_installs_the_nodes_and_the_installed_recogniser_publishes(
     )
     assert where.stdout.strip().startswith(str(workspace / "install")), where.stdout
 
-    bags = bag_folders([BAGS / "GShape_JShape"])
-    demos, _ = demonstrations_from_bags(bags[:6])
-    HierarchicalDatabase(DatabaseConfig(max_levels=4, kmeans_restarts=1)).fit(demos).save(tmp_path / "m.hdb")
-    recogniser = f'. "{setup}" && exec "{lib / "hdb_recogniser"}" --ros-args -p model_path:={tmp_path / "m.hdb"}'
+    left_out = bag_folders([BAGS / "GShape_JShape"])[6]  # the model is built from the first six
+    recogniser = f'. "{setup}" && exec "{lib / "hdb_recogniser"}" --ros-args -p model_path:={gshape_model}'
     group.start("hdb_recogniser", ["sh", "-c", recogniser])
     group.start("hdb_record", node_command("record", str(tmp_path / "run"), "--topics", "/hdb/robot_path"))
     wait_for_log(group, "hdb_record", "recording /hdb/robot_path")
     group.run(
         "hdb_replay",
-        node_command("replay", str(bags[6]), "--topics", "/human/pose", "--restamp", "--wait", "60"),
+        node_command("replay", str(left_out), "--topics", "/human/pose", "--restamp", "--wait", "60"),
         timeout=120,
     )
     group.stop("hdb_record")

@@ -289,6 +289,47 @@ def test_a_stop_signal_landing_while_the_context_lock_is_held_is_recorded_not_de
     assert done.stdout.split() == ["True", "True", "True"]  # recorded at once; the context is left to spin
 
 
+SECOND_STOP_WHILE_THE_HANDLER_RUNS = """
+import os, signal, sys, rclpy
+from rclpy.signals import SignalHandlerOptions
+from hdb_collab.nodes.common import stop_on_signals
+rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+requested, _ = stop_on_signals()
+handler, sent = signal.getsignal(signal.SIGTERM).__code__, []
+
+def inside(frame):
+    while frame is not None and frame.f_code is not handler:
+        frame = frame.f_back
+    return frame is not None
+
+def trace(frame, event, arg):  # at every line the handler runs, and what it calls, another signal lands
+    if not inside(frame):
+        return None
+    if event == "line" and len(sent) < 50:
+        sent.append(frame.f_code.co_name)
+        os.kill(os.getpid(), signal.SIGINT)
+    return trace
+
+sys.settrace(trace)
+os.kill(os.getpid(), signal.SIGTERM)
+sys.settrace(None)
+print(len(sent) > 1, requested.is_set(), rclpy.ok())
+"""
+
+
+def test_a_second_stop_signal_landing_while_the_handler_runs_is_recorded_not_deadlocked():
+    """Two signals close together (SIGINT and SIGTERM 0-100 us apart) once hung the node in 3 of 100
+    stops: the second ran the handler again inside the first, which held ``threading.Event``'s lock."""
+    try:
+        done = subprocess.run(
+            [sys.executable, "-c", SECOND_STOP_WHILE_THE_HANDLER_RUNS], capture_output=True, text=True, timeout=60
+        )
+    except subprocess.TimeoutExpired:
+        pytest.fail("the handler, run again while it ran, waited for good")
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == ["True", "True", "True"]
+
+
 # --- models announced while the recogniser is busy -------------------------------------------
 
 

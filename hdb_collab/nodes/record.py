@@ -3,7 +3,8 @@
 A topic is subscribed when its first publisher appears, with the QoS its publishers offer
 (reliable / transient local only if all are), and the offered profiles go into the bag
 (metadata version 9). Messages are stored as received (serialised CDR), stamped with the
-receive time. Stops after ``--duration`` seconds or on Ctrl-C / SIGTERM, closing the bag.
+receive time. Stops after ``--duration`` seconds or on Ctrl-C / SIGTERM, closing the bag: as every
+node, between two callbacks (``common.spin``), never in the middle of writing a message.
 """
 
 from __future__ import annotations
@@ -13,14 +14,12 @@ import sys
 import time
 from pathlib import Path
 
-import rclpy
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.utilities import remove_ros_args
 
 from hdb_collab.bags import BagError, BagWriter, Topic
-from hdb_collab.nodes.common import THROTTLE, now_ns
+from hdb_collab.nodes.common import THROTTLE, now_ns, spin
 from hdb_collab.nodes.qos_convert import adapted_profile, recorded_offer
 from hdb_collab.nodes.replay import message_class
 
@@ -69,6 +68,11 @@ class RecordNode(Node):
     def subscribed(self) -> list[str]:
         return list(self.subscriptions_)
 
+    def destroy_node(self) -> None:
+        self.writer.close()
+        self.get_logger().info(f"wrote {self.count} messages on {self.subscribed()} to {self.writer.path}")
+        super().destroy_node()
+
 
 def main(args: list[str] | None = None) -> int:
     argv = sys.argv if args is None else args
@@ -77,23 +81,9 @@ def main(args: list[str] | None = None) -> int:
     parser.add_argument("--topics", nargs="+", required=True)
     parser.add_argument("--duration", type=float, help="seconds to record (default: until stopped)")
     options = parser.parse_args(remove_ros_args(argv)[1:])
-    rclpy.init(args=argv)
-    node = None
-    try:
-        node = RecordNode(options.out, options.topics, options.duration)
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException, SystemExit):
-        pass
-    except BagError as error:
-        rclpy.logging.get_logger("hdb_record").fatal(str(error))
-        return 1
-    finally:
-        if node is not None:
-            node.writer.close()
-            node.get_logger().info(f"wrote {node.count} messages on {node.subscribed()} to {options.out}")
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    # rclpy's own Ctrl-C handler raised KeyboardInterrupt wherever the main thread was: inside the
+    # bag writer it left a bag whose index or counts did not match its messages.
+    return spin(lambda: RecordNode(options.out, options.topics, options.duration), args)
 
 
 if __name__ == "__main__":

@@ -1,8 +1,12 @@
 """hdb_record of an hdb_replay gives back the bag's messages and stamps (restamped: the playback time at
 any rate); committed bags open with rosbags and mcap."""
 
+import re
+import sys
+
 import numpy as np
 import pytest
+import yaml
 from mcap.reader import make_reader
 from rosbags.rosbag2 import Reader
 
@@ -47,6 +51,40 @@ def test_a_restamped_replay_at_another_rate_is_stamped_when_it_is_published(grou
     # publish time, a little before it arrives (one offset for the bag ran 2 s ahead by the end).
     lag = np.array([m.timestamp - stamp_ns(m.decode().header.stamp) for m in got]) / NS
     assert lag.min() >= 0.0 and lag.max() < 0.5 and np.median(lag) < 0.05, (lag.min(), np.median(lag), lag.max())
+
+
+# hdb_record whose 100th message gets a SIGINT the moment the MCAP file has taken it, before the bag
+# writer has counted it.
+STOPPED_WHILE_WRITING = """
+import os, signal, sys
+from rosbags.rosbag2 import storage_mcap
+from hdb_collab.nodes import record
+
+stored, taken = storage_mcap.McapWriter.write, []
+
+def write(self, *message):
+    stored(self, *message)
+    taken.append(1)
+    if len(taken) == 100:
+        os.kill(os.getpid(), signal.SIGINT)
+
+storage_mcap.McapWriter.write = write
+sys.exit(record.main(sys.argv))
+"""
+
+
+def test_a_recorder_stopped_while_it_writes_a_message_closes_a_whole_bag(group, tmp_path):
+    """rclpy's Ctrl-C handler raised KeyboardInterrupt wherever the recorder was: of 60 stops while
+    ~3000 messages a second arrived, one left a bag that did not read ("Truncated record") and two
+    a bag holding one message more than its closing line (and metadata) said."""
+    out = tmp_path / "copy"
+    group.start("hdb_record", [sys.executable, "-c", STOPPED_WHILE_WRITING, str(out), "--topics", "/human/pose"])
+    replay = node_command("replay", str(BAGS / "Trapezoid_Worm" / "demo_3"), "--topics", "/human/pose", "--wait", "60")
+    group.start("hdb_replay", replay)
+    group.wait("hdb_record", 60)
+    wrote = int(re.search(r"wrote (\d+) messages", group.log("hdb_record")).group(1))
+    metadata = yaml.safe_load((out / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert len(read_messages(out)) == wrote == metadata["message_count"] >= 100
 
 
 @pytest.mark.parametrize("bag", bag_folders([BAGS / "GShape_JShape", BAGS / "Trapezoid_Worm"]), ids=lambda b: b.name)

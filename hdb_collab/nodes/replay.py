@@ -8,28 +8,30 @@ The publish time is the one scheduled (the playback start plus the recorded time
 start, divided by the rate): the stamps keep the recording's spacing, without the sleep's jitter.
 ``--clock HZ`` publishes ``/clock`` (rosgraph_msgs/Clock) at HZ, as ``ros2 bag play --clock`` does:
 the bag's recorded time, running at ``--rate``, for nodes run with ``use_sim_time:=true``; the
-stamps stay as recorded.
+stamps stay as recorded. Ctrl-C and SIGTERM stop the playback between two messages (exit 0).
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import signal
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import rclpy
 from rclpy.duration import Duration
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import remove_ros_args
 from rosgraph_msgs.msg import Clock
 
 from hdb_collab.bags import BagError, BagMessage, read_messages, read_topics, restamp
 from hdb_collab.live.conversions import split_ns
-from hdb_collab.nodes.common import now_ns
+from hdb_collab.nodes.common import SIGNAL_CHECK, init, now_ns, stop_on_signals
 from hdb_collab.nodes.qos_convert import adapted_profile
 
 CLOCK_TOPIC = "/clock"
@@ -61,10 +63,10 @@ class ReplayNode(Node):
         if clock:
             self.publishers_[CLOCK_TOPIC] = self.create_publisher(Clock, CLOCK_TOPIC, CLOCK_QOS)
 
-    def wait_for_subscribers(self, count: int, timeout: float) -> bool:
+    def wait_for_subscribers(self, count: int, timeout: float, stopped: Callable[[], bool] = lambda: False) -> bool:
         """Wait until every topic has ``count`` subscribers (graph events only: no spinning needed)."""
         deadline = time.monotonic() + timeout
-        while True:
+        while not stopped():
             waiting = [n for n, p in self.publishers_.items() if p.get_subscription_count() < count]
             if not waiting:
                 return True
@@ -72,9 +74,12 @@ class ReplayNode(Node):
                 self.get_logger().warning(f"playing although {waiting} have fewer than {count} subscriber(s)")
                 return False
             time.sleep(0.01)
+        return False
 
-    def play(self, rate: float, stamps: bool, clock_rate: float | None = None) -> int:
-        """Publish every message at its recorded time (divided by ``rate``); returns the count.
+    def play(
+        self, rate: float, stamps: bool, clock_rate: float | None = None, stopped: Callable[[], bool] = lambda: False
+    ) -> int:
+        """Publish every message at its recorded time (divided by ``rate``), until ``stopped()``; returns the count.
 
         With ``stamps`` each message is restamped by its own (scheduled) publish time: one offset for
         the whole bag holds only at rate 1 (at rate 0.5 the stamps fell behind the clock by half the
@@ -86,24 +91,30 @@ class ReplayNode(Node):
         bag_start = self.messages[0].timestamp
         wall_start, clock_start = time.monotonic(), now_ns(self)
         ticks = 0  # /clock messages published
-        for message in self.messages:
+        for sent, message in enumerate(self.messages):
             since_start = (message.timestamp - bag_start) / rate  # ns of playback
             due = wall_start + since_start / 1e9
             while clock_rate is not None and (tick := wall_start + ticks / clock_rate) <= due:
-                self.sleep_until(tick)
+                if not self.sleep_until(tick, stopped):
+                    return sent
                 self.publish_clock(bag_start + round(ticks / clock_rate * rate * 1e9))
                 ticks += 1
-            self.sleep_until(due)
+            if not self.sleep_until(due, stopped):
+                return sent
             offset = clock_start + round(since_start) - message.timestamp if stamps else 0
             self.publishers_[message.topic].publish(restamp(message, offset))
         return len(self.messages)
 
     @staticmethod
-    def sleep_until(when: float) -> None:
-        """Sleep until ``time.monotonic()`` reads ``when`` (at once if it has)."""
-        delay = when - time.monotonic()
-        if delay > 0:
-            time.sleep(delay)
+    def sleep_until(when: float, stopped: Callable[[], bool]) -> bool:
+        """Sleep until ``time.monotonic()`` reads ``when`` (at once if it has); False if ``stopped()`` first.
+
+        In steps of at most ``SIGNAL_CHECK`` s: the stop signal's handler only records the request,
+        and a sleep goes on after it.
+        """
+        while (delay := when - time.monotonic()) > 0 and not stopped():
+            time.sleep(min(delay, SIGNAL_CHECK))
+        return not stopped()
 
     def publish_clock(self, bag_time_ns: int) -> None:
         sec, nanosec = split_ns(bag_time_ns)
@@ -142,19 +153,22 @@ def main(args: list[str] | None = None) -> int:
         parser.error("--clock must be a positive rate in Hz")
     if options.clock is not None and options.restamp:
         parser.error("--clock and --restamp exclude each other: on the bag's clock the stamps stay as recorded")
-    rclpy.init(args=argv)
+    # Not rclpy's handlers: its SIGTERM one shut the context down under a publish (a traceback, exit
+    # 1, every time), its SIGINT one raised KeyboardInterrupt wherever the main thread was.
+    if not init(argv, "hdb_replay", SignalHandlerOptions.NO):
+        return 1
+    requested, replaced = stop_on_signals()
     node = None
     try:
         node = ReplayNode(options.bag, options.topics, clock=options.clock is not None)
-        node.wait_for_subscribers(options.subscribers, options.wait)
-        while True:
-            count = node.play(options.rate, options.restamp, options.clock)
+        node.wait_for_subscribers(options.subscribers, options.wait, requested.is_set)
+        while not requested.is_set():
+            count = node.play(options.rate, options.restamp, options.clock, requested.is_set)
             node.get_logger().info(f"played {count} messages from {options.bag}")
             if not options.loop:
                 break
-        node.drain()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+        if not requested.is_set():
+            node.drain()
     except BagError as error:
         rclpy.logging.get_logger("hdb_replay").fatal(str(error))
         return 1
@@ -162,6 +176,8 @@ def main(args: list[str] | None = None) -> int:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+        for sig, handler in replaced.items():
+            signal.signal(sig, handler)
     return 0
 
 

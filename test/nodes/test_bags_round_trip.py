@@ -2,6 +2,7 @@
 any rate); committed bags open with rosbags and mcap."""
 
 import re
+import signal
 import sys
 
 import numpy as np
@@ -13,7 +14,8 @@ from rosbags.rosbag2 import Reader
 from hdb_collab.bags import bag_folders, read_messages, read_topics
 from hdb_collab.live.conversions import NS, stamp_ns
 from hdb_collab.live.processes import node_command
-from test.nodes.conftest import BAGS
+from hdb_collab.nodes.probe import GraphProbe
+from test.nodes.conftest import BAGS, wait_for_log
 
 
 def test_a_recorded_replay_holds_the_same_messages_and_stamps(group, tmp_path):
@@ -85,6 +87,24 @@ def test_a_recorder_stopped_while_it_writes_a_message_closes_a_whole_bag(group, 
     wrote = int(re.search(r"wrote (\d+) messages", group.log("hdb_record")).group(1))
     metadata = yaml.safe_load((out / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     assert len(read_messages(out)) == wrote == metadata["message_count"] >= 100
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+@pytest.mark.parametrize("playing", [False, True], ids=["waiting", "playing"])
+def test_a_replay_stopped_by_a_signal_exits_cleanly(sig, playing, group, domain):
+    """Waiting for subscribers or playing: rclpy's SIGTERM handler shut the context down under the
+    replay's next publish or subscriber count, and it exited 1 with a traceback (20 of 20 stops)."""
+    bag = str(BAGS / "GShape_JShape" / "demo_1")
+    if playing:
+        child = group.start("hdb_replay", node_command("replay", bag, "--loop", "--rate", "4", "--subscribers", "0"))
+        wait_for_log(group, "hdb_replay", "played")  # a pass is over, the next is playing
+    else:
+        child = group.start("hdb_replay", node_command("replay", bag, "--wait", "60"))
+        with GraphProbe(domain) as probe:
+            probe.wait_for_publishers("/joint_states", 1)  # made: it waits for subscribers now
+    child.send_signal(sig)
+    assert child.wait(10) == 0, group.log("hdb_replay")
+    assert "Traceback" not in group.log("hdb_replay"), group.log("hdb_replay")
 
 
 @pytest.mark.parametrize("bag", bag_folders([BAGS / "GShape_JShape", BAGS / "Trapezoid_Worm"]), ids=lambda b: b.name)

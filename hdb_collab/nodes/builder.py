@@ -225,6 +225,11 @@ def main(args: list[str] | None = None) -> int:
     except (ValueError, ParameterException) as error:
         rclpy.logging.get_logger("hdb_builder").fatal(f"invalid parameter: {error}")
         code = 1
+    except Exception:
+        if rclpy.ok():
+            raise
+        # SIGTERM: rclpy's handler shut the context down under the announcement (its subscriber
+        # count or publish then fails): a normal stop, the model written or left as it was.
     finally:
         if node is not None:
             node.destroy_node()

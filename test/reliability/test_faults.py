@@ -128,6 +128,18 @@ def test_the_builder_killed_while_writing_leaves_the_previous_model_intact(group
     assert file_sha256(out) != sha and HierarchicalDatabase.load(out).n_demos == 14
 
 
+def test_the_builder_stopped_by_sigterm_while_it_announces_exits_cleanly(group, tmp_path):
+    """rclpy's SIGTERM handler shut the context down under the builder's wait for a subscriber: the
+    model was written, and the builder exited 1 with a traceback ("publisher's context is invalid")."""
+    out = tmp_path / "model.hdb"
+    child = group.start("hdb_builder", [*build_command(out), "-p", "announce_timeout:=60.0"])
+    wait_for_log(group, "hdb_builder", "built .* levels")  # written; waiting for an hdb/model subscriber
+    child.send_signal(signal.SIGTERM)
+    assert child.wait(10) == 0, group.log("hdb_builder")
+    assert "Traceback" not in group.log("hdb_builder"), group.log("hdb_builder")
+    assert HierarchicalDatabase.load(out).n_demos == 14
+
+
 # --- nodes killed and restarted while poses stream -------------------------------------------
 
 LIMITS = ["-p", "limit_joint_names:=['*']", "-p", "max_velocity:=[200.0]"]

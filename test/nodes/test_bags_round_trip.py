@@ -1,18 +1,23 @@
 """hdb_record of an hdb_replay gives back the bag's messages and stamps (restamped: the playback time at
 any rate); committed bags open with rosbags and mcap."""
 
+import re
+import signal
+import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 from mcap.reader import make_reader
 from rosbags.rosbag2 import Reader
 
 from hdb_collab.bags import bag_folders, read_messages, read_topics
 from hdb_collab.live.conversions import NS, stamp_ns
 from hdb_collab.live.processes import node_command
+from hdb_collab.nodes.probe import GraphProbe
 from hdb_collab.nodes.replay import DEFAULT_CLOCK_RATE, parse_options
-from test.nodes.conftest import BAGS
+from test.nodes.conftest import BAGS, wait_for_log
 
 
 def test_a_recorded_replay_holds_the_same_messages_and_stamps(group, tmp_path):
@@ -50,6 +55,58 @@ def test_a_restamped_replay_at_another_rate_is_stamped_when_it_is_published(grou
     # publish time, a little before it arrives (one offset for the bag ran 2 s ahead by the end).
     lag = np.array([m.timestamp - stamp_ns(m.decode().header.stamp) for m in got]) / NS
     assert lag.min() >= 0.0 and lag.max() < 0.5 and np.median(lag) < 0.05, (lag.min(), np.median(lag), lag.max())
+
+
+# hdb_record whose 100th message gets a SIGINT the moment the MCAP file has taken it, before the bag
+# writer has counted it.
+STOPPED_WHILE_WRITING = """
+import os, signal, sys
+from rosbags.rosbag2 import storage_mcap
+from hdb_collab.nodes import record
+
+stored, taken = storage_mcap.McapWriter.write, []
+
+def write(self, *message):
+    stored(self, *message)
+    taken.append(1)
+    if len(taken) == 100:
+        os.kill(os.getpid(), signal.SIGINT)
+
+storage_mcap.McapWriter.write = write
+sys.exit(record.main(sys.argv))
+"""
+
+
+def test_a_recorder_stopped_while_it_writes_a_message_closes_a_whole_bag(group, tmp_path):
+    """rclpy's Ctrl-C handler raised KeyboardInterrupt wherever the recorder was: of 60 stops while
+    ~3000 messages a second arrived, one left a bag that did not read ("Truncated record") and two
+    a bag holding one message more than its closing line (and metadata) said."""
+    out = tmp_path / "copy"
+    group.start("hdb_record", [sys.executable, "-c", STOPPED_WHILE_WRITING, str(out), "--topics", "/human/pose"])
+    replay = node_command("replay", str(BAGS / "Trapezoid_Worm" / "demo_3"), "--topics", "/human/pose", "--wait", "60")
+    group.start("hdb_replay", replay)
+    group.wait("hdb_record", 60)
+    wrote = int(re.search(r"wrote (\d+) messages", group.log("hdb_record")).group(1))
+    metadata = yaml.safe_load((out / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert len(read_messages(out)) == wrote == metadata["message_count"] >= 100
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+@pytest.mark.parametrize("playing", [False, True], ids=["waiting", "playing"])
+def test_a_replay_stopped_by_a_signal_exits_cleanly(sig, playing, group, domain):
+    """Waiting for subscribers or playing: rclpy's SIGTERM handler shut the context down under the
+    replay's next publish or subscriber count, and it exited 1 with a traceback (20 of 20 stops)."""
+    bag = str(BAGS / "GShape_JShape" / "demo_1")
+    if playing:
+        child = group.start("hdb_replay", node_command("replay", bag, "--loop", "--rate", "4", "--subscribers", "0"))
+        wait_for_log(group, "hdb_replay", "played")  # a pass is over, the next is playing
+    else:
+        child = group.start("hdb_replay", node_command("replay", bag, "--wait", "60"))
+        with GraphProbe(domain) as probe:
+            probe.wait_for_publishers("/joint_states", 1)  # made: it waits for subscribers now
+    child.send_signal(sig)
+    assert child.wait(10) == 0, group.log("hdb_replay")
+    assert "Traceback" not in group.log("hdb_replay"), group.log("hdb_replay")
 
 
 @pytest.mark.parametrize("bag", bag_folders([BAGS / "GShape_JShape", BAGS / "Trapezoid_Worm"]), ids=lambda b: b.name)

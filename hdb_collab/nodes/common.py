@@ -8,6 +8,7 @@ import re
 import signal
 import sys
 from collections.abc import Callable, Iterable, Iterator, Sequence
+from contextlib import contextmanager
 
 import rclpy
 import yaml
@@ -363,22 +364,28 @@ class StopRequest:
         return self._set
 
 
-def stop_on_signals() -> tuple[StopRequest, dict[int, object]]:
-    """SIGINT and SIGTERM set the request returned; the handlers they replaced come with it.
+@contextmanager
+def stop_on_signals() -> Iterator[StopRequest]:
+    """While inside, SIGINT and SIGTERM set the request yielded; the handlers before come back after.
 
     rclpy's own handler lets a ``KeyboardInterrupt`` fire wherever the main thread is; inside
     rclpy's taking of a message it surfaces as "Unable to convert call argument" and the node
     exited with a traceback. Shutting the context down in the handler itself hung the node now and
     then (2 of 40 stops of a busy node): the handler runs between two bytecodes of the main thread,
     which can be inside ``Context.ok()`` holding the lock ``try_shutdown`` takes. So the handler
-    only records the request, and ``spin`` acts on it at a clean point.
+    only records the request, and the caller acts on it at a clean point.
     """
     requested = StopRequest()
 
     def stop(signum: int, frame: object) -> None:
         requested.set()
 
-    return requested, {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+    replaced = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield requested
+    finally:
+        for sig, handler in replaced.items():
+            signal.signal(sig, handler)
 
 
 def spin(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
@@ -396,39 +403,37 @@ def spin(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
     """
     if not init(args, "hdb_collab", SignalHandlerOptions.NO):
         return 1
-    requested, replaced = stop_on_signals()
+    with stop_on_signals() as requested:
 
-    def stop_if_requested() -> None:
-        if requested.is_set():
-            rclpy.try_shutdown()  # ends rclpy.spin
+        def stop_if_requested() -> None:
+            if requested.is_set():
+                rclpy.try_shutdown()  # ends rclpy.spin
 
-    node = held = None
-    try:
-        node = make_node()
-        warn_unknown_parameters(node, args)
-        held = apply_realtime_settings(node)
-        gc.collect()
-        gc.freeze()  # start-up's objects are never garbage: no collection need walk them again
-        # On the steady clock: on the node's, under use_sim_time with no /clock (a bag not playing
-        # yet, or over) it never fired, and SIGINT and SIGTERM left the node running.
-        node.create_timer(SIGNAL_CHECK, stop_if_requested, clock=Clock(clock_type=ClockType.STEADY_TIME))
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ValueError, ParameterException) as error:  # a bad parameter: said once, clearly
-        rclpy.logging.get_logger("hdb_collab").fatal(str(error))
-        return 1
-    except Exception:
-        if rclpy.ok():
-            raise
-        # The context was shut down while a callback was running (its publish then fails): a normal
-        # stop.
-    finally:
-        if node is not None:
-            node.destroy_node()
-        if held is not None:
-            os.close(held)  # the CPUs back to the system's setting
-        rclpy.try_shutdown()
-        for sig, handler in replaced.items():
-            signal.signal(sig, handler)
+        node = held = None
+        try:
+            node = make_node()
+            warn_unknown_parameters(node, args)
+            held = apply_realtime_settings(node)
+            gc.collect()
+            gc.freeze()  # start-up's objects are never garbage: no collection need walk them again
+            # On the steady clock: on the node's, under use_sim_time with no /clock (a bag not playing
+            # yet, or over) it never fired, and SIGINT and SIGTERM left the node running.
+            node.create_timer(SIGNAL_CHECK, stop_if_requested, clock=Clock(clock_type=ClockType.STEADY_TIME))
+            rclpy.spin(node)
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass
+        except (ValueError, ParameterException) as error:  # a bad parameter: said once, clearly
+            rclpy.logging.get_logger("hdb_collab").fatal(str(error))
+            return 1
+        except Exception:
+            if rclpy.ok():
+                raise
+            # The context was shut down while a callback was running (its publish then fails): a normal
+            # stop.
+        finally:
+            if node is not None:
+                node.destroy_node()
+            if held is not None:
+                os.close(held)  # the CPUs back to the system's setting
+            rclpy.try_shutdown()
     return 0

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import signal
 import sys
 import time
 from collections.abc import Callable
@@ -181,27 +180,25 @@ def main(args: list[str] | None = None) -> int:
     # 1, every time), its SIGINT one raised KeyboardInterrupt wherever the main thread was.
     if not init(argv, "hdb_replay", SignalHandlerOptions.NO):
         return 1
-    requested, replaced = stop_on_signals()
-    node = None
-    try:
-        node = ReplayNode(options.bag, options.topics, clock=options.clock is not None)
-        node.wait_for_subscribers(options.subscribers, options.wait, requested.is_set)
-        while not requested.is_set():
-            count = node.play(options.rate, options.restamp, options.clock, requested.is_set)
-            node.get_logger().info(f"played {count} messages from {options.bag}")
-            if not options.loop:
-                break
-        if not requested.is_set():
-            node.drain()
-    except BagError as error:
-        rclpy.logging.get_logger("hdb_replay").fatal(str(error))
-        return 1
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-        for sig, handler in replaced.items():
-            signal.signal(sig, handler)
+    with stop_on_signals() as requested:
+        node = None
+        try:
+            node = ReplayNode(options.bag, options.topics, clock=options.clock is not None)
+            node.wait_for_subscribers(options.subscribers, options.wait, requested.is_set)
+            while not requested.is_set():
+                count = node.play(options.rate, options.restamp, options.clock, requested.is_set)
+                node.get_logger().info(f"played {count} messages from {options.bag}")
+                if not options.loop:
+                    break
+            if not requested.is_set():
+                node.drain()
+        except BagError as error:
+            rclpy.logging.get_logger("hdb_replay").fatal(str(error))
+            return 1
+        finally:
+            if node is not None:
+                node.destroy_node()
+            rclpy.try_shutdown()
     return 0
 
 

@@ -283,11 +283,11 @@ import os, signal, rclpy
 from rclpy.signals import SignalHandlerOptions
 from hdb_collab.nodes.common import stop_on_signals
 rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
-requested, _ = stop_on_signals()
-with rclpy.get_default_context()._lock:  # where the executor's Context.ok() holds it between callbacks
-    os.kill(os.getpid(), signal.SIGTERM)  # the handler runs here, before the next line
-    inside = requested.is_set()
-print(inside, requested.is_set(), rclpy.ok())
+with stop_on_signals() as requested:
+    with rclpy.get_default_context()._lock:  # where the executor's Context.ok() holds it between callbacks
+        os.kill(os.getpid(), signal.SIGTERM)  # the handler runs here, before the next line
+        inside = requested.is_set()
+    print(inside, requested.is_set(), rclpy.ok())
 """
 
 
@@ -306,26 +306,26 @@ import os, signal, sys, rclpy
 from rclpy.signals import SignalHandlerOptions
 from hdb_collab.nodes.common import stop_on_signals
 rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
-requested, _ = stop_on_signals()
-handler, sent = signal.getsignal(signal.SIGTERM).__code__, []
+with stop_on_signals() as requested:
+    handler, sent = signal.getsignal(signal.SIGTERM).__code__, []
 
-def inside(frame):
-    while frame is not None and frame.f_code is not handler:
-        frame = frame.f_back
-    return frame is not None
+    def inside(frame):
+        while frame is not None and frame.f_code is not handler:
+            frame = frame.f_back
+        return frame is not None
 
-def trace(frame, event, arg):  # at every line the handler runs, and what it calls, another signal lands
-    if not inside(frame):
-        return None
-    if event == "line" and len(sent) < 50:
-        sent.append(frame.f_code.co_name)
-        os.kill(os.getpid(), signal.SIGINT)
-    return trace
+    def trace(frame, event, arg):  # at every line the handler runs, and what it calls, another signal lands
+        if not inside(frame):
+            return None
+        if event == "line" and len(sent) < 50:
+            sent.append(frame.f_code.co_name)
+            os.kill(os.getpid(), signal.SIGINT)
+        return trace
 
-sys.settrace(trace)
-os.kill(os.getpid(), signal.SIGTERM)
-sys.settrace(None)
-print(len(sent) > 1, requested.is_set(), rclpy.ok())
+    sys.settrace(trace)
+    os.kill(os.getpid(), signal.SIGTERM)
+    sys.settrace(None)
+    print(len(sent) > 1, requested.is_set(), rclpy.ok())
 """
 
 

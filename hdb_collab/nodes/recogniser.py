@@ -54,6 +54,7 @@ from hdb_collab.live.conversions import (
 from hdb_collab.live.joint_states import JointStates
 from hdb_collab.live.latency import StageTimes
 from hdb_collab.live.recognition import ConfidenceGate, LiveModel, LiveRecognition, check_method_options
+from hdb_collab.live.safety import beyond_magnitude
 from hdb_collab.live.worker import Batch, PoseInbox, RecognitionWorker, Sample
 from hdb_collab.nodes.common import (
     DIAGNOSTICS_QOS,
@@ -355,7 +356,9 @@ class RecogniserNode(Node):
     def robot_state(self) -> np.ndarray | None:
         """The robot's latest state ``[p, v, ...]`` in the model's joints, if known and fresh.
 
-        Velocities a driver does not measure (none, or NaN) count as 0; positions must be finite.
+        Velocities a driver does not measure (none, or NaN) count as 0; positions must be finite, and
+        neither beyond any joint's (``MAX_MAGNITUDE``): on 1e200 rad hdb_track answered 1e193, and the
+        synthesiser refuses such a start anyway.
         """
         live = self.live
         if live is None:
@@ -366,10 +369,16 @@ class RecogniserNode(Node):
             return None  # joints never heard: on_joint_state says so
         if np.any((now_ns(self) - state.received_ns) / NS > STALE_JOINT_STATE):
             return None
+        names = live.model.joint_names
         if not np.all(np.isfinite(state.positions)):
+            problem = f"non-finite positions {state.positions.tolist()}"
+        else:
+            problem = beyond_magnitude("position", names, state.positions)
+            if problem is None and state.velocities is not None:
+                problem = beyond_magnitude("velocity", names, state.velocities)
+        if problem is not None:
             self.get_logger().warning(
-                f"joint_states not used as the robot's state: non-finite positions {state.positions.tolist()}",
-                throttle_duration_sec=THROTTLE,
+                f"joint_states not used as the robot's state: {problem}", throttle_duration_sec=THROTTLE
             )
             return None
         robot = np.zeros(2 * state.positions.shape[0])

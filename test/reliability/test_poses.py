@@ -261,11 +261,12 @@ def test_a_pose_far_outside_the_demonstrations_sends_one_hold_and_reports_low_co
 
 
 def test_predictions_without_the_robots_state_and_unreadable_joint_states_are_counted(rig, gshape, tally):
-    """With NaN joint positions every answer is made for a robot at the demonstrations' mean start;
-    that was a throttled warning only, and an unreadable joint_states message was counted nowhere."""
+    """With NaN joint positions, or positions beyond any joint's, every answer is made for a robot at the
+    demonstrations' mean start; that was a throttled warning only, and an unreadable joint_states
+    message was counted nowhere."""
     group, driver = rig
     try:
-        for positions, answered_without in (([1.5, -2.5], False), ([np.nan, -2.5], True)):
+        for positions, answered_without in (([1.5, -2.5], False), ([np.nan, -2.5], True), ([1e200, -2.5], True)):
             driver.keep_joints(JOINTS, positions)
             driver.stream(segment(gshape, 300, 10), gshape.period)
             before = counters(driver, settled(driver))
@@ -275,6 +276,7 @@ def test_predictions_without_the_robots_state_and_unreadable_joint_states_are_co
             delta = changes(before, after)
             made = delta["paths_published"] + delta["withheld_low_confidence"] + delta["prediction_failures"]
             assert made >= 30 and delta["predictions_without_robot_state"] == (made if answered_without else 0), delta
+        assert "joint_1 position 1e+200 is beyond" in group.log("hdb_recogniser", 300)
         before = counters(driver, settled(driver))
         driver.joints(["joint_1", "joint_1"], [0.0, 2.0])
         driver.joints(JOINTS, [0.0])
@@ -282,7 +284,7 @@ def test_predictions_without_the_robots_state_and_unreadable_joint_states_are_co
         assert int(after["joint_states_rejected"]) == int(before["joint_states_rejected"]) + 2, after
     finally:
         driver.keep_joints(None)
-    tally.bad_input("robot: NaN or unreadable joint_states at the recogniser (counted)")
+    tally.bad_input("robot: NaN, huge or unreadable joint_states at the recogniser (counted)")
 
 
 def test_a_cost_hovering_at_max_cost_sends_one_hold(rig, gshape, tally):

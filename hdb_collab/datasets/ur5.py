@@ -91,7 +91,12 @@ class UR5:
 
 
 def pose_error(target: np.ndarray, current: np.ndarray) -> np.ndarray:
-    """6-D error ``(..., 6)``: position difference and the rotation vector taking ``current`` to ``target``."""
+    """6-D error ``(..., 6)``: position difference and the rotation vector taking ``current`` to ``target``.
+
+    Beyond 90 degrees the axis comes from the symmetric part of the rotation, ``cos I + (1 - cos) a a^T``,
+    its sign from the skew part: the skew part alone vanishes at 180 degrees, and read a half turn as
+    no error at all.
+    """
     rotation = target[..., :3, :3] @ np.swapaxes(current[..., :3, :3], -1, -2)
     cos = np.clip((np.trace(rotation, axis1=-2, axis2=-1) - 1) / 2, -1.0, 1.0)
     angle = np.arccos(cos)
@@ -105,7 +110,19 @@ def pose_error(target: np.ndarray, current: np.ndarray) -> np.ndarray:
     )
     sin = np.sin(angle)
     scale = np.where(sin > 1e-9, angle / (2 * np.where(sin > 1e-9, sin, 1.0)), 0.5)
-    return np.concatenate([target[..., :3, 3] - current[..., :3, 3], scale[..., None] * skew], axis=-1)
+    rotation_vector = scale[..., None] * skew
+    wide = cos < 0
+    if np.any(wide):
+        outer = ((rotation + np.swapaxes(rotation, -1, -2)) / 2 - cos[..., None, None] * np.eye(3)) / np.where(
+            wide, 1 - cos, 1.0
+        )[..., None, None]
+        diagonal = np.diagonal(outer, axis1=-2, axis2=-1)
+        largest = np.argmax(diagonal, axis=-1)[..., None, None]
+        column = np.take_along_axis(outer, largest, axis=-1)[..., 0]  # a * a_k
+        axis = column / np.sqrt(np.maximum(np.take_along_axis(diagonal, largest[..., 0], axis=-1), 1e-300))
+        axis *= np.where(np.sum(axis * skew, axis=-1) < 0, -1.0, 1.0)[..., None]
+        rotation_vector = np.where(wide[..., None], angle[..., None] * axis, rotation_vector)
+    return np.concatenate([target[..., :3, 3] - current[..., :3, 3], rotation_vector], axis=-1)
 
 
 @dataclass(frozen=True)

@@ -36,6 +36,29 @@ def test_pose_error_is_the_rotation_vector_between_orientations():
     np.testing.assert_allclose(pose_error(np.eye(4), np.eye(4)), np.zeros(6), atol=1e-12)
 
 
+def rotation_about(axis: np.ndarray, angle: float) -> np.ndarray:
+    """The homogeneous transform rotating by ``angle`` about the unit ``axis`` (Rodrigues)."""
+    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    transform = np.eye(4)
+    transform[:3, :3] = np.eye(3) + np.sin(angle) * k + (1 - np.cos(angle)) * k @ k
+    return transform
+
+
+@pytest.mark.parametrize("angle", [1e-12, 1e-6, 0.3, np.pi / 2, 2.0, 3.0, np.pi - 1e-6, np.pi - 1e-10, np.pi])
+def test_pose_error_reads_every_angle_up_to_a_half_turn(angle):
+    """Near 180 degrees the skew part of the rotation vanishes; a half turn was read as no error at all."""
+    axes = np.random.default_rng(3).normal(size=(20, 3))
+    for axis in axes / np.linalg.norm(axes, axis=1, keepdims=True):
+        current = rotation_about(np.array([0.6, 0.0, 0.8]), 0.4)
+        target = rotation_about(axis, angle) @ current
+        error = pose_error(target, current)[3:]
+        if angle == np.pi:  # a half turn about axis is one about -axis too
+            error *= np.sign(error @ axis)
+        np.testing.assert_allclose(error, angle * axis, atol=1e-7)
+    stacked = np.stack([rotation_about(a, angle) for a in axes / np.linalg.norm(axes, axis=1, keepdims=True)])
+    np.testing.assert_allclose(np.linalg.norm(pose_error(stacked, np.eye(4))[:, 3:], axis=1), angle, atol=1e-7)
+
+
 def test_ik_tracks_a_tool_path_continuously():
     robot = UR5()
     q0 = np.array([0.0, -2.0, 1.9, 0.1, np.pi / 2, 0.0])

@@ -14,8 +14,9 @@ time steps.
 
 from __future__ import annotations
 
+import threading
+from collections import OrderedDict
 from dataclasses import dataclass
-from functools import lru_cache
 
 import numpy as np
 from scipy.signal import lfilter
@@ -119,21 +120,46 @@ class _SampleGrid:
         return self.rollout[self.rollout.shape[0] // 2 :]
 
 
-@lru_cache(maxsize=64)
+# What the grids kept for reuse may hold: 64 grids of a few hundred steps (LASA lengths, 0.5 MB each)
+# fit in it, while a cache counted in grids held 64 x 4.8 MB at 10 000-step paths.
+GRID_CACHE_BYTES = 64 * 2**20
+
+_grids: OrderedDict[tuple[DMPConfig, int], _SampleGrid] = OrderedDict()
+_grids_lock = threading.Lock()  # the recogniser's and synthesiser's worker threads share the cache
+_grid_bytes = 0
+
+
 def _grid(config: DMPConfig, steps: int) -> _SampleGrid:
-    """The regression and rollout matrices of a movement of ``steps`` periods (cached by length).
+    """The regression and rollout matrices of a movement of ``steps`` periods (cached by length, the
+    least recently used dropped beyond ``GRID_CACHE_BYTES``; a grid larger than that is not kept).
 
     Solving for the weights of each fit (``n_basis`` squared, a few right-hand sides) rather than
     for the solution operator once (``steps + 1`` right-hand sides) makes a length not seen before
     cheap: a method whose paths vary in length (``hdb_track``) rarely hits this cache.
     """
+    global _grid_bytes
+    key = (config, steps)
+    with _grids_lock:
+        grid = _grids.get(key)
+        if grid is not None:
+            _grids.move_to_end(key)
+            return grid
     k = np.arange(steps + 1)
     rollout = basis(config, np.concatenate([(k[:-1] + 0.5) / steps, k / steps]))
     phi = rollout[steps:]
     gram = phi.T @ phi + config.ridge * np.eye(config.n_basis)
     for array in (rollout, gram):
         array.setflags(write=False)
-    return _SampleGrid(rollout=rollout, gram=gram)
+    grid = _SampleGrid(rollout=rollout, gram=gram)
+    size = rollout.nbytes + gram.nbytes
+    with _grids_lock:
+        if key not in _grids and size <= GRID_CACHE_BYTES:
+            _grids[key] = grid
+            _grid_bytes += size
+            while _grid_bytes > GRID_CACHE_BYTES:
+                _, dropped = _grids.popitem(last=False)
+                _grid_bytes -= dropped.rollout.nbytes + dropped.gram.nbytes
+    return grid
 
 
 @dataclass(frozen=True, eq=False)

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from hdb_collab.core import DMP, DMPConfig, TimedPath, synthesise
+from hdb_collab.core import DMP, DMPConfig, TimedPath, dmp, synthesise
 from hdb_collab.core.dmp import basis
 
 
@@ -119,3 +119,25 @@ def test_the_banded_basis_equals_the_dense_formula(n_basis):
     weights = np.random.default_rng(n_basis).normal(size=(n_basis, 3))
     dmp = DMP(config, weights=weights, goal=np.zeros(3), tau=1.0)
     np.testing.assert_allclose(dmp.forcing(s), dense @ weights, atol=1e-12)
+
+
+def test_the_grid_cache_keeps_within_its_byte_budget_and_answers_as_uncached(monkeypatch):
+    """Counted in grids, 64 grids of 10 000-step paths held 300 MB; now the bytes are bounded."""
+    budget = 2 * 2**20
+    monkeypatch.setattr(dmp, "GRID_CACHE_BYTES", budget)
+    monkeypatch.setattr(dmp, "_grids", type(dmp._grids)())
+    monkeypatch.setattr(dmp, "_grid_bytes", 0)
+    curve = np.column_stack([np.linspace(0, 1, 5001), np.sin(np.linspace(0, 3, 5001))])
+    lengths = [*range(100, 2000, 200), 5000]  # 0.05-0.9 MB each, then 2.4 MB: more than the whole budget
+    weights = {}
+    for steps in lengths:
+        weights[steps] = DMP.fit(curve[: steps + 1], 0.01).weights
+        size = (2 * steps + 1 + DMPConfig().n_basis) * DMPConfig().n_basis * 8
+        assert ((DMPConfig(), steps) in dmp._grids) == (size <= budget)  # the newest kept, if it fits at all
+        assert dmp._grid_bytes == sum(g.rollout.nbytes + g.gram.nbytes for g in dmp._grids.values()) <= budget
+    assert 1 < len(dmp._grids) < len(lengths)
+    # The same weights as from grids built afresh, with nothing cached.
+    monkeypatch.setattr(dmp, "_grids", type(dmp._grids)())
+    monkeypatch.setattr(dmp, "GRID_CACHE_BYTES", 0)
+    for steps in lengths:
+        np.testing.assert_array_equal(DMP.fit(curve[: steps + 1], 0.01).weights, weights[steps])

@@ -11,7 +11,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from hdb_collab.core import DatabaseConfig, HierarchicalDatabase, Recogniser, RecognitionConfig
-from hdb_collab.core.dmp import DMP, DMPConfig, _banded_basis, _derivative, _grid, basis
+from hdb_collab.core import dmp as dmp_module
+from hdb_collab.core.dmp import DMP, DMPConfig, _banded_basis, _derivative, basis
 from hdb_collab.core.recognition import (
     LevelSolution,
     SearchTables,
@@ -210,15 +211,16 @@ def test_the_dmp_derivative_is_numpys_gradient_bit_for_bit(seed, samples, period
     np.testing.assert_array_equal(_derivative(once, period), np.gradient(once, period, axis=0))
 
 
-def test_a_whole_movement_rollout_uses_the_fits_basis_and_gives_the_general_rollouts_answer():
+def test_a_whole_movement_rollout_uses_the_fits_basis_and_gives_the_general_rollouts_answer(monkeypatch):
     """The rollout over the fitting grid reads the cached basis; a rollout that is not over it computes it."""
     rng = np.random.default_rng(5)
     positions = np.cumsum(rng.normal(size=(400, 2)), axis=0)
     dmp = DMP.fit(positions, 0.01)
     start = positions[0] + 1.0
-    hits = _grid.cache_info().hits
+    evaluated = []
+    monkeypatch.setattr(dmp_module, "basis", lambda *args: evaluated.append(args) or basis(*args))
     cached = dmp.rollout(start, 0.01)
-    assert _grid.cache_info().hits == hits + 1
+    assert evaluated == []  # the fit's grid, from the cache
     # The same movement rolled out from a start time a hair above 0 takes the general path.
     general = dmp.rollout(start, 0.01, start_time=1e-300)
     for name in ("positions", "velocities", "accelerations"):

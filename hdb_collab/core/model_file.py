@@ -13,11 +13,13 @@ files still load, with an unknown frame (``""``).
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 import os
 import stat
 import tempfile
 import typing
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -38,23 +40,70 @@ class ModelFileError(ValueError):
     """A model file cannot be written or read; the message names the file and the problem."""
 
 
+class ReadStopped(Exception):
+    """A read given a ``stop`` check was stopped before it ended; nothing it read is returned.
+
+    Not a ``ModelFileError``: the file is not at fault, its reader is shutting down.
+    """
+
+
+Stop = Callable[[], bool]  # True once a read should end (checked between blocks of at most 1 MiB)
+BLOCK = 1 << 20
+
+
 def file_sha256(path: str | Path) -> str:
     """SHA-256 of a file's bytes (for the sources listed in the header)."""
     with open(path, "rb") as handle:
         return _sha256(handle)
 
 
-def model_sha256(path: str | Path) -> str:
-    """SHA-256 of a model file's bytes; what is not a regular file is refused, as ``load`` refuses it."""
+def model_sha256(path: str | Path, stop: Stop | None = None) -> str:
+    """SHA-256 of a model file's bytes; what is not a regular file is refused, as ``load`` refuses it.
+
+    ``stop``: checked before every block read; once it is true, ``ReadStopped`` is raised (a large
+    file takes seconds to hash, and a node shutting down must not wait for it).
+    """
     with open_model(path) as handle:
-        return _sha256(handle)
+        return _sha256(handle, stop)
 
 
-def _sha256(handle: typing.BinaryIO) -> str:
+def _sha256(handle: typing.BinaryIO, stop: Stop | None = None) -> str:
     digest = hashlib.sha256()
-    for block in iter(lambda: handle.read(1 << 20), b""):
+    while True:
+        _check(stop)
+        block = handle.read(BLOCK)
+        if not block:
+            return digest.hexdigest()
         digest.update(block)
-    return digest.hexdigest()
+
+
+def _check(stop: Stop | None) -> None:
+    if stop is not None and stop():
+        raise ReadStopped("model read stopped before its end")
+
+
+class _StoppableReader(io.RawIOBase):
+    """A file read through ``stop``: every read first checks it (numpy reads an array in steps of 256 KiB)."""
+
+    def __init__(self, handle: typing.BinaryIO, stop: Stop) -> None:
+        super().__init__()
+        self._handle, self._stop = handle, stop
+
+    def readable(self) -> bool:
+        return True
+
+    def seekable(self) -> bool:
+        return True
+
+    def seek(self, offset: int, whence: int = os.SEEK_SET) -> int:
+        return self._handle.seek(offset, whence)
+
+    def tell(self) -> int:
+        return self._handle.tell()
+
+    def readinto(self, buffer: bytearray | memoryview) -> int:
+        _check(self._stop)
+        return self._handle.readinto(buffer)
 
 
 _KINDS = {
@@ -87,13 +136,19 @@ def open_model(path: str | Path) -> typing.BinaryIO:
     return os.fdopen(fd, "rb")
 
 
-def arrays_checksum(arrays: dict[str, np.ndarray]) -> str:
-    """SHA-256 over every array's name, dtype, shape and bytes, in name order."""
+def arrays_checksum(arrays: dict[str, np.ndarray], stop: Stop | None = None) -> str:
+    """SHA-256 over every array's name, dtype, shape and bytes, in name order.
+
+    ``stop``: checked between blocks of at most 1 MiB (``ReadStopped`` once it is true).
+    """
     digest = hashlib.sha256()
     for name in sorted(arrays):
         array = np.ascontiguousarray(arrays[name])
         digest.update(f"{name}|{array.dtype.str}|{array.shape}|".encode())
-        digest.update(array.tobytes())
+        data = array.reshape(-1).view(np.uint8) if array.nbytes else b""  # its bytes, as tobytes() but no copy
+        for start in range(0, len(data), BLOCK):
+            _check(stop)
+            digest.update(data[start : start + BLOCK])
     return digest.hexdigest()
 
 
@@ -173,9 +228,9 @@ def read_header(path: str | Path) -> dict:
     return _read(Path(path))[0]
 
 
-def _read(path: Path) -> tuple[dict, dict[str, np.ndarray]]:
+def _read(path: Path, stop: Stop | None = None) -> tuple[dict, dict[str, np.ndarray]]:
     with open_model(path) as handle:
-        return _read_open(path, handle)
+        return _read_open(path, handle if stop is None else _StoppableReader(handle, stop))
 
 
 def _read_open(path: Path, handle: typing.BinaryIO) -> tuple[dict, dict[str, np.ndarray]]:
@@ -204,7 +259,7 @@ def _read_open(path: Path, handle: typing.BinaryIO) -> tuple[dict, dict[str, np.
                             "model files never contain pickles, refusing to load it"
                         ) from None
                     raise
-    except ModelFileError:
+    except (ModelFileError, ReadStopped):
         raise
     except Exception as error:  # noqa: BLE001 - decoding damaged bytes fails in many ways (zip, npy header, zlib)
         if "pickle" in str(error):
@@ -238,12 +293,16 @@ def _read_open(path: Path, handle: typing.BinaryIO) -> tuple[dict, dict[str, np.
     return header, arrays
 
 
-def load(path: str | Path) -> HierarchicalDatabase:
-    """Read and fully check a model file; any defect raises ModelFileError naming it."""
+def load(path: str | Path, stop: Stop | None = None) -> HierarchicalDatabase:
+    """Read and fully check a model file; any defect raises ModelFileError naming it.
+
+    ``stop``: checked between blocks read and hashed; once it is true, ``ReadStopped`` is raised and
+    nothing is returned, so a load stopped half-way never yields a model.
+    """
     from hdb_collab.core.database import DatabaseConfig, HierarchicalDatabase, Scaler
 
     path = Path(path)
-    header, arrays = _read(path)
+    header, arrays = _read(path, stop)
     fields = ("parameters", "human_axes", "joint_names", "demo_names", "t_D", "levels", "sources", "checksum")
     if header["version"] >= 2:
         fields += ("human_frame",)
@@ -275,7 +334,7 @@ def load(path: str | Path) -> HierarchicalDatabase:
         raise ModelFileError(f"model file {path}: missing array(s) {absent}")
     if extra := sorted(arrays.keys() - expected):
         raise ModelFileError(f"model file {path}: unexpected array(s) {extra}")
-    if arrays_checksum(arrays) != header["checksum"]:
+    if arrays_checksum(arrays, stop) != header["checksum"]:
         raise ModelFileError(
             f"model file {path}: checksum mismatch, the arrays are not the ones saved (corrupted or tampered)"
         )

@@ -38,7 +38,7 @@ from trajectory_msgs.msg import JointTrajectory
 from hdb_collab.core import HierarchicalDatabase, ModelFileError, RecognitionConfig
 from hdb_collab.core.demonstrations import first_repeated
 from hdb_collab.core.methods import METHODS
-from hdb_collab.core.model_file import model_sha256
+from hdb_collab.core.model_file import ReadStopped, Stop, model_sha256
 from hdb_collab.core.recognition import SearchConfigError, check_search
 from hdb_collab.core.stream import MAX_POSE_GAP, check_max_pose_gap
 from hdb_collab.live.accounting import recogniser_line
@@ -104,12 +104,20 @@ STATIC = ("pose_queue_depth", "diagnostics_period")
 
 
 def load_model(
-    path: str, method: str, config: RecognitionConfig, options: Sequence[str] = (), sha: str | None = None
+    path: str,
+    method: str,
+    config: RecognitionConfig,
+    options: Sequence[str] = (),
+    sha: str | None = None,
+    stop: Stop | None = None,
 ) -> tuple[LiveModel, str]:
     """Read a model file and make the live model of ``method`` set by ``options`` (runs in the loader
-    thread); ``sha``: the file's hash, when the caller has just taken it."""
-    sha = sha or model_sha256(path)
-    db = HierarchicalDatabase.load(path)
+    thread); ``sha``: the file's hash, when the caller has just taken it. Once ``stop`` is true the
+    read ends with ``ReadStopped`` and no model is made."""
+    sha = sha or model_sha256(path, stop)
+    db = HierarchicalDatabase.load(path, stop)
+    if stop is not None and stop():
+        raise ReadStopped(f"loading {path} stopped")
     return LiveModel.of(db, method, config, label=path, options=options), sha
 
 
@@ -195,6 +203,9 @@ class RecogniserNode(Node):
         self.joint_states = JointStates()  # each joint's newest value, from every publisher
         self.loader = ThreadPoolExecutor(max_workers=1, thread_name_prefix="model_loader")
         self._load_lock = threading.Lock()
+        # Set as the node is destroyed: the loader stops hashing or reading between two blocks, and
+        # starts and logs nothing more (a 4 GB file took 7.5 s to hash, and the process waited for it).
+        self._stopping = threading.Event()
         self.loading: Future | None = None
         self.inbox = PoseInbox()
         self.counts = dict.fromkeys(
@@ -278,9 +289,13 @@ class RecogniserNode(Node):
     # --- models -------------------------------------------------------------------------------
 
     def request(self, path: str, sha: str | None = None) -> None:
-        self.get_logger().info(f"loading model {path}")
         with self._load_lock:
-            self.loading = self.loader.submit(load_model, path, self.method, self.config, self.method_options, sha)
+            if self._stopping.is_set():
+                return  # the node is being destroyed
+            self.get_logger().info(f"loading model {path}")
+            self.loading = self.loader.submit(
+                load_model, path, self.method, self.config, self.method_options, sha, self._stopping.is_set
+            )
 
     def on_model(self, msg: String) -> None:
         """Hand the announcement to the loader thread: hashing a large file takes long, and this thread
@@ -290,9 +305,12 @@ class RecogniserNode(Node):
     def announced(self, path: str) -> None:
         """Load an announced model unless it is the one in use (a late-joining announcement of it)."""
         try:
-            sha = model_sha256(path)
+            sha = model_sha256(path, self._stopping.is_set)
+        except ReadStopped:
+            return  # the node is being destroyed
         except ModelFileError as error:
-            self.refuse(f"hdb/model announced {path!r}: {error}")
+            if not self._stopping.is_set():
+                self.refuse(f"hdb/model announced {path!r}: {error}")
             return
         if sha != self.sha:
             self.request(path, sha)  # hashed once: a model file is read in full for it
@@ -310,6 +328,8 @@ class RecogniserNode(Node):
             future, self.loading = self.loading, None
         try:
             model, sha = future.result()
+        except ReadStopped:
+            return  # stopped half-way: nothing of it is used
         except (ModelFileError, OSError, ValueError) as error:
             self.refuse(str(error))
             return
@@ -589,7 +609,12 @@ class RecogniserNode(Node):
 
     def destroy_node(self) -> None:
         self.worker.stop()
-        self.loader.shutdown(wait=False, cancel_futures=True)
+        with self._load_lock:  # a request either went out before this, or sees the flag and logs nothing
+            self._stopping.set()
+        # The loader stops within one block read (at most 1 MiB); waiting for it here means nothing of
+        # it logs after the closing line. Making a method's live model from a file already read is
+        # not interrupted.
+        self.loader.shutdown(wait=True, cancel_futures=True)
         updates = self.live.updates if self.live is not None else 0
         c = self.counts
         self.get_logger().info(

@@ -112,6 +112,48 @@ def test_the_sha_of_a_model_is_that_of_its_bytes(saved):
     assert model_file.model_sha256(saved) == model_file.file_sha256(saved)
 
 
+def counting_stop(after: int | None):
+    """A stop check that turns true at its ``after``-th call (never, for None); ``calls`` counts them."""
+
+    def stop() -> bool:
+        stop.calls += 1
+        return after is not None and stop.calls > after
+
+    stop.calls = 0
+    return stop
+
+
+def test_a_stopped_read_raises_read_stopped_at_every_check_and_never_yields_a_model(database, saved):
+    """The recogniser stops its loader between blocks when it shuts down: a load stopped at any check
+    must end in ``ReadStopped``, not a model (half-read) nor a ``ModelFileError`` (the file is fine)."""
+    whole = counting_stop(None)
+    loaded = HierarchicalDatabase.load(saved, stop=whole)
+    assert loaded.parameters() == database.parameters() and np.array_equal(loaded.human, database.human)
+    assert whole.calls > 2  # the reads and the arrays' checksum are checked along the way
+    for after in range(whole.calls):
+        with pytest.raises(model_file.ReadStopped):
+            model_file.load(saved, stop=counting_stop(after))
+    hashed = counting_stop(None)
+    assert model_file.model_sha256(saved, stop=hashed) == model_file.file_sha256(saved)
+    for after in range(hashed.calls):
+        with pytest.raises(model_file.ReadStopped):
+            model_file.model_sha256(saved, stop=counting_stop(after))
+
+
+def test_hashing_a_huge_file_stops_within_a_block_of_the_stop(tmp_path):
+    """A sparse file of 1 TiB (no disk used) would take minutes to hash: stopped after 3 blocks, 3 are read."""
+    huge = tmp_path / "huge.hdb"
+    with open(huge, "wb") as handle:
+        handle.truncate(1 << 40)
+    try:
+        stop = counting_stop(3)
+        with pytest.raises(model_file.ReadStopped):
+            model_file.model_sha256(huge, stop=stop)
+        assert stop.calls == 4
+    finally:
+        huge.unlink()
+
+
 def test_truncated_file(saved):
     data = saved.read_bytes()
     saved.write_bytes(data[: len(data) // 2])

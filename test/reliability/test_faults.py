@@ -278,6 +278,43 @@ def test_nodes_stopped_by_sigint_or_sigterm_while_poses_stream_exit_cleanly(gsha
             tally.fault(f"{signal.Signals(sig).name} while 1 kHz poses stream (clean exit)")
 
 
+def reads(pid: int, path: Path) -> bool:
+    """Whether process ``pid`` has ``path`` open (Linux)."""
+    try:
+        return any(os.readlink(f"/proc/{pid}/fd/{fd}") == str(path) for fd in os.listdir(f"/proc/{pid}/fd"))
+    except OSError:  # a descriptor closed meanwhile
+        return False
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_a_recogniser_stopped_while_it_hashes_an_announced_model_exits_without_waiting_for_the_hash(
+    gshape, group, domain, tmp_path, tally, sig
+):
+    """The loader thread hashed on, and the process exited once the hash had ended (7.5 s after SIGINT
+    for a 4 GB file; this sparse 1 TiB one takes minutes), then logged "loading model" after its
+    closing line. The hash now stops within one block: exit 0, the closing line last."""
+    huge = tmp_path / "huge.hdb"
+    with open(huge, "wb") as handle:
+        handle.truncate(1 << 40)  # sparse: no disk used
+    try:
+        command = node_command("recogniser", "--ros-args", "-p", f"model_path:={gshape.model}")
+        child = group.start("hdb_recogniser", command)
+        wait_for_log(group, "hdb_recogniser", "ready")
+        with Driver(domain) as driver:
+            driver.wait_for_subscribers(driver.model_pub)
+            driver.announce(str(huge))
+            driver.wait_for(lambda: reads(child.pid, huge), 30, "the recogniser hashing the announced file")
+        child.send_signal(sig)
+        code = child.wait(30)  # a guard against the hang only: it exits within the stop check's 0.2 s
+    finally:
+        huge.unlink()
+    log = group.log("hdb_recogniser", 200)
+    assert code == 0 and "Traceback" not in log, log
+    assert "window updates" in log.splitlines()[-1], log  # the closing line: nothing after it
+    assert "huge.hdb" not in log, log  # neither loading nor refused
+    tally.fault(f"recogniser {signal.Signals(sig).name} while hashing an announced model")
+
+
 STOP_UNDER_THE_CONTEXT_LOCK = """
 import os, signal, rclpy
 from rclpy.signals import SignalHandlerOptions

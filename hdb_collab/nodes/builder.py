@@ -7,10 +7,17 @@ model is written atomically, so a failed or killed build leaves the previous mod
 The builder publishes the model's path (reliable, transient local, depth 1) and exits once its
 subscribers have it (waiting up to ``announce_timeout`` for one to be discovered); with
 ``keep_alive`` it stays up, so late joiners get the announcement too.
+
+SIGINT or SIGTERM during the build ends it at once: no model is written (a previous model file is
+left as it was), one line says so, and the exit code is 130 or 143 (128 + the signal's number, as
+a shell reports a command the signal killed): a batch job that wrote nothing must not report
+success. Once the model is being written a stop waits for the write to end; the model is then
+complete, a stop only ends its announcement, and the exit code is 0.
 """
 
 from __future__ import annotations
 
+import signal
 import sys
 import time
 from pathlib import Path
@@ -22,6 +29,7 @@ from rclpy.duration import Duration
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import String
 
 from hdb_collab.bags import (
@@ -34,7 +42,15 @@ from hdb_collab.bags import (
 )
 from hdb_collab.core import DatabaseConfig, DemonstrationError, HierarchicalDatabase, ModelFileError
 from hdb_collab.live.conversions import ConversionError, check_axes
-from hdb_collab.nodes.common import MODEL_QOS, declare, init, warn_unknown_parameters
+from hdb_collab.nodes.common import (
+    MODEL_QOS,
+    SIGNAL_CHECK,
+    StopRequest,
+    declare,
+    init,
+    stop_on_signals,
+    warn_unknown_parameters,
+)
 
 MIN_GOOD_BAGS = 2
 
@@ -62,6 +78,15 @@ PARAMETERS = (
 
 class BuildError(RuntimeError):
     """No model was built; the previous model file, if any, is unchanged."""
+
+
+class Interrupted(BaseException):
+    """SIGINT or SIGTERM during the build (nothing written). A ``BaseException``, as ``KeyboardInterrupt``:
+    no ``except Exception`` on the way (a bag's decoding, say) takes it for a fault of the data."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signum)
+        self.signum = signum
 
 
 def check_parameters(values: dict[str, object]) -> DatabaseConfig:
@@ -125,6 +150,7 @@ class BuilderNode(Node):
         declare(self, "kmeans_restarts", tree.kmeans_restarts, "k-means initialisations per split")
         self.config = check_parameters({name: self.get_parameter(name).value for name in PARAMETERS})
         self.add_on_set_parameters_callback(self._refuse_changes)
+        self.started = time.perf_counter()  # of the build
         # Made first, so subscribers are discovered while the database builds.
         self.publisher = self.create_publisher(String, "hdb/model", MODEL_QOS)
 
@@ -136,15 +162,20 @@ class BuilderNode(Node):
             successful=False, reason="hdb_builder builds once, at start: its parameters cannot change while it runs"
         )
 
-    def build(self) -> Path:
-        """Read the bags, build and save the model; raises ``BuildError`` (every bad bag logged first)."""
+    def kept(self) -> str:
+        """What became of the model file when no model was written."""
+        output = Path(self.output).absolute()
+        return "the previous model is left as it was" if output.exists() else "no model file is written"
+
+    def build(self) -> HierarchicalDatabase:
+        """Read the bags and build the database; raises ``BuildError`` (every bad bag logged first)."""
         log = self.get_logger()
         output = Path(self.output).absolute()
         if not self.demonstrations:
             raise BuildError("parameter demonstrations is empty: give bag folders or folders of them")
         if not output.parent.is_dir():
             raise BuildError(f"cannot write {output}: folder {output.parent} does not exist")
-        started = time.perf_counter()
+        self.started = time.perf_counter()
         try:
             found = read_demonstration_bags(
                 self.demonstrations,
@@ -166,7 +197,7 @@ class BuilderNode(Node):
             log.info(
                 f"bag {bag}: {before} pose(s) before the robot's first joint state and {after} after its last left out"
             )
-        kept = "the previous model is left as it was" if output.exists() else "no model file is written"
+        kept = self.kept()
         if found.bad:
             summary = f"{len(found.bad)} bad bag(s), {len(demos)} good"
             if self.strict:
@@ -181,60 +212,97 @@ class BuilderNode(Node):
             f"human frame {found.frame_id!r}"
         )
         try:
-            db = HierarchicalDatabase(self.config).fit(demos, sources=found.sources, human_frame=found.frame_id)
-            path = db.save(output)
-        except (DemonstrationError, ModelFileError, OSError) as error:
+            return HierarchicalDatabase(self.config).fit(demos, sources=found.sources, human_frame=found.frame_id)
+        except DemonstrationError as error:
             raise BuildError(f"{error}: {kept}") from error
-        log.info(
-            f"built {db.depth} levels, {db.levels[-1].size} leaves in {time.perf_counter() - started:.1f} s -> {path}"
+
+    def write(self, db: HierarchicalDatabase) -> Path:
+        """Save the model (atomically); raises ``BuildError``, the previous model file left as it was."""
+        kept = self.kept()
+        try:
+            path = db.save(Path(self.output).absolute())
+        except (ModelFileError, OSError) as error:
+            raise BuildError(f"{error}: {kept}") from error
+        self.get_logger().info(
+            f"built {db.depth} levels, {db.levels[-1].size} leaves in {time.perf_counter() - self.started:.1f} s "
+            f"-> {path}"
         )
         return path
 
-    def announce(self, path: Path) -> None:
-        """Publish the model path; without keep_alive, first wait (up to the timeout) for a subscriber."""
+    def announce(self, path: Path, requested: StopRequest) -> None:
+        """Publish the model path; without keep_alive, first wait (up to the timeout) for a subscriber.
+
+        A stop request ends the waits (checked every 0.1 s at most).
+        """
+        deadline = time.monotonic() + self.ack_timeout
         if not self.keep_alive:
-            deadline = time.monotonic() + self.ack_timeout
             while self.publisher.get_subscription_count() == 0 and time.monotonic() < deadline:
+                if requested.is_set():
+                    return
                 time.sleep(0.02)  # discovery runs in the middleware's threads
         self.publisher.publish(String(data=str(path)))
-        if not self.keep_alive:
-            if self.publisher.get_subscription_count() == 0:
-                self.get_logger().warning(f"no hdb/model subscriber within {self.ack_timeout} s")
-            elif not self.publisher.wait_for_all_acked(Duration(seconds=self.ack_timeout)):
+        if self.keep_alive:
+            return
+        if self.publisher.get_subscription_count() == 0:
+            self.get_logger().warning(f"no hdb/model subscriber within {self.ack_timeout} s")
+            return
+        while not self.publisher.wait_for_all_acked(Duration(seconds=0.1)):
+            if requested.is_set():
+                return
+            if time.monotonic() >= deadline:
                 self.get_logger().warning(f"not every hdb/model subscriber confirmed within {self.ack_timeout} s")
+                return
+
+
+def run(node: BuilderNode, requested: StopRequest) -> int:
+    """Build, write and announce; the exit code (see the module's docstring)."""
+    log = node.get_logger()
+    try:
+        with requested.raising(Interrupted):  # a stop raises here, wherever the build is
+            db = node.build()
+        path = node.write(db)  # a stop meanwhile is acted on once the model is in place
+    except BuildError as error:
+        log.fatal(f"no model built: {error}")
+        return 1
+    except Interrupted as stop:
+        name = signal.Signals(stop.signum).name
+        previous = Path(node.output).absolute()
+        kept = f"; the previous model {previous} is left as it was" if previous.exists() else ""
+        log.fatal(f"build interrupted by {name}: no model written{kept}")
+        return 128 + stop.signum
+    if not requested.is_set():
+        node.announce(path, requested)
+    if requested.is_set():
+        name = signal.Signals(requested.signum).name
+        log.info(f"stopped by {name}: the model {path} is written, its announcement ended")
+        return 0
+    if node.keep_alive:
+        try:
+            while not requested.is_set():
+                rclpy.spin_once(node, timeout_sec=SIGNAL_CHECK)
+        except ExternalShutdownException:
+            pass
+    return 0
 
 
 def main(args: list[str] | None = None) -> int:
-    if not init(args, "hdb_builder"):
-        return 1
-    node = None
-    code = 0
-    try:
-        node = BuilderNode()
-        warn_unknown_parameters(node, args)
-        try:
-            path = node.build()
-        except BuildError as error:
-            node.get_logger().fatal(f"no model built: {error}")
+    # rclpy's handlers raised KeyboardInterrupt wherever the builder was (SIGINT during the build
+    # exited 0, no model written) and let SIGTERM finish the build, replace the model and exit 0.
+    with stop_on_signals() as requested:
+        if not init(args, "hdb_builder", SignalHandlerOptions.NO):
             return 1
-        node.announce(path)
-        if node.keep_alive:
-            rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ValueError, ParameterException) as error:
-        rclpy.logging.get_logger("hdb_builder").fatal(f"invalid parameter: {error}")
-        code = 1
-    except Exception:
-        if rclpy.ok():
-            raise
-        # SIGTERM: rclpy's handler shut the context down under the announcement (its subscriber
-        # count or publish then fails): a normal stop, the model written or left as it was.
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+        node = None
+        try:
+            node = BuilderNode()
+            warn_unknown_parameters(node, args)
+            return run(node, requested)
+        except (ValueError, ParameterException) as error:
+            rclpy.logging.get_logger("hdb_builder").fatal(f"invalid parameter: {error}")
+            return 1
+        finally:
+            if node is not None:
+                node.destroy_node()
+            rclpy.try_shutdown()
 
 
 if __name__ == "__main__":

@@ -351,17 +351,42 @@ class StopRequest:
 
     ``threading.Event.set`` takes one, and a second signal landing while the handler held it ran
     the handler again inside it, which then waited for good on that lock (two signals 0-100 us
-    apart hung 3 of 100 stops of a busy node).
+    apart hung 3 of 100 stops of a busy node). ``signum``: the first stop signal received.
     """
 
     def __init__(self) -> None:
         self._set = False
+        self.signum: int | None = None
+        self._raise: Callable[[int], BaseException] | None = None
 
-    def set(self) -> None:
+    def set(self, signum: int | None = None) -> None:
+        if self.signum is None:
+            self.signum = signum
         self._set = True
+        make, self._raise = self._raise, None  # raised once: a second signal only records
+        if make is not None:
+            raise make(self.signum)
 
     def is_set(self) -> bool:
         return self._set
+
+    @contextmanager
+    def raising(self, make: Callable[[int], BaseException]) -> Iterator[None]:
+        """Inside, a stop signal raises ``make(signum)`` where the main thread is (one already
+        received: at once), as Ctrl-C's ``KeyboardInterrupt`` does; outside, it is only recorded.
+
+        For work that must end at once and holds nothing a stray exception could leave behind: a
+        batch job's reading and computing (``hdb_builder``'s build; rclpy's log calls take no lock
+        in Python), never around an executor's spin or a publish (see ``stop_on_signals``).
+        """
+        self._raise = make  # first, then the check: a signal in between is either seen or raises
+        if self._set:
+            self._raise = None
+            raise make(self.signum)
+        try:
+            yield
+        finally:
+            self._raise = None
 
 
 @contextmanager
@@ -378,7 +403,7 @@ def stop_on_signals() -> Iterator[StopRequest]:
     requested = StopRequest()
 
     def stop(signum: int, frame: object) -> None:
-        requested.set()
+        requested.set(signum)
 
     replaced = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:

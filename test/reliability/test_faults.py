@@ -23,6 +23,7 @@ from hdb_collab.core.model_file import file_sha256
 from hdb_collab.live.accounting import recogniser_counts, unaccounted
 from hdb_collab.live.controller import check_joint_trajectory
 from hdb_collab.live.processes import ProcessGroup, node_command, ros_domain
+from hdb_collab.nodes.common import stop_on_signals
 from test.nodes.conftest import wait_for_log
 from test.reliability.conftest import BAGS, log_time
 from test.reliability.driver import Driver
@@ -138,6 +139,36 @@ def test_the_builder_stopped_by_sigterm_while_it_announces_exits_cleanly(group, 
     assert child.wait(10) == 0, group.log("hdb_builder")
     assert "Traceback" not in group.log("hdb_builder"), group.log("hdb_builder")
     assert HierarchicalDatabase.load(out).n_demos == 14
+
+
+# A build whose tree takes some 10 s to grow (1400 leaves), so a signal sent once the bags are read
+# lands in it with a wide margin.
+SLOW_TREE = ["-p", "min_node_size:=10", "-p", "variability_threshold:=0.0", "-p", "max_levels:=12"]
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_the_builder_stopped_during_the_build_exits_non_zero_and_leaves_the_previous_model(group, tmp_path, tally, sig):
+    """SIGINT during the build exited 0 without a word, having written nothing; SIGTERM let the build
+    finish, replace the model and exit 0. A batch job that wrote nothing must say so and fail: one
+    line, no traceback, exit 128 + the signal's number, the previous model untouched."""
+    out = tmp_path / "model.hdb"
+    demos, _ = demonstrations_from_bags(bag_folders([BAGS / "GShape_JShape"])[:2])
+    HierarchicalDatabase(DatabaseConfig(max_levels=4, kmeans_restarts=1)).fit(demos).save(out)
+    before, stat = out.read_bytes(), out.stat()
+    child = group.start("hdb_builder", [*build_command(out), *SLOW_TREE])
+    wait_for_log(group, "hdb_builder", "demonstrations, .* samples")  # the bags read, the tree growing
+    child.send_signal(sig)
+    code = child.wait(120)  # a guard against a hang only
+    log = group.log("hdb_builder")
+    assert code == 128 + sig and "Traceback" not in log, log
+    name = signal.Signals(sig).name
+    assert log.splitlines()[-1].endswith(
+        f"build interrupted by {name}: no model written; the previous model {out} is left as it was"
+    ), log
+    assert "built" not in log, log
+    assert out.read_bytes() == before and (out.stat().st_ino, out.stat().st_mtime_ns) == (stat.st_ino, stat.st_mtime_ns)
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".model.hdb.")]
+    tally.fault(f"builder {name} during the build (exit {code}, previous model kept)")
 
 
 # --- nodes killed and restarted while poses stream -------------------------------------------
@@ -364,6 +395,28 @@ with stop_on_signals() as requested:
     sys.settrace(None)
     print(len(sent) > 1, requested.is_set(), rclpy.ok())
 """
+
+
+class Stopped(BaseException):
+    pass
+
+
+def test_a_stop_signal_raises_once_inside_raising_and_is_only_recorded_outside():
+    """The builder's build ends at once on a stop (``raising``); its write and announcement only
+    record it. The first signal's number is kept for the exit code."""
+    with stop_on_signals() as requested:
+        with pytest.raises(Stopped) as raised:
+            with requested.raising(Stopped):
+                os.kill(os.getpid(), signal.SIGTERM)  # the handler runs here and raises
+                pytest.fail("the stop did not raise")
+        os.kill(os.getpid(), signal.SIGINT)  # outside: recorded only
+        assert raised.value.args == (signal.SIGTERM,) and requested.is_set() and requested.signum == signal.SIGTERM
+    with stop_on_signals() as requested:
+        os.kill(os.getpid(), signal.SIGINT)  # before: raised as the build begins
+        with pytest.raises(Stopped) as raised:
+            with requested.raising(Stopped):
+                pytest.fail("a stop received before did not raise")
+        assert raised.value.args == (signal.SIGINT,)
 
 
 def test_a_second_stop_signal_landing_while_the_handler_runs_is_recorded_not_deadlocked():

@@ -1,3 +1,4 @@
+import gc
 import sys
 
 import numpy as np
@@ -89,6 +90,8 @@ def test_the_pace_of_the_person_sets_the_remaining_duration(database, demos):
 
 
 def calls_made(function) -> int:
+    """Python and C calls ``function`` makes; the garbage collector off meanwhile, so no finalizer of an
+    earlier test's garbage (an ``NpzFile.__del__`` left in a traceback's cycle) is counted as its call."""
     count = 0
 
     def profile(frame, event, arg):
@@ -96,11 +99,16 @@ def calls_made(function) -> int:
         if event in ("call", "c_call"):
             count += 1
 
+    gc.collect()
+    enabled = gc.isenabled()
+    gc.disable()
     sys.setprofile(profile)
     try:
         function()
     finally:
         sys.setprofile(None)
+        if enabled:
+            gc.enable()
     return count
 
 

@@ -23,6 +23,7 @@ from hdb_collab.core.model_file import file_sha256
 from hdb_collab.live.accounting import recogniser_counts, unaccounted
 from hdb_collab.live.controller import check_joint_trajectory
 from hdb_collab.live.processes import ProcessGroup, node_command, ros_domain
+from hdb_collab.nodes.common import stop_on_signals
 from test.nodes.conftest import wait_for_log
 from test.reliability.conftest import BAGS, log_time
 from test.reliability.driver import Driver
@@ -138,6 +139,36 @@ def test_the_builder_stopped_by_sigterm_while_it_announces_exits_cleanly(group, 
     assert child.wait(10) == 0, group.log("hdb_builder")
     assert "Traceback" not in group.log("hdb_builder"), group.log("hdb_builder")
     assert HierarchicalDatabase.load(out).n_demos == 14
+
+
+# A build whose tree takes some 10 s to grow (1400 leaves), so a signal sent once the bags are read
+# lands in it with a wide margin.
+SLOW_TREE = ["-p", "min_node_size:=10", "-p", "variability_threshold:=0.0", "-p", "max_levels:=12"]
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_the_builder_stopped_during_the_build_exits_non_zero_and_leaves_the_previous_model(group, tmp_path, tally, sig):
+    """SIGINT during the build exited 0 without a word, having written nothing; SIGTERM let the build
+    finish, replace the model and exit 0. A batch job that wrote nothing must say so and fail: one
+    line, no traceback, exit 128 + the signal's number, the previous model untouched."""
+    out = tmp_path / "model.hdb"
+    demos, _ = demonstrations_from_bags(bag_folders([BAGS / "GShape_JShape"])[:2])
+    HierarchicalDatabase(DatabaseConfig(max_levels=4, kmeans_restarts=1)).fit(demos).save(out)
+    before, stat = out.read_bytes(), out.stat()
+    child = group.start("hdb_builder", [*build_command(out), *SLOW_TREE])
+    wait_for_log(group, "hdb_builder", "demonstrations, .* samples")  # the bags read, the tree growing
+    child.send_signal(sig)
+    code = child.wait(120)  # a guard against a hang only
+    log = group.log("hdb_builder")
+    assert code == 128 + sig and "Traceback" not in log, log
+    name = signal.Signals(sig).name
+    assert log.splitlines()[-1].endswith(
+        f"build interrupted by {name}: no model written; the previous model {out} is left as it was"
+    ), log
+    assert "built" not in log, log
+    assert out.read_bytes() == before and (out.stat().st_ino, out.stat().st_mtime_ns) == (stat.st_ino, stat.st_mtime_ns)
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".model.hdb.")]
+    tally.fault(f"builder {name} during the build (exit {code}, previous model kept)")
 
 
 # --- nodes killed and restarted while poses stream -------------------------------------------
@@ -278,6 +309,43 @@ def test_nodes_stopped_by_sigint_or_sigterm_while_poses_stream_exit_cleanly(gsha
             tally.fault(f"{signal.Signals(sig).name} while 1 kHz poses stream (clean exit)")
 
 
+def reads(pid: int, path: Path) -> bool:
+    """Whether process ``pid`` has ``path`` open (Linux)."""
+    try:
+        return any(os.readlink(f"/proc/{pid}/fd/{fd}") == str(path) for fd in os.listdir(f"/proc/{pid}/fd"))
+    except OSError:  # a descriptor closed meanwhile
+        return False
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_a_recogniser_stopped_while_it_hashes_an_announced_model_exits_without_waiting_for_the_hash(
+    gshape, group, domain, tmp_path, tally, sig
+):
+    """The loader thread hashed on, and the process exited once the hash had ended (7.5 s after SIGINT
+    for a 4 GB file; this sparse 1 TiB one takes minutes), then logged "loading model" after its
+    closing line. The hash now stops within one block: exit 0, the closing line last."""
+    huge = tmp_path / "huge.hdb"
+    with open(huge, "wb") as handle:
+        handle.truncate(1 << 40)  # sparse: no disk used
+    try:
+        command = node_command("recogniser", "--ros-args", "-p", f"model_path:={gshape.model}")
+        child = group.start("hdb_recogniser", command)
+        wait_for_log(group, "hdb_recogniser", "ready")
+        with Driver(domain) as driver:
+            driver.wait_for_subscribers(driver.model_pub)
+            driver.announce(str(huge))
+            driver.wait_for(lambda: reads(child.pid, huge), 30, "the recogniser hashing the announced file")
+        child.send_signal(sig)
+        code = child.wait(30)  # a guard against the hang only: it exits within the stop check's 0.2 s
+    finally:
+        huge.unlink()
+    log = group.log("hdb_recogniser", 200)
+    assert code == 0 and "Traceback" not in log, log
+    assert "window updates" in log.splitlines()[-1], log  # the closing line: nothing after it
+    assert "huge.hdb" not in log, log  # neither loading nor refused
+    tally.fault(f"recogniser {signal.Signals(sig).name} while hashing an announced model")
+
+
 STOP_UNDER_THE_CONTEXT_LOCK = """
 import os, signal, rclpy
 from rclpy.signals import SignalHandlerOptions
@@ -327,6 +395,28 @@ with stop_on_signals() as requested:
     sys.settrace(None)
     print(len(sent) > 1, requested.is_set(), rclpy.ok())
 """
+
+
+class Stopped(BaseException):
+    pass
+
+
+def test_a_stop_signal_raises_once_inside_raising_and_is_only_recorded_outside():
+    """The builder's build ends at once on a stop (``raising``); its write and announcement only
+    record it. The first signal's number is kept for the exit code."""
+    with stop_on_signals() as requested:
+        with pytest.raises(Stopped) as raised:
+            with requested.raising(Stopped):
+                os.kill(os.getpid(), signal.SIGTERM)  # the handler runs here and raises
+                pytest.fail("the stop did not raise")
+        os.kill(os.getpid(), signal.SIGINT)  # outside: recorded only
+        assert raised.value.args == (signal.SIGTERM,) and requested.is_set() and requested.signum == signal.SIGTERM
+    with stop_on_signals() as requested:
+        os.kill(os.getpid(), signal.SIGINT)  # before: raised as the build begins
+        with pytest.raises(Stopped) as raised:
+            with requested.raising(Stopped):
+                pytest.fail("a stop received before did not raise")
+        assert raised.value.args == (signal.SIGINT,)
 
 
 def test_a_second_stop_signal_landing_while_the_handler_runs_is_recorded_not_deadlocked():

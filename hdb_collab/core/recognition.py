@@ -14,6 +14,7 @@ import math
 from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from operator import add
 
 import numpy as np
 
@@ -85,14 +86,122 @@ def _threshold(best: float, cut_off: float) -> float:
     return best + cut_off + 1e-9 * max(1.0, abs(best) + cut_off)
 
 
+# Considered nodes up to which a level's DP runs on Python floats, where numpy's per-call overhead
+# outweighs the arithmetic; the crossover measured on the host of 2026-12-18 is 6-7 nodes at window 4
+# and 5-6 at window 16 (at window 4 Python floats are 12 x faster at K = 2, 1.8 x at K = 4).
+SMALL_DP_NODES = 6
+
+
 def solve_dp(distances: np.ndarray, weights: np.ndarray, cut_off: float) -> LevelSolution | None:
     """Min-sum forward/backward passes: ``distances (n, K)``, ``weights (K, K)`` (inf = forbidden).
 
     ``alpha[i, k]`` is the best cost of a sequence ending in node k at position i, ``beta[i, k]``
     the best cost of its continuation; ``alpha + beta`` is the best cost of any sequence through
-    (i, k). ``O(n K^2)`` arithmetic in about ``4 n`` numpy calls: the backward pass is the forward
-    one on the transposed costs, so both advance in one stacked step per position; reductions call
-    the ufunc directly (``np.min`` goes through two Python wrappers) and the backtrack runs on ints.
+    (i, k). Up to ``SMALL_DP_NODES`` nodes on Python floats (``solve_dp_lists``), above on arrays
+    (``solve_dp_arrays``): the same additions and minima, so the same answer bit for bit.
+    """
+    k = distances.shape[1]
+    if k > SMALL_DP_NODES:
+        return solve_dp_arrays(distances, weights, cut_off)
+    found = solve_dp_lists(distances.tolist(), weights.ravel().tolist(), weights.T.ravel().tolist(), cut_off)
+    if found is None:
+        return None
+    sequence, cost, kept = found
+    return LevelSolution(sequence=np.array(sequence, dtype=np.int64), cost=cost, kept=np.array(kept, dtype=bool))
+
+
+def solve_dp_lists(
+    distances: Sequence[Sequence[float]], weights: Sequence[float], transposed: Sequence[float], cut_off: float
+) -> tuple[list[int], float, list[bool]] | None:
+    """``solve_dp`` on Python floats: ``distances`` n rows of K, ``weights`` the ``(K, K)`` costs
+    flattened by rows (``[i * K + j]`` = ``weights[i, j]``), ``transposed`` by columns
+    (``[j * K + i]``). Returns ``(sequence, cost, kept)`` as lists.
+
+    Every value is the one ``solve_dp_arrays`` computes: one IEEE addition of the same two operands,
+    or an exact minimum (the inputs hold no NaN); ties go to the lowest index, as argmin's do. A step
+    adds a row repeated K times to the flattened costs and takes the minimum of each run of K
+    (``map(min, *[iterator] * K)``): a few C calls a step, whatever K is.
+    """
+    k = len(distances[0])
+    if k == 2:
+        return _solve_dp_two(distances, weights, cut_off)
+    alpha = [distances[0]]
+    for row in distances[1:]:
+        # [j * K + i]: alpha[-1][i] + weights[i, j]; its minimum over i, plus the distance of j.
+        sums = iter(map(add, alpha[-1] * k, transposed))
+        alpha.append(list(map(add, map(min, *[sums] * k) if k > 1 else sums, row)))
+    last = alpha[-1]
+    best = min(last)
+    if not math.isfinite(best):
+        return None
+    node = last.index(best)
+    sequence = [node]
+    for previous in alpha[-2::-1]:  # the argmin of each step, recomputed along the best sequence only
+        candidates = list(map(add, previous, transposed[node * k : node * k + k]))
+        node = candidates.index(min(candidates))
+        sequence.append(node)
+    sequence.reverse()
+    ahead = distances[-1]  # distances[i + 1] + beta[i + 1]
+    through = [last]  # alpha[i] + beta[i]; beta[n - 1] = 0
+    for i in range(len(distances) - 2, -1, -1):
+        # [j * K + i']: ahead[i'] + weights[j, i']; its minimum over i' is beta[i][j].
+        sums = iter(map(add, ahead * k, weights))
+        beta = list(map(min, *[sums] * k) if k > 1 else sums)
+        through.append(list(map(add, alpha[i], beta)))
+        ahead = list(map(add, beta, distances[i]))
+    threshold = _threshold(best, cut_off)
+    return sequence, best, [cost <= threshold for cost in (map(min, *through) if len(through) > 1 else last)]
+
+
+def _solve_dp_two(
+    distances: Sequence[Sequence[float]], weights: Sequence[float], cut_off: float
+) -> tuple[list[int], float, list[bool]] | None:
+    """``solve_dp_lists`` for two nodes, the commonest level below the first, on scalars: the same
+    additions, and ``y if y < x else x`` is the minimum of ``(x, y)`` that takes the first of equals."""
+    w00, w01, w10, w11 = weights
+    a0, a1 = distances[0]
+    alpha = [(a0, a1)]
+    for d0, d1 in distances[1:]:
+        x, y = a0 + w00, a1 + w10
+        m0 = y if y < x else x
+        x, y = a0 + w01, a1 + w11
+        m1 = y if y < x else x
+        a0, a1 = m0 + d0, m1 + d1
+        alpha.append((a0, a1))
+    node = 1 if a1 < a0 else 0
+    best = a1 if node else a0
+    if not math.isfinite(best):
+        return None
+    sequence = [node]
+    for p0, p1 in alpha[-2::-1]:
+        x, y = (p0 + w01, p1 + w11) if node else (p0 + w00, p1 + w10)
+        node = 1 if y < x else 0
+        sequence.append(node)
+    sequence.reverse()
+    e0, e1 = distances[-1]  # distances[i + 1] + beta[i + 1]
+    t0, t1 = a0, a1  # the minimum over positions of alpha + beta
+    for i in range(len(distances) - 2, -1, -1):
+        x, y = e0 + w00, e1 + w01
+        b0 = y if y < x else x
+        x, y = e0 + w10, e1 + w11
+        b1 = y if y < x else x
+        p0, p1 = alpha[i]
+        x, y = p0 + b0, p1 + b1
+        if x < t0:
+            t0 = x
+        if y < t1:
+            t1 = y
+        d0, d1 = distances[i]
+        e0, e1 = b0 + d0, b1 + d1
+    threshold = _threshold(best, cut_off)
+    return sequence, best, [t0 <= threshold, t1 <= threshold]
+
+
+def solve_dp_arrays(distances: np.ndarray, weights: np.ndarray, cut_off: float) -> LevelSolution | None:
+    """``solve_dp`` on arrays: ``O(n K^2)`` arithmetic in about ``4 n`` numpy calls. The backward pass
+    is the forward one on the transposed costs, so both advance in one stacked step per position;
+    reductions call the ufunc directly (``np.min`` goes through two Python wrappers) and the
+    backtrack runs on ints.
     """
     n, k = distances.shape
     alpha, beta = np.empty((n, k)), np.empty((n, k))

@@ -3,21 +3,27 @@ and the optimised DMP fit and forcing term the same values up to rounding.
 
 ``reference_solve_dp`` and ``reference_search`` are the solver and the search as they were before
 the fast paths (per-level distances, ``np.ix_`` sub-matrices, a parent mask, argmin-indexed
-costs); they are kept here only to pin the fast code to them, bit for bit.
+costs); they are kept here only to pin the fast code to them, bit for bit. ``solve_dp_arrays`` is
+the numpy DP the one on Python floats (``solve_dp_lists``) replaced for small levels; it still
+solves the large ones, and both are pinned to the reference and to each other.
 """
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from hdb_collab.core import DatabaseConfig, HierarchicalDatabase, Recogniser, RecognitionConfig
 from hdb_collab.core.dmp import DMP, DMPConfig, _banded_basis, _derivative, _grid, basis
 from hdb_collab.core.recognition import (
+    SMALL_DP_NODES,
     LevelSolution,
     SearchTables,
     _threshold,
     hierarchical_search,
     solve_dp,
+    solve_dp_arrays,
+    solve_dp_lists,
     solve_exhaustive,
     transition_weights,
 )
@@ -106,6 +112,63 @@ def test_fast_dp_equals_the_reference_dp(seed, k, n, sparsity, weight, cut_off):
     assert fast.sequence.dtype == reference.sequence.dtype
     assert fast.cost == reference.cost
     np.testing.assert_array_equal(fast.kept, reference.kept)
+
+
+def _on_lists(distances, weights, cut_off):
+    return solve_dp_lists(distances.tolist(), weights.ravel().tolist(), weights.T.ravel().tolist(), cut_off)
+
+
+@settings(max_examples=600, deadline=None)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    k=st.one_of(st.integers(1, SMALL_DP_NODES), st.integers(SMALL_DP_NODES + 1, 40)),
+    n=st.one_of(st.integers(1, 6), st.integers(7, 16)),
+    sparsity=st.sampled_from([0.0, 0.3, 0.6, 0.9, 1.0]),
+    weight=st.sampled_from([0.0, 0.5, 1.0, 3.0]),
+    cut_off=st.sampled_from([0.0, 0.5, 2.0, 10.0]),
+    ties=st.booleans(),
+)
+def test_the_dp_on_python_floats_equals_the_dp_on_arrays(seed, k, n, sparsity, weight, cut_off, ties):
+    """Both paths called directly, whichever side of ``SMALL_DP_NODES`` K is: the same sequence, the
+    same cost bit for bit, the same kept nodes, as the reference and, where enumerable, the exhaustive
+    solver. ``ties`` makes several sequences equally good, sparsity 0.9-1.0 forbids most transitions
+    (zero probability), weight 0 is lambda = 0 (every allowed transition costs 0.0 or -0.0)."""
+    distances, weights = random_problem(seed, k, n, sparsity, weight, ties)
+    found = _on_lists(distances, weights, cut_off)
+    arrays, reference = solve_dp_arrays(distances, weights, cut_off), reference_solve_dp(distances, weights, cut_off)
+    exhaustive = solve_exhaustive(distances, weights, cut_off) if k**n <= 50_000 else reference
+    if reference is None:
+        assert found is None and arrays is None and exhaustive is None
+        return
+    sequence, cost, kept = found
+    for other in (reference, arrays, exhaustive):
+        assert sequence == other.sequence.tolist()
+        assert cost == other.cost and type(cost) is float
+        assert kept == other.kept.tolist()
+
+
+@pytest.mark.parametrize("k", range(1, SMALL_DP_NODES + 3))
+@pytest.mark.parametrize("n", [1, 2, 4])
+def test_the_dp_on_python_floats_with_every_transition_forbidden(k, n):
+    """No allowed sequence beyond one position: ``None`` from both paths; one position needs none."""
+    distances = np.random.default_rng(k).gamma(2.0, 1.0, size=(n, k))
+    weights = np.full((k, k), np.inf)
+    found, arrays = _on_lists(distances, weights, 2.0), solve_dp_arrays(distances, weights, 2.0)
+    if n > 1:
+        assert found is None and arrays is None
+    else:
+        assert found == (arrays.sequence.tolist(), arrays.cost, arrays.kept.tolist())
+
+
+def test_solve_dp_runs_small_levels_on_python_floats_and_large_ones_on_arrays(monkeypatch):
+    import hdb_collab.core.recognition as recognition
+
+    calls = []
+    monkeypatch.setattr(recognition, "solve_dp_arrays", lambda *args: calls.append(args[0].shape[1]))
+    for k in (1, SMALL_DP_NODES, SMALL_DP_NODES + 1):
+        distances, weights = random_problem(k, k, 4, 0.3, 1.0)
+        solve_dp(distances, weights, 2.0)
+    assert calls == [SMALL_DP_NODES + 1]
 
 
 def test_fast_dp_equals_exhaustive_on_a_large_flat_level():

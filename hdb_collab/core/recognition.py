@@ -10,11 +10,12 @@ min-sum forward and backward passes in ``O(n K^2)``.
 from __future__ import annotations
 
 import functools
+import itertools
 import math
 from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from operator import add
+from operator import add, itemgetter
 
 import numpy as np
 
@@ -280,12 +281,14 @@ def transition_weights(log_p: np.ndarray, weight: float) -> np.ndarray:
 
 class SearchTables:
     """What the search reads from the model for one configuration, prepared once (a ``Recogniser``
-    holds one): transition costs per level, each level's parents, and the standardised means of
+    holds one): transition costs per level, each level's children, and the standardised means of
     every level searched stacked in one array, so one window's distances to all of them are a
     single vectorised expression instead of one per level.
 
     ``max_stacked`` bounds the stacked nodes: a deeper tree than that computes distances per level,
-    for the considered nodes only.
+    for the considered nodes only. The sets of considered nodes the DP solves on Python floats (at
+    most ``SMALL_DP_NODES``) recur from window to window; what the search reads for one of them is
+    kept (``considered``, at most ``max_cached`` sets, then forgotten all at once).
     """
 
     def __init__(
@@ -294,6 +297,7 @@ class SearchTables:
         config: RecognitionConfig,
         weights: Sequence[np.ndarray] | None = None,
         max_stacked: int = 4096,
+        max_cached: int = 1024,
     ) -> None:
         self.db, self.config = db, config
         levels = db.levels
@@ -307,10 +311,66 @@ class SearchTables:
         sizes = [level.size for level in levels[self.first :]]
         self.offsets = tuple([0] * self.first + np.concatenate([[0], np.cumsum(sizes)[:-1]]).tolist())
         self.stacked = np.concatenate(self.means[self.first :]) if sum(sizes) <= max_stacked else None
+        # children[l][v]: the nodes of level l + 1 whose parent is v.
+        self.children = tuple(_children(levels[i].size, self.parents[i + 1]) for i in range(db.depth - 1))
         if config.solver == "dp":
             self.solver: Callable[[np.ndarray, np.ndarray, float], LevelSolution | None] = solve_dp
         else:
             self.solver = functools.partial(_exhaustive_solver, max_sequences=config.max_sequences)
+        self.small = SMALL_DP_NODES if config.solver == "dp" else 0
+        self.max_cached = max_cached
+        self._considered: dict[tuple[int, tuple[int, ...]], Considered] = {}
+
+    def considered(self, level: int, nodes: tuple[int, ...]) -> Considered:
+        """What the search reads for ``nodes`` (ids, in order) considered at 0-based ``level``."""
+        key = (level, nodes)
+        found = self._considered.get(key)
+        if found is None:
+            found = Considered.of(self, level, nodes)
+            if len(nodes) <= self.small:
+                if len(self._considered) >= self.max_cached:
+                    self._considered.clear()
+                self._considered[key] = found
+        return found
+
+
+@dataclass(frozen=True, eq=False)
+class Considered:
+    """The nodes considered at one level, as the search reads them: their ids (read-only ``(K,)``)
+    and columns in the stacked distances, their transition costs ``(K, K)``, and for the DP on
+    Python floats (``solve_dp_lists``) a picker of their distances from a stacked row and the costs
+    flattened by rows and by columns."""
+
+    nodes: np.ndarray
+    columns: np.ndarray
+    weights: np.ndarray
+    pick: Callable[[Sequence[float]], Sequence[float]] | None = None
+    flat: list[float] | None = None
+    transposed: list[float] | None = None
+
+    @classmethod
+    def of(cls, tables: SearchTables, level: int, nodes: tuple[int, ...]) -> Considered:
+        ids = np.array(nodes, dtype=np.int64)
+        ids.setflags(write=False)
+        weights = tables.weights[level][np.ix_(ids, ids)]
+        columns = ids + tables.offsets[level]
+        if len(nodes) > tables.small:
+            return cls(ids, columns, weights)
+        pick = itemgetter(*columns.tolist()) if len(nodes) > 1 else _picker(int(columns[0]))
+        return cls(ids, columns, weights, pick, weights.ravel().tolist(), weights.T.ravel().tolist())
+
+
+def _children(size: int, parents: np.ndarray) -> list[list[int]]:
+    """``children[v]``: the nodes whose parent (``parents``, the level below's) is ``v``, in order."""
+    children: list[list[int]] = [[] for _ in range(size)]
+    for child, parent in enumerate(parents.tolist()):
+        children[parent].append(child)
+    return children
+
+
+def _picker(column: int) -> Callable[[Sequence[float]], tuple[float]]:
+    """``itemgetter`` of one column as a 1-tuple (``itemgetter(c)`` gives the bare value)."""
+    return lambda row: (row[column],)
 
 
 def _exhaustive_solver(d: np.ndarray, w: np.ndarray, c: float, max_sequences: int) -> LevelSolution | None:
@@ -337,38 +397,55 @@ def hierarchical_search(
     (made for this ``db`` and ``config``) hold them with everything else the search reads (a
     ``Recogniser`` makes them once; computed here when not given). Returns one step per level
     searched; the last is the recognised sequence. The search stops early, keeping the deepest
-    answer, if a level allows no sequence among the kept nodes' children.
+    answer, if a level allows no sequence among the kept nodes' children. A level of at most
+    ``SMALL_DP_NODES`` considered nodes is solved on Python floats, the others on arrays.
     """
     if tables is None:
         tables = SearchTables(db, config, weights)
-    solver, cut_off, last_level = tables.solver, config.cut_off, db.depth - 1
+    solver, cut_off, last_level, small = tables.solver, config.cut_off, db.depth - 1, tables.small
     level = tables.first
-    considered = np.arange(tables.means[level].shape[0])
+    nodes = tuple(range(tables.means[level].shape[0]))
     stacked = None if tables.stacked is None else _distances(window, tables.stacked)
+    rows = stacked.tolist() if small and stacked is not None else None
     steps: list[SearchStep] = []
     while True:
+        considered = tables.considered(level, nodes)
         if stacked is None:
-            distances = _distances(window, tables.means[level][considered])
+            distances = _distances(window, tables.means[level][considered.nodes])
+        if len(nodes) <= small:
+            found = solve_dp_lists(
+                distances.tolist() if rows is None else list(map(considered.pick, rows)),
+                considered.flat,
+                considered.transposed,
+                cut_off,
+            )
         else:
-            distances = stacked[:, considered + tables.offsets[level]]
-        try:
-            solution = solver(distances, tables.weights[level][considered[:, None], considered], cut_off)
-        except ValueError as error:  # an exhaustive search too large below the first level, on this window
-            raise ValueError(
-                f"level {level + 1} of {db.depth}, {considered.shape[0]} nodes considered: {error}"
-            ) from None
-        if solution is None:
+            if stacked is not None:
+                distances = stacked[:, considered.columns]
+            try:
+                solution = solver(distances, considered.weights, cut_off)
+            except ValueError as error:  # an exhaustive search too large below the first level, on this window
+                raise ValueError(f"level {level + 1} of {db.depth}, {len(nodes)} nodes considered: {error}") from None
+            found = None if solution is None else (solution.sequence.tolist(), solution.cost, solution.kept.tolist())
+        if found is None:
             break
-        kept = considered[solution.kept]
-        steps.append(SearchStep(level + 1, considered, considered[solution.sequence], solution.cost, kept))
+        sequence, cost, kept = found
+        kept_nodes = list(itertools.compress(nodes, kept))
+        steps.append(
+            SearchStep(
+                level + 1,
+                considered.nodes,
+                np.array([nodes[i] for i in sequence], dtype=np.int64),
+                cost,
+                np.array(kept_nodes, dtype=np.int64),
+            )
+        )
         if level == last_level:
             break
+        # The next level's nodes whose parent is kept, in order.
+        children = tables.children[level]
         level += 1
-        # Children of the kept nodes, in order: the next level's nodes whose parent is kept (a
-        # level's nodes are ordered by parent).
-        is_kept = np.zeros(tables.means[level - 1].shape[0], dtype=bool)
-        is_kept[kept] = True
-        considered = is_kept[tables.parents[level]].nonzero()[0]
+        nodes = tuple(sorted(child for node in kept_nodes for child in children[node]))
     return steps
 
 

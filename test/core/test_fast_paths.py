@@ -91,6 +91,7 @@ def assert_same_steps(fast, reference):
         np.testing.assert_array_equal(step.sequence, sequence)
         assert step.cost == cost  # bit for bit, not approximately
         np.testing.assert_array_equal(step.kept, kept)
+        assert (step.considered.dtype, step.sequence.dtype, step.kept.dtype) == (considered.dtype,) * 3
 
 
 @settings(max_examples=300, deadline=None)
@@ -201,8 +202,13 @@ def _database(seed: int) -> HierarchicalDatabase:
     start_level=st.integers(1, 7),
     solver=st.sampled_from(["dp", "exhaustive"]),
     max_stacked=st.sampled_from([0, 4096]),
+    max_cached=st.sampled_from([1, 1024]),
 )
-def test_fast_search_equals_the_reference_search(seed, window, cut_off, weight, start_level, solver, max_stacked):
+def test_fast_search_equals_the_reference_search(
+    seed, window, cut_off, weight, start_level, solver, max_stacked, max_cached
+):
+    """Levels of at most ``SMALL_DP_NODES`` considered nodes on Python floats, larger ones on arrays;
+    the second search of the same window reads the considered nodes kept by the first."""
     if solver == "exhaustive":
         window = min(window, 4)
     db = _database(seed % 4)
@@ -213,18 +219,22 @@ def test_fast_search_equals_the_reference_search(seed, window, cut_off, weight, 
     config = RecognitionConfig(
         window=window, cut_off=cut_off, transition_weight=weight, solver=solver, start_level=start_level
     )
-    tables = SearchTables(db, config, max_stacked=max_stacked)
-    assert_same_steps(hierarchical_search(db, observed, config, tables=tables), reference_search(db, observed, config))
-    assert_same_steps(hierarchical_search(db, observed, config), reference_search(db, observed, config))
+    tables = SearchTables(db, config, max_stacked=max_stacked, max_cached=max_cached)
+    reference = reference_search(db, observed, config)
+    assert_same_steps(hierarchical_search(db, observed, config, tables=tables), reference)
+    assert_same_steps(hierarchical_search(db, observed, config, tables=tables), reference)
+    assert_same_steps(hierarchical_search(db, observed, config), reference)
 
 
 def test_recogniser_streams_the_reference_answers():
-    """A whole left-out demonstration streamed through a Recogniser, window 4 and 16."""
+    """A whole left-out demonstration streamed through a Recogniser, window 4 and 16; with room for
+    two sets of considered nodes, the tables forget them again and again."""
     demos = synthetic_demos(n_demos=5, seed=3)
     db = HierarchicalDatabase(DatabaseConfig(min_node_size=15, max_levels=7)).fit(demos[:4])
-    for window in (4, 16):
+    for window, max_cached in ((4, 1024), (16, 1024), (4, 2)):
         config = RecognitionConfig(window=window)
         recogniser = Recogniser(db, config)
+        recogniser._tables = SearchTables(db, config, max_cached=max_cached)
         for state in demos[4].human:
             recogniser.observe(state)
             assert_same_steps(recogniser.recognise().steps, reference_search(db, recogniser.window, config))

@@ -126,6 +126,8 @@ def solve_dp_lists(
     k = len(distances[0])
     if k == 2:
         return _solve_dp_two(distances, weights, cut_off)
+    if k == 4:
+        return _solve_dp_four(distances, weights, cut_off)
     alpha = [distances[0]]
     for row in distances[1:]:
         # [j * K + i]: alpha[-1][i] + weights[i, j]; its minimum over i, plus the distance of j.
@@ -158,7 +160,8 @@ def _solve_dp_two(
     distances: Sequence[Sequence[float]], weights: Sequence[float], cut_off: float
 ) -> tuple[list[int], float, list[bool]] | None:
     """``solve_dp_lists`` for two nodes, the commonest level below the first, on scalars: the same
-    additions, and ``y if y < x else x`` is the minimum of ``(x, y)`` that takes the first of equals."""
+    additions, and ``y if y < x else x`` is the minimum of ``(x, y)`` that takes the first of equals
+    (argmin's choice; equal values are the same value, the inputs holding no NaN)."""
     w00, w01, w10, w11 = weights
     a0, a1 = distances[0]
     alpha = [(a0, a1)]
@@ -196,6 +199,57 @@ def _solve_dp_two(
         e0, e1 = b0 + d0, b1 + d1
     threshold = _threshold(best, cut_off)
     return sequence, best, [t0 <= threshold, t1 <= threshold]
+
+
+def _solve_dp_four(
+    distances: Sequence[Sequence[float]], weights: Sequence[float], cut_off: float
+) -> tuple[list[int], float, list[bool]] | None:
+    """``solve_dp_lists`` for four nodes (the first level searched here, and two kept parents'
+    children below it) on scalars, like ``_solve_dp_two``: each step's minimum into node j runs over
+    the sources in order, ``m_j`` taking ``x_j`` only if it is smaller."""
+    w00, w01, w02, w03, w10, w11, w12, w13, w20, w21, w22, w23, w30, w31, w32, w33 = weights
+    a0, a1, a2, a3 = distances[0]
+    alpha = [(a0, a1, a2, a3)]
+    for d0, d1, d2, d3 in distances[1:]:
+        m0, m1, m2, m3 = a0 + w00, a0 + w01, a0 + w02, a0 + w03
+        x0, x1, x2, x3 = a1 + w10, a1 + w11, a1 + w12, a1 + w13
+        m0, m1, m2, m3 = x0 if x0 < m0 else m0, x1 if x1 < m1 else m1, x2 if x2 < m2 else m2, x3 if x3 < m3 else m3
+        x0, x1, x2, x3 = a2 + w20, a2 + w21, a2 + w22, a2 + w23
+        m0, m1, m2, m3 = x0 if x0 < m0 else m0, x1 if x1 < m1 else m1, x2 if x2 < m2 else m2, x3 if x3 < m3 else m3
+        x0, x1, x2, x3 = a3 + w30, a3 + w31, a3 + w32, a3 + w33
+        m0, m1, m2, m3 = x0 if x0 < m0 else m0, x1 if x1 < m1 else m1, x2 if x2 < m2 else m2, x3 if x3 < m3 else m3
+        a0, a1, a2, a3 = m0 + d0, m1 + d1, m2 + d2, m3 + d3
+        alpha.append((a0, a1, a2, a3))
+    last = alpha[-1]
+    best = min(last)
+    if not math.isfinite(best):
+        return None
+    node = last.index(best)
+    sequence = [node]
+    columns = weights[0::4], weights[1::4], weights[2::4], weights[3::4]  # weights[:, j]
+    for p0, p1, p2, p3 in alpha[-2::-1]:
+        v0, v1, v2, v3 = columns[node]
+        candidates = p0 + v0, p1 + v1, p2 + v2, p3 + v3
+        node = candidates.index(min(candidates))
+        sequence.append(node)
+    sequence.reverse()
+    e0, e1, e2, e3 = distances[-1]  # distances[i + 1] + beta[i + 1]
+    t0, t1, t2, t3 = last  # the minimum over positions of alpha + beta
+    for i in range(len(distances) - 2, -1, -1):
+        b0, b1, b2, b3 = e0 + w00, e0 + w10, e0 + w20, e0 + w30
+        x0, x1, x2, x3 = e1 + w01, e1 + w11, e1 + w21, e1 + w31
+        b0, b1, b2, b3 = x0 if x0 < b0 else b0, x1 if x1 < b1 else b1, x2 if x2 < b2 else b2, x3 if x3 < b3 else b3
+        x0, x1, x2, x3 = e2 + w02, e2 + w12, e2 + w22, e2 + w32
+        b0, b1, b2, b3 = x0 if x0 < b0 else b0, x1 if x1 < b1 else b1, x2 if x2 < b2 else b2, x3 if x3 < b3 else b3
+        x0, x1, x2, x3 = e3 + w03, e3 + w13, e3 + w23, e3 + w33
+        b0, b1, b2, b3 = x0 if x0 < b0 else b0, x1 if x1 < b1 else b1, x2 if x2 < b2 else b2, x3 if x3 < b3 else b3
+        p0, p1, p2, p3 = alpha[i]
+        x0, x1, x2, x3 = p0 + b0, p1 + b1, p2 + b2, p3 + b3
+        t0, t1, t2, t3 = x0 if x0 < t0 else t0, x1 if x1 < t1 else t1, x2 if x2 < t2 else t2, x3 if x3 < t3 else t3
+        d0, d1, d2, d3 = distances[i]
+        e0, e1, e2, e3 = b0 + d0, b1 + d1, b2 + d2, b3 + d3
+    threshold = _threshold(best, cut_off)
+    return sequence, best, [t0 <= threshold, t1 <= threshold, t2 <= threshold, t3 <= threshold]
 
 
 def solve_dp_arrays(distances: np.ndarray, weights: np.ndarray, cut_off: float) -> LevelSolution | None:

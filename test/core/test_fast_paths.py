@@ -122,7 +122,7 @@ def _on_lists(distances, weights, cut_off):
 @settings(max_examples=600, deadline=None)
 @given(
     seed=st.integers(0, 2**32 - 1),
-    k=st.one_of(st.integers(1, SMALL_DP_NODES), st.integers(SMALL_DP_NODES + 1, 40)),
+    k=st.one_of(st.sampled_from([2, 4]), st.integers(1, SMALL_DP_NODES), st.integers(SMALL_DP_NODES + 1, 40)),
     n=st.one_of(st.integers(1, 6), st.integers(7, 16)),
     sparsity=st.sampled_from([0.0, 0.3, 0.6, 0.9, 1.0]),
     weight=st.sampled_from([0.0, 0.5, 1.0, 3.0]),
@@ -130,10 +130,11 @@ def _on_lists(distances, weights, cut_off):
     ties=st.booleans(),
 )
 def test_the_dp_on_python_floats_equals_the_dp_on_arrays(seed, k, n, sparsity, weight, cut_off, ties):
-    """Both paths called directly, whichever side of ``SMALL_DP_NODES`` K is: the same sequence, the
-    same cost bit for bit, the same kept nodes, as the reference and, where enumerable, the exhaustive
-    solver. ``ties`` makes several sequences equally good, sparsity 0.9-1.0 forbids most transitions
-    (zero probability), weight 0 is lambda = 0 (every allowed transition costs 0.0 or -0.0)."""
+    """Both paths called directly, whichever side of ``SMALL_DP_NODES`` K is (2 and 4 often: they have
+    code of their own): the same sequence, the same cost bit for bit, the same kept nodes, as the
+    reference and, where enumerable, the exhaustive solver. ``ties`` makes several sequences equally
+    good, sparsity 0.9-1.0 forbids most transitions (zero probability), weight 0 is lambda = 0 (every
+    allowed transition costs 0.0 or -0.0)."""
     distances, weights = random_problem(seed, k, n, sparsity, weight, ties)
     found = _on_lists(distances, weights, cut_off)
     arrays, reference = solve_dp_arrays(distances, weights, cut_off), reference_solve_dp(distances, weights, cut_off)

@@ -365,6 +365,12 @@ class SearchTables:
         sizes = [level.size for level in levels[self.first :]]
         self.offsets = tuple([0] * self.first + np.concatenate([[0], np.cumsum(sizes)[:-1]]).tolist())
         self.stacked = np.concatenate(self.means[self.first :]) if sum(sizes) <= max_stacked else None
+        if self.stacked is not None:
+            # The window's columns repeated once a stacked node, and the stacked means flattened: the
+            # differences are then one subtraction of two (n, K d) arrays (broadcasting (n, 1, d)
+            # against (1, K, d) goes d values at a time), the same values in the same (n, K, d) layout.
+            self._repeated = np.tile(np.arange(self.stacked.shape[1]), self.stacked.shape[0])
+            self._flat = self.stacked.ravel()
         # children[l][v]: the nodes of level l + 1 whose parent is v.
         self.children = tuple(_children(levels[i].size, self.parents[i + 1]) for i in range(db.depth - 1))
         if config.solver == "dp":
@@ -386,6 +392,11 @@ class SearchTables:
                     self._considered.clear()
                 self._considered[key] = found
         return found
+
+    def stacked_distances(self, window: np.ndarray) -> np.ndarray:
+        """``_distances(window, self.stacked)``, bit for bit: ``(n, K)`` for the window ``(n, d)``."""
+        difference = (window.take(self._repeated, axis=1) - self._flat).reshape(window.shape[0], -1, window.shape[1])
+        return np.sqrt(np.einsum("nkd,nkd->nk", difference, difference))
 
 
 @dataclass(frozen=True, eq=False)
@@ -459,7 +470,7 @@ def hierarchical_search(
     solver, cut_off, last_level, small = tables.solver, config.cut_off, db.depth - 1, tables.small
     level = tables.first
     nodes = tuple(range(tables.means[level].shape[0]))
-    stacked = None if tables.stacked is None else _distances(window, tables.stacked)
+    stacked = None if tables.stacked is None else tables.stacked_distances(window)
     rows = stacked.tolist() if small and stacked is not None else None
     steps: list[SearchStep] = []
     while True:

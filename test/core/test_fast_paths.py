@@ -19,6 +19,7 @@ from hdb_collab.core.recognition import (
     SMALL_DP_NODES,
     LevelSolution,
     SearchTables,
+    _distances,
     _threshold,
     hierarchical_search,
     solve_dp,
@@ -225,6 +226,20 @@ def test_fast_search_equals_the_reference_search(
     assert_same_steps(hierarchical_search(db, observed, config, tables=tables), reference)
     assert_same_steps(hierarchical_search(db, observed, config, tables=tables), reference)
     assert_same_steps(hierarchical_search(db, observed, config), reference)
+
+
+@settings(max_examples=100, deadline=None)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    window=st.integers(1, 16),
+    scale=st.sampled_from([1e-300, 1e-8, 1.0, 1e8, 1e150]),
+    start_level=st.integers(1, 7),
+)
+def test_the_stacked_distances_are_the_broadcast_ones_bit_for_bit(seed, window, scale, start_level):
+    db = _database(seed % 4)
+    tables = SearchTables(db, RecognitionConfig(window=window, start_level=start_level))
+    observed = np.random.default_rng(seed).normal(scale=scale, size=(window, db.human.shape[1]))
+    np.testing.assert_array_equal(tables.stacked_distances(observed), _distances(observed, tables.stacked))
 
 
 def test_recogniser_streams_the_reference_answers():

@@ -341,8 +341,9 @@ class SearchTables:
 
     ``max_stacked`` bounds the stacked nodes: a deeper tree than that computes distances per level,
     for the considered nodes only. The sets of considered nodes the DP solves on Python floats (at
-    most ``SMALL_DP_NODES``) recur from window to window; what the search reads for one of them is
-    kept (``considered``, at most ``max_cached`` sets, then forgotten all at once).
+    most ``SMALL_DP_NODES``) recur from window to window, and the first level searched considers all
+    its nodes in every one; what the search reads for those sets is kept (``considered``, at most
+    ``max_cached`` sets, then forgotten all at once).
     """
 
     def __init__(
@@ -387,7 +388,7 @@ class SearchTables:
         found = self._considered.get(key)
         if found is None:
             found = Considered.of(self, level, nodes)
-            if len(nodes) <= self.small:
+            if len(nodes) <= self.small or level == self.first:  # the first level's: all its nodes, always
                 if len(self._considered) >= self.max_cached:
                     self._considered.clear()
                 self._considered[key] = found
@@ -471,19 +472,20 @@ def hierarchical_search(
     level = tables.first
     nodes = tuple(range(tables.means[level].shape[0]))
     stacked = None if tables.stacked is None else tables.stacked_distances(window)
-    rows = stacked.tolist() if small and stacked is not None else None
+    rows = None  # the stacked distances as lists, once a level is solved on them
     steps: list[SearchStep] = []
     while True:
         considered = tables.considered(level, nodes)
         if stacked is None:
             distances = _distances(window, tables.means[level][considered.nodes])
         if len(nodes) <= small:
-            found = solve_dp_lists(
-                distances.tolist() if rows is None else list(map(considered.pick, rows)),
-                considered.flat,
-                considered.transposed,
-                cut_off,
-            )
+            if stacked is None:
+                picked = distances.tolist()
+            else:
+                if rows is None:
+                    rows = stacked.tolist()
+                picked = list(map(considered.pick, rows))
+            found = solve_dp_lists(picked, considered.flat, considered.transposed, cut_off)
         else:
             if stacked is not None:
                 distances = stacked[:, considered.columns]

@@ -340,10 +340,10 @@ class SearchTables:
     single vectorised expression instead of one per level.
 
     ``max_stacked`` bounds the stacked nodes: a deeper tree than that computes distances per level,
-    for the considered nodes only. The sets of considered nodes the DP solves on Python floats (at
-    most ``SMALL_DP_NODES``) recur from window to window, and the first level searched considers all
-    its nodes in every one; what the search reads for those sets is kept (``considered``, at most
-    ``max_cached`` sets, then forgotten all at once).
+    for the considered nodes only. Small sets of considered nodes (at most ``SMALL_DP_NODES``, those
+    the DP solves on Python floats) recur from window to window, and the first level searched
+    considers all its nodes in every one; what the search reads for those sets is kept
+    (``considered``, at most ``max_cached`` sets, then forgotten all at once), for either solver.
     """
 
     def __init__(
@@ -388,7 +388,7 @@ class SearchTables:
         found = self._considered.get(key)
         if found is None:
             found = Considered.of(self, level, nodes)
-            if len(nodes) <= self.small or level == self.first:  # the first level's: all its nodes, always
+            if len(nodes) <= SMALL_DP_NODES or level == self.first:  # the first level's: all its nodes, always
                 if len(self._considered) >= self.max_cached:
                     self._considered.clear()
                 self._considered[key] = found

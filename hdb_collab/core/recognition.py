@@ -116,7 +116,8 @@ def solve_dp_lists(
 ) -> tuple[list[int], float, list[bool]] | None:
     """``solve_dp`` on Python floats: ``distances`` n rows of K, ``weights`` the ``(K, K)`` costs
     flattened by rows (``[i * K + j]`` = ``weights[i, j]``), ``transposed`` by columns
-    (``[j * K + i]``). Returns ``(sequence, cost, kept)`` as lists.
+    (``[j * K + i]``); a window of one position reads no costs (they may be empty). Returns
+    ``(sequence, cost, kept)`` as lists.
 
     Every value is the one ``solve_dp_arrays`` computes: one IEEE addition of the same two operands,
     or an exact minimum (the inputs hold no NaN); ties go to the lowest index, as argmin's do. A step
@@ -124,9 +125,9 @@ def solve_dp_lists(
     (``map(min, *[iterator] * K)``): a few C calls a step, whatever K is.
     """
     k = len(distances[0])
-    if k == 2:
+    if k == 2 and len(distances) > 1:
         return _solve_dp_two(distances, weights, cut_off)
-    if k == 4:
+    if k == 4 and len(distances) > 1:
         return _solve_dp_four(distances, weights, cut_off)
     alpha = [distances[0]]
     for row in distances[1:]:
@@ -405,14 +406,15 @@ class Considered:
     """The nodes considered at one level, as the search reads them: their ids (read-only ``(K,)``)
     and columns in the stacked distances, their transition costs ``(K, K)``, and for the DP on
     Python floats (``solve_dp_lists``) a picker of their distances from a stacked row and the costs
-    flattened by rows and by columns."""
+    flattened by rows and by columns (empty above ``SMALL_DP_NODES`` nodes, where only a window of
+    one position, which reads no costs, is solved on Python floats)."""
 
     nodes: np.ndarray
     columns: np.ndarray
     weights: np.ndarray
-    pick: Callable[[Sequence[float]], Sequence[float]] | None = None
-    flat: list[float] | None = None
-    transposed: list[float] | None = None
+    pick: Callable[[Sequence[float]], Sequence[float]]
+    flat: list[float]
+    transposed: list[float]
 
     @classmethod
     def of(cls, tables: SearchTables, level: int, nodes: tuple[int, ...]) -> Considered:
@@ -420,9 +422,9 @@ class Considered:
         ids.setflags(write=False)
         weights = tables.weights[level][np.ix_(ids, ids)]
         columns = ids + tables.offsets[level]
-        if len(nodes) > tables.small:
-            return cls(ids, columns, weights)
         pick = itemgetter(*columns.tolist()) if len(nodes) > 1 else _picker(int(columns[0]))
+        if len(nodes) > tables.small:
+            return cls(ids, columns, weights, pick, [], [])
         return cls(ids, columns, weights, pick, weights.ravel().tolist(), weights.T.ravel().tolist())
 
 
@@ -464,7 +466,8 @@ def hierarchical_search(
     ``Recogniser`` makes them once; computed here when not given). Returns one step per level
     searched; the last is the recognised sequence. The search stops early, keeping the deepest
     answer, if a level allows no sequence among the kept nodes' children. A level of at most
-    ``SMALL_DP_NODES`` considered nodes is solved on Python floats, the others on arrays.
+    ``SMALL_DP_NODES`` considered nodes (any level, in a window of one position) is solved on Python
+    floats, the others on arrays.
     """
     if tables is None:
         tables = SearchTables(db, config, weights)
@@ -473,6 +476,8 @@ def hierarchical_search(
     nodes = tuple(range(tables.means[level].shape[0]))
     stacked = None if tables.stacked is None else tables.stacked_distances(window)
     rows = None  # the stacked distances as lists, once a level is solved on them
+    if small and window.shape[0] == 1:
+        small = math.inf  # one position, no transitions: Python floats are faster whatever K is
     steps: list[SearchStep] = []
     while True:
         considered = tables.considered(level, nodes)

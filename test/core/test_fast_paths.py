@@ -144,6 +144,8 @@ def test_the_dp_on_python_floats_equals_the_dp_on_arrays(seed, k, n, sparsity, w
         assert found is None and arrays is None and exhaustive is None
         return
     sequence, cost, kept = found
+    if n == 1:  # one position reads no transition costs
+        assert solve_dp_lists(distances.tolist(), [], [], cut_off) == found
     for other in (reference, arrays, exhaustive):
         assert sequence == other.sequence.tolist()
         assert cost == other.cost and type(cost) is float
@@ -226,6 +228,22 @@ def test_fast_search_equals_the_reference_search(
     assert_same_steps(hierarchical_search(db, observed, config, tables=tables), reference)
     assert_same_steps(hierarchical_search(db, observed, config, tables=tables), reference)
     assert_same_steps(hierarchical_search(db, observed, config), reference)
+
+
+@pytest.mark.parametrize("solver", ["dp", "exhaustive"])
+def test_a_window_of_one_position_searches_large_levels_on_python_floats_with_the_reference_answers(solver):
+    """One position has no transitions: every level on Python floats, the large ones too."""
+    large = 0
+    for seed in range(40):
+        db = _database(seed % 4)
+        rng = np.random.default_rng(seed)
+        demo = synthetic_demos(n_demos=4, seed=seed % 4)[rng.integers(4)]
+        observed = db.scaler.transform(demo.human[rng.integers(len(demo))][None] + rng.normal(scale=0.2, size=(1, 4)))
+        config = RecognitionConfig(window=1, cut_off=float(rng.choice([0.0, 1.0, 3.0])), solver=solver)
+        steps = hierarchical_search(db, observed, config)
+        assert_same_steps(steps, reference_search(db, observed, config))
+        large += any(len(step.considered) > SMALL_DP_NODES for step in steps)
+    assert large > 0
 
 
 @settings(max_examples=100, deadline=None)

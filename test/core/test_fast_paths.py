@@ -133,13 +133,15 @@ def _on_lists(distances, weights, cut_off):
 def test_the_dp_on_python_floats_equals_the_dp_on_arrays(seed, k, n, sparsity, weight, cut_off, ties):
     """Both paths called directly, whichever side of ``SMALL_DP_NODES`` K is (2 and 4 often: they have
     code of their own): the same sequence, the same cost bit for bit, the same kept nodes, as the
-    reference and, where enumerable, the exhaustive solver. ``ties`` makes several sequences equally
-    good, sparsity 0.9-1.0 forbids most transitions (zero probability), weight 0 is lambda = 0 (every
-    allowed transition costs 0.0 or -0.0)."""
+    reference and, up to six positions (as ``test_solvers``), the exhaustive solver. ``ties`` makes
+    several sequences equally good, sparsity 0.9-1.0 forbids most transitions (zero probability),
+    weight 0 is lambda = 0 (every allowed transition costs 0.0 or -0.0). Beyond six positions, with
+    ties, the reference DP itself can break a tie otherwise than the exhaustive solver (seed 5813,
+    K = 4, n = 7, weight 0.5: two prefixes one ulp apart at position 2 end on the same total)."""
     distances, weights = random_problem(seed, k, n, sparsity, weight, ties)
     found = _on_lists(distances, weights, cut_off)
     arrays, reference = solve_dp_arrays(distances, weights, cut_off), reference_solve_dp(distances, weights, cut_off)
-    exhaustive = solve_exhaustive(distances, weights, cut_off) if k**n <= 50_000 else reference
+    exhaustive = solve_exhaustive(distances, weights, cut_off) if n <= 6 and k**n <= 50_000 else reference
     if reference is None:
         assert found is None and arrays is None and exhaustive is None
         return

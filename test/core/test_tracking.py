@@ -1,3 +1,4 @@
+import gc
 import sys
 
 import numpy as np
@@ -89,6 +90,8 @@ def test_the_pace_of_the_person_sets_the_remaining_duration(database, demos):
 
 
 def calls_made(function) -> int:
+    """Python and C calls of ``function()``, the garbage collector off: a collection inside it would
+    add the calls of hypothesis's gc callback (4), wherever the allocations before happen to put it."""
     count = 0
 
     def profile(frame, event, arg):
@@ -96,11 +99,15 @@ def calls_made(function) -> int:
         if event in ("call", "c_call"):
             count += 1
 
+    enabled = gc.isenabled()
+    gc.disable()
     sys.setprofile(profile)
     try:
         function()
     finally:
         sys.setprofile(None)
+        if enabled:
+            gc.enable()
     return count
 
 

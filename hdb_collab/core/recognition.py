@@ -88,8 +88,9 @@ def _threshold(best: float, cut_off: float) -> float:
 
 
 # Considered nodes up to which a level's DP runs on Python floats, where numpy's per-call overhead
-# outweighs the arithmetic; the crossover measured on the host of 2026-12-18 is 6-7 nodes at window 4
-# and 5-6 at window 16 (at window 4 Python floats are 12 x faster at K = 2, 1.8 x at K = 4).
+# outweighs the arithmetic: the generic float path's crossover, measured on the host of 2026-12-18, is
+# 6-7 nodes at window 4 and 5-6 at window 16 (two and four nodes, on scalars: 4 and 12 us a level at
+# window 4, numpy's 35).
 SMALL_DP_NODES = 6
 
 

@@ -10,10 +10,12 @@ min-sum forward and backward passes in ``O(n K^2)``.
 from __future__ import annotations
 
 import functools
+import itertools
 import math
 from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from operator import add, itemgetter
 
 import numpy as np
 
@@ -85,14 +87,178 @@ def _threshold(best: float, cut_off: float) -> float:
     return best + cut_off + 1e-9 * max(1.0, abs(best) + cut_off)
 
 
+# Considered nodes up to which a level's DP runs on Python floats, where numpy's per-call overhead
+# outweighs the arithmetic: the generic float path's crossover, measured on the host of 2026-12-18, is
+# 6-7 nodes at window 4 and 5-6 at window 16 (two and four nodes, on scalars: 4 and 12 us a level at
+# window 4, numpy's 35).
+SMALL_DP_NODES = 6
+
+
 def solve_dp(distances: np.ndarray, weights: np.ndarray, cut_off: float) -> LevelSolution | None:
     """Min-sum forward/backward passes: ``distances (n, K)``, ``weights (K, K)`` (inf = forbidden).
 
     ``alpha[i, k]`` is the best cost of a sequence ending in node k at position i, ``beta[i, k]``
     the best cost of its continuation; ``alpha + beta`` is the best cost of any sequence through
-    (i, k). ``O(n K^2)`` arithmetic in about ``4 n`` numpy calls: the backward pass is the forward
-    one on the transposed costs, so both advance in one stacked step per position; reductions call
-    the ufunc directly (``np.min`` goes through two Python wrappers) and the backtrack runs on ints.
+    (i, k). Up to ``SMALL_DP_NODES`` nodes on Python floats (``solve_dp_lists``), above on arrays
+    (``solve_dp_arrays``): the same additions and minima, so the same answer bit for bit.
+    """
+    k = distances.shape[1]
+    if k > SMALL_DP_NODES:
+        return solve_dp_arrays(distances, weights, cut_off)
+    found = solve_dp_lists(distances.tolist(), weights.ravel().tolist(), weights.T.ravel().tolist(), cut_off)
+    if found is None:
+        return None
+    sequence, cost, kept = found
+    return LevelSolution(sequence=np.array(sequence, dtype=np.int64), cost=cost, kept=np.array(kept, dtype=bool))
+
+
+def solve_dp_lists(
+    distances: Sequence[Sequence[float]], weights: Sequence[float], transposed: Sequence[float], cut_off: float
+) -> tuple[list[int], float, list[bool]] | None:
+    """``solve_dp`` on Python floats: ``distances`` n rows of K, ``weights`` the ``(K, K)`` costs
+    flattened by rows (``[i * K + j]`` = ``weights[i, j]``), ``transposed`` by columns
+    (``[j * K + i]``); a window of one position reads no costs (they may be empty). Returns
+    ``(sequence, cost, kept)`` as lists.
+
+    Every value is the one ``solve_dp_arrays`` computes: one IEEE addition of the same two operands,
+    or an exact minimum (the inputs hold no NaN); ties go to the lowest index, as argmin's do. A step
+    adds a row repeated K times to the flattened costs and takes the minimum of each run of K
+    (``map(min, *[iterator] * K)``): a few C calls a step, whatever K is.
+    """
+    k = len(distances[0])
+    if k == 2 and len(distances) > 1:
+        return _solve_dp_two(distances, weights, cut_off)
+    if k == 4 and len(distances) > 1:
+        return _solve_dp_four(distances, weights, cut_off)
+    alpha = [distances[0]]
+    for row in distances[1:]:
+        # [j * K + i]: alpha[-1][i] + weights[i, j]; its minimum over i, plus the distance of j.
+        sums = iter(map(add, alpha[-1] * k, transposed))
+        alpha.append(list(map(add, map(min, *[sums] * k) if k > 1 else sums, row)))
+    last = alpha[-1]
+    best = min(last)
+    if not math.isfinite(best):
+        return None
+    node = last.index(best)
+    sequence = [node]
+    for previous in alpha[-2::-1]:  # the argmin of each step, recomputed along the best sequence only
+        candidates = list(map(add, previous, transposed[node * k : node * k + k]))
+        node = candidates.index(min(candidates))
+        sequence.append(node)
+    sequence.reverse()
+    ahead = distances[-1]  # distances[i + 1] + beta[i + 1]
+    through = [last]  # alpha[i] + beta[i]; beta[n - 1] = 0
+    for i in range(len(distances) - 2, -1, -1):
+        # [j * K + i']: ahead[i'] + weights[j, i']; its minimum over i' is beta[i][j].
+        sums = iter(map(add, ahead * k, weights))
+        beta = list(map(min, *[sums] * k) if k > 1 else sums)
+        through.append(list(map(add, alpha[i], beta)))
+        ahead = list(map(add, beta, distances[i]))
+    threshold = _threshold(best, cut_off)
+    return sequence, best, [cost <= threshold for cost in (map(min, *through) if len(through) > 1 else last)]
+
+
+def _solve_dp_two(
+    distances: Sequence[Sequence[float]], weights: Sequence[float], cut_off: float
+) -> tuple[list[int], float, list[bool]] | None:
+    """``solve_dp_lists`` for two nodes, the commonest level below the first, on scalars: the same
+    additions, and ``y if y < x else x`` is the minimum of ``(x, y)`` that takes the first of equals
+    (argmin's choice; equal values are the same value, the inputs holding no NaN)."""
+    w00, w01, w10, w11 = weights
+    a0, a1 = distances[0]
+    alpha = [(a0, a1)]
+    for d0, d1 in distances[1:]:
+        x, y = a0 + w00, a1 + w10
+        m0 = y if y < x else x
+        x, y = a0 + w01, a1 + w11
+        m1 = y if y < x else x
+        a0, a1 = m0 + d0, m1 + d1
+        alpha.append((a0, a1))
+    node = 1 if a1 < a0 else 0
+    best = a1 if node else a0
+    if not math.isfinite(best):
+        return None
+    sequence = [node]
+    for p0, p1 in alpha[-2::-1]:
+        x, y = (p0 + w01, p1 + w11) if node else (p0 + w00, p1 + w10)
+        node = 1 if y < x else 0
+        sequence.append(node)
+    sequence.reverse()
+    e0, e1 = distances[-1]  # distances[i + 1] + beta[i + 1]
+    t0, t1 = a0, a1  # the minimum over positions of alpha + beta
+    for i in range(len(distances) - 2, -1, -1):
+        x, y = e0 + w00, e1 + w01
+        b0 = y if y < x else x
+        x, y = e0 + w10, e1 + w11
+        b1 = y if y < x else x
+        p0, p1 = alpha[i]
+        x, y = p0 + b0, p1 + b1
+        if x < t0:
+            t0 = x
+        if y < t1:
+            t1 = y
+        d0, d1 = distances[i]
+        e0, e1 = b0 + d0, b1 + d1
+    threshold = _threshold(best, cut_off)
+    return sequence, best, [t0 <= threshold, t1 <= threshold]
+
+
+def _solve_dp_four(
+    distances: Sequence[Sequence[float]], weights: Sequence[float], cut_off: float
+) -> tuple[list[int], float, list[bool]] | None:
+    """``solve_dp_lists`` for four nodes (the first level searched here, and two kept parents'
+    children below it) on scalars, like ``_solve_dp_two``: each step's minimum into node j runs over
+    the sources in order, ``m_j`` taking ``x_j`` only if it is smaller."""
+    w00, w01, w02, w03, w10, w11, w12, w13, w20, w21, w22, w23, w30, w31, w32, w33 = weights
+    a0, a1, a2, a3 = distances[0]
+    alpha = [(a0, a1, a2, a3)]
+    for d0, d1, d2, d3 in distances[1:]:
+        m0, m1, m2, m3 = a0 + w00, a0 + w01, a0 + w02, a0 + w03
+        x0, x1, x2, x3 = a1 + w10, a1 + w11, a1 + w12, a1 + w13
+        m0, m1, m2, m3 = x0 if x0 < m0 else m0, x1 if x1 < m1 else m1, x2 if x2 < m2 else m2, x3 if x3 < m3 else m3
+        x0, x1, x2, x3 = a2 + w20, a2 + w21, a2 + w22, a2 + w23
+        m0, m1, m2, m3 = x0 if x0 < m0 else m0, x1 if x1 < m1 else m1, x2 if x2 < m2 else m2, x3 if x3 < m3 else m3
+        x0, x1, x2, x3 = a3 + w30, a3 + w31, a3 + w32, a3 + w33
+        m0, m1, m2, m3 = x0 if x0 < m0 else m0, x1 if x1 < m1 else m1, x2 if x2 < m2 else m2, x3 if x3 < m3 else m3
+        a0, a1, a2, a3 = m0 + d0, m1 + d1, m2 + d2, m3 + d3
+        alpha.append((a0, a1, a2, a3))
+    last = alpha[-1]
+    best = min(last)
+    if not math.isfinite(best):
+        return None
+    node = last.index(best)
+    sequence = [node]
+    columns = weights[0::4], weights[1::4], weights[2::4], weights[3::4]  # weights[:, j]
+    for p0, p1, p2, p3 in alpha[-2::-1]:
+        v0, v1, v2, v3 = columns[node]
+        candidates = p0 + v0, p1 + v1, p2 + v2, p3 + v3
+        node = candidates.index(min(candidates))
+        sequence.append(node)
+    sequence.reverse()
+    e0, e1, e2, e3 = distances[-1]  # distances[i + 1] + beta[i + 1]
+    t0, t1, t2, t3 = last  # the minimum over positions of alpha + beta
+    for i in range(len(distances) - 2, -1, -1):
+        b0, b1, b2, b3 = e0 + w00, e0 + w10, e0 + w20, e0 + w30
+        x0, x1, x2, x3 = e1 + w01, e1 + w11, e1 + w21, e1 + w31
+        b0, b1, b2, b3 = x0 if x0 < b0 else b0, x1 if x1 < b1 else b1, x2 if x2 < b2 else b2, x3 if x3 < b3 else b3
+        x0, x1, x2, x3 = e2 + w02, e2 + w12, e2 + w22, e2 + w32
+        b0, b1, b2, b3 = x0 if x0 < b0 else b0, x1 if x1 < b1 else b1, x2 if x2 < b2 else b2, x3 if x3 < b3 else b3
+        x0, x1, x2, x3 = e3 + w03, e3 + w13, e3 + w23, e3 + w33
+        b0, b1, b2, b3 = x0 if x0 < b0 else b0, x1 if x1 < b1 else b1, x2 if x2 < b2 else b2, x3 if x3 < b3 else b3
+        p0, p1, p2, p3 = alpha[i]
+        x0, x1, x2, x3 = p0 + b0, p1 + b1, p2 + b2, p3 + b3
+        t0, t1, t2, t3 = x0 if x0 < t0 else t0, x1 if x1 < t1 else t1, x2 if x2 < t2 else t2, x3 if x3 < t3 else t3
+        d0, d1, d2, d3 = distances[i]
+        e0, e1, e2, e3 = b0 + d0, b1 + d1, b2 + d2, b3 + d3
+    threshold = _threshold(best, cut_off)
+    return sequence, best, [t0 <= threshold, t1 <= threshold, t2 <= threshold, t3 <= threshold]
+
+
+def solve_dp_arrays(distances: np.ndarray, weights: np.ndarray, cut_off: float) -> LevelSolution | None:
+    """``solve_dp`` on arrays: ``O(n K^2)`` arithmetic in about ``4 n`` numpy calls. The backward pass
+    is the forward one on the transposed costs, so both advance in one stacked step per position;
+    reductions call the ufunc directly (``np.min`` goes through two Python wrappers) and the
+    backtrack runs on ints.
     """
     n, k = distances.shape
     alpha, beta = np.empty((n, k)), np.empty((n, k))
@@ -171,12 +337,15 @@ def transition_weights(log_p: np.ndarray, weight: float) -> np.ndarray:
 
 class SearchTables:
     """What the search reads from the model for one configuration, prepared once (a ``Recogniser``
-    holds one): transition costs per level, each level's parents, and the standardised means of
+    holds one): transition costs per level, each level's children, and the standardised means of
     every level searched stacked in one array, so one window's distances to all of them are a
     single vectorised expression instead of one per level.
 
     ``max_stacked`` bounds the stacked nodes: a deeper tree than that computes distances per level,
-    for the considered nodes only.
+    for the considered nodes only. Small sets of considered nodes (at most ``SMALL_DP_NODES``, those
+    the DP solves on Python floats) recur from window to window, and the first level searched
+    considers all its nodes in every one; what the search reads for those sets is kept
+    (``considered``, at most ``max_cached`` sets, then forgotten all at once), for either solver.
     """
 
     def __init__(
@@ -185,6 +354,7 @@ class SearchTables:
         config: RecognitionConfig,
         weights: Sequence[np.ndarray] | None = None,
         max_stacked: int = 4096,
+        max_cached: int = 1024,
     ) -> None:
         self.db, self.config = db, config
         levels = db.levels
@@ -198,10 +368,78 @@ class SearchTables:
         sizes = [level.size for level in levels[self.first :]]
         self.offsets = tuple([0] * self.first + np.concatenate([[0], np.cumsum(sizes)[:-1]]).tolist())
         self.stacked = np.concatenate(self.means[self.first :]) if sum(sizes) <= max_stacked else None
+        if self.stacked is not None:
+            # The window's columns repeated once a stacked node, and the stacked means flattened: the
+            # differences are then one subtraction of two (n, K d) arrays (broadcasting (n, 1, d)
+            # against (1, K, d) goes d values at a time), the same values in the same (n, K, d) layout.
+            self._repeated = np.tile(np.arange(self.stacked.shape[1]), self.stacked.shape[0])
+            self._flat = self.stacked.ravel()
+        # children[l][v]: the nodes of level l + 1 whose parent is v.
+        self.children = tuple(_children(levels[i].size, self.parents[i + 1]) for i in range(db.depth - 1))
         if config.solver == "dp":
             self.solver: Callable[[np.ndarray, np.ndarray, float], LevelSolution | None] = solve_dp
         else:
             self.solver = functools.partial(_exhaustive_solver, max_sequences=config.max_sequences)
+        self.small = SMALL_DP_NODES if config.solver == "dp" else 0
+        self.max_cached = max_cached
+        self._considered: dict[tuple[int, tuple[int, ...]], Considered] = {}
+
+    def considered(self, level: int, nodes: tuple[int, ...]) -> Considered:
+        """What the search reads for ``nodes`` (ids, in order) considered at 0-based ``level``."""
+        key = (level, nodes)
+        found = self._considered.get(key)
+        if found is None:
+            found = Considered.of(self, level, nodes)
+            if len(nodes) <= SMALL_DP_NODES or level == self.first:  # the first level's: all its nodes, always
+                if len(self._considered) >= self.max_cached:
+                    self._considered.clear()
+                self._considered[key] = found
+        return found
+
+    def stacked_distances(self, window: np.ndarray) -> np.ndarray:
+        """``_distances(window, self.stacked)``, bit for bit: ``(n, K)`` for the window ``(n, d)``."""
+        difference = (window.take(self._repeated, axis=1) - self._flat).reshape(window.shape[0], -1, window.shape[1])
+        return np.sqrt(np.einsum("nkd,nkd->nk", difference, difference))
+
+
+@dataclass(frozen=True, eq=False)
+class Considered:
+    """The nodes considered at one level, as the search reads them: their ids (read-only ``(K,)``)
+    and columns in the stacked distances, their transition costs ``(K, K)``, and for the DP on
+    Python floats (``solve_dp_lists``) a picker of their distances from a stacked row and the costs
+    flattened by rows and by columns (empty above ``SMALL_DP_NODES`` nodes, where only a window of
+    one position, which reads no costs, is solved on Python floats)."""
+
+    nodes: np.ndarray
+    columns: np.ndarray
+    weights: np.ndarray
+    pick: Callable[[Sequence[float]], Sequence[float]]
+    flat: list[float]
+    transposed: list[float]
+
+    @classmethod
+    def of(cls, tables: SearchTables, level: int, nodes: tuple[int, ...]) -> Considered:
+        ids = np.array(nodes, dtype=np.int64)
+        ids.setflags(write=False)
+        weights = tables.weights[level][np.ix_(ids, ids)]
+        columns = ids + tables.offsets[level]
+        pick = itemgetter(*columns.tolist()) if len(nodes) > 1 else _picker(int(columns[0]))
+        if len(nodes) > tables.small:
+            return cls(ids, columns, weights, pick, [], [])
+        return cls(ids, columns, weights, pick, weights.ravel().tolist(), weights.T.ravel().tolist())
+
+
+def _children(size: int, parents: np.ndarray) -> list[list[int]]:
+    """``children[v]``: the nodes whose parent (``parents``, the level below's) is ``v``, in order."""
+    children: list[list[int]] = [[] for _ in range(size)]
+    for child, parent in enumerate(parents.tolist()):
+        children[parent].append(child)
+    return children
+
+
+def _picker(column: int) -> Callable[[Sequence[float]], tuple[float]]:
+    """``itemgetter`` of one column as a 1-tuple (``itemgetter(c)`` gives the bare value)."""
+    return lambda row: (row[column],)
 
 
 def _exhaustive_solver(d: np.ndarray, w: np.ndarray, c: float, max_sequences: int) -> LevelSolution | None:
@@ -228,38 +466,59 @@ def hierarchical_search(
     (made for this ``db`` and ``config``) hold them with everything else the search reads (a
     ``Recogniser`` makes them once; computed here when not given). Returns one step per level
     searched; the last is the recognised sequence. The search stops early, keeping the deepest
-    answer, if a level allows no sequence among the kept nodes' children.
+    answer, if a level allows no sequence among the kept nodes' children. A level of at most
+    ``SMALL_DP_NODES`` considered nodes (any level, in a window of one position) is solved on Python
+    floats, the others on arrays.
     """
     if tables is None:
         tables = SearchTables(db, config, weights)
-    solver, cut_off, last_level = tables.solver, config.cut_off, db.depth - 1
+    solver, cut_off, last_level, small = tables.solver, config.cut_off, db.depth - 1, tables.small
     level = tables.first
-    considered = np.arange(tables.means[level].shape[0])
-    stacked = None if tables.stacked is None else _distances(window, tables.stacked)
+    nodes = tuple(range(tables.means[level].shape[0]))
+    stacked = None if tables.stacked is None else tables.stacked_distances(window)
+    rows = None  # the stacked distances as lists, once a level is solved on them
+    if small and window.shape[0] == 1:
+        small = math.inf  # one position, no transitions: Python floats are faster whatever K is
     steps: list[SearchStep] = []
     while True:
+        considered = tables.considered(level, nodes)
         if stacked is None:
-            distances = _distances(window, tables.means[level][considered])
+            distances = _distances(window, tables.means[level][considered.nodes])
+        if len(nodes) <= small:
+            if stacked is None:
+                picked = distances.tolist()
+            else:
+                if rows is None:
+                    rows = stacked.tolist()
+                picked = list(map(considered.pick, rows))
+            found = solve_dp_lists(picked, considered.flat, considered.transposed, cut_off)
         else:
-            distances = stacked[:, considered + tables.offsets[level]]
-        try:
-            solution = solver(distances, tables.weights[level][considered[:, None], considered], cut_off)
-        except ValueError as error:  # an exhaustive search too large below the first level, on this window
-            raise ValueError(
-                f"level {level + 1} of {db.depth}, {considered.shape[0]} nodes considered: {error}"
-            ) from None
-        if solution is None:
+            if stacked is not None:
+                distances = stacked[:, considered.columns]
+            try:
+                solution = solver(distances, considered.weights, cut_off)
+            except ValueError as error:  # an exhaustive search too large below the first level, on this window
+                raise ValueError(f"level {level + 1} of {db.depth}, {len(nodes)} nodes considered: {error}") from None
+            found = None if solution is None else (solution.sequence.tolist(), solution.cost, solution.kept.tolist())
+        if found is None:
             break
-        kept = considered[solution.kept]
-        steps.append(SearchStep(level + 1, considered, considered[solution.sequence], solution.cost, kept))
+        sequence, cost, kept = found
+        kept_nodes = list(itertools.compress(nodes, kept))
+        steps.append(
+            SearchStep(
+                level + 1,
+                considered.nodes,
+                np.array([nodes[i] for i in sequence], dtype=np.int64),
+                cost,
+                np.array(kept_nodes, dtype=np.int64),
+            )
+        )
         if level == last_level:
             break
+        # The next level's nodes whose parent is kept, in order.
+        children = tables.children[level]
         level += 1
-        # Children of the kept nodes, in order: the next level's nodes whose parent is kept (a
-        # level's nodes are ordered by parent).
-        is_kept = np.zeros(tables.means[level - 1].shape[0], dtype=bool)
-        is_kept[kept] = True
-        considered = is_kept[tables.parents[level]].nonzero()[0]
+        nodes = tuple(sorted(child for node in kept_nodes for child in children[node]))
     return steps
 
 

@@ -90,8 +90,9 @@ def test_the_pace_of_the_person_sets_the_remaining_duration(database, demos):
 
 
 def calls_made(function) -> int:
-    """Python and C calls ``function`` makes; the garbage collector off meanwhile, so no finalizer of an
-    earlier test's garbage (an ``NpzFile.__del__`` left in a traceback's cycle) is counted as its call."""
+    """Python and C calls ``function`` makes, the garbage collector off meanwhile: a collection inside it
+    would count as its calls the finalizers of earlier tests' garbage (an ``NpzFile.__del__`` left in a
+    traceback's cycle) or hypothesis's gc callback (4 calls), wherever the allocations before put it."""
     count = 0
 
     def profile(frame, event, arg):

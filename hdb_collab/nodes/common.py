@@ -389,6 +389,19 @@ class StopRequest:
             self._raise = None
 
 
+_active: list[StopRequest] = []  # the requests of the stop_on_signals contexts entered, innermost last
+
+
+def stop_requested() -> bool:
+    """Whether a stop signal came to the innermost ``stop_on_signals`` context (False outside any):
+    for a node's start-up, which waits before ``spin`` can act on it (the recogniser's first model)."""
+    return bool(_active) and _active[-1].is_set()
+
+
+class StartupStopped(Exception):
+    """A stop signal came while the node was being made; it was not (``spin`` exits 0)."""
+
+
 @contextmanager
 def stop_on_signals() -> Iterator[StopRequest]:
     """While inside, SIGINT and SIGTERM set the request yielded; the handlers before come back after.
@@ -406,9 +419,11 @@ def stop_on_signals() -> Iterator[StopRequest]:
         requested.set(signum)
 
     replaced = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+    _active.append(requested)
     try:
         yield requested
     finally:
+        _active.remove(requested)
         for sig, handler in replaced.items():
             signal.signal(sig, handler)
 
@@ -445,7 +460,7 @@ def spin(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
             # yet, or over) it never fired, and SIGINT and SIGTERM left the node running.
             node.create_timer(SIGNAL_CHECK, stop_if_requested, clock=Clock(clock_type=ClockType.STEADY_TIME))
             rclpy.spin(node)
-        except (KeyboardInterrupt, ExternalShutdownException):
+        except (KeyboardInterrupt, ExternalShutdownException, StartupStopped):
             pass
         except (ValueError, ParameterException) as error:  # a bad parameter: said once, clearly
             rclpy.logging.get_logger("hdb_collab").fatal(str(error))

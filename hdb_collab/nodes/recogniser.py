@@ -61,9 +61,11 @@ from hdb_collab.nodes.common import (
     ERROR,
     MODEL_QOS,
     OK,
+    SIGNAL_CHECK,
     STREAM_QOS,
     THROTTLE,
     WARN,
+    StartupStopped,
     declare,
     declare_realtime_settings,
     diagnostic_status,
@@ -74,6 +76,7 @@ from hdb_collab.nodes.common import (
     sensor_qos,
     spin,
     status_name,
+    stop_requested,
     take_joint_state,
 )
 
@@ -240,7 +243,14 @@ class RecogniserNode(Node):
         )
         if self.model_path:
             self.request(self.model_path)
-            wait([self.loading])  # ready before the first pose; a failure is logged by take_loaded
+            # Ready before the first pose; a failure is logged by take_loaded. A stop signal meanwhile
+            # abandons the load within one block read: before, SIGINT or SIGTERM waited for it to end.
+            while not wait([self.loading], timeout=SIGNAL_CHECK).done:
+                if stop_requested():
+                    with self._load_lock:
+                        self._stopping.set()
+                    self.loader.shutdown(wait=True)
+                    raise StartupStopped(f"stopped while loading {self.model_path}")
             if isinstance(error := self.loading.exception(), SearchConfigError):
                 raise ValueError(f"model_path {self.model_path}: {error}")  # the parameters are wrong, not the model
             self.take_loaded()

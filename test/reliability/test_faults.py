@@ -346,6 +346,31 @@ def test_a_recogniser_stopped_while_it_hashes_an_announced_model_exits_without_w
     tally.fault(f"recogniser {signal.Signals(sig).name} while hashing an announced model")
 
 
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_a_recogniser_stopped_while_it_loads_its_model_path_at_start_exits_without_waiting_for_it(
+    group, tmp_path, tally, sig
+):
+    """Start-up waits for ``model_path`` to load, before ``spin`` can act on a stop: the stop waited
+    for the whole load (this sparse 1 TiB file hashes for minutes). It now abandons it: exit 0."""
+    huge = tmp_path / "huge.hdb"
+    with open(huge, "wb") as handle:
+        handle.truncate(1 << 40)  # sparse: no disk used
+    try:
+        child = group.start("hdb_recogniser", node_command("recogniser", "--ros-args", "-p", f"model_path:={huge}"))
+        deadline = time.monotonic() + 60
+        while not reads(child.pid, huge):
+            assert child.poll() is None and time.monotonic() < deadline, group.log("hdb_recogniser", 50)
+            time.sleep(0.05)
+        child.send_signal(sig)
+        code = child.wait(30)  # a guard against the wait only: it exits within the stop check's 0.2 s
+    finally:
+        huge.unlink()
+    log = group.log("hdb_recogniser", 200)
+    assert code == 0 and "Traceback" not in log, log
+    assert "ready" not in log and "refused" not in log, log
+    tally.fault(f"recogniser {signal.Signals(sig).name} while loading model_path at start")
+
+
 STOP_UNDER_THE_CONTEXT_LOCK = """
 import os, signal, rclpy
 from rclpy.signals import SignalHandlerOptions

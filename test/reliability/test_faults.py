@@ -317,28 +317,32 @@ def reads(pid: int, path: Path) -> bool:
         return False
 
 
+@pytest.fixture
+def huge(tmp_path):
+    """A 1 TiB model file, sparse (no disk used): hashing it takes minutes."""
+    path = tmp_path / "huge.hdb"
+    with open(path, "wb") as handle:
+        handle.truncate(1 << 40)
+    yield path
+    path.unlink()
+
+
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_a_recogniser_stopped_while_it_hashes_an_announced_model_exits_without_waiting_for_the_hash(
-    gshape, group, domain, tmp_path, tally, sig
+    gshape, group, domain, huge, tally, sig
 ):
     """The loader thread hashed on, and the process exited once the hash had ended (7.5 s after SIGINT
     for a 4 GB file; this sparse 1 TiB one takes minutes), then logged "loading model" after its
     closing line. The hash now stops within one block: exit 0, the closing line last."""
-    huge = tmp_path / "huge.hdb"
-    with open(huge, "wb") as handle:
-        handle.truncate(1 << 40)  # sparse: no disk used
-    try:
-        command = node_command("recogniser", "--ros-args", "-p", f"model_path:={gshape.model}")
-        child = group.start("hdb_recogniser", command)
-        wait_for_log(group, "hdb_recogniser", "ready")
-        with Driver(domain) as driver:
-            driver.wait_for_subscribers(driver.model_pub)
-            driver.announce(str(huge))
-            driver.wait_for(lambda: reads(child.pid, huge), 30, "the recogniser hashing the announced file")
-        child.send_signal(sig)
-        code = child.wait(30)  # a guard against the hang only: it exits within the stop check's 0.2 s
-    finally:
-        huge.unlink()
+    command = node_command("recogniser", "--ros-args", "-p", f"model_path:={gshape.model}")
+    child = group.start("hdb_recogniser", command)
+    wait_for_log(group, "hdb_recogniser", "ready")
+    with Driver(domain) as driver:
+        driver.wait_for_subscribers(driver.model_pub)
+        driver.announce(str(huge))
+        driver.wait_for(lambda: reads(child.pid, huge), 30, "the recogniser hashing the announced file")
+    child.send_signal(sig)
+    code = child.wait(30)  # a guard against the hang only: it exits within the stop check's 0.2 s
     log = group.log("hdb_recogniser", 200)
     assert code == 0 and "Traceback" not in log, log
     assert "window updates" in log.splitlines()[-1], log  # the closing line: nothing after it
@@ -348,23 +352,17 @@ def test_a_recogniser_stopped_while_it_hashes_an_announced_model_exits_without_w
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_a_recogniser_stopped_while_it_loads_its_model_path_at_start_exits_without_waiting_for_it(
-    group, tmp_path, tally, sig
+    group, huge, tally, sig
 ):
     """Start-up waits for ``model_path`` to load, before ``spin`` can act on a stop: the stop waited
-    for the whole load (this sparse 1 TiB file hashes for minutes). It now abandons it: exit 0."""
-    huge = tmp_path / "huge.hdb"
-    with open(huge, "wb") as handle:
-        handle.truncate(1 << 40)  # sparse: no disk used
-    try:
-        child = group.start("hdb_recogniser", node_command("recogniser", "--ros-args", "-p", f"model_path:={huge}"))
-        deadline = time.monotonic() + 60
-        while not reads(child.pid, huge):
-            assert child.poll() is None and time.monotonic() < deadline, group.log("hdb_recogniser", 50)
-            time.sleep(0.05)
-        child.send_signal(sig)
-        code = child.wait(30)  # a guard against the wait only: it exits within the stop check's 0.2 s
-    finally:
-        huge.unlink()
+    for the whole load. It now abandons it: exit 0."""
+    child = group.start("hdb_recogniser", node_command("recogniser", "--ros-args", "-p", f"model_path:={huge}"))
+    deadline = time.monotonic() + 60
+    while not reads(child.pid, huge):  # no node to hear from yet: it is still being made
+        assert child.poll() is None and time.monotonic() < deadline, group.log("hdb_recogniser", 50)
+        time.sleep(0.05)
+    child.send_signal(sig)
+    code = child.wait(30)  # a guard against the wait only: it exits within the stop check's 0.2 s
     log = group.log("hdb_recogniser", 200)
     assert code == 0 and "Traceback" not in log, log
     assert "ready" not in log and "refused" not in log, log

@@ -67,6 +67,16 @@ def beyond_magnitude(field: str, joint_names: Sequence[str], values: np.ndarray)
     return f"{joint_names[where[-1]]} {field} {values[where]:.6g}{point} is beyond ±{MAX_MAGNITUDE:.6g}, no joint's"
 
 
+def state_beyond_magnitude(
+    joint_names: Sequence[str], positions: np.ndarray, velocities: np.ndarray | None
+) -> str | None:
+    """``beyond_magnitude`` of a joint state: its positions', then its velocities' (None: unmeasured)."""
+    for name, values in (("position", positions), ("velocity", velocities)):
+        if values is not None and (problem := beyond_magnitude(name, joint_names, values)):
+            return problem
+    return None
+
+
 def over_limit(speed: np.ndarray, limit: np.ndarray) -> np.ndarray:
     """Which speeds ``(J,)`` are over their limits, beyond what time scaling rounds to."""
     return speed > limit * (1 + 1e-6) + FLOAT_EPSILON
@@ -91,9 +101,8 @@ def start_state(
     positions = np.asarray(positions, dtype=float)
     if velocities is not None and not np.all(np.isfinite(velocities)):
         velocities = None
-    for name, values in (("position", positions), ("velocity", velocities)):
-        if values is not None and (problem := beyond_magnitude(name, joint_names, values)):
-            raise UnsafeStart(problem)
+    if (problem := state_beyond_magnitude(joint_names, positions, velocities)) is not None:
+        raise UnsafeStart(problem)
     if velocities is None:
         return positions, None, ""
     velocities = np.asarray(velocities, dtype=float)

@@ -54,7 +54,7 @@ from hdb_collab.live.conversions import (
 from hdb_collab.live.joint_states import JointStates
 from hdb_collab.live.latency import StageTimes
 from hdb_collab.live.recognition import ConfidenceGate, LiveModel, LiveRecognition, check_method_options
-from hdb_collab.live.safety import beyond_magnitude
+from hdb_collab.live.safety import state_beyond_magnitude
 from hdb_collab.live.worker import Batch, PoseInbox, RecognitionWorker, Sample
 from hdb_collab.nodes.common import (
     DIAGNOSTICS_QOS,
@@ -247,9 +247,7 @@ class RecogniserNode(Node):
             # abandons the load within one block read: before, SIGINT or SIGTERM waited for it to end.
             while not wait([self.loading], timeout=SIGNAL_CHECK).done:
                 if stop_requested():
-                    with self._load_lock:
-                        self._stopping.set()
-                    self.loader.shutdown(wait=True)
+                    self.stop_loader()
                     raise StartupStopped(f"stopped while loading {self.model_path}")
             if isinstance(error := self.loading.exception(), SearchConfigError):
                 raise ValueError(f"model_path {self.model_path}: {error}")  # the parameters are wrong, not the model
@@ -399,13 +397,10 @@ class RecogniserNode(Node):
             return None  # joints never heard: on_joint_state says so
         if np.any((now_ns(self) - state.received_ns) / NS > STALE_JOINT_STATE):
             return None
-        names = live.model.joint_names
         if not np.all(np.isfinite(state.positions)):
             problem = f"non-finite positions {state.positions.tolist()}"
         else:
-            problem = beyond_magnitude("position", names, state.positions)
-            if problem is None and state.velocities is not None:
-                problem = beyond_magnitude("velocity", names, state.velocities)
+            problem = state_beyond_magnitude(live.model.joint_names, state.positions, state.velocities)
         if problem is not None:
             self.get_logger().warning(
                 f"joint_states not used as the robot's state: {problem}", throttle_duration_sec=THROTTLE
@@ -626,14 +621,17 @@ class RecogniserNode(Node):
         }
         publish_diagnostics(self, self.diagnostics_pub, [diagnostic_status(status_name(self), level, message, values)])
 
-    def destroy_node(self) -> None:
-        self.worker.stop()
+    def stop_loader(self) -> None:
+        """Abandon any model load and wait for the loader thread, which stops within one block read (at
+        most 1 MiB): nothing of it logs after this. Making a method's live model from a file already
+        read is not interrupted."""
         with self._load_lock:  # a request either went out before this, or sees the flag and logs nothing
             self._stopping.set()
-        # The loader stops within one block read (at most 1 MiB); waiting for it here means nothing of
-        # it logs after the closing line. Making a method's live model from a file already read is
-        # not interrupted.
         self.loader.shutdown(wait=True, cancel_futures=True)
+
+    def destroy_node(self) -> None:
+        self.worker.stop()
+        self.stop_loader()
         updates = self.live.updates if self.live is not None else 0
         c = self.counts
         self.get_logger().info(

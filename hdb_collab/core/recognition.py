@@ -15,7 +15,7 @@ import math
 from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from operator import add, itemgetter
+from operator import add
 
 import numpy as np
 
@@ -406,14 +406,13 @@ class SearchTables:
 class Considered:
     """The nodes considered at one level, as the search reads them: their ids (read-only ``(K,)``)
     and columns in the stacked distances, their transition costs ``(K, K)``, and for the DP on
-    Python floats (``solve_dp_lists``) a picker of their distances from a stacked row and the costs
-    flattened by rows and by columns (empty above ``SMALL_DP_NODES`` nodes, where only a window of
-    one position, which reads no costs, is solved on Python floats)."""
+    Python floats (``solve_dp_lists``) the costs flattened by rows and by columns (empty above
+    ``SMALL_DP_NODES`` nodes, where only a window of one position, which reads no costs, is solved
+    on Python floats)."""
 
     nodes: np.ndarray
     columns: np.ndarray
     weights: np.ndarray
-    pick: Callable[[Sequence[float]], Sequence[float]]
     flat: list[float]
     transposed: list[float]
 
@@ -421,12 +420,11 @@ class Considered:
     def of(cls, tables: SearchTables, level: int, nodes: tuple[int, ...]) -> Considered:
         ids = np.array(nodes, dtype=np.int64)
         ids.setflags(write=False)
-        weights = tables.weights[level][np.ix_(ids, ids)]
+        weights = tables.weights[level][ids[:, None], ids]
         columns = ids + tables.offsets[level]
-        pick = itemgetter(*columns.tolist()) if len(nodes) > 1 else _picker(int(columns[0]))
         if len(nodes) > tables.small:
-            return cls(ids, columns, weights, pick, [], [])
-        return cls(ids, columns, weights, pick, weights.ravel().tolist(), weights.T.ravel().tolist())
+            return cls(ids, columns, weights, [], [])
+        return cls(ids, columns, weights, weights.ravel().tolist(), weights.T.ravel().tolist())
 
 
 def _children(size: int, parents: np.ndarray) -> list[list[int]]:
@@ -435,11 +433,6 @@ def _children(size: int, parents: np.ndarray) -> list[list[int]]:
     for child, parent in enumerate(parents.tolist()):
         children[parent].append(child)
     return children
-
-
-def _picker(column: int) -> Callable[[Sequence[float]], tuple[float]]:
-    """``itemgetter`` of one column as a 1-tuple (``itemgetter(c)`` gives the bare value)."""
-    return lambda row: (row[column],)
 
 
 def _exhaustive_solver(d: np.ndarray, w: np.ndarray, c: float, max_sequences: int) -> LevelSolution | None:
@@ -476,7 +469,6 @@ def hierarchical_search(
     level = tables.first
     nodes = tuple(range(tables.means[level].shape[0]))
     stacked = None if tables.stacked is None else tables.stacked_distances(window)
-    rows = None  # the stacked distances as lists, once a level is solved on them
     if small and window.shape[0] == 1:
         small = math.inf  # one position, no transitions: Python floats are faster whatever K is
     steps: list[SearchStep] = []
@@ -485,12 +477,10 @@ def hierarchical_search(
         if stacked is None:
             distances = _distances(window, tables.means[level][considered.nodes])
         if len(nodes) <= small:
-            if stacked is None:
-                picked = distances.tolist()
-            else:
-                if rows is None:
-                    rows = stacked.tolist()
-                picked = list(map(considered.pick, rows))
+            # The considered columns picked by numpy: converting the whole stacked row to floats once
+            # and picking from it costs more the wider the tree (a 14-D random walk of 300 000 states,
+            # 124 stacked nodes: 0.37 against 0.34 ms an update; the same on LASA).
+            picked = (distances if stacked is None else stacked[:, considered.columns]).tolist()
             found = solve_dp_lists(picked, considered.flat, considered.transposed, cut_off)
         else:
             if stacked is not None:

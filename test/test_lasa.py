@@ -5,7 +5,7 @@ import pytest
 import scipy.io
 
 from hdb_collab.core.demonstrations import DemonstrationError, check_consistent
-from hdb_collab.datasets import DEFAULT_PAIRS, SHAPES, TIMINGS, load_pair, load_shape
+from hdb_collab.datasets import DEFAULT_PAIRS, HELDOUT_PAIRS, PAIR_SETS, SHAPES, TIMINGS, load_pair, load_shape
 from hdb_collab.datasets.lasa import COUPLED_PAIRS, data_dir
 
 
@@ -62,6 +62,18 @@ def test_default_pairs_are_valid_shapes():
         human, robot = spec.split(":")
         assert human in SHAPES and robot in SHAPES
     assert TIMINGS == ("recorded", "samples")
+
+
+def test_the_heldout_pairs_are_drawn_by_their_rule_from_shapes_no_default_pair_uses():
+    """Ten pairs to measure the default pairs' figures on data nothing was chosen on: the unused
+    shapes permuted by a fixed seed, the first ten in a cycle (human of one pair, robot of the last)."""
+    used = {shape for spec in DEFAULT_PAIRS for shape in spec.split(":")}
+    unused = [shape for shape in SHAPES if shape not in used]
+    drawn = [unused[i] for i in np.random.default_rng(2026).permutation(len(unused))][:10]
+    assert HELDOUT_PAIRS == tuple(f"{drawn[i]}:{drawn[(i + 1) % 10]}" for i in range(10))
+    humans, robots = zip(*(spec.split(":") for spec in HELDOUT_PAIRS), strict=True)
+    assert sorted(humans) == sorted(robots) == sorted(drawn) and not used & set(drawn)
+    assert PAIR_SETS == {"default": DEFAULT_PAIRS, "heldout": HELDOUT_PAIRS}
 
 
 def _mean_interval(name):

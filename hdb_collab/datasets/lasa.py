@@ -70,6 +70,26 @@ DEFAULT_PAIRS: tuple[str, ...] = (
     "Worm:GShape",
 )
 
+# Ten pairs no hyper-parameter or design choice was made on, to measure how far the default pairs'
+# figures carry: the 16 shapes no default pair uses, permuted by ``np.random.default_rng(2026)``
+# (fixed before any was evaluated), the first ten in a cycle, each the human of the pair whose robot
+# follows it (each shape once a human, once a robot, as in several default pairs).
+HELDOUT_PAIRS: tuple[str, ...] = (
+    "Spoon:Sshape",
+    "Sshape:RShape",
+    "RShape:Line",
+    "Line:Multi_Models_1",
+    "Multi_Models_1:LShape",
+    "LShape:Sine",
+    "Sine:Zshape",
+    "Zshape:Sharpc",
+    "Sharpc:WShape",
+    "WShape:Spoon",
+)
+
+# Names the evaluation's ``--pairs`` takes for a whole set.
+PAIR_SETS: dict[str, tuple[str, ...]] = {"default": DEFAULT_PAIRS, "heldout": HELDOUT_PAIRS}
+
 COUPLED = "coupled"
 COUPLED_PAIRS: tuple[str, ...] = tuple(f"{pair}@{COUPLED}" for pair in DEFAULT_PAIRS)
 

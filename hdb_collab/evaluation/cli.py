@@ -9,7 +9,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from hdb_collab.core.methods import METHODS, make_method, method_arguments
-from hdb_collab.datasets import DEFAULT_PAIRS, TIMINGS, load_pair
+from hdb_collab.datasets import DEFAULT_PAIRS, PAIR_SETS, TIMINGS, load_pair
 from hdb_collab.evaluation.runner import DEFAULT_CONDITIONS, DEFAULT_METHODS, PROTOCOLS, EvaluationConfig, evaluate
 
 
@@ -20,7 +20,13 @@ def _percent(text: str) -> float:
 
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="hdb_evaluate", description=__doc__)
-    p.add_argument("--pairs", nargs="+", default=list(DEFAULT_PAIRS), metavar="H:R", help="LASA pairs HUMAN:ROBOT")
+    p.add_argument(
+        "--pairs",
+        nargs="+",
+        default=list(DEFAULT_PAIRS),
+        metavar="H:R",
+        help=f"LASA pairs HUMAN:ROBOT, or a set of them by name ({', '.join(PAIR_SETS)}; default: the default set)",
+    )
     p.add_argument(
         "--conditions",
         nargs="+",
@@ -59,6 +65,14 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
+def expand_pairs(names: Sequence[str]) -> list[str]:
+    """``--pairs`` as pairs: a set's name (``PAIR_SETS``) stands for its pairs, in order."""
+    for name in names:
+        if ":" not in name and name not in PAIR_SETS:
+            raise ValueError(f"--pairs {name}: neither a pair HUMAN:ROBOT nor a set of pairs ({', '.join(PAIR_SETS)})")
+    return [pair for name in names for pair in PAIR_SETS.get(name, (name,))]
+
+
 def check_run(methods: Sequence[str], specs: Sequence[str], jobs: int, timing: str = "recorded") -> None:
     """What an evaluation command refuses before it runs (``ValueError``, the reason for its usage
     error): a method not registered, a spec that loads no data, fewer than one job."""
@@ -77,7 +91,7 @@ def main(argv: list[str] | None = None) -> int:
     methods = sorted(METHODS) if args.methods == ["all"] else args.methods
     try:
         config = EvaluationConfig(
-            pairs=args.pairs,
+            pairs=expand_pairs(args.pairs),
             conditions=args.conditions,
             methods=methods,
             timing=args.timing,

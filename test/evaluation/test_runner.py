@@ -8,9 +8,9 @@ import pytest
 from hdb_collab.core.methods import METHODS, Prediction
 from hdb_collab.core.metrics import arc_length_mse, time_aligned_mse
 from hdb_collab.core.trajectory import TimedPath
-from hdb_collab.datasets import load_pair
+from hdb_collab.datasets import DEFAULT_PAIRS, HELDOUT_PAIRS, load_pair
 from hdb_collab.evaluation import EvaluationConfig, Results, evaluate, report
-from hdb_collab.evaluation.cli import main
+from hdb_collab.evaluation.cli import expand_pairs, main
 
 PAIR = "Leaf_1:Leaf_2"
 SUMMARY_KEYS = {"mse_mean", "mse_std", "seconds_median", "seconds_mean", "seconds_std"}
@@ -187,10 +187,18 @@ def test_in_closed_loop_standing_still_costs_the_error_of_standing_still(oracle_
         assert run["mse"] == pytest.approx(arc_length_mse(truth[:1], truth[k:]), rel=1e-9)
 
 
+def test_a_pair_sets_name_stands_for_its_pairs():
+    assert expand_pairs(["heldout"]) == list(HELDOUT_PAIRS)
+    assert expand_pairs([PAIR, "default"]) == [PAIR, *DEFAULT_PAIRS]
+
+
 def test_unknown_names_are_refused_before_anything_runs(tmp_path, capsys):
     with pytest.raises(SystemExit):
         main(["--pairs", "GShape:Nope", "--out", str(tmp_path)])
     assert "unknown LASA shape 'Nope'" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["--pairs", "heldot", "--out", str(tmp_path)])
+    assert "--pairs heldot: neither a pair HUMAN:ROBOT nor a set of pairs (default, heldout)" in capsys.readouterr().err
     for option, reason in ((["ip", "n_basis=10"], "ip is not among the methods run"), (["mean", "x=1"], "'x'")):
         with pytest.raises(SystemExit):
             main(["--pairs", PAIR, "--methods", "mean", "--option", *option, "--out", str(tmp_path)])

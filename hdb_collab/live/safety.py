@@ -77,6 +77,16 @@ def state_beyond_magnitude(
     return None
 
 
+def unlimited_speeds(limits: JointLimits) -> list[str]:
+    """The entries of ``limits`` (joint names; ``*``: any joint not named) with no speed limit.
+
+    Such a joint's measured velocity is trusted whatever it is: a spike of 50 rad/s, measured 5 ms
+    before the stamp, moved the start 0.25 rad and sent a path to 1 rad out to 4.6 rad
+    (``test_safety.py``), where a 5 rad/s limit keeps it within 0.5 rad of the path.
+    """
+    return [name for name, speed in zip(limits.joint_names, limits.max_velocity, strict=True) if not np.isfinite(speed)]
+
+
 def over_limit(speed: np.ndarray, limit: np.ndarray) -> np.ndarray:
     """Which speeds ``(J,)`` are over their limits, beyond what time scaling rounds to."""
     return speed > limit * (1 + 1e-6) + FLOAT_EPSILON

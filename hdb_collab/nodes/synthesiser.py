@@ -55,7 +55,14 @@ from hdb_collab.live.planning import (
     plan_from,
     robot_path,
 )
-from hdb_collab.live.safety import SafetyConfig, UnsafeStart, UnsafeTrajectory, make_safe, start_state
+from hdb_collab.live.safety import (
+    SafetyConfig,
+    UnsafeStart,
+    UnsafeTrajectory,
+    make_safe,
+    start_state,
+    unlimited_speeds,
+)
 from hdb_collab.live.worker import LatestSlot, LatestWorker
 from hdb_collab.nodes.common import (
     DIAGNOSTICS_QOS,
@@ -187,8 +194,22 @@ class SynthesiserNode(Node):
         self.max_path_age = self.get_parameter("max_path_age").value
         if changed:
             self.get_logger().info(f"parameters {sorted(changed)} changed")
+        if not changed or changed & {"limit_joint_names", "max_velocity"}:
+            self.warn_unlimited_speeds()
         if "min_publish_period" in changed:
             self.worker.wake()  # waiting out the old period, it would not see the new one
+
+    def warn_unlimited_speeds(self) -> None:
+        """Say once (at start, and when the limits change) which joints have no speed limit: their
+        measured velocities move the start and the trajectory however large a spike in them is."""
+        unlimited = unlimited_speeds(self.safety.limits)
+        if unlimited:
+            self.get_logger().warning(
+                f"no speed limit for {', '.join(unlimited)} ('*': any joint not named; max_velocity inf): "
+                "a joint state's velocity is used as measured, and a spike in it moves the start and the "
+                "trajectory with it (50 rad/s sent a path to 1 rad out to 4.6 rad); set max_velocity to "
+                "the robot's limits"
+            )
 
     @property
     def superseded(self) -> int:

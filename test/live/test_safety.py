@@ -17,6 +17,7 @@ from hdb_collab.live.safety import (
     make_safe,
     safety_problems,
     start_state,
+    unlimited_speeds,
 )
 
 NAMES = ["joint_1", "joint_2"]
@@ -143,6 +144,29 @@ def test_a_measured_velocity_over_its_limit_is_clipped_or_refused():
         assert np.array_equal(start, measured + within * 0.1) and velocity is within and clipped == ""
     assert start_state(NAMES, measured, None, 0.1, SafetyConfig(FAST))[:2] == (measured, None)
     assert start_state(NAMES, measured, np.array([np.nan, 0.0]), 0.1, SafetyConfig(FAST))[1] is None
+
+
+def test_without_a_speed_limit_a_velocity_spike_moves_the_whole_trajectory_and_a_limit_bounds_it():
+    """The figures ``unlimited_speeds`` and the synthesiser's start-up warning quote: a 50 rad/s
+    spike measured 5 ms before the stamp, on a path to 1 rad."""
+    path = TimedPath(np.linspace(0.0, 3.0, 30), np.column_stack([np.linspace(0.0, 1.0, 30), np.zeros(30)]), 3.0)
+    measured, spike = np.zeros(2), np.array([50.0, 0.0])
+    reached = {}
+    for limits in (JointLimits(), FAST):
+        config = SafetyConfig(limits)
+        start, moving, _ = start_state(NAMES, measured, spike, 0.005, config)
+        trajectory = make_safe(plan_trajectory(path, NAMES, start, moving, 0.05), NAMES, start, config)
+        planned = np.interp(trajectory.times, path.times, path.points[:, 0])
+        reached[limits.max_velocity] = (
+            start[0],
+            trajectory.positions[:, 0].max(),
+            np.abs(trajectory.positions[:, 0] - planned).max(),
+        )
+    (start, top, off), (limited_start, limited_top, limited_off) = reached[(np.inf,)], reached[FAST.max_velocity]
+    assert start == pytest.approx(0.25) and top > 4.5 and off > 4.5  # the start 2.5 x max_start_step away
+    assert limited_start == pytest.approx(0.025) and limited_top == pytest.approx(1.0) and limited_off < 0.5
+    assert unlimited_speeds(JointLimits()) == ["*"] and unlimited_speeds(FAST) == []
+    assert unlimited_speeds(JointLimits(("joint_1", "*"), (0.0, 0.0), (1.0, 1.0), (2.0, np.inf))) == ["*"]
 
 
 @pytest.mark.parametrize(

@@ -136,6 +136,42 @@ def test_the_synthesiser_and_the_robot_skip_what_they_cannot_use(context):
         robot.destroy_node()
 
 
+class Warnings:
+    """A logger that keeps the warnings it is given."""
+
+    def __init__(self):
+        self.lines = []
+
+    def warning(self, text, **_):
+        self.lines.append(text)
+
+    def info(self, text, **_):
+        pass
+
+
+def test_the_synthesiser_warns_of_joints_without_a_speed_limit_at_start_and_when_the_limits_change(context):
+    limited = [
+        Parameter("limit_joint_names", value=["joint_1", "*"]),
+        Parameter("position_min", value=[-1.0, -2.0]),
+        Parameter("position_max", value=[1.0, 2.0]),
+        Parameter("max_velocity", value=[2.0, 3.0]),
+    ]
+    synthesiser = SynthesiserNode(start_worker=False, context=context, parameter_overrides=limited)
+    logger = Warnings()
+    synthesiser.get_logger = lambda: logger
+    try:
+        synthesiser.warn_unlimited_speeds()
+        assert logger.lines == []
+        synthesiser.set_parameters([Parameter("max_velocity", value=[2.0, float("inf")])])
+        (line,) = logger.lines
+        assert line.startswith("no speed limit for * ('*': any joint not named; max_velocity inf)"), line
+        assert "set max_velocity to the robot's limits" in line
+        synthesiser.set_parameters([Parameter("output_period", value=0.02)])  # the limits as they were: not again
+        assert len(logger.lines) == 1
+    finally:
+        synthesiser.destroy_node()
+
+
 def test_a_joint_state_measured_long_ago_is_stale_however_late_it_arrives(context):
     synthesiser = SynthesiserNode(start_worker=False, context=context)
     path = trajectory(["joint_1", "joint_2"], [0.0, 0.5, 1.0], np.array([[0.0, 0.0], [1.0, 1.0], [2.0, 0.0]]))

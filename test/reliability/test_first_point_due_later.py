@@ -14,7 +14,7 @@ import pytest
 from hdb_collab.live.accounting import synthesiser_counts
 from hdb_collab.live.conversions import NS
 from hdb_collab.live.processes import ProcessGroup, node_command, ros_domain, use_discovery_profile
-from test.nodes.conftest import wait_for_log
+from test.nodes.conftest import log_count, wait_for_log
 from test.reliability.driver import Driver
 from test.reliability.test_path_age import JOINTS, at, robot_states, synthesising
 from test.reliability.test_robot import answered
@@ -106,3 +106,4 @@ def test_the_paths_were_all_synthesised(rig):
     assert group.stop("hdb_synthesiser") == 0
     counts = synthesiser_counts(group.log("hdb_synthesiser", 30))
     assert counts["published"] == len(driver.since("/joint_trajectory", 0)) == 4, counts
+    assert log_count(group, "hdb_synthesiser", r"no speed limit for \* ") == 1  # the defaults: said once, at start

@@ -18,7 +18,7 @@ from hdb_collab.live.controller import JointLimits
 from hdb_collab.live.conversions import NS
 from hdb_collab.live.processes import ProcessGroup, node_command, ros_domain
 from hdb_collab.live.safety import SafetyConfig, safety_problems
-from test.nodes.conftest import wait_for_log
+from test.nodes.conftest import log_count, wait_for_log
 from test.reliability.driver import Driver
 
 JOINTS = ["joint_1", "joint_2"]
@@ -295,6 +295,7 @@ def test_every_trajectory_sent_was_safe_and_the_node_stayed_up(rig, tally):
     counts = synthesiser_counts(group.log("hdb_synthesiser", 30))
     sent = driver.since("/joint_trajectory", 0)
     assert counts["published"] == len(sent) >= 2
+    assert log_count(group, "hdb_synthesiser", "no speed limit") == 0  # every joint is limited
     for received in sent:
         names, times, positions, velocities = received.trajectory()
         assert np.all(np.isfinite(positions)) and np.all(np.diff(times) > 0) and np.all(velocities[-1] == 0)

@@ -252,11 +252,17 @@ def test_a_pose_far_outside_the_demonstrations_sends_one_hold_and_reports_low_co
     assert len(answered) - len(holds) <= 4  # only while the window still held states near the demonstrations
     assert "low confidence: hold sent" in group.log("hdb_recogniser", 300)
     assert "cannot be executed by this robot" not in group.log("hdb_recogniser", 300)
-    # Back near the demonstrations: answered again, and the diagnostics say OK.
+    # Back near the demonstrations: answered again, every update withheld no more, and the diagnostics
+    # say OK. How many updates a newer pose supersedes depends on the machine's load (a count of
+    # answers, 50 of 80, failed once beside another test run), so answered-or-superseded is asked.
+    before = counters(driver, settled(driver))
     began = driver.now_ns()
     stamps = driver.stream(segment(gshape, 740, 80), gshape.period)
-    driver.wait_for(lambda: len(paths_for(driver, stamps)) >= 50, 10, "answers once the person is back")
+    driver.wait_for(lambda: paths_for(driver, stamps), 10, "answers once the person is back")
     driver.wait_for(lambda: level(driver, began) == DiagnosticStatus.OK, 10, "diagnostics back to OK")
+    delta = changes(before, counters(driver, settled(driver)))
+    assert delta["poses_received"] >= 70 and delta["withheld_low_confidence"] == 0 and delta["holds_sent"] == 0, delta
+    assert delta["window_updates"] == delta["superseded_newest_wins"] + delta["paths_published"] > 0, delta
     tally.bad_input("pose: far outside the demonstrated space (hold, low confidence)")
 
 

@@ -505,10 +505,11 @@ def hierarchical_search(
         )
         if level == last_level:
             break
-        # The next level's nodes whose parent is kept, in order.
+        # The next level's nodes whose parent is kept, in order: a level's nodes are sorted by parent
+        # (built so, and a model file that is not is refused), so the kept parents' children in turn are.
         children = tables.children[level]
         level += 1
-        nodes = tuple(sorted(child for node in kept_nodes for child in children[node]))
+        nodes = tuple(child for node in kept_nodes for child in children[node])
     return steps
 
 

@@ -428,7 +428,7 @@ class HDBTrackMethod:
         d = demos.shape[0]
         if d < 3:
             return np.full(cfg.noise_phases, levels.max())
-        noises = [noise_of(level) for level in levels]
+        noises = np.stack([noise_of(level) for level in levels])
         errors = np.zeros((cfg.noise_phases, d, levels.shape[0]))
         for g, phase in enumerate(np.linspace(0.0, 1.0, cfg.noise_phases)):
             index = np.round(phase * (lengths - 1)).astype(np.int64)
@@ -438,9 +438,10 @@ class HDBTrackMethod:
                 others, others_features = np.delete(flat, held, axis=0), np.delete(features, held, axis=0)
                 prior = others.mean(axis=0)
                 offset = features[held] - others_features.mean(axis=0)
-                for k, noise in enumerate(noises):
-                    predicted = prior + _correction(others_features, others, offset, noise, cfg.condition_ridge)
-                    errors[g, held, k] = np.mean((predicted - flat[held]) ** 2)
+                predicted = prior + _Conditioning(others_features, others, cfg.condition_ridge).corrections(
+                    offset, noises
+                )
+                errors[g, held] = np.mean((predicted - flat[held]) ** 2, axis=1)
         chosen = np.empty(cfg.noise_phases)
         for g in range(cfg.noise_phases):
             pooled = errors[max(0, g - cfg.noise_smoothing) : g + cfg.noise_smoothing + 1].mean(axis=0)
@@ -466,9 +467,27 @@ def _correction(
     ``observed_samples (D, k)`` and ``target_samples (D, m)`` are the demonstrations' values of
     the observed and the predicted quantities; ``R`` shrinks ``C_oo`` by ``ridge`` of its diagonal.
     """
-    d = observed_samples.shape[0]
-    observed_dev = observed_samples - observed_samples.mean(axis=0)
-    target_dev = target_samples - target_samples.mean(axis=0)
-    c_oo = observed_dev.T @ observed_dev / d
-    c_oo = c_oo + ridge * np.diag(np.diag(c_oo)) + noise
-    return target_dev.T @ (observed_dev @ np.linalg.solve(c_oo, innovation)) / d
+    return _Conditioning(observed_samples, target_samples, ridge).correction(innovation, noise)
+
+
+class _Conditioning:
+    """``_correction``'s covariances, made once for corrections at several noise levels (the
+    leave-one-out tries every level on the same demonstrations)."""
+
+    def __init__(self, observed_samples: np.ndarray, target_samples: np.ndarray, ridge: float) -> None:
+        self.count = observed_samples.shape[0]
+        self.observed_dev = observed_samples - observed_samples.mean(axis=0)
+        self.target_dev = target_samples - target_samples.mean(axis=0)
+        c_oo = self.observed_dev.T @ self.observed_dev / self.count
+        self.c_oo = c_oo + ridge * np.diag(np.diag(c_oo))
+
+    def correction(self, innovation: np.ndarray, noise: np.ndarray) -> np.ndarray:
+        """The correction ``(m,)`` of ``innovation (k,)`` at ``noise (k, k)``."""
+        solved = np.linalg.solve(self.c_oo + noise, innovation)
+        return self.target_dev.T @ (self.observed_dev @ solved) / self.count
+
+    def corrections(self, innovation: np.ndarray, noises: np.ndarray) -> np.ndarray:
+        """The corrections ``(L, m)`` at each of ``noises (L, k, k)``, in a few calls: what the
+        leave-one-out ranks levels by (it may differ from ``correction`` in the last bits)."""
+        solved = np.linalg.solve(self.c_oo + noises, np.broadcast_to(innovation, noises.shape[:2])[..., None])
+        return (self.observed_dev @ solved[..., 0].T).T @ self.target_dev / self.count

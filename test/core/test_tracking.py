@@ -4,7 +4,7 @@ import sys
 import numpy as np
 import pytest
 
-from hdb_collab.core import TimedPath, synthesise
+from hdb_collab.core import TimedPath, synthesise, tracking
 from hdb_collab.core.demonstrations import Demonstration
 from hdb_collab.core.methods import make_method
 from hdb_collab.core.metrics import arc_length_mse
@@ -333,6 +333,32 @@ def _alike_tasks(count: int, seed: int = 5):
         for i, (human, moves) in enumerate(zip(humans[:count], robots, strict=True))
     ]
     return demos, humans[count], robot * np.array([1.0, 0.3])
+
+
+def one_level_at_a_time(conditioning, innovation, noises):
+    """``_Conditioning.corrections`` as the leave-one-out computed it before: a correction per level."""
+    return np.stack([conditioning.correction(innovation, noise) for noise in noises])
+
+
+def test_the_leave_one_out_ranks_its_levels_by_batched_corrections_as_one_at_a_time(monkeypatch):
+    """All levels of a held-out demonstration in a few calls (fitting 100 demonstrations of one task:
+    8 s, then 2.4), to rounding the same corrections, and the same level chosen at every phase."""
+    rng = np.random.default_rng(3)
+    conditioning = tracking._Conditioning(rng.normal(size=(6, 9)), rng.normal(size=(6, 40)), 0.1)
+    noises = np.stack([level * np.eye(9) for level in (1e-3, 0.1, 1.0, 1e3)])
+    innovation = rng.normal(size=9)
+    np.testing.assert_allclose(
+        conditioning.corrections(innovation, noises),
+        one_level_at_a_time(conditioning, innovation, noises),
+        rtol=1e-10,
+        atol=1e-13,
+    )
+    demos = load_pair("GShape:JShape")[:6]
+    batched = HDBTrackMethod().fit(demos)
+    monkeypatch.setattr(tracking._Conditioning, "corrections", one_level_at_a_time)
+    single = HDBTrackMethod().fit(demos)
+    assert np.array_equal(batched._robot_noise, single._robot_noise)
+    assert np.array_equal(batched._current_noise, single._current_noise)
 
 
 def test_under_doubt_between_tasks_the_answer_blends_them_by_their_posterior():

@@ -19,12 +19,12 @@ import os
 import stat
 import tempfile
 import typing
-from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 
+from hdb_collab.core.cancel import Cancelled, Stop
 from hdb_collab.core.demonstrations import first_repeated
 
 if TYPE_CHECKING:
@@ -40,14 +40,14 @@ class ModelFileError(ValueError):
     """A model file cannot be written or read; the message names the file and the problem."""
 
 
-class ReadStopped(Exception):
+class ReadStopped(Cancelled):
     """A read given a ``stop`` check was stopped before it ended; nothing it read is returned.
 
     Not a ``ModelFileError``: the file is not at fault, its reader is shutting down.
     """
 
 
-Stop = Callable[[], bool]  # True once a read should end (checked between blocks of at most 1 MiB)
+# ``Stop`` (True once a read should end) is checked between blocks of at most 1 MiB.
 BLOCK = 1 << 20
 
 

@@ -29,6 +29,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from hdb_collab.core import cancel
 from hdb_collab.core.database import DatabaseConfig, HierarchicalDatabase, constant_columns
 from hdb_collab.core.demonstrations import Demonstration, checked_distance, checked_state
 from hdb_collab.core.methods import Prediction
@@ -435,6 +436,7 @@ class HDBTrackMethod:
             flat = self._resampled(self._robot_positions, demos, index, lengths - 1, cfg.path_points).reshape(d, -1)
             features = features_at(index, flat)
             for held in range(d):
+                cancel.check("fitting hdb_track's noise levels")  # quadratic in the demonstrations: a long fit
                 others, others_features = np.delete(flat, held, axis=0), np.delete(features, held, axis=0)
                 prior = others.mean(axis=0)
                 offset = features[held] - others_features.mean(axis=0)

@@ -36,6 +36,7 @@ from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory
 
 from hdb_collab.core import HierarchicalDatabase, ModelFileError, RecognitionConfig
+from hdb_collab.core.cancel import Cancelled, cancellable
 from hdb_collab.core.demonstrations import first_repeated
 from hdb_collab.core.methods import METHODS
 from hdb_collab.core.model_file import ReadStopped, Stop, model_sha256
@@ -117,12 +118,13 @@ def load_model(
 ) -> tuple[LiveModel, str]:
     """Read a model file and make the live model of ``method`` set by ``options`` (runs in the loader
     thread); ``sha``: the file's hash, when the caller has just taken it. Once ``stop`` is true the
-    read ends with ``ReadStopped`` and no model is made."""
+    read ends with ``ReadStopped``, or the method's fit with ``Cancelled``, and no model is made."""
     sha = sha or model_sha256(path, stop)
     db = HierarchicalDatabase.load(path, stop)
     if stop is not None and stop():
         raise ReadStopped(f"loading {path} stopped")
-    return LiveModel.of(db, method, config, label=path, options=options), sha
+    with cancellable(stop):
+        return LiveModel.of(db, method, config, label=path, options=options), sha
 
 
 def check_parameters(values: dict[str, object]) -> RecognitionConfig:
@@ -337,8 +339,8 @@ class RecogniserNode(Node):
             future, self.loading = self.loading, None
         try:
             model, sha = future.result()
-        except ReadStopped:
-            return  # stopped half-way: nothing of it is used
+        except Cancelled:
+            return  # stopped half-way (a read or a fit): nothing of it is used
         except (ModelFileError, OSError, ValueError) as error:
             self.refuse(str(error))
             return
@@ -623,8 +625,8 @@ class RecogniserNode(Node):
 
     def stop_loader(self) -> None:
         """Abandon any model load and wait for the loader thread, which stops within one block read (at
-        most 1 MiB): nothing of it logs after this. Making a method's live model from a file already
-        read is not interrupted."""
+        most 1 MiB) or, making a method's live model, within one step of its fit (``cancel.check``):
+        nothing of it logs after this."""
         with self._load_lock:  # a request either went out before this, or sees the flag and logs nothing
             self._stopping.set()
         self.loader.shutdown(wait=True, cancel_futures=True)

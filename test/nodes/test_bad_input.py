@@ -17,8 +17,13 @@ from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from hdb_collab.core import DatabaseConfig, HierarchicalDatabase
+from hdb_collab.core.cancel import Cancelled
+from hdb_collab.core.model_file import ReadStopped
+from hdb_collab.core.recognition import RecognitionConfig
+from hdb_collab.core.tracking import HDBTrackMethod
+from hdb_collab.datasets import load_pair
 from hdb_collab.nodes.common import spin
-from hdb_collab.nodes.recogniser import RecogniserNode
+from hdb_collab.nodes.recogniser import RecogniserNode, load_model
 from hdb_collab.nodes.sim_robot import SimRobotNode
 from hdb_collab.nodes.synthesiser import SynthesiserNode
 from test.conftest import synthetic_demos
@@ -288,3 +293,21 @@ def test_spin_stops_cleanly_when_the_context_shuts_down_under_the_executor():
     assert spin(lambda: FailingNode(shut_down_first=True)) == 0
     with pytest.raises(RuntimeError, match="Unable to convert"):  # the same error while running: a bug, raised
         spin(lambda: FailingNode(shut_down_first=False))
+
+
+def test_a_model_load_stopped_while_its_method_fits_ends_cancelled_and_makes_no_model(tmp_path, monkeypatch):
+    """A file already read, then the fit: before, a stop waited for the whole fit (a quadratic one)."""
+    path = HierarchicalDatabase().fit(load_pair("GShape:JShape")[:6]).save(tmp_path / "gj.hdb")
+    fitting = []
+    original = HDBTrackMethod._noise_by_phase
+
+    def noted(self, *args, **kwargs):
+        fitting.append(None)
+        return original(self, *args, **kwargs)
+
+    monkeypatch.setattr(HDBTrackMethod, "_noise_by_phase", noted)
+    with pytest.raises(Cancelled, match="fitting hdb_track's noise levels stopped") as raised:
+        load_model(str(path), "hdb_track", RecognitionConfig(), stop=lambda: bool(fitting))
+    assert not isinstance(raised.value, ReadStopped) and len(fitting) == 1  # the read was whole, the fit cut
+    model, _ = load_model(str(path), "hdb_track", RecognitionConfig(), stop=lambda: False)
+    assert model.method.name == "hdb_track"

@@ -47,8 +47,7 @@ class ReadStopped(Cancelled):
     """
 
 
-# ``Stop`` (True once a read should end) is checked between blocks of at most 1 MiB.
-BLOCK = 1 << 20
+BLOCK = 1 << 20  # bytes a read takes between two checks of its ``stop``
 
 
 def file_sha256(path: str | Path) -> str:

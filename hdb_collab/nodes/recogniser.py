@@ -36,10 +36,10 @@ from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory
 
 from hdb_collab.core import HierarchicalDatabase, ModelFileError, RecognitionConfig
-from hdb_collab.core.cancel import Cancelled, cancellable
+from hdb_collab.core.cancel import Cancelled, Stop, cancellable
 from hdb_collab.core.demonstrations import first_repeated
 from hdb_collab.core.methods import METHODS
-from hdb_collab.core.model_file import ReadStopped, Stop, model_sha256
+from hdb_collab.core.model_file import ReadStopped, model_sha256
 from hdb_collab.core.recognition import SearchConfigError, check_search
 from hdb_collab.core.stream import MAX_POSE_GAP, check_max_pose_gap
 from hdb_collab.live.accounting import recogniser_line

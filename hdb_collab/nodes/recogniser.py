@@ -35,7 +35,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory
 
-from hdb_collab.core import HierarchicalDatabase, ModelFileError, RecognitionConfig
+from hdb_collab.core import HierarchicalDatabase, ModelFileError, RecognitionConfig, cancel
 from hdb_collab.core.cancel import Cancelled, Stop, cancellable
 from hdb_collab.core.demonstrations import first_repeated
 from hdb_collab.core.methods import METHODS
@@ -118,12 +118,12 @@ def load_model(
 ) -> tuple[LiveModel, str]:
     """Read a model file and make the live model of ``method`` set by ``options`` (runs in the loader
     thread); ``sha``: the file's hash, when the caller has just taken it. Once ``stop`` is true the
-    read ends with ``ReadStopped``, or the method's fit with ``Cancelled``, and no model is made."""
+    read ends with ``ReadStopped``, or making the method's live model with ``Cancelled``, and no model
+    is made."""
     sha = sha or model_sha256(path, stop)
     db = HierarchicalDatabase.load(path, stop)
-    if stop is not None and stop():
-        raise ReadStopped(f"loading {path} stopped")
     with cancellable(stop):
+        cancel.check(f"loading {path}")  # after the read, before a fit that may check nothing (hdb's)
         return LiveModel.of(db, method, config, label=path, options=options), sha
 
 

@@ -438,11 +438,9 @@ class HDBTrackMethod:
             for held in range(d):
                 cancel.check("fitting hdb_track's noise levels")  # quadratic in the demonstrations: a long fit
                 others, others_features = np.delete(flat, held, axis=0), np.delete(features, held, axis=0)
-                prior = others.mean(axis=0)
-                offset = features[held] - others_features.mean(axis=0)
-                predicted = prior + _Conditioning(others_features, others, cfg.condition_ridge).corrections(
-                    offset, noises
-                )
+                conditioning = _Conditioning(others_features, others, cfg.condition_ridge)
+                offset = features[held] - conditioning.observed_mean
+                predicted = conditioning.target_mean + conditioning.corrections(offset, noises)
                 errors[g, held] = np.mean((predicted - flat[held]) ** 2, axis=1)
         chosen = np.empty(cfg.noise_phases)
         for g in range(cfg.noise_phases):
@@ -478,8 +476,9 @@ class _Conditioning:
 
     def __init__(self, observed_samples: np.ndarray, target_samples: np.ndarray, ridge: float) -> None:
         self.count = observed_samples.shape[0]
-        self.observed_dev = observed_samples - observed_samples.mean(axis=0)
-        self.target_dev = target_samples - target_samples.mean(axis=0)
+        self.observed_mean, self.target_mean = observed_samples.mean(axis=0), target_samples.mean(axis=0)
+        self.observed_dev = observed_samples - self.observed_mean
+        self.target_dev = target_samples - self.target_mean
         c_oo = self.observed_dev.T @ self.observed_dev / self.count
         self.c_oo = c_oo + ridge * np.diag(np.diag(c_oo))
 

@@ -389,14 +389,12 @@ class HierarchicalDatabase:
         return model_file.save(self, path)
 
     @classmethod
-    def load(cls, path: str | Path, stop: Callable[[], bool] | None = None) -> HierarchicalDatabase:
-        """Read a model written by ``save``; raises ``ModelFileError`` saying what is wrong.
-
-        ``stop``: once it is true the read ends with ``ReadStopped`` (see ``model_file.load``).
-        """
+    def load(cls, path: str | Path) -> HierarchicalDatabase:
+        """Read a model written by ``save``; raises ``ModelFileError`` saying what is wrong (and is
+        stopped as ``model_file.load`` says)."""
         from hdb_collab.core import model_file
 
-        return model_file.load(path, stop)
+        return model_file.load(path)
 
 
 def _variability(z: np.ndarray) -> float:

@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from hdb_collab.core.cancel import Cancelled, Stop
+from hdb_collab.core import cancel
 from hdb_collab.core.demonstrations import first_repeated
 
 if TYPE_CHECKING:
@@ -40,14 +40,8 @@ class ModelFileError(ValueError):
     """A model file cannot be written or read; the message names the file and the problem."""
 
 
-class ReadStopped(Cancelled):
-    """A read given a ``stop`` check was stopped before it ended; nothing it read is returned.
-
-    Not a ``ModelFileError``: the file is not at fault, its reader is shutting down.
-    """
-
-
-BLOCK = 1 << 20  # bytes a read takes between two checks of its ``stop``
+BLOCK = 1 << 20  # bytes a read takes between two ``cancel.check``s
+READ = "the model read"  # what a stopped read's ``cancel.Cancelled`` names
 
 
 def file_sha256(path: str | Path) -> str:
@@ -56,37 +50,33 @@ def file_sha256(path: str | Path) -> str:
         return _sha256(handle)
 
 
-def model_sha256(path: str | Path, stop: Stop | None = None) -> str:
+def model_sha256(path: str | Path) -> str:
     """SHA-256 of a model file's bytes; what is not a regular file is refused, as ``load`` refuses it.
 
-    ``stop``: checked before every block read; once it is true, ``ReadStopped`` is raised (a large
-    file takes seconds to hash, and a node shutting down must not wait for it).
+    Checks ``cancel`` before every block read: inside ``cancel.cancellable(stop)`` it raises
+    ``Cancelled`` once ``stop()`` is true (a large file takes seconds to hash, and a node shutting
+    down must not wait for it).
     """
     with open_model(path) as handle:
-        return _sha256(handle, stop)
+        return _sha256(handle)
 
 
-def _sha256(handle: typing.BinaryIO, stop: Stop | None = None) -> str:
+def _sha256(handle: typing.BinaryIO) -> str:
     digest = hashlib.sha256()
     while True:
-        _check(stop)
+        cancel.check(READ)
         block = handle.read(BLOCK)
         if not block:
             return digest.hexdigest()
         digest.update(block)
 
 
-def _check(stop: Stop | None) -> None:
-    if stop is not None and stop():
-        raise ReadStopped("model read stopped before its end")
+class _CancellableReader(io.RawIOBase):
+    """A file whose every read first checks ``cancel`` (numpy reads an array in steps of 256 KiB)."""
 
-
-class _StoppableReader(io.RawIOBase):
-    """A file read through ``stop``: every read first checks it (numpy reads an array in steps of 256 KiB)."""
-
-    def __init__(self, handle: typing.BinaryIO, stop: Stop) -> None:
+    def __init__(self, handle: typing.BinaryIO) -> None:
         super().__init__()
-        self._handle, self._stop = handle, stop
+        self._handle = handle
 
     def readable(self) -> bool:
         return True
@@ -101,7 +91,7 @@ class _StoppableReader(io.RawIOBase):
         return self._handle.tell()
 
     def readinto(self, buffer: bytearray | memoryview) -> int:
-        _check(self._stop)
+        cancel.check(READ)
         return self._handle.readinto(buffer)
 
 
@@ -135,18 +125,16 @@ def open_model(path: str | Path) -> typing.BinaryIO:
     return os.fdopen(fd, "rb")
 
 
-def arrays_checksum(arrays: dict[str, np.ndarray], stop: Stop | None = None) -> str:
-    """SHA-256 over every array's name, dtype, shape and bytes, in name order.
-
-    ``stop``: checked between blocks of at most 1 MiB (``ReadStopped`` once it is true).
-    """
+def arrays_checksum(arrays: dict[str, np.ndarray]) -> str:
+    """SHA-256 over every array's name, dtype, shape and bytes, in name order; checks ``cancel``
+    between blocks of at most 1 MiB."""
     digest = hashlib.sha256()
     for name in sorted(arrays):
         array = np.ascontiguousarray(arrays[name])
         digest.update(f"{name}|{array.dtype.str}|{array.shape}|".encode())
         data = array.reshape(-1).view(np.uint8) if array.nbytes else b""  # its bytes, as tobytes() but no copy
         for start in range(0, len(data), BLOCK):
-            _check(stop)
+            cancel.check(READ)
             digest.update(data[start : start + BLOCK])
     return digest.hexdigest()
 
@@ -227,9 +215,9 @@ def read_header(path: str | Path) -> dict:
     return _read(Path(path))[0]
 
 
-def _read(path: Path, stop: Stop | None = None) -> tuple[dict, dict[str, np.ndarray]]:
+def _read(path: Path) -> tuple[dict, dict[str, np.ndarray]]:
     with open_model(path) as handle:
-        return _read_open(path, handle if stop is None else _StoppableReader(handle, stop))
+        return _read_open(path, _CancellableReader(handle))
 
 
 def _read_open(path: Path, handle: typing.BinaryIO) -> tuple[dict, dict[str, np.ndarray]]:
@@ -258,7 +246,7 @@ def _read_open(path: Path, handle: typing.BinaryIO) -> tuple[dict, dict[str, np.
                             "model files never contain pickles, refusing to load it"
                         ) from None
                     raise
-    except (ModelFileError, ReadStopped):
+    except (ModelFileError, cancel.Cancelled):
         raise
     except Exception as error:  # noqa: BLE001 - decoding damaged bytes fails in many ways (zip, npy header, zlib)
         if "pickle" in str(error):
@@ -292,16 +280,17 @@ def _read_open(path: Path, handle: typing.BinaryIO) -> tuple[dict, dict[str, np.
     return header, arrays
 
 
-def load(path: str | Path, stop: Stop | None = None) -> HierarchicalDatabase:
+def load(path: str | Path) -> HierarchicalDatabase:
     """Read and fully check a model file; any defect raises ModelFileError naming it.
 
-    ``stop``: checked between blocks read and hashed; once it is true, ``ReadStopped`` is raised and
-    nothing is returned, so a load stopped half-way never yields a model.
+    Checks ``cancel`` between blocks read and hashed: inside ``cancel.cancellable(stop)`` it raises
+    ``Cancelled`` once ``stop()`` is true and returns nothing, so a load stopped half-way never
+    yields a model (nor a ``ModelFileError``: the file is not at fault).
     """
     from hdb_collab.core.database import DatabaseConfig, HierarchicalDatabase, Scaler
 
     path = Path(path)
-    header, arrays = _read(path, stop)
+    header, arrays = _read(path)
     fields = ("parameters", "human_axes", "joint_names", "demo_names", "t_D", "levels", "sources", "checksum")
     if header["version"] >= 2:
         fields += ("human_frame",)
@@ -333,7 +322,7 @@ def load(path: str | Path, stop: Stop | None = None) -> HierarchicalDatabase:
         raise ModelFileError(f"model file {path}: missing array(s) {absent}")
     if extra := sorted(arrays.keys() - expected):
         raise ModelFileError(f"model file {path}: unexpected array(s) {extra}")
-    if arrays_checksum(arrays, stop) != header["checksum"]:
+    if arrays_checksum(arrays) != header["checksum"]:
         raise ModelFileError(
             f"model file {path}: checksum mismatch, the arrays are not the ones saved (corrupted or tampered)"
         )

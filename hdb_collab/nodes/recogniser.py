@@ -39,7 +39,7 @@ from hdb_collab.core import HierarchicalDatabase, ModelFileError, RecognitionCon
 from hdb_collab.core.cancel import Cancelled, Stop, cancellable
 from hdb_collab.core.demonstrations import first_repeated
 from hdb_collab.core.methods import METHODS
-from hdb_collab.core.model_file import ReadStopped, model_sha256
+from hdb_collab.core.model_file import model_sha256
 from hdb_collab.core.recognition import SearchConfigError, check_search
 from hdb_collab.core.stream import MAX_POSE_GAP, check_max_pose_gap
 from hdb_collab.live.accounting import recogniser_line
@@ -118,11 +118,10 @@ def load_model(
 ) -> tuple[LiveModel, str]:
     """Read a model file and make the live model of ``method`` set by ``options`` (runs in the loader
     thread); ``sha``: the file's hash, when the caller has just taken it. Once ``stop`` is true the
-    read ends with ``ReadStopped``, or making the method's live model with ``Cancelled``, and no model
-    is made."""
-    sha = sha or model_sha256(path, stop)
-    db = HierarchicalDatabase.load(path, stop)
+    read or the making of the method's live model ends with ``Cancelled``, and no model is made."""
     with cancellable(stop):
+        sha = sha or model_sha256(path)
+        db = HierarchicalDatabase.load(path)
         cancel.check(f"loading {path}")  # after the read, before a fit that may check nothing (hdb's)
         return LiveModel.of(db, method, config, label=path, options=options), sha
 
@@ -316,8 +315,9 @@ class RecogniserNode(Node):
     def announced(self, path: str) -> None:
         """Load an announced model unless it is the one in use (a late-joining announcement of it)."""
         try:
-            sha = model_sha256(path, self._stopping.is_set)
-        except ReadStopped:
+            with cancellable(self._stopping.is_set):
+                sha = model_sha256(path)
+        except Cancelled:
             return  # the node is being destroyed
         except ModelFileError as error:
             if not self._stopping.is_set():

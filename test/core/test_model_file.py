@@ -16,6 +16,7 @@ from hdb_collab.core import (
     RecognitionConfig,
     model_file,
 )
+from hdb_collab.core.cancel import Cancelled, cancellable
 
 DATA = Path(__file__).parents[1] / "data"
 
@@ -123,21 +124,24 @@ def counting_stop(after: int | None):
     return stop
 
 
-def test_a_stopped_read_raises_read_stopped_at_every_check_and_never_yields_a_model(database, saved):
+def test_a_stopped_read_raises_cancelled_at_every_check_and_never_yields_a_model(database, saved):
     """The recogniser stops its loader between blocks when it shuts down: a load stopped at any check
-    must end in ``ReadStopped``, not a model (half-read) nor a ``ModelFileError`` (the file is fine)."""
+    must end in ``Cancelled``, not a model (half-read) nor a ``ModelFileError`` (the file is fine)."""
     whole = counting_stop(None)
-    loaded = HierarchicalDatabase.load(saved, stop=whole)
+    with cancellable(whole):
+        loaded = HierarchicalDatabase.load(saved)
     assert loaded.parameters() == database.parameters() and np.array_equal(loaded.human, database.human)
     assert whole.calls > 2  # the reads and the arrays' checksum are checked along the way
     for after in range(whole.calls):
-        with pytest.raises(model_file.ReadStopped):
-            model_file.load(saved, stop=counting_stop(after))
+        with pytest.raises(Cancelled, match="the model read stopped"), cancellable(counting_stop(after)):
+            model_file.load(saved)
     hashed = counting_stop(None)
-    assert model_file.model_sha256(saved, stop=hashed) == model_file.file_sha256(saved)
+    with cancellable(hashed):
+        sha = model_file.model_sha256(saved)
+    assert sha == model_file.file_sha256(saved) and hashed.calls > 1
     for after in range(hashed.calls):
-        with pytest.raises(model_file.ReadStopped):
-            model_file.model_sha256(saved, stop=counting_stop(after))
+        with pytest.raises(Cancelled, match="the model read stopped"), cancellable(counting_stop(after)):
+            model_file.model_sha256(saved)
 
 
 def test_hashing_a_huge_file_stops_within_a_block_of_the_stop(tmp_path):
@@ -147,8 +151,8 @@ def test_hashing_a_huge_file_stops_within_a_block_of_the_stop(tmp_path):
         handle.truncate(1 << 40)
     try:
         stop = counting_stop(3)
-        with pytest.raises(model_file.ReadStopped):
-            model_file.model_sha256(huge, stop=stop)
+        with pytest.raises(Cancelled), cancellable(stop):
+            model_file.model_sha256(huge)
         assert stop.calls == 4
     finally:
         huge.unlink()

@@ -18,7 +18,6 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from hdb_collab.core import DatabaseConfig, HierarchicalDatabase
 from hdb_collab.core.cancel import Cancelled
-from hdb_collab.core.model_file import ReadStopped
 from hdb_collab.core.recognition import RecognitionConfig
 from hdb_collab.core.tracking import HDBTrackMethod
 from hdb_collab.datasets import load_pair
@@ -306,8 +305,8 @@ def test_a_model_load_stopped_while_its_method_fits_ends_cancelled_and_makes_no_
         return original(self, *args, **kwargs)
 
     monkeypatch.setattr(HDBTrackMethod, "_noise_by_phase", noted)
-    with pytest.raises(Cancelled, match="fitting hdb_track's noise levels stopped") as raised:
+    with pytest.raises(Cancelled, match="fitting hdb_track's noise levels stopped"):
         load_model(str(path), "hdb_track", RecognitionConfig(), stop=lambda: bool(fitting))
-    assert not isinstance(raised.value, ReadStopped) and len(fitting) == 1  # the read was whole, the fit cut
+    assert len(fitting) == 1  # the read was whole (not "the model read stopped"), the fit cut
     model, _ = load_model(str(path), "hdb_track", RecognitionConfig(), stop=lambda: False)
     assert model.method.name == "hdb_track"

@@ -18,6 +18,7 @@ import numpy as np
 
 from hdb_collab.core.trajectory import Trajectory
 from hdb_collab.live.controller import (
+    ANY_JOINT,
     FLOAT_EPSILON,
     JointLimits,
     check_joint_trajectory,
@@ -85,6 +86,17 @@ def unlimited_speeds(limits: JointLimits) -> list[str]:
     (``test_safety.py``), where a 5 rad/s limit keeps it within 0.5 rad of the path.
     """
     return [name for name, speed in zip(limits.joint_names, limits.max_velocity, strict=True) if not np.isfinite(speed)]
+
+
+def unnamed_joints(limits: JointLimits, joint_names: Sequence[str]) -> list[str]:
+    """The joints of ``joint_names`` that ``limits`` neither names nor covers by ``*``.
+
+    No position or speed limit applies to them, and ``unlimited_speeds``, which knows only the
+    entries of ``limits``, cannot name them before a path does.
+    """
+    if ANY_JOINT in limits.joint_names:
+        return []
+    return [name for name in joint_names if name not in limits.joint_names]
 
 
 def over_limit(speed: np.ndarray, limit: np.ndarray) -> np.ndarray:

@@ -62,6 +62,7 @@ from hdb_collab.live.safety import (
     make_safe,
     start_state,
     unlimited_speeds,
+    unnamed_joints,
 )
 from hdb_collab.live.worker import LatestSlot, LatestWorker
 from hdb_collab.nodes.common import (
@@ -171,6 +172,7 @@ class SynthesiserNode(Node):
         self.published = self.rejected = self.malformed = self.too_old = self.clipped = self.joint_states_rejected = 0
         self.no_start: dict[str, int] = {}
         self.last_problem = ""
+        self.unnamed_warned: tuple[JointLimits | None, set[str]] = (None, set())  # the limits, joints said
         self.slot = LatestSlot()
         self.stage_times = StageTimes()  # of the trajectories published
         self.worker = LatestWorker(self.slot, self.synthesise, lambda: self.min_period)
@@ -209,6 +211,21 @@ class SynthesiserNode(Node):
                 "a joint state's velocity is used as measured, and a spike in it moves the start and the "
                 "trajectory with it (50 rad/s sent a path to 1 rad out to 4.6 rad); set max_velocity to "
                 "the robot's limits"
+            )
+
+    def warn_unnamed_joints(self, names: list[str], limits: JointLimits) -> None:
+        """Say once per joint (until the limits change) that a path's joint has no limit at all because
+        ``limit_joint_names`` does not name it and has no ``*`` (the worker thread only)."""
+        if self.unnamed_warned[0] != limits:
+            self.unnamed_warned = (limits, set())
+        warned = self.unnamed_warned[1]
+        unnamed = [name for name in unnamed_joints(limits, names) if name not in warned]
+        if unnamed:
+            warned.update(unnamed)
+            self.get_logger().warning(
+                f"no limits for {', '.join(unnamed)}: not in limit_joint_names, which has no '*' entry; a joint "
+                "state's velocity is used as measured, and a spike in it moves the start and the trajectory "
+                "with it; name these joints or add '*'"
             )
 
     @property
@@ -300,6 +317,7 @@ class SynthesiserNode(Node):
             self.last_problem = f"the path is malformed: {error}"
             log.warning(f"hdb/robot_path not synthesised: {self.last_problem}", throttle_duration_sec=THROTTLE)
             return
+        self.warn_unnamed_joints(names, safety.limits)
         if not self.wait_for_clock():
             self.refuse("use_sim_time is true and no /clock came: the path's age is unknown", "no clock")
             return

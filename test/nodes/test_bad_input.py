@@ -176,6 +176,48 @@ def test_the_synthesiser_warns_of_joints_without_a_speed_limit_at_start_and_when
         synthesiser.destroy_node()
 
 
+def test_the_synthesiser_warns_once_of_a_path_joint_that_no_limit_names_until_the_limits_change(context):
+    """Limits naming joint_1 and no ``*`` leave joint_2 with none; only a path can say it exists."""
+    named = [
+        Parameter("limit_joint_names", value=["joint_1"]),
+        Parameter("position_min", value=[-5.0]),
+        Parameter("position_max", value=[5.0]),
+        Parameter("max_velocity", value=[2.0]),
+    ]
+    synthesiser = SynthesiserNode(start_worker=False, context=context, parameter_overrides=named)
+    logger = Warnings()
+    synthesiser.get_logger = lambda: logger
+    path = trajectory(["joint_1", "joint_2"], [0.0, 0.5, 1.0], np.array([[0.0, 0.0], [0.5, 0.5], [1.0, 0.0]]))
+
+    def said() -> list[str]:
+        synthesiser.on_joint_state(JointState(name=["joint_1", "joint_2"], position=[0.0, 0.0]))
+        synthesiser.on_path(path)
+        assert synthesiser.worker.step()
+        return [line for line in logger.lines if line.startswith("no limits for")]
+
+    try:
+        synthesiser.warn_unlimited_speeds()
+        assert logger.lines == []  # every entry is limited: nothing to say before a path names joint_2
+        (line,) = said()
+        assert line.startswith("no limits for joint_2: not in limit_joint_names, which has no '*' entry"), line
+        assert len(said()) == 1 and synthesiser.published == 2  # said once; the paths are still synthesised
+        synthesiser.set_parameters([Parameter("output_period", value=0.02)])
+        assert len(said()) == 1  # the limits as they were: not again
+        synthesiser.set_parameters([Parameter("max_velocity", value=[3.0])])
+        assert len(said()) == 2  # new limits, still without joint_2: said again
+        synthesiser.set_parameters(
+            [
+                Parameter("limit_joint_names", value=["joint_1", "*"]),
+                Parameter("position_min", value=[-5.0, -5.0]),
+                Parameter("position_max", value=[5.0, 5.0]),
+                Parameter("max_velocity", value=[3.0, 3.0]),
+            ]
+        )
+        assert len(said()) == 2  # '*' covers joint_2
+    finally:
+        synthesiser.destroy_node()
+
+
 def test_a_joint_state_measured_long_ago_is_stale_however_late_it_arrives(context):
     synthesiser = SynthesiserNode(start_worker=False, context=context)
     path = trajectory(["joint_1", "joint_2"], [0.0, 0.5, 1.0], np.array([[0.0, 0.0], [1.0, 1.0], [2.0, 0.0]]))

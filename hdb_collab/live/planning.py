@@ -20,7 +20,7 @@ from hdb_collab.core.demonstrations import first_repeated
 from hdb_collab.core.synthesis import synthesise
 from hdb_collab.core.trajectory import TimedPath, Trajectory
 from hdb_collab.live.controller import JointLimits, limit_trajectory
-from hdb_collab.live.safety import SafetyConfig, beyond_magnitude
+from hdb_collab.live.safety import SafetyConfig, beyond_magnitude, over_limit
 
 # Seconds between trajectory points: joint_trajectory_controller splines between them, and rclpy
 # builds a message point by point, so fewer points keep the synthesiser ahead of the stream.
@@ -153,9 +153,11 @@ def approach_duration(distance: np.ndarray, velocity: np.ndarray, lead: float, m
     with np.errstate(divide="ignore", invalid="ignore"):
         needed = np.where(np.isfinite(max_velocity), MIN_JERK_PEAK * np.abs(distance) / max_velocity, 0.0)
     duration = max(lead, float(np.max(needed, initial=0.0)))
-    if np.any(velocity != 0) and np.all(np.abs(velocity) <= max_velocity):
+    # Within a limit as ``make_safe`` judges it (``over_limit``): a velocity a hair over its limit,
+    # which ``start_state`` lets through, skipped the lengthening, and the approach ran at 1.45 x it.
+    if np.any(velocity != 0) and not np.any(over_limit(np.abs(velocity), max_velocity)):
         for _ in range(60):  # from a velocity the peak is not the formula's: lengthen until within
-            if np.all(approach_speed(distance, velocity, duration) <= max_velocity):
+            if not np.any(over_limit(approach_speed(distance, velocity, duration), max_velocity)):
                 break
             duration *= 1.05
     return duration

@@ -202,6 +202,31 @@ def test_under_a_speed_limit_only_the_approach_is_late():
     assert make_safe(slowed, JOINTS, np.zeros(2), fast).times[-1] == pytest.approx(slowed.times[-1])
 
 
+def test_a_start_velocity_a_hair_over_its_limit_is_approached_as_one_at_it():
+    """``start_state`` lets -1.0000005 rad/s through a 1 rad/s limit (rounding): its approach was not
+    lengthened and ran at 1.45 rad/s, so clamp slowed the whole trajectory (the first point 0.87 s
+    on, not 0.93) and refuse refused it as too fast where the one at the limit was refused as due
+    too soon. Now both are planned alike."""
+    path, due = robot_path(["joint_1"], np.array([0.6, 1.6]), np.array([[0.3], [0.3]]), 60.0)
+    limits = JointLimits(("*",), (-np.inf,), (np.inf,), (1.0,))
+    clamp, refuse = (
+        SafetyConfig(limits, "clamp", max_start_step=1.0),
+        SafetyConfig(limits, "refuse", max_start_step=1.0),
+    )
+    sent, refusals = [], []
+    for velocity in (np.array([-1.0]), np.array([-1.0 - 5e-7])):
+        trajectory = plan_from(path, 0.0, ["joint_1"], np.zeros(1), velocity, 0.05, delay=due, safety=clamp)
+        safe = make_safe(trajectory, ["joint_1"], np.zeros(1), clamp)
+        np.testing.assert_allclose(safe.times, trajectory.times, rtol=1e-6)  # within the limit as planned: not slowed
+        sent.append(safe)
+        with pytest.raises(PlanningError, match="the approach to the first point is too fast") as raised:
+            plan_from(path, 0.0, ["joint_1"], np.zeros(1), velocity, 0.05, delay=due, safety=refuse)
+        refusals.append(str(raised.value))
+    np.testing.assert_allclose(sent[0].times, sent[1].times, rtol=1e-6)
+    arrival = sent[0].times[np.flatnonzero(np.isclose(sent[0].positions[:, 0], 0.3, atol=1e-9))[0]]
+    assert arrival == pytest.approx(0.9308, abs=1e-4) and refusals[0] == refusals[1]
+
+
 @pytest.mark.parametrize("limit", [1e-5, 1e-160])
 def test_an_approach_the_speed_limits_stretch_beyond_a_trajectorys_points_is_refused(limit):
     """0.6 rad at 1e-5 rad/s took 112 500 s: 2.25 million points planned for 8 s; at 1e-160 numpy

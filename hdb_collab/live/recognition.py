@@ -2,9 +2,9 @@
 
 A *window update* is a sample that moves the window on by at least one database period once the
 window is full (a sample between two grid instants adds no state and so no update). The method
-can be swapped between updates (a new model): the recent samples are kept and replayed into the
-new method's stream, so its window is full at once and no update is lost, even when the new model
-has another period.
+can be swapped between updates (a new model): the recent samples (``history``, 1 s, or the old
+model's window if longer) are kept and replayed into the new method's stream, so a new window
+within that span is full at once and no update is lost, even when the new model has another period.
 
 ``observe`` and ``predict`` are the two halves of ``push``: a caller that falls behind observes
 every sample (the stream and the method's window need all of them) but predicts only for the
@@ -347,12 +347,16 @@ class ConfidenceGate:
 def expected_updates(
     stamps_ns: np.ndarray, period: float, window: int, max_pose_gap: float = MAX_POSE_GAP
 ) -> np.ndarray:
-    """Which samples (by stamp) are window updates, as ``LiveRecognition`` counts them ``(N,)`` bool."""
+    """Which samples (by stamp) are window updates, as ``LiveRecognition`` counts them ``(N,)`` bool:
+    a sample stamped slightly before the one before it is skipped, as the live worker skips it."""
     stream = HumanStream(period, 1, max_pose_gap)
     origin = int(stamps_ns[0]) if len(stamps_ns) else 0
     filled, result = 0, np.zeros(len(stamps_ns), dtype=bool)
     for i, stamp in enumerate(np.asarray(stamps_ns, dtype=np.int64).tolist()):
-        update = stream.push((stamp - origin) / NS, np.zeros(1))
+        try:
+            update = stream.push((stamp - origin) / NS, np.zeros(1))
+        except StreamError:
+            continue
         if update.restarted:
             filled = 0
         filled += len(update.states)

@@ -70,9 +70,9 @@ class RecordedRun:
     def missing_updates(self, period: float, window: int) -> tuple[np.ndarray, np.ndarray]:
         """Stamps of window updates (from the first answered pose on) with no path, and paths with no trajectory."""
         answered = set(self.path_stamps.tolist())
-        first = (
-            int(np.flatnonzero(np.isin(self.pose_stamps, self.path_stamps))[0]) if answered else len(self.pose_stamps)
-        )
+        # The first answered pose, or the first after it when the recorder missed that one.
+        later = np.flatnonzero(self.pose_stamps >= self.path_stamps.min()) if answered else []
+        first = int(later[0]) if len(later) else len(self.pose_stamps)
         start = max(first - window + 1, 0)  # the window that gave the first path began here
         updates = self.pose_stamps[start:][expected_updates(self.pose_stamps[start:], period, window)]
         no_path = np.array(sorted(set(updates.tolist()) - answered), dtype=np.int64)

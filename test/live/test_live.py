@@ -9,6 +9,7 @@ from hdb_collab.live.closed_loop import run_closed_loop
 from hdb_collab.live.controller import check_joint_trajectory
 from hdb_collab.live.planning import plan_trajectory
 from hdb_collab.live.recognition import NS, LiveModel, LiveRecognition, expected_updates, method_for
+from hdb_collab.live.recorded_run import RecordedRun
 from test.conftest import synthetic_demos
 
 START = 1_700_000_000 * NS
@@ -110,3 +111,41 @@ def test_the_closed_loop_moves_the_robot_along_the_demonstration(database, demos
     assert run.updates == len(demo) - 3
     still = arc_length_mse(np.repeat(demo.robot_positions[:1], 10, axis=0), demo.robot_positions)
     assert arc_length_mse(run.positions, demo.robot_positions) < 0.2 * still
+
+
+def test_expected_updates_skip_a_pose_stamped_before_the_one_before_it_as_the_live_worker_does(database, demos):
+    """A reordered pose in a recorded run made the offline count raise and the whole analysis with it."""
+    stamps = stamps_of(demos[1])
+    stamps[[40, 41]] = stamps[[41, 40]]
+    live = LiveRecognition(LiveModel.of(database, "hdb", RecognitionConfig(window=4)))
+    answered = []
+    for stamp, position in zip(stamps.tolist(), demos[1].human_positions, strict=True):
+        try:
+            answered.append(live.push(stamp, position) is not None)
+        except StreamError:  # the live worker logs and skips it
+            answered.append(False)
+    assert not answered[41] and sum(answered) > 0.9 * len(stamps)
+    np.testing.assert_array_equal(answered, expected_updates(stamps, database.t_D, 4))
+
+
+def test_updates_missing_from_a_recorded_run_start_at_the_first_answered_pose_even_if_the_recorder_missed_it():
+    """The only answered pose not in the bag made the analysis raise IndexError."""
+    poses = np.arange(1, 11, dtype=np.int64) * 10_000_000  # 10 poses, 10 ms apart
+    empty = np.zeros(0, dtype=np.int64)
+    recorded = RecordedRun(
+        pose_stamps=np.delete(poses, 4),  # the recorder lost pose 4, the one answered
+        pose_received=np.delete(poses, 4),
+        poses=np.zeros((9, 2)),
+        path_stamps=poses[4:5],
+        human_paths=[],
+        trajectory_stamps=poses[4:5],
+        trajectory_received=poses[4:5],
+        trajectories=[],
+        joint_stamps=empty,
+        joint_positions=np.zeros((0, 2)),
+        tasks=[],
+    )
+    no_path, no_trajectory = recorded.missing_updates(0.01, 1)
+    # Counted from the pose after it, whose stream starts there: the poses after that went unanswered.
+    np.testing.assert_array_equal(no_path, poses[6:])
+    assert no_trajectory.size == 0

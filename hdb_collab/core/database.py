@@ -43,10 +43,14 @@ class DatabaseConfig:
             raise ValueError(f"kmeans_restarts must be at least 1, got {self.kmeans_restarts}")
 
 
+STILL = 1e-9  # a column whose std is at most this times 1 + |its mean| does not move
+
+
 def constant_columns(states: np.ndarray) -> np.ndarray:
-    """Which columns of ``states`` ``(N, d)`` never change, ``(d,)`` bool: exactly, as a still
-    column's std is 0 or rounding noise."""
-    return ~(states != states[0]).any(axis=0)
+    """Which columns of ``states`` ``(N, d)`` never change, ``(d,)`` bool: up to rounding, as a still
+    column's std is 0 or rounding noise (1e-17 for a plane's height that a frame transform left one
+    ulp apart, and its velocities' likewise), not only when every value is the same."""
+    return states.std(axis=0) <= STILL * (1.0 + np.abs(states.mean(axis=0)))
 
 
 @dataclass(frozen=True)
@@ -54,8 +58,8 @@ class Scaler:
     """Per-dimension standardisation of human states: ``(x - mean) / scale``.
 
     A dimension constant over all samples keeps its raw units (scale 1): its std is rounding noise
-    (about 1e-15 of its value, not 0), and dividing by it would make a live state a micron off that
-    value millions of standard deviations away from every node.
+    (about 1e-15 of its value, not 0), and dividing by it would make a live state a micron (or, one
+    ulp apart, a nanometre) off that value millions of standard deviations away from every node.
     """
 
     mean: np.ndarray
@@ -65,7 +69,7 @@ class Scaler:
     def fit(cls, states: np.ndarray) -> Scaler:
         scale = states.std(axis=0)
         constant = constant_columns(states)
-        return cls(mean=states.mean(axis=0), scale=np.where(constant | (scale == 0), 1.0, scale))
+        return cls(mean=states.mean(axis=0), scale=np.where(constant, 1.0, scale))
 
     def transform(self, states: np.ndarray) -> np.ndarray:
         return (np.asarray(states, dtype=float) - self.mean) / self.scale

@@ -106,13 +106,22 @@ def test_max_levels_one_is_just_the_root(demos):
     np.testing.assert_allclose(db.levels[0].transitions, [[1.0]])
 
 
-def test_a_human_axis_constant_over_all_demonstrations_is_not_standardised_by_rounding_noise(demos):
-    """Its std is rounding noise (about 1e-15, not 0): standardised by it, a live state a micron off the
-    constant was 1e8 standard deviations from every node, and recognition answered from the wrong node."""
+@pytest.mark.parametrize(
+    "height",
+    [
+        lambda t: np.full(len(t), 0.3),
+        lambda t: (0.1 + t * 1e-3) + 0.2 - t * 1e-3,  # 0.3 up to one ulp, as a frame transform leaves it
+    ],
+    ids=["exactly", "up to rounding"],
+)
+def test_a_human_axis_constant_over_all_demonstrations_is_not_standardised_by_rounding_noise(demos, height):
+    """Its std is rounding noise (about 1e-15 or 1e-17, not 0): standardised by it, a live state a
+    micron off the constant was 1e8 standard deviations from every node (one ulp apart, a nanometre
+    off: 1e5), and recognition answered from the wrong node."""
     flat = [
         Demonstration.from_positions(
             d.name,
-            np.column_stack([d.human_positions[:, 0], np.full(len(d), 0.3)]),
+            np.column_stack([d.human_positions[:, 0], height(np.arange(len(d)) * d.period)]),
             d.robot_positions,
             d.period,
             d.human_axes,
@@ -121,7 +130,7 @@ def test_a_human_axis_constant_over_all_demonstrations_is_not_standardised_by_ro
         for d in demos
     ]
     db = HierarchicalDatabase(DatabaseConfig(min_node_size=10, max_levels=6)).fit(flat[:-1])
-    assert db.scaler.scale[2] == 1.0
+    assert db.scaler.scale[2] == db.scaler.scale[3] == 1.0  # the height and its velocity
     observed = flat[-1].human[40:44]
     off = observed.copy()
     off[:, 2] += 1e-6

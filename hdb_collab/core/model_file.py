@@ -17,7 +17,6 @@ import io
 import json
 import os
 import stat
-import tempfile
 import typing
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -25,6 +24,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from hdb_collab.core import cancel
+from hdb_collab.core.atomic import write_atomically
 from hdb_collab.core.demonstrations import first_repeated
 
 if TYPE_CHECKING:
@@ -182,32 +182,8 @@ def save(db: HierarchicalDatabase, path: str | Path) -> Path:
     header_bytes = np.frombuffer(json.dumps(header, sort_keys=True).encode(), dtype=np.uint8)
     if not path.parent.is_dir():
         raise ModelFileError(f"cannot write model {path}: folder {path.parent} does not exist")
-    handle = tempfile.NamedTemporaryFile(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp", delete=False)
-    try:
-        with handle:
-            np.savez(handle, **{HEADER: header_bytes}, **arrays)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(handle.name, path)
-    except BaseException:
-        Path(handle.name).unlink(missing_ok=True)
-        raise
-    _sync_folder(path.parent)
+    write_atomically(path, lambda handle: np.savez(handle, **{HEADER: header_bytes}, **arrays))
     return path
-
-
-def _sync_folder(folder: Path) -> None:
-    """Make the rename durable (POSIX); harmless where folders cannot be opened."""
-    try:
-        fd = os.open(folder, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
-    finally:
-        os.close(fd)
 
 
 def read_header(path: str | Path) -> dict:
@@ -229,13 +205,13 @@ def _read_open(path: Path, handle: typing.BinaryIO) -> tuple[dict, dict[str, np.
         raise ModelFileError(
             f"model file {path} holds pickled data; model files never contain pickles, refusing to load it"
         )
-    if magic[:2] != b"PK" and magic != b"\x93NUMPY":
+    if magic == b"\x93NUMPY":
+        raise ModelFileError(f"model file {path} is a bare .npy array, not an .npz model")
+    if magic[:2] != b"PK":
         raise ModelFileError(f"model file {path} is not an hdb_collab model: not an .npz archive (starts {magic!r})")
     arrays: dict[str, np.ndarray] = {}
     try:
         with np.load(handle, allow_pickle=False) as npz:
-            if not isinstance(npz, np.lib.npyio.NpzFile):
-                raise ModelFileError(f"model file {path} is a bare .npy array, not an .npz model")
             for name in npz.files:
                 try:
                     arrays[name] = npz[name]

@@ -6,13 +6,12 @@ import argparse
 import csv
 import io
 import json
-import os
 import re
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
+from hdb_collab.core.atomic import write_atomically
 from hdb_collab.evaluation.runner import Results
 from hdb_collab.evaluation.significance import SIGNIFICANCE, chance_lower_on, sign_flip_p_value
 
@@ -21,15 +20,8 @@ MULTI_FIELDS = ("task_true", "task_recognised", "mse_oracle")
 
 
 def _write_atomically(path: Path, text: str) -> None:
-    """Temporary file in the same folder, flushed, then renamed: never a half-written result."""
-    with tempfile.NamedTemporaryFile("w", dir=path.parent, prefix=f".{path.name}.", delete=False) as handle:
-        handle.write(text)
-        handle.flush()
-        os.fsync(handle.fileno())
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(handle.name, 0o666 & ~umask)  # a temporary file is private; a result is not
-    os.replace(handle.name, path)
+    """Never a half-written result (``atomic``)."""
+    write_atomically(path, lambda handle: handle.write(text.encode()))
 
 
 def write_results(results: Results, out: Path) -> tuple[Path, Path]:

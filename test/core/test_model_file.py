@@ -2,6 +2,7 @@ import io
 import json
 import os
 import re
+import stat
 import zipfile
 from pathlib import Path
 
@@ -302,6 +303,26 @@ def test_a_file_that_is_no_archive_is_named_as_such(tmp_path):
         HierarchicalDatabase.load(tmp_path / "empty.hdb")
     with pytest.raises(ModelFileError, match="not an .npz archive"):
         HierarchicalDatabase.load(tmp_path / "text.hdb")
+    np.save(tmp_path / "bare.npy", np.zeros(3))  # was "truncated or corrupt (TypeError: ...)"
+    with pytest.raises(ModelFileError, match=r"bare\.npy is a bare \.npy array, not an \.npz model"):
+        HierarchicalDatabase.load(tmp_path / "bare.npy")
+
+
+def test_a_saved_model_is_readable_as_the_umask_allows_and_a_replaced_one_keeps_its_mode(database, tmp_path):
+    """Renamed from a private temporary file, every model was mode 0600 whatever the umask: a node
+    running as another user (or in another container) could not read it."""
+    old = os.umask(0o022)
+    try:
+        new = database.save(tmp_path / "new.hdb")
+        assert stat.S_IMODE(new.stat().st_mode) == 0o644
+        new.chmod(0o640)  # the user's choice for that file
+        database.save(new)
+        assert stat.S_IMODE(new.stat().st_mode) == 0o640
+        os.umask(0o077)
+        assert stat.S_IMODE(database.save(tmp_path / "private.hdb").stat().st_mode) == 0o600
+    finally:
+        os.umask(old)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["new.hdb", "private.hdb"]
 
 
 def test_a_garbled_array_header_inside_a_valid_zip_is_refused(saved):

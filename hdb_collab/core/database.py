@@ -33,6 +33,20 @@ class DatabaseConfig:
     kmeans_restarts: int = 3
 
     def __post_init__(self) -> None:
+        # Whole numbers as ints (a numpy integer is taken as one): a float passed fit and save and was
+        # then refused by load, a numpy integer failed save's JSON.
+        for name in ("min_node_size", "max_levels", "seed", "kmeans_restarts"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+                raise ValueError(f"{name} must be an integer, got {value!r}")
+            object.__setattr__(self, name, int(value))
+        if isinstance(self.variability_threshold, bool) or not isinstance(
+            self.variability_threshold, (int, float, np.integer, np.floating)
+        ):
+            raise ValueError(f"variability_threshold must be a number, got {self.variability_threshold!r}")
+        object.__setattr__(self, "variability_threshold", float(self.variability_threshold))
+        if not 0 <= self.seed < 2**32:
+            raise ValueError(f"seed must be in [0, 2**32), as k-means takes it, got {self.seed}")
         if self.min_node_size < 2:
             raise ValueError(f"min_node_size must be at least 2, got {self.min_node_size}")
         if not 0.0 <= self.variability_threshold < 1.0:

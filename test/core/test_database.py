@@ -157,3 +157,27 @@ def test_an_empty_database_says_it_is_not_fitted(tmp_path):
             use()
     with pytest.raises(AttributeError, match="no attribute 'level'"):
         db.level  # noqa: B018 - a name the database never has is an ordinary AttributeError
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "message"),
+    [
+        ("min_node_size", 50.0, "min_node_size must be an integer, got 50.0"),  # fitted and saved, then refused by load
+        ("max_levels", True, "max_levels must be an integer, got True"),
+        ("seed", -1, r"seed must be in \[0, 2\*\*32\)"),  # was scikit-learn's error from inside fit
+        ("seed", 2**32, r"seed must be in \[0, 2\*\*32\)"),
+        ("variability_threshold", "0.1", "variability_threshold must be a number"),
+    ],
+)
+def test_a_config_value_of_the_wrong_type_or_range_is_refused_when_made(field, value, message):
+    with pytest.raises(ValueError, match=message):
+        DatabaseConfig(**{field: value})
+
+
+def test_a_config_of_numpy_numbers_fits_saves_and_loads_as_one_of_python_numbers(demos, tmp_path):
+    """np.int64(50) failed save with a bare TypeError (not JSON serializable)."""
+    config = DatabaseConfig(min_node_size=np.int64(50), max_levels=np.int32(3), variability_threshold=np.float32(0.25))
+    assert config == DatabaseConfig(min_node_size=50, max_levels=3, variability_threshold=float(np.float32(0.25)))
+    assert type(config.min_node_size) is int and type(config.variability_threshold) is float
+    saved = HierarchicalDatabase(config).fit(demos[:3]).save(tmp_path / "numpy.hdb")
+    assert HierarchicalDatabase.load(saved).config == config

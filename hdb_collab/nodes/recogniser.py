@@ -212,6 +212,8 @@ class RecogniserNode(Node):
         # starts and logs nothing more (a 4 GB file took 7.5 s to hash, and the process waited for it).
         self._stopping = threading.Event()
         self.loading: Future | None = None
+        self.loading_path: str | None = None
+        self._superseded = threading.Event()  # the load under way's: a newer request stops it
         self.inbox = PoseInbox()
         self.counts = dict.fromkeys(
             (
@@ -278,10 +280,13 @@ class RecogniserNode(Node):
         self.method_options = self.get_parameter("method_options").value
         self.max_pose_gap = self.get_parameter("max_pose_gap").value
         self.gate.max_cost = float(self.get_parameter("max_cost").value)
+        # A reload takes the model the node is moving to: reloading the one in use dropped a model
+        # announced just before (latched: never sent again), and during the first load nothing
+        # reloaded it, so it ran with the configuration it was asked for.
         if "model_path" in changed and self.get_parameter("model_path").value:
             self.request(self.get_parameter("model_path").value)
-        elif changed & RELOAD and self.model_in_use is not None:
-            self.request(self.model_in_use)
+        elif changed & RELOAD and (path := self.newest_requested()) is not None:
+            self.request(path)
         self.get_logger().info(f"parameters {sorted(changed)} changed")
 
     def robot_joints(self) -> list[str] | None:
@@ -299,13 +304,28 @@ class RecogniserNode(Node):
     # --- models -------------------------------------------------------------------------------
 
     def request(self, path: str, sha: str | None = None) -> None:
+        """Load ``path`` with the configuration as it is now; a load still under way is superseded."""
         with self._load_lock:
             if self._stopping.is_set():
                 return  # the node is being destroyed
             self.get_logger().info(f"loading model {path}")
+            self._superseded.set()  # a load under way stops at its next check (``cancel``), untaken
+            superseded = self._superseded = threading.Event()
             self.loading = self.loader.submit(
-                load_model, path, self.method, self.config, self.method_options, sha, self._stopping.is_set
+                load_model,
+                path,
+                self.method,
+                self.config,
+                self.method_options,
+                sha,
+                lambda: self._stopping.is_set() or superseded.is_set(),
             )
+            self.loading_path = path
+
+    def newest_requested(self) -> str | None:
+        """The model the node is moving to: the one loading, else the one in use."""
+        with self._load_lock:
+            return self.loading_path if self.loading is not None else self.model_in_use
 
     def on_model(self, msg: String) -> None:
         """Hand the announcement to the loader thread: hashing a large file takes long, and this thread
@@ -569,6 +589,8 @@ class RecogniserNode(Node):
             )
         if not self.worker.alive and self.worker.batches:
             return ERROR, "the recognition thread stopped"
+        if self.last_refusal:  # an announced model or a reload with new parameters could not be used
+            return WARN, f"using {self.model_in_use}, a newer model or configuration refused: {self.last_refusal}"
         return OK, f"using {self.model_in_use}"
 
     def starved_message(self) -> str:

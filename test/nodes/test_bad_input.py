@@ -21,7 +21,7 @@ from hdb_collab.core.cancel import Cancelled
 from hdb_collab.core.recognition import RecognitionConfig
 from hdb_collab.core.tracking import HDBTrackMethod
 from hdb_collab.datasets import load_pair
-from hdb_collab.nodes.common import spin
+from hdb_collab.nodes.common import OK, WARN, spin
 from hdb_collab.nodes.recogniser import RecogniserNode, load_model
 from hdb_collab.nodes.sim_robot import SimRobotNode
 from hdb_collab.nodes.synthesiser import SynthesiserNode
@@ -255,6 +255,29 @@ def answering_recogniser(context, tmp_path) -> RecogniserNode:
         context=context,
         parameter_overrides=[Parameter("model_path", value=str(tmp_path / "m.hdb")), Parameter("max_cost", value=0.0)],
     )
+
+
+def test_a_parameter_change_while_an_announced_model_loads_reloads_that_model_not_the_one_in_use(context, tmp_path):
+    """Reloading the model in use superseded the announced one's load: the node stayed on the old
+    model with /diagnostics OK, and the announcement, latched, was never sent again."""
+    node = answering_recogniser(context, tmp_path)
+    announced = HierarchicalDatabase(DatabaseConfig(min_node_size=10, max_levels=3)).fit(synthetic_demos(4))
+    announced.save(tmp_path / "announced.hdb")
+    try:
+        assert node.model_in_use == str(tmp_path / "m.hdb")
+        node.on_model(String(data=str(tmp_path / "announced.hdb")))
+        node.loader.submit(lambda: None).result(timeout=10)  # hashed, and its load asked for (one thread)
+        assert node.set_parameters([Parameter("window", value=5)])[0].successful
+        node.loading.result(timeout=10)
+        node.take_loaded()
+        assert node.model_in_use == str(tmp_path / "announced.hdb") and node.live.model.window == 5
+        assert node.level()[0] == OK
+        node.on_model(String(data=str(tmp_path / "missing.hdb")))  # refused: the one in use is kept, said
+        node.loader.submit(lambda: None).result(timeout=10)
+        level, message = node.level()
+        assert level == WARN and message.startswith(f"using {tmp_path / 'announced.hdb'}, a newer model or"), message
+    finally:
+        node.destroy_node()
 
 
 def test_an_answer_made_while_the_context_shuts_down_is_counted_unsent(tmp_path):

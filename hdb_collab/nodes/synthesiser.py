@@ -172,6 +172,7 @@ class SynthesiserNode(Node):
         self.published = self.rejected = self.malformed = self.too_old = self.clipped = self.joint_states_rejected = 0
         self.no_start: dict[str, int] = {}
         self.last_problem = ""
+        self.refusing = ""  # why the newest path had no start ("" once a trajectory went out)
         self.unnamed_warned: tuple[JointLimits | None, set[str]] = (None, set())  # the limits, joints said
         self.slot = LatestSlot()
         self.stage_times = StageTimes()  # of the trajectories published
@@ -299,7 +300,7 @@ class SynthesiserNode(Node):
 
     def refuse(self, reason: str, kind: str) -> None:
         self.no_start[kind] = self.no_start.get(kind, 0) + 1
-        self.last_problem = reason
+        self.last_problem = self.refusing = reason
         self.get_logger().warning(f"hdb/robot_path not synthesised: {reason}", throttle_duration_sec=THROTTLE)
 
     def synthesise(self, data: bytes) -> None:
@@ -360,6 +361,7 @@ class SynthesiserNode(Node):
             self, self.publisher, encode_joint_trajectory(stamp, msg.frame_id, names, times, positions, velocities)
         ):
             self.published += 1
+            self.refusing = ""
             computed = (time.monotonic_ns() - started) / 1e9
             self.stage_times.add(queue_wait=waited, compute=computed, in_node=waited + computed)
 
@@ -370,6 +372,8 @@ class SynthesiserNode(Node):
             state = f"newest {(now_ns(self) - newest) / NS:.2f} s ago"
         fresh = newest is not None and (now_ns(self) - newest) / NS <= self.max_age
         level, message = (OK, "synthesising") if fresh else (WARN, f"no trajectory from an unknown start: {state}")
+        if fresh and self.refusing:  # fresh joint states, but lacking the path's joints, NaN or unsafe
+            level, message = WARN, f"no trajectory from an unknown start: {self.refusing}"
         values = {
             "paths_received": self.slot.received,
             "trajectories_published": self.published,

@@ -218,6 +218,40 @@ def test_the_synthesiser_warns_once_of_a_path_joint_that_no_limit_names_until_th
         synthesiser.destroy_node()
 
 
+class Recorded:
+    """Stands in for a publisher: keeps what is published."""
+
+    def __init__(self):
+        self.messages = []
+
+    def publish(self, message):
+        self.messages.append(message)
+
+
+def test_the_synthesiser_warns_on_diagnostics_while_fresh_joint_states_give_no_start(context):
+    """Joint states lacking the path's joints (or NaN) refused every path while the status said OK."""
+    synthesiser = SynthesiserNode(start_worker=False, context=context)
+    synthesiser.diagnostics_pub = Recorded()
+    path = trajectory(["joint_1", "joint_2"], [0.0, 0.5, 1.0], np.array([[0.0, 0.0], [0.5, 0.5], [1.0, 0.0]]))
+
+    def status_after(joint_state: JointState):
+        synthesiser.on_joint_state(joint_state)
+        synthesiser.on_path(path)
+        assert synthesiser.worker.step()
+        synthesiser.publish_diagnostics()
+        (status,) = synthesiser.diagnostics_pub.messages[-1].status
+        return status.level, status.message
+
+    try:
+        level, message = status_after(JointState(name=["joint_1"], position=[0.0]))
+        assert level == WARN and message.startswith("no trajectory from an unknown start: joint_states does not give")
+        assert synthesiser.no_start == {"joints missing": 1}
+        assert status_after(JointState(name=["joint_1", "joint_2"], position=[0.0, 0.0])) == (OK, "synthesising")
+        assert synthesiser.published == 1
+    finally:
+        synthesiser.destroy_node()
+
+
 def test_a_joint_state_measured_long_ago_is_stale_however_late_it_arrives(context):
     synthesiser = SynthesiserNode(start_worker=False, context=context)
     path = trajectory(["joint_1", "joint_2"], [0.0, 0.5, 1.0], np.array([[0.0, 0.0], [1.0, 1.0], [2.0, 0.0]]))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import array
 import gc
 import os
 import re
@@ -231,6 +232,15 @@ def warn_unknown_parameters(node: Node, args: Sequence[str] | None = None) -> li
     return unknown
 
 
+def _by_content(value: object) -> object:
+    """A parameter value as compared: an array as a list of its items.
+
+    Over the parameter service a double array arrives as ``array.array('d', ...)``, which is never
+    equal to the list declared (``array('d', [0.0]) != [0.0]``).
+    """
+    return list(value) if isinstance(value, (list, tuple, array.array)) else value
+
+
 def guard_parameters(
     node: Node,
     names: Iterable[str],
@@ -244,8 +254,9 @@ def guard_parameters(
     ``ValueError`` with the reason when they are not usable: at start that ends the node (the
     reason is logged as fatal); at runtime the change is refused with that reason, through the
     parameter service, and nothing changes. ``static`` parameters only take effect at start: a
-    runtime change to them is refused. After an accepted change ``apply(checked, changed)`` is
-    called with what ``check`` returned and the names that changed.
+    runtime change to them is refused; setting the value they have is no change (arrays compared
+    item by item). After an accepted change ``apply(checked, changed)`` is called with what
+    ``check`` returned and the names that changed.
     """
     names, static = list(names), set(static)
 
@@ -256,7 +267,11 @@ def guard_parameters(
         proposed = {p.name: p.value for p in parameters if p.name in names}
         if not proposed:
             return SetParametersResult(successful=True)
-        fixed = sorted(name for name in proposed if name in static and proposed[name] != node.get_parameter(name).value)
+        fixed = sorted(
+            name
+            for name in proposed
+            if name in static and _by_content(proposed[name]) != _by_content(node.get_parameter(name).value)
+        )
         if fixed:
             reason = f"{', '.join(fixed)} only take(s) effect at start: restart {node.get_name()} to change it"
             node.get_logger().warning(f"parameter change refused: {reason}")

@@ -3,8 +3,10 @@
 A topic is subscribed when its first publisher appears, with the QoS its publishers offer
 (reliable / transient local only if all are), and the offered profiles go into the bag
 (metadata version 9). Messages are stored as received (serialised CDR), stamped with the
-receive time. Stops after ``--duration`` seconds or on Ctrl-C / SIGTERM, closing the bag: as every
-node, between two callbacks (``common.spin``), never in the middle of writing a message.
+receive time; under ``use_sim_time`` what arrives before the first ``/clock`` is not recorded
+(``RecordNode.on_message``). Stops after ``--duration`` seconds or on Ctrl-C / SIGTERM, closing
+the bag: as every node, between two callbacks (``common.spin``), never in the middle of writing a
+message.
 """
 
 from __future__ import annotations
@@ -27,20 +29,25 @@ from hdb_collab.nodes.replay import message_class
 class RecordNode(Node):
     def __init__(self, out: Path, topics: list[str], duration: float | None) -> None:
         super().__init__("hdb_record")
+        self.wanted = [self.resolve_topic_name(t) for t in topics]  # before the bag: a bad name leaves none
         self.writer = BagWriter(out)
-        self.wanted = [self.resolve_topic_name(t) for t in topics]
         self.subscriptions_ = {}
         self.count = 0
+        self.dropped = 0  # messages that came before the first /clock, not recorded
         self.deadline = None if duration is None else time.monotonic() + duration
         # On the steady clock, as --duration is: on the node's, under use_sim_time with no /clock, it
         # never fired, so no topic was subscribed and --duration never ended the recording.
         self.create_timer(0.05, self.discover, clock=Clock(clock_type=ClockType.STEADY_TIME))
-        self.discover()
+        self.subscribe()  # not discover(): a deadline raised here, before spin, left the bag unclosed
 
     def discover(self) -> None:
         """Subscribe to every wanted topic that now has publishers; stop at the deadline."""
         if self.deadline is not None and time.monotonic() >= self.deadline:
             raise SystemExit(0)
+        self.subscribe()
+
+    def subscribe(self) -> None:
+        """Subscribe to every wanted topic that now has publishers."""
         for name in self.wanted:
             if name in self.subscriptions_:
                 continue
@@ -62,7 +69,20 @@ class RecordNode(Node):
             self.get_logger().info(f"recording {name} ({msgtype})")
 
     def on_message(self, topic: str, data: bytes) -> None:
-        self.writer.write(topic, now_ns(self), data)
+        """Write one message, stamped now; under sim time with no /clock yet it is dropped and counted.
+
+        Stamped 0, it put 1.7e9 s of silence before the next message of a replay. Not waited for: the
+        clock is set by a /clock subscription this callback would hold up (one executor).
+        """
+        stamp = now_ns(self)
+        if stamp == 0 and self.get_clock().ros_time_is_active:
+            self.dropped += 1
+            self.get_logger().warning(
+                f"{topic}: a message not recorded: use_sim_time is true and no /clock came yet ({self.dropped} so far)",
+                throttle_duration_sec=THROTTLE,
+            )
+            return
+        self.writer.write(topic, stamp, data)
         self.count += 1
 
     def subscribed(self) -> list[str]:
@@ -70,17 +90,26 @@ class RecordNode(Node):
 
     def destroy_node(self) -> None:
         self.writer.close()
-        self.get_logger().info(f"wrote {self.count} messages on {self.subscribed()} to {self.writer.path}")
+        before = f" ({self.dropped} before the first /clock not recorded)" if self.dropped else ""
+        self.get_logger().info(f"wrote {self.count} messages on {self.subscribed()} to {self.writer.path}{before}")
         super().destroy_node()
 
 
-def main(args: list[str] | None = None) -> int:
-    argv = sys.argv if args is None else args
+def parse_options(argv: list[str]) -> argparse.Namespace:
+    """The command line (ROS arguments removed, the program name first), checked before any bag is made."""
     parser = argparse.ArgumentParser(prog="hdb_record", description=__doc__.splitlines()[0])
     parser.add_argument("out", type=Path, help="bag folder to create")
     parser.add_argument("--topics", nargs="+", required=True)
     parser.add_argument("--duration", type=float, help="seconds to record (default: until stopped)")
     options = parser.parse_args(remove_ros_args(argv)[1:])
+    if options.duration is not None and not options.duration > 0:
+        parser.error(f"--duration must be a positive number of seconds, got {options.duration}")
+    return options
+
+
+def main(args: list[str] | None = None) -> int:
+    argv = sys.argv if args is None else args
+    options = parse_options(argv)
     # rclpy's own Ctrl-C handler raised KeyboardInterrupt wherever the main thread was: inside the
     # bag writer it left a bag whose index or counts did not match its messages.
     return spin(lambda: RecordNode(options.out, options.topics, options.duration), args)

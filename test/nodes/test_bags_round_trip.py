@@ -16,6 +16,7 @@ from hdb_collab.bags import bag_folders, read_messages, read_topics
 from hdb_collab.live.conversions import NS, stamp_ns
 from hdb_collab.live.processes import node_command
 from hdb_collab.nodes.probe import GraphProbe
+from hdb_collab.nodes.record import parse_options as record_options
 from hdb_collab.nodes.replay import DEFAULT_CLOCK_RATE, parse_options
 from test.nodes.conftest import BAGS, wait_for_log
 
@@ -55,6 +56,29 @@ def test_a_restamped_replay_at_another_rate_is_stamped_when_it_is_published(grou
     # publish time, a little before it arrives (one offset for the bag ran 2 s ahead by the end).
     lag = np.array([m.timestamp - stamp_ns(m.decode().header.stamp) for m in got]) / NS
     assert lag.min() >= 0.0 and lag.max() < 0.5 and np.median(lag) < 0.05, (lag.min(), np.median(lag), lag.max())
+
+
+@pytest.mark.parametrize("duration", ["0", "-1", "nan"])
+def test_a_recording_of_no_positive_duration_is_refused_before_a_bag_is_made(duration, group, tmp_path, capsys):
+    """``--duration 0`` stopped the node inside its start, the bag open: it exited 0 and left an MCAP
+    file with no metadata.yaml."""
+    with pytest.raises(SystemExit):
+        record_options(["hdb_record", "out", "--topics", "/x", "--duration", duration])
+    assert "--duration must be a positive number of seconds" in capsys.readouterr().err
+    out = tmp_path / "run"
+    command = node_command("record", str(out), "--topics", "/human/pose", "--duration", duration)
+    group.start("hdb_record", command)
+    assert group.children["hdb_record"].wait(30) != 0, group.log("hdb_record")
+    assert "--duration must be a positive number of seconds" in group.log("hdb_record")
+    assert not out.exists()
+
+
+def test_a_short_recording_closes_its_bag(group, tmp_path):
+    """A deadline passed while the node was being made stopped it there, the bag never closed."""
+    out = tmp_path / "run"
+    assert group.run("hdb_record", node_command("record", str(out), "--topics", "/x", "--duration", "1e-9"), 30) == 0
+    assert "version: 9" in (out / "metadata.yaml").read_text()
+    assert read_messages(out) == []
 
 
 # hdb_record whose 100th message gets a SIGINT the moment the MCAP file has taken it, before the bag

@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+import array
 import re
 
 import pytest
+import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus
+from rclpy.parameter import Parameter
 
 from hdb_collab.live.processes import ProcessGroup, node_command, ros_domain
+from hdb_collab.nodes.sim_robot import SimRobotNode
 from test.nodes.conftest import BAGS, wait_for_log
 from test.reliability.driver import Driver
 
@@ -219,6 +223,24 @@ def test_invalid_parameters_at_runtime_are_refused_with_the_reason(running, tall
     wait_for_log(group, "hdb_sim_robot", "publishing joint_states at 50.0 Hz")
     for name in ("hdb_recogniser", "hdb_synthesiser", "hdb_sim_robot", "hdb_builder"):
         assert group.alive(name), group.log(name)
+
+
+def test_a_static_array_parameter_set_to_its_value_is_accepted_and_a_change_refused(domain, tally):
+    """Over the parameter service a double array arrives as ``array.array('d', ...)``, which compared
+    unequal to the list it was declared as: setting ``initial_positions`` unchanged was refused."""
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=domain)  # nothing is spun
+    robot = SimRobotNode(context=context, parameter_overrides=[Parameter("initial_positions", value=[0.5, -1.0])])
+    try:
+        for value in (array.array("d", [0.5, -1.0]), [0.5, -1.0]):
+            (result,) = robot.set_parameters([Parameter("initial_positions", value=value)])
+            assert result.successful, f"{value!r}: {result.reason}"
+        (result,) = robot.set_parameters([Parameter("initial_positions", value=array.array("d", [0.5, 1.0]))])
+        assert not result.successful and "initial_positions only take(s) effect at start" in result.reason
+        tally.bad_input("parameter at runtime: hdb_sim_robot initial_positions changed as an array")
+    finally:
+        robot.destroy_node()
+        rclpy.try_shutdown(context=context)
 
 
 def test_window_updates_that_keep_failing_turn_diagnostics_to_warn_until_one_succeeds(gshape, tmp_path, tally):

@@ -5,17 +5,7 @@ import rclpy
 from sensor_msgs.msg import JointState
 
 from hdb_collab.nodes.synthesiser import SynthesiserNode
-from test.nodes.test_bad_input import answering_recogniser, pose
-
-
-class Recorded:
-    """Stands in for a publisher: keeps what is published."""
-
-    def __init__(self):
-        self.messages = []
-
-    def publish(self, message):
-        self.messages.append(message)
+from test.nodes.test_bad_input import Recorded, answering_recogniser, pose
 
 
 def stage_values(node, name):

@@ -2,9 +2,10 @@
 
 A demonstration bag holds the human on a ``geometry_msgs/PoseStamped`` topic and the robot on a
 ``sensor_msgs/JointState`` topic. Each bag becomes one demonstration: the robot's joints (matched
-by name) are interpolated at the human stamps over the span both streams cover, then both are
-resampled to one period; a gap in either stream that would bridge a sample used over longer than
-``MAX_GAP_INTERVALS`` of its intervals (``MIN_GAP_BOUND`` s at least) refuses the bag instead.
+by name, each from the messages that carry it) are interpolated at the human stamps over the span
+both streams cover, then both are resampled to one period; a gap in either stream that would
+bridge a sample used over longer than ``MAX_GAP_INTERVALS`` of its intervals (``MIN_GAP_BOUND`` s
+at least) refuses the bag instead.
 Bags are written as ``ros2 bag`` of Jazzy writes them: metadata version 9, offered QoS per topic,
 zstd chunks in the MCAP file.
 """
@@ -97,7 +98,8 @@ def find_bag_folders(paths: Iterable[str | Path]) -> tuple[list[Path], dict[str,
     name order), or a folder of such task folders (``bags/handover``: ``chest``, ``bin``, ...).
 
     Returns the bags and, for every path that is not usable, why: missing, not a bag, a sub-folder
-    with MCAP files but no metadata, a bag given twice.
+    with MCAP files but no metadata, a task folder without bags (beside tasks with bags), a bag
+    given twice.
     """
     bags: list[Path] = []
     bad: dict[str, str] = {}
@@ -109,7 +111,7 @@ def find_bag_folders(paths: Iterable[str | Path]) -> tuple[list[Path], dict[str,
             bags.append(path)
         elif inner := _bags_in(path, bad):
             bags.extend(inner)
-        elif by_task := [bag for folder in _sub_folders(path) for bag in _bags_in(folder, bad)]:
+        elif by_task := _task_bags(path, bad):
             bags.extend(by_task)
         else:
             bad[str(path)] = (
@@ -125,7 +127,8 @@ def find_bag_folders(paths: Iterable[str | Path]) -> tuple[list[Path], dict[str,
 
 
 def _sub_folders(path: Path) -> list[Path]:
-    return sorted(p for p in path.iterdir() if p.is_dir()) if path.is_dir() else []
+    """The folders in ``path``, in name order; hidden ones (``.git``, an editor's) are no bag or task."""
+    return sorted(p for p in path.iterdir() if p.is_dir() and not p.name.startswith(".")) if path.is_dir() else []
 
 
 def _bags_in(folder: Path, bad: dict[str, str]) -> list[Path]:
@@ -138,6 +141,36 @@ def _bags_in(folder: Path, bad: dict[str, str]) -> list[Path]:
             if not is_bag(broken) and any(broken.glob("*.mcap")):
                 bad[str(broken)] = f"bag {broken} has MCAP files but no {METADATA}"
     return inner
+
+
+def _task_bags(path: Path, bad: dict[str, str]) -> list[Path]:
+    """The bags of every task folder in ``path``, tasks and bags in name order. When some task has
+    bags, each task folder without one goes into ``bad`` saying why (``_no_bags``): left out silently,
+    its task was missing from the model and nothing said so."""
+    found = {folder: _bags_in(folder, bad) for folder in _sub_folders(path)}
+    if not any(found.values()):
+        return []
+    for folder, inner in found.items():
+        if not inner:
+            _no_bags(folder, bad)
+    return [bag for inner in found.values() for bag in inner]
+
+
+def _no_bags(folder: Path, bad: dict[str, str]) -> None:
+    """Put the task ``folder``, which has no bag folder directly inside, into ``bad`` saying why, and
+    its sub-folders with MCAP files but no metadata (a recorder killed before writing it) as bad bags."""
+    folders = _sub_folders(folder)
+    broken = [p for p in folders if any(p.glob("*.mcap"))]  # none of them is a bag
+    deeper = [p for p in folders if any(is_bag(q) for q in _sub_folders(p))]
+    why = f"task folder {folder} has no bag folder (with {METADATA}) directly inside, so its task is left out"
+    if broken:
+        names = ", ".join(p.name for p in broken)
+        why += f": {len(broken)} sub-folder(s) with MCAP files but no {METADATA} ({names})"
+    if deeper:
+        why += f"{';' if broken else ':'} bag folders one level deeper, in {', '.join(p.name for p in deeper)}"
+    bad[str(folder)] = why
+    for p in broken:
+        bad[str(p)] = f"bag {p} has MCAP files but no {METADATA}"
 
 
 def bag_folders(paths: Iterable[str | Path]) -> list[Path]:
@@ -305,7 +338,7 @@ class RecordedDemonstration:
     joint_names: tuple[str, ...]
     source: Path
     frame_id: str = ""  # the frame of the human poses
-    all_joint_names: tuple[str, ...] = ()  # the joints of the bag's first robot message, in its order
+    all_joint_names: tuple[str, ...] = ()  # every joint the bag's robot messages name, in the order first named
     trimmed: tuple[int, int] = (0, 0)  # poses dropped at the start and at the end: the robot did not cover them
 
     @property
@@ -313,15 +346,19 @@ class RecordedDemonstration:
         return float(self.stamps[-1] - self.stamps[0]) / NS
 
 
-def _check_rising(bag: Path, topic: str, stamps: np.ndarray) -> None:
-    """Header stamps must rise strictly; the message names the first offending message."""
+def _check_rising(bag: Path, topic: str, stamps: np.ndarray, numbers: np.ndarray | None = None) -> None:
+    """Header stamps must rise strictly; the message names the first offending message.
+
+    ``numbers`` ``(len(stamps),)``: each stamp's message number on the topic (default: its index).
+    """
     steps = np.diff(stamps)
     if np.any(steps <= 0):
         k = int(np.flatnonzero(steps <= 0)[0]) + 1
+        number = np.arange(len(stamps)) if numbers is None else numbers
         how = "repeats the stamp of" if steps[k - 1] == 0 else "is stamped earlier than"
         raise BagError(
-            f"bag {bag}: header stamps on {topic} are out of order or repeated: message {k} "
-            f"({stamps[k] / NS:.9f} s) {how} message {k - 1} ({stamps[k - 1] / NS:.9f} s); "
+            f"bag {bag}: header stamps on {topic} are out of order or repeated: message {number[k]} "
+            f"({stamps[k] / NS:.9f} s) {how} message {number[k - 1]} ({stamps[k - 1] / NS:.9f} s); "
             f"{int(np.sum(steps <= 0))} such message(s)"
         )
 
@@ -331,23 +368,27 @@ def _covered_poses(
     human_topic: str,
     robot_topic: str,
     h_stamps: np.ndarray,
-    r_stamps: np.ndarray,
+    r_stamps: Sequence[np.ndarray],
     max_uncovered_share: float,
 ) -> slice:
-    """The poses the robot's stamps cover (within ``EDGE_HOLD_INTERVALS`` robot intervals), as a slice.
+    """The poses every robot series' stamps cover (each within ``EDGE_HOLD_INTERVALS`` of its own
+    intervals), as a slice; ``r_stamps``: one array of stamps per series (``_joint_series``).
 
     Raises ``BagError`` naming both topics and spans when fewer than 2 poses, or less than
     ``1 - max_uncovered_share`` of the poses' time span, are covered.
     """
-    hold = EDGE_HOLD_INTERVALS * float(np.median(np.diff(r_stamps)))
-    first = int(np.searchsorted(h_stamps, r_stamps[0] - hold, side="left"))
-    stop = int(np.searchsorted(h_stamps, r_stamps[-1] + hold, side="right"))
+    first, stop = 0, len(h_stamps)
+    for stamps in r_stamps:
+        hold = EDGE_HOLD_INTERVALS * float(np.median(np.diff(stamps)))
+        first = max(first, int(np.searchsorted(h_stamps, stamps[0] - hold, side="left")))
+        stop = min(stop, int(np.searchsorted(h_stamps, stamps[-1] + hold, side="right")))
+    r_first, r_last = max(int(s[0]) for s in r_stamps), min(int(s[-1]) for s in r_stamps)
     span = float(h_stamps[-1] - h_stamps[0])
     kept = float(h_stamps[stop - 1] - h_stamps[first]) if stop - first >= 2 else 0.0
     uncovered = 1.0 - kept / span
     if stop - first < 2 or uncovered > max_uncovered_share:
         raise BagError(
-            f"bag {bag}: the robot on {robot_topic} ({r_stamps[0] / NS:.3f}-{r_stamps[-1] / NS:.3f} s) does not "
+            f"bag {bag}: the robot on {robot_topic} ({r_first / NS:.3f}-{r_last / NS:.3f} s) does not "
             f"cover {uncovered:.1%} of the time span of {human_topic} ({h_stamps[0] / NS:.3f}-"
             f"{h_stamps[-1] / NS:.3f} s), more than the {max_uncovered_share:.1%} a demonstration may lose"
         )
@@ -389,6 +430,7 @@ def _check_gaps(
     max_stream_gap: float | None,
     used: np.ndarray | None = None,
     values: np.ndarray | None = None,
+    numbers: np.ndarray | None = None,
 ) -> None:
     """No gap between consecutive ``stamps`` may bridge a sample used further than the bound (``gap_bound``).
 
@@ -400,7 +442,8 @@ def _check_gaps(
     everywhere in ``span``): every gap within ``span`` counts in full. A gap whose end ``values``
     ``(len(stamps), J)`` are equal within ``STILL_TOLERANCE`` is bridged exactly and counts nothing,
     in a stream published on change (no two consecutive messages equal at its own pace).
-    The message names the first gap over the bound, from ``origin``.
+    The message names the first gap over the bound, from ``origin``, by the message numbers on the
+    topic (``numbers`` ``(len(stamps),)``; default: the stamps' indices).
     """
     steps = np.diff(stamps)
     bound, why = gap_bound(stamps, max_stream_gap)
@@ -422,6 +465,7 @@ def _check_gaps(
     if gaps.size == 0:
         return
     k = int(gaps[0])
+    number = np.arange(len(stamps)) if numbers is None else numbers
     edge = (
         f" (it reaches past the first or last pose kept: the poses in it are bridged as at the middle of a "
         f"{bridged[k] / NS:.3f} s gap)"
@@ -430,7 +474,7 @@ def _check_gaps(
     )
     more = f"; {gaps.size} gaps over the bound, the longest {steps[gaps].max() / NS:.3f} s" if gaps.size > 1 else ""
     raise BagError(
-        f"bag {bag}: {topic} has a gap of {steps[k] / NS:.3f} s between messages {k} and {k + 1}, "
+        f"bag {bag}: {topic} has a gap of {steps[k] / NS:.3f} s between messages {number[k]} and {number[k + 1]}, "
         f"{(stamps[k] - origin) / NS:.3f}-{(stamps[k + 1] - origin) / NS:.3f} s after the bag's first stamp"
         f"{edge}, longer than the bound of {bound / NS:.3f} s ({why}){more}: bridging it would invent a "
         "straight line nobody demonstrated"
@@ -463,6 +507,85 @@ def _decoded(bag: Path, topic: str, messages: list[BagMessage]) -> list[object]:
         raise BagError(f"bag {bag}: a message on {topic} cannot be decoded ({type(error).__name__}: {error})") from None
 
 
+@dataclass(frozen=True, eq=False)
+class _JointSeries:
+    """Wanted joints the same robot messages carry, read from those messages only: the joints'
+    ``columns`` among the wanted, the messages' ``numbers`` on the topic ``(M,)``, their header
+    ``stamps`` ``(M,)`` (ns), ``positions`` ``(M, j)`` and ``velocities`` ``(M, j)`` or ``None``."""
+
+    label: str  # the topic, and the joints when the wanted joints come in several series
+    columns: np.ndarray
+    numbers: np.ndarray
+    stamps: np.ndarray
+    positions: np.ndarray
+    velocities: np.ndarray | None
+
+
+def _joint_series(
+    topic: str, states: Sequence[object], stamps: np.ndarray, wanted: Sequence[str]
+) -> list[_JointSeries]:
+    """Each wanted joint's series from the messages that carry it, as the live nodes take each
+    joint's newest value from whichever message gave it (``hdb_collab.live.joint_states``): an arm's
+    and a gripper's driver often publish on one topic apart, each its own joints.
+
+    Joints carried by the same messages share a series: when every message carries every wanted
+    joint there is one, of every message, as the reader had before. Raises ``ConversionError``
+    naming a message that cannot be read (a joint named twice, values and names of different
+    counts), a wanted joint no message carries, or one in fewer than 2 messages.
+    """
+    column = {name: j for j, name in enumerate(wanted)}
+    carried = np.zeros((len(states), len(wanted)), dtype=bool)
+    positions, velocities = np.zeros(carried.shape), np.zeros(carried.shape)
+    with_velocity = np.ones(len(states), dtype=bool)
+    for k, state in enumerate(states):
+        present = [name for name in state.name if name in column]
+        columns = [column[name] for name in present]
+        try:
+            positions[k, columns] = joint_values(state.name, state.position, present, f"{topic} position")
+        except ConversionError as error:
+            raise ConversionError(f"message {k} ({stamps[k] / NS:.9f} s): {error}") from None
+        carried[k, columns] = True
+        with_velocity[k] = len(state.velocity) == len(state.name)
+        if with_velocity[k]:
+            velocities[k, columns] = joint_values(state.name, state.velocity, present, f"{topic} velocity")
+    missing = [name for j, name in enumerate(wanted) if not carried[:, j].any()]
+    if missing:
+        heard = list(dict.fromkeys(name for state in states for name in state.name))
+        raise ConversionError(f"joint(s) {missing} missing from every message on {topic} (has {heard})")
+    # A velocity the driver does not measure (none, or NaN) counts as none, as on the live side
+    # (``JointReading.velocities``: none unless every joint's is finite). Then every joint of the bag
+    # takes its velocity from differences of its positions (``resample``), never some joints or some
+    # messages only: one demonstration's velocities are all measured or all differenced, not mixed.
+    measured = bool(np.all(with_velocity[carried.any(axis=1)]) and np.all(np.isfinite(velocities[carried])))
+    groups: dict[bytes, list[int]] = {}
+    for j in range(len(wanted)):
+        groups.setdefault(carried[:, j].tobytes(), []).append(j)
+    series = []
+    for columns in groups.values():
+        rows, joints = np.flatnonzero(carried[:, columns[0]]), [wanted[j] for j in columns]
+        if len(rows) < 2:
+            raise ConversionError(f"joint(s) {joints} in {len(rows)} message(s) on {topic}, a demonstration needs 2")
+        series.append(
+            _JointSeries(
+                label=topic if len(groups) == 1 else f"{topic} (joint(s) {joints})",
+                columns=np.array(columns),
+                numbers=rows,
+                stamps=stamps[rows],
+                positions=positions[np.ix_(rows, columns)],
+                velocities=velocities[np.ix_(rows, columns)] if measured else None,
+            )
+        )
+    return series
+
+
+def _first_nonfinite(values: np.ndarray, numbers: np.ndarray | None = None) -> int | None:
+    """The number of the first message (row of ``values``; ``numbers`` maps rows) with a NaN or infinite value."""
+    rows = np.flatnonzero(~np.all(np.isfinite(values), axis=1))
+    if rows.size == 0:
+        return None
+    return int(rows[0] if numbers is None else numbers[rows[0]])
+
+
 def read_demonstration(
     bag: str | Path,
     human_topic: str = "/human/pose",
@@ -474,8 +597,11 @@ def read_demonstration(
 ) -> RecordedDemonstration:
     """Read one demonstration bag; the robot's joints are matched by name and interpolated at the human stamps.
 
-    ``joint_names`` empty: the joints of the first robot message, in its order. Velocities are
-    kept when every robot message has them for every joint. The two streams are aligned on the
+    ``joint_names`` empty: every joint the robot messages name, in the order first named. Each
+    joint is read from the messages that carry it (an arm and a gripper may publish apart;
+    ``_joint_series``), every check below applying to each joint's own stamps. Velocities are kept
+    when every robot message has finite ones for every wanted joint it carries; otherwise (none, or
+    NaN: not measured) they come from the positions. The two streams are aligned on the
     span both cover (``_covered_poses``): poses the robot's stamps do not cover are dropped, and
     more than ``max_uncovered_share`` of the poses' span dropped refuses the bag. Within that span,
     a gap between consecutive poses, or joint states around a pose kept, longer than
@@ -512,56 +638,53 @@ def read_demonstration(
     frames = sorted({p.header.frame_id for p in poses})
     if len(frames) > 1:
         raise BagError(f"bag {bag}: the poses on {human_topic} are in several frames {frames}")
-    names = tuple(joint_names) or tuple(states[0].name)
+    heard = tuple(dict.fromkeys(name for state in states for name in state.name))  # in the order first named
+    names = tuple(joint_names) or heard
     if not names:
-        raise BagError(f"bag {bag}: the first message on {robot_topic} names no joints; set joint_names")
+        raise BagError(f"bag {bag}: no message on {robot_topic} names a joint; set joint_names")
     try:
         h_stamps = np.array([stamp_ns(p.header.stamp) for p in poses], dtype=np.int64)
         human = np.array([pose_position(p, axes) for p in poses])
         r_stamps = np.array([stamp_ns(s.header.stamp) for s in states], dtype=np.int64)
-        robot = np.empty((len(states), len(names)))
-        for k, s in enumerate(states):
-            try:
-                robot[k] = joint_values(s.name, s.position, names, f"{robot_topic} position")
-            except ConversionError as error:
-                raise ConversionError(f"message {k} ({stamp_ns(s.header.stamp) / NS:.9f} s): {error}") from None
-        with_velocity = all(len(s.velocity) == len(s.name) for s in states)
-        velocity = (
-            np.array([joint_values(s.name, s.velocity, names, f"{robot_topic} velocity") for s in states])
-            if with_velocity
-            else None
-        )
+        series = _joint_series(robot_topic, states, r_stamps, names)
     except ConversionError as error:
         raise BagError(f"bag {bag}: {error}") from error
-    streams = [(human_topic, human, "values"), (robot_topic, robot, "values"), (robot_topic, velocity, "velocities")]
-    for topic, values, which in streams:
-        if values is not None and not np.all(np.isfinite(values)):
-            k = int(np.flatnonzero(~np.all(np.isfinite(values), axis=1))[0])
-            raise BagError(f"bag {bag}: message {k} on {topic} has NaN or infinite {which}")
-    for topic, stamps in ((human_topic, h_stamps), (robot_topic, r_stamps)):
-        _check_rising(bag, topic, stamps)
-    covered = _covered_poses(bag, human_topic, robot_topic, h_stamps, r_stamps, max_uncovered_share)
-    span, origin = (int(h_stamps[covered.start]), int(h_stamps[covered.stop - 1])), int(min(h_stamps[0], r_stamps[0]))
+    robot_bad = [k for s in series if (k := _first_nonfinite(s.positions, s.numbers)) is not None]
+    for topic, k in ((human_topic, _first_nonfinite(human)), (robot_topic, min(robot_bad, default=None))):
+        if k is not None:
+            raise BagError(f"bag {bag}: message {k} on {topic} has NaN or infinite values")
+    _check_rising(bag, human_topic, h_stamps)
+    for s in series:
+        _check_rising(bag, s.label, s.stamps, s.numbers)
+    covered = _covered_poses(bag, human_topic, robot_topic, h_stamps, [s.stamps for s in series], max_uncovered_share)
+    span = (int(h_stamps[covered.start]), int(h_stamps[covered.stop - 1]))
+    origin = int(min(h_stamps[0], r_stamps.min()))
     _check_gaps(bag, human_topic, h_stamps, span, origin, max_stream_gap)
-    _check_gaps(bag, robot_topic, r_stamps, span, origin, max_stream_gap, h_stamps[covered], robot)
+    for s in series:
+        _check_gaps(bag, s.label, s.stamps, span, origin, max_stream_gap, h_stamps[covered], s.positions, s.numbers)
     trimmed = (covered.start, len(h_stamps) - covered.stop)
     h_stamps, human = h_stamps[covered], human[covered]
 
-    def at_human(values: np.ndarray) -> np.ndarray:
-        t, tr = (h_stamps - h_stamps[0]).astype(float), (r_stamps - h_stamps[0]).astype(float)
-        return np.stack([np.interp(t, tr, column) for column in values.T], axis=1)
-
+    # Each joint interpolated at the poses from its own series' stamps.
+    t = (h_stamps - h_stamps[0]).astype(float)
+    robot = np.empty((len(h_stamps), len(names)))
+    velocity = None if series[0].velocities is None else np.empty_like(robot)  # all series have them, or none
+    for s in series:
+        tr = (s.stamps - h_stamps[0]).astype(float)
+        robot[:, s.columns] = np.stack([np.interp(t, tr, column) for column in s.positions.T], axis=1)
+        if velocity is not None:
+            velocity[:, s.columns] = np.stack([np.interp(t, tr, column) for column in s.velocities.T], axis=1)
     return RecordedDemonstration(
         name=bag.name,
         stamps=h_stamps,
         human=human,
-        robot=at_human(robot),
-        robot_velocities=None if velocity is None else at_human(velocity),
+        robot=robot,
+        robot_velocities=velocity,
         human_axes=axes,
         joint_names=names,
         source=bag,
         frame_id=frames[0],
-        all_joint_names=tuple(states[0].name),
+        all_joint_names=heard,
         trimmed=trimmed,
     )
 

@@ -207,6 +207,11 @@ class BuilderNode(Node):
             log.warning(f"{summary}: building from the {len(demos)} good bags only")
         elif len(demos) < 1:
             raise BuildError(f"no demonstration bags found in {self.demonstrations}: {kept}")
+        elif len(demos) < MIN_GOOD_BAGS:
+            # As with bad bags beside it: a model of one demonstration has no variation to learn,
+            # and the recogniser's ip_mixture refuses it.
+            found_in = f"only {len(demos)} demonstration bag in {self.demonstrations}"
+            raise BuildError(f"{found_in}, at least {MIN_GOOD_BAGS} are needed: {kept}")
         log.info(
             f"{len(demos)} demonstrations, {sum(len(d) for d in demos)} samples at {demos[0].period * 1e3:.3f} ms, "
             f"human frame {found.frame_id!r}"

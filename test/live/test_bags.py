@@ -84,6 +84,35 @@ def test_a_folder_of_task_folders_gives_every_task_s_bags(demo_bags, tmp_path):
     assert [(d.task, d.name) for d in read] == [("place", "demo_1"), ("reach", "demo_0"), ("reach", "demo_2")]
 
 
+def test_a_task_folder_without_bags_beside_tasks_with_bags_is_reported_not_skipped(demo_bags, tmp_path):
+    """A task folder with no bag folder directly inside was skipped silently: the model was built
+    without that task and nothing said so."""
+    folder, demos = demo_bags
+    tasks = tmp_path / "tasks"
+    bags.write_demonstration_bag(tasks / "reach" / "demo_0", demos[0], START)
+    bags.write_demonstration_bag(tasks / "reach" / "demo_1", demos[1], START + 100 * 10**9)
+    bags.write_demonstration_bag(tasks / "place" / "monday" / "demo_2", demos[2], START)  # one level deeper
+    for killed in ("demo_3", "demo_4"):  # a recorder killed before it wrote metadata.yaml
+        (tasks / "wave" / killed).mkdir(parents=True)
+        (tasks / "wave" / killed / f"{killed}_0.mcap").write_bytes(b"")
+    (tasks / "empty").mkdir()
+    found, bad = bags.find_bag_folders([tasks])
+    assert [(b.parent.name, b.name) for b in found] == [("reach", "demo_0"), ("reach", "demo_1")]
+    left_out = "has no bag folder (with metadata.yaml) directly inside, so its task is left out"
+    assert bad == {
+        str(tasks / "empty"): f"task folder {tasks / 'empty'} {left_out}",
+        str(tasks / "place"): f"task folder {tasks / 'place'} {left_out}: bag folders one level deeper, in monday",
+        str(tasks / "wave"): f"task folder {tasks / 'wave'} {left_out}: 2 sub-folder(s) with MCAP files but no "
+        "metadata.yaml (demo_3, demo_4)",
+        str(tasks / "wave" / "demo_3"): f"bag {tasks / 'wave' / 'demo_3'} has MCAP files but no metadata.yaml",
+        str(tasks / "wave" / "demo_4"): f"bag {tasks / 'wave' / 'demo_4'} has MCAP files but no metadata.yaml",
+    }
+    found = bags.read_demonstration_bags([tasks])  # what the builder reports and builds from
+    assert [d.name for d in found.demonstrations] == ["demo_0", "demo_1"] and found.bad == bad
+    with pytest.raises(BagError, match="5 bad bags"):
+        bags.demonstrations_from_bags([tasks])
+
+
 def test_a_given_sample_period_resamples_every_demonstration(demo_bags):
     folder, demos = demo_bags
     read, _ = bags.demonstrations_from_bags([folder / "demo_1"], sample_period=0.02)
@@ -491,13 +520,176 @@ def test_a_stale_first_joint_state_grazing_the_first_pose_costs_what_it_does_to_
         bags.read_demonstration(write_streams(tmp_path / "late", POSES, late, np.vstack([[0, 0], moving(late[1:])])))
 
 
-def test_a_nan_joint_velocity_is_refused_naming_the_message(tmp_path):
-    """It used to pass the reader and be refused after resampling, naming a resampled sample."""
+def test_a_non_finite_joint_velocity_falls_back_to_the_positions_differences(tmp_path):
+    """A driver that does not measure a velocity sends NaN: the live nodes take it as none, the bag
+    reader refused the whole bag ("message 700 on /joint_states has NaN or infinite velocities")."""
     velocities = np.column_stack([np.cos(ROBOT), -np.sin(ROBOT)])
     good = bags.read_demonstration(write_streams(tmp_path / "good", POSES, ROBOT, moving(ROBOT), velocities))
     np.testing.assert_allclose(good.robot_velocities[:, 0], np.cos((good.stamps - START) / 1e9), atol=1e-6)
-    velocities[700, 1] = np.nan
+    without_velocities = bags.read_demonstration(write_streams(tmp_path / "none", POSES, ROBOT, moving(ROBOT)))
+    assert without_velocities.robot_velocities is None
+    nan_once, inf_once, nan_throughout = velocities.copy(), velocities.copy(), np.full_like(velocities, np.nan)
+    nan_once[700, 1], inf_once[3, 0] = np.nan, np.inf
+    for name, sent in (("nan_once", nan_once), ("inf_once", inf_once), ("nan_throughout", nan_throughout)):
+        bag = write_streams(tmp_path / name, POSES, ROBOT, moving(ROBOT), sent)
+        recorded = bags.read_demonstration(bag)
+        assert recorded.robot_velocities is None, name  # every joint's, not only the one with the NaN
+        np.testing.assert_array_equal(recorded.robot, without_velocities.robot)
+        (demo,), _ = bags.demonstrations_from_bags([bag])
+        np.testing.assert_array_equal(demo.robot, bags.resample(without_velocities, demo.period).robot)
+        assert np.all(np.isfinite(demo.robot))
+    # A NaN or infinite position is still refused, naming the message.
+    for name, value in (("nan_position", np.nan), ("inf_position", -np.inf)):
+        positions = moving(ROBOT)
+        positions[700, 1] = value
+        with pytest.raises(BagError, match=rf"bag .*{name}: message 700 on /joint_states has NaN or infinite values"):
+            bags.read_demonstration(write_streams(tmp_path / name, POSES, ROBOT, positions, velocities))
+
+
+def write_publishers(path: Path, pose_times, publishers) -> Path:
+    """A bag with poses (x = sin t) at ``pose_times`` and, on ``/joint_states``, the messages of every
+    publisher ``(names, times, positions (len(times), len(names)), velocities or None)`` (times in
+    seconds from ``START``), merged in stamp order, as an arm's and a gripper's driver publish."""
+    store = bags.typestore().types
+    Time, Header = store["builtin_interfaces/msg/Time"], store["std_msgs/msg/Header"]  # noqa: N806
+    Point, Quaternion, Pose = (store[f"geometry_msgs/msg/{n}"] for n in ("Point", "Quaternion", "Pose"))  # noqa: N806
+    PoseStamped, JointState = store[bags.POSE], store[bags.JOINT_STATE]  # noqa: N806
+
+    def header(ns: int, frame: str) -> object:
+        return Header(stamp=Time(sec=ns // 10**9, nanosec=ns % 10**9), frame_id=frame)
+
+    events = [(START + round(t * 1e9), -1, i) for i, t in enumerate(pose_times)]
+    events += [
+        (START + round(t * 1e9), p, i) for p, (_, times, _, _) in enumerate(publishers) for i, t in enumerate(times)
+    ]
+    with BagWriter(path) as writer:
+        writer.add_topic(Topic("/human/pose", bags.POSE, (make_qos(),)))
+        writer.add_topic(Topic("/joint_states", bags.JOINT_STATE, (make_qos(),)))
+        for stamp, publisher, i in sorted(events):
+            if publisher >= 0:
+                names, _, positions, velocities = publishers[publisher]
+                velocity = np.zeros(0) if velocities is None else np.asarray(velocities[i], dtype=float)
+                state = JointState(
+                    header(stamp, ""), list(names), np.asarray(positions[i], float), velocity, np.zeros(0)
+                )
+                writer.write_message("/joint_states", stamp, state)
+            else:
+                position = Point(x=float(np.sin(pose_times[i])), y=0.0, z=0.0)
+                writer.write_message(
+                    "/human/pose", stamp, PoseStamped(header(stamp, "world"), Pose(position, Quaternion(0, 0, 0, 1)))
+                )
+    return path
+
+
+ARM = np.arange(0, 4.0, 0.002)  # the arm's driver at 500 Hz
+GRIPPER = np.arange(0.0005, 4.0, 0.02)  # the gripper's at 50 Hz, on its own clock ticks
+
+
+def arm(times, velocities: bool = True) -> tuple:
+    return ("j1", "j2"), times, moving(times), np.column_stack([np.cos(times), -np.sin(times)]) if velocities else None
+
+
+def gripper(times, velocities: bool = True) -> tuple:
+    return ("finger",), times, 0.04 * np.sin(times)[:, None], 0.04 * np.cos(times)[:, None] if velocities else None
+
+
+def test_an_arm_and_a_gripper_publishing_joint_states_apart_are_read_joint_by_joint(tmp_path):
+    """Every message had to carry every joint: a robot whose arm and gripper publish on /joint_states
+    apart was refused (``joint(s) ['finger'] missing``), as the live nodes already read it."""
+    bag = write_publishers(tmp_path / "split", POSES, [arm(ARM), gripper(GRIPPER)])
+    recorded = bags.read_demonstration(bag)
+    assert recorded.joint_names == recorded.all_joint_names == ("j1", "j2", "finger")  # the order first named
+    t = (recorded.stamps - START) / 1e9
+    want = np.column_stack([np.interp(t, ARM, np.sin(ARM)), np.interp(t, ARM, np.cos(ARM))])
+    np.testing.assert_allclose(recorded.robot[:, :2], want, atol=1e-12)  # each joint from its own messages' stamps
+    # The gripper's held for the poses before its first message and after its last (within one of its intervals).
+    np.testing.assert_allclose(recorded.robot[:, 2], np.interp(t, GRIPPER, 0.04 * np.sin(GRIPPER)), atol=1e-12)
+    np.testing.assert_allclose(
+        recorded.robot_velocities[:, 2], np.interp(t, GRIPPER, 0.04 * np.cos(GRIPPER)), atol=1e-12
+    )
+    # Named in another order (or some of them only): each by name.
+    reordered = bags.read_demonstration(bag, joint_names=["finger", "j2"])
+    np.testing.assert_array_equal(reordered.robot, recorded.robot[:, [2, 1]])
+    # The same stamp from both drivers at once (one clock tick): each joint's stamps still rise.
+    both = write_publishers(tmp_path / "same_tick", POSES, [arm(ARM), gripper(ARM[::10])])
+    ticks = ARM[::10]
+    np.testing.assert_allclose(
+        bags.read_demonstration(both).robot[:, 2], np.interp(t, ticks, 0.04 * np.sin(ticks)), atol=1e-12
+    )
+    # Velocities from one driver only: none are kept, every joint's come from its positions.
+    assert (
+        bags.read_demonstration(
+            write_publishers(tmp_path / "part", POSES, [arm(ARM), gripper(GRIPPER, False)])
+        ).robot_velocities
+        is None
+    )
+    (demo,), _ = bags.demonstrations_from_bags([bag])
+    assert demo.joint_names == ("j1", "j2", "finger") and np.all(np.isfinite(demo.robot))
+
+
+def test_bags_whose_messages_carry_every_joint_read_as_before(tmp_path):
+    """One series of all joints: the joints interpolated at the poses exactly as the reader did."""
+    velocities = np.column_stack([np.cos(ROBOT), -np.sin(ROBOT)])
+    recorded = bags.read_demonstration(write_streams(tmp_path / "one", POSES, ROBOT, moving(ROBOT), velocities))
+    stamps = START + np.round(ROBOT * 1e9).astype(np.int64)
+    t, tr = (recorded.stamps - recorded.stamps[0]).astype(float), (stamps - recorded.stamps[0]).astype(float)
+    np.testing.assert_array_equal(recorded.robot, np.stack([np.interp(t, tr, c) for c in moving(ROBOT).T], axis=1))
+    np.testing.assert_array_equal(
+        recorded.robot_velocities, np.stack([np.interp(t, tr, c) for c in velocities.T], axis=1)
+    )
+
+
+def test_each_joint_s_own_messages_are_checked_and_the_joint_named(tmp_path):
+    """Stamps, gaps, coverage and values are checked on the messages that carry each joint."""
+
+    def read(name: str, *publishers) -> None:
+        bags.read_demonstration(write_publishers(tmp_path / name, POSES, list(publishers)))
+
     with pytest.raises(
-        BagError, match=r"bag .*nan_velocity: message 700 on /joint_states has NaN or infinite velocities"
+        BagError,
+        match=r"bag .*nothing: joint\(s\) \['wrist'\] missing from every message on /joint_states "
+        r"\(has \['j1', 'j2', 'finger'\]\)",
     ):
-        bags.read_demonstration(write_streams(tmp_path / "nan_velocity", POSES, ROBOT, moving(ROBOT), velocities))
+        bags.read_demonstration(
+            write_publishers(tmp_path / "nothing", POSES, [arm(ARM), gripper(GRIPPER)]), joint_names=["j1", "wrist"]
+        )
+    # The gripper (its message k the 11 k + 1st on the topic) stalls for 0.5 s while the arm goes on.
+    stalled = GRIPPER[(GRIPPER < 1.0) | (GRIPPER > 1.5)]
+    with pytest.raises(
+        BagError,
+        match=r"/joint_states \(joint\(s\) \['finger'\]\) has a gap of 0\.520 s between messages 540 and 801, "
+        r"0\.9\d\d-1\.5\d\d s after the bag's first stamp, longer than the bound of 0\.210 s",
+    ):
+        read("gripper_stall", arm(ARM), gripper(stalled))
+    # The gripper's driver started late: its joint does not cover the poses, though the arm does.
+    with pytest.raises(BagError, match=r"the robot on /joint_states \(1700000001\.00\d-.* does not cover 2\d\.\d% of"):
+        read("gripper_late", arm(ARM), gripper(GRIPPER[GRIPPER >= 1.0]))
+    # A gripper stamp repeated: its message named by its number on the topic.
+    repeated = GRIPPER.copy()
+    repeated[50] = repeated[49]
+    with pytest.raises(
+        BagError,
+        match=r"header stamps on /joint_states \(joint\(s\) \['finger'\]\) are out of order or repeated: "
+        r"message 541 .* repeats the stamp of message 540",
+    ):
+        read("gripper_repeated", arm(ARM), gripper(repeated))
+    names, times, positions, velocities = gripper(GRIPPER)
+    positions = positions.copy()
+    positions[50, 0] = np.nan
+    with pytest.raises(BagError, match=r"message 551 on /joint_states has NaN or infinite values"):
+        read("gripper_nan", arm(ARM), (names, times, positions, velocities))
+    with pytest.raises(
+        BagError, match=r"joint\(s\) \['finger'\] in 1 message\(s\) on /joint_states, a demonstration needs 2"
+    ):
+        read("gripper_once", arm(ARM), gripper(GRIPPER[:1]))
+
+
+def test_a_hidden_folder_beside_task_folders_is_no_task(demo_bags, tmp_path):
+    """Every sub-folder of a folder of tasks counts as a task, and one without bags is reported: a
+    hidden one (a checkout's .git, an editor's) is neither."""
+    _, demos = demo_bags
+    for k, task in enumerate(("reach", "wave")):
+        bags.write_demonstration_bag(tmp_path / "tasks" / task / "demo_0", demos[k], START)
+    (tmp_path / "tasks" / ".git" / "objects").mkdir(parents=True)
+    found, bad = bags.find_bag_folders([tmp_path / "tasks"])
+    assert [b.parent.name for b in found] == ["reach", "wave"] and bad == {}

@@ -113,6 +113,24 @@ def test_fewer_than_two_good_bags_build_nothing_and_the_previous_model_is_kept(b
     assert read_header(out)["demo_names"] == [b.name for b in GOOD[:2]]
 
 
+def test_a_single_good_bag_and_no_bad_one_builds_nothing_either(group, tmp_path, tally):
+    """MIN_GOOD_BAGS held only when some bag was bad: one good bag alone was built into a model of
+    one demonstration, which the recogniser's ip_mixture refuses."""
+    out, before = previous_model(tmp_path)
+    one = copied(GOOD[0], tmp_path / "one" / GOOD[0].name)
+    for name, given in (("hdb_builder", one), ("hdb_builder_folder", one.parent)):  # the bag, or its folder
+        with pytest.raises(ProcessError, match="exited with 1"):
+            group.run(name, builder("-p", f"demonstrations:=[{given}]", "-p", f"output:={out}"), 180)
+        log = log_of(group, name)
+        assert re.search(
+            rf"only 1 demonstration bag in \['{given}'\], at least 2 are needed: the previous model is left as it was",
+            log,
+        ), log
+        assert "bad bag" not in log, log
+    tally.bad_input("builder: a single bag, none bad")
+    tally.lost("previous model after a one-bag build", int(out.read_bytes() != before))
+
+
 def test_max_uncovered_share_sets_how_much_of_a_bag_the_robot_may_miss(bag_set, group, tmp_path, tally):
     """The bag whose joint states start 30 % late is refused at the default 0.1 and read at 0.5,
     its poses before the robot's first joint state left out and logged."""

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+import numpy as np
+
 from hdb_collab.core.demonstrations import Demonstration, DemonstrationError, first_repeated
 from hdb_collab.datasets import handover, lasa
 
@@ -38,4 +40,14 @@ def load_tasks(specs: Sequence[str], timing: str = "recorded") -> list[Demonstra
     )
     if (repeated := first_repeated(demo.name for demo in demos)) is not None:
         raise DemonstrationError(f"specs {list(specs)} hold demonstration {repeated!r} more than once")
+    # Two tasks of one person's movement ("X:Y" and "X:Z", or a pair and its "@coupled" variant): the
+    # task cannot be told from the person, and a left-out demonstration's twin stayed in training.
+    seen: dict[bytes, str] = {}
+    for demo in demos:
+        movement = np.ascontiguousarray(demo.human_positions).tobytes()
+        if (twin := seen.setdefault(movement, demo.name)) != demo.name:
+            raise DemonstrationError(
+                f"specs {list(specs)}: {twin} and {demo.name} have the same human movement; tasks in one "
+                "database must differ in what the person does"
+            )
     return demos

@@ -82,6 +82,11 @@ def test_a_pair_given_twice_is_refused_and_a_spaced_spec_is_its_own_task():
         EvaluationConfig(pairs=("GShape:JShape", " GShape : JShape"))
     with pytest.raises(DemonstrationError, match="'handover:chest#0' more than once"):
         load_tasks(["handover:all", "handover:chest"])
+    # One person's movement in two tasks: a left-out GShape:JShape demo's twin, GShape:Worm's, was
+    # in training, and the task could not be told from the person.
+    for twins in (["GShape:JShape", "GShape:Worm"], ["GShape:JShape", "GShape:JShape@coupled"]):
+        with pytest.raises(DemonstrationError, match=r"GShape:JShape#0 and \S+ have the same human movement"):
+            load_tasks(twins)
     config = EvaluationConfig(pairs=("GShape: JShape", PAIRS[1]), conditions=(10,), methods=("mean",), multi=True)
     assert config.pairs == tuple(PAIRS)
     runs, _ = run_fold(FoldTask(config, config.pairs[0], 3, {"mean": lambda: make_method("mean")}))

@@ -276,12 +276,18 @@ def method_arguments(name: str, options: Sequence[str]) -> dict[str, object]:
             arguments[group] = dataclasses.replace(defaults.get(groups[group], groups[group]()), **values)
         except (TypeError, ValueError) as error:
             raise ValueError(f"{name} options {sorted(values)}: {error}") from None
-    plain_set = sorted(key for key in arguments if key in plain)
-    if plain_set:  # a constructor argument is validated by the constructor: build one now, not in a worker later
-        try:
-            make_method(name, **arguments)
-        except (TypeError, ValueError) as error:
-            raise ValueError(f"{name} options {plain_set}: {error}") from None
+    if not arguments:
+        return arguments
+    # Built now, not in a worker later: a constructor validates its arguments, and a variant that
+    # fixes a setting (``hdb_track_no_human``'s ``use_human``) would override the option unsaid.
+    try:
+        built = make_method(name, **arguments)
+    except (TypeError, ValueError) as error:
+        raise ValueError(f"{name} options {sorted(arguments)}: {error}") from None
+    for group, values in fields.items():
+        made = next((v for v in vars(built).values() if isinstance(v, groups[group])), None)
+        if made is not None and (fixed := sorted(f for f, value in values.items() if getattr(made, f) != value)):
+            raise ValueError(f"{name} fixes {', '.join(fixed)}: an option cannot set it")
     return arguments
 
 

@@ -85,6 +85,9 @@ def test_method_options_set_hyper_parameters_and_keep_the_other_defaults():
     assert (database.min_node_size, database.max_levels) == (50, make_method("hdb_track").database_config.max_levels)
     assert make_method("hdb_track", **arguments).config.blend_tasks == 1
     assert method_arguments("hdb_track_no_human", ["blend_tasks=2"])["tracking"].use_human is False
+    with pytest.raises(ValueError, match="hdb_track_no_human fixes use_human: an option cannot set it"):
+        method_arguments("hdb_track_no_human", ["use_human=True"])  # was accepted, and then overridden
+    assert method_arguments("hdb_track_no_human", ["use_human=False"])["tracking"].use_human is False
     assert method_arguments("ip", ["n_basis=10"]) == {"config": IPConfig(n_basis=10)}
     assert method_arguments("ip_mixture", ["selection_noise=0.3"]) == {"selection_noise": 0.3}
     assert method_arguments("hdb", ["recognition.window=6", "solver=exhaustive"])["recognition"].solver == "exhaustive"

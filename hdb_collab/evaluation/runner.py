@@ -58,7 +58,7 @@ class EvaluationConfig:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "pairs", tuple(task_label(pair) for pair in self.pairs))
-        object.__setattr__(self, "conditions", tuple(self.conditions))
+        object.__setattr__(self, "conditions", tuple(sorted(self.conditions)))  # figures read them in order
         object.__setattr__(self, "methods", tuple(self.methods))
         if not self.pairs or not self.methods or not self.conditions:
             raise ValueError("pairs, methods and conditions must not be empty")

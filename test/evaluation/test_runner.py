@@ -205,3 +205,8 @@ def test_unknown_names_are_refused_before_anything_runs(tmp_path, capsys):
         assert reason in capsys.readouterr().err
     with pytest.raises(ValueError, match="unknown method"):
         evaluate(EvaluationConfig(pairs=(PAIR,), methods=("magic",)), progress=False)
+
+
+def test_conditions_given_out_of_order_are_run_and_plotted_in_order():
+    """Fig. 5's second panel leaves out the first two conditions: given as 50 5 10, it left out 50 and 5."""
+    assert EvaluationConfig(conditions=(50, 5, 10)).conditions == (5, 10, 50)

@@ -20,6 +20,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 from hdb_collab.core.methods import make_method  # noqa: E402
 from hdb_collab.core.metrics import arc_length_mse  # noqa: E402
 from hdb_collab.datasets import load_pair  # noqa: E402
+from hdb_collab.evaluation.figures import save_figure  # noqa: E402
 from hdb_collab.evaluation.runner import StreamFeed, answer, condition_samples  # noqa: E402
 
 
@@ -70,10 +71,7 @@ def draw_fold(pair: str, fold: int, methods: list[str], conditions: list[float],
             ax.tick_params(labelsize=7)
     axes[0, 0].legend(fontsize=6, loc="best")
     figure.suptitle(f"{pair}, demo {fold} left out ({timing} timing); grey: training robot demos", fontsize=10)
-    figure.tight_layout()
-    figure.savefig(path, dpi=80)
-    plt.close(figure)
-    return path
+    return save_figure(figure, path, dpi=80)
 
 
 def main(argv: list[str] | None = None) -> int:

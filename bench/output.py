@@ -9,13 +9,15 @@ from pathlib import Path
 
 import numpy as np
 
+from hdb_collab.core.atomic import write_text_atomically
+
 RESULTS = Path(__file__).parent / "results"
 
 
 def write_json(path: Path, document: dict) -> None:
     """``document`` as indented JSON at ``path``, its folder made if needed."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(document, indent=2) + "\n")
+    write_text_atomically(path, json.dumps(document, indent=2) + "\n")
 
 
 def machine() -> dict[str, object]:

@@ -18,6 +18,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402 - the backend is chosen first
 import numpy as np  # noqa: E402
 
+from hdb_collab.core.atomic import write_text_atomically  # noqa: E402
+from hdb_collab.evaluation.figures import save_figure  # noqa: E402
 from hdb_collab.evaluation.significance import SIGNIFICANCE, sign_flip_p_value  # noqa: E402
 
 PROTOCOLS = ("closed_loop", "paper")
@@ -175,9 +177,7 @@ def figure_executed(docs: dict[str, dict], methods: list[str], path: Path, title
     ax.set_title(title)
     ax.legend(fontsize=7, ncol=4)
     ax.grid(alpha=0.3, axis="y")
-    figure.tight_layout()
-    figure.savefig(path, dpi=100)
-    plt.close(figure)
+    save_figure(figure, path)
 
 
 def figure_goals(rows: list[dict], path: Path, scale: float, tolerance: float, unit: str, title: str) -> None:
@@ -201,9 +201,7 @@ def figure_goals(rows: list[dict], path: Path, scale: float, tolerance: float, u
     axes[0].set_ylabel("share of left-out demonstrations")
     axes[1].legend(fontsize=7)
     figure.suptitle(title)
-    figure.tight_layout()
-    figure.savefig(path, dpi=100)
-    plt.close(figure)
+    save_figure(figure, path)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -223,7 +221,7 @@ def main(argv: list[str] | None = None) -> int:
                     doc = load(folder / "results.json")
                     target = args.out / f"{bench}_{name}"
                     target.mkdir(exist_ok=True)
-                    (target / "summary.json").write_text(json.dumps(rounded(compact(doc))) + "\n")
+                    write_text_atomically(target / "summary.json", json.dumps(rounded(compact(doc))) + "\n")
                     pair_figures = [p.name for p in folder.glob("fig4_handover*")] if timing == "recorded" else []
                     for figure in ("fig5_mse.png", "fig6_time.png", *pair_figures):
                         shutil.copy(folder / figure, target / figure)
@@ -241,10 +239,10 @@ def main(argv: list[str] | None = None) -> int:
         figure_executed(recorded, methods, args.out / f"{bench}_executed.png", f"{bench}: closed loop, recorded timing")
     for bench, scale, tolerance, unit in (("handover", 100.0, 0.03, "cm"), ("coupled", 1.0, 1.0, "units")):
         rows = load(args.results / bench / "goals.json")["rows"]
-        (args.out / f"{bench}_goals.json").write_text(json.dumps(rounded(rows)) + "\n")
+        write_text_atomically(args.out / f"{bench}_goals.json", json.dumps(rounded(rows)) + "\n")
         tables.append(f"### {bench}: goal errors\n\n{goal_summary(rows, scale, tolerance, unit)}")
         figure_goals(rows, args.out / f"{bench}_goals.png", scale, tolerance, unit, f"{bench}: goal errors")
-    (args.out / "tables.md").write_text("\n\n".join(tables) + "\n")
+    write_text_atomically(args.out / "tables.md", "\n\n".join(tables) + "\n")
     print(f"wrote {args.out}")
     return 0
 

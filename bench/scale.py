@@ -103,6 +103,8 @@ def plot(runs: list[dict], path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from hdb_collab.evaluation.figures import save_figure
+
     synthetic = [r for r in runs if r["kind"] == "synthetic"]
     lasa = [r for r in runs if r["kind"] == "lasa30"]
     fig, axes = plt.subplots(1, 2, figsize=(10, 4))
@@ -122,9 +124,7 @@ def plot(runs: list[dict], path: Path) -> None:
         axes[0].loglog(n, synthetic[0]["build_seconds"] * n / n[0], ":", color="gray", label="linear")
         axes[0].legend()
     fig.suptitle("HDB build and one recognition update (window 4, DP) against database size")
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    save_figure(fig, path, dpi=120)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from hdb_collab.core.atomic import write_text_atomically
 from hdb_collab.core.methods import make_method, method_arguments
 from hdb_collab.evaluation.runner import PROTOCOLS, EvaluationConfig, evaluate
 
@@ -169,7 +170,7 @@ def main(argv: list[str] | None = None) -> int:
     }
     args.out.mkdir(parents=True, exist_ok=True)
     path = args.out / f"tune_{args.grid}_{args.timing}_{args.protocol}.json"
-    path.write_text(json.dumps(document, indent=1) + "\n")
+    write_text_atomically(path, json.dumps(document, indent=1) + "\n")
     print(f"best {document['best']} -> {document['best_score']:.3f}; nested estimate {nested:.3f} -> {path}")
     return 0
 

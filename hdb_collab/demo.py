@@ -23,6 +23,7 @@ import numpy as np
 
 from hdb_collab.bags import BagError, RecordedDemonstration, bag_folders, read_demonstration
 from hdb_collab.core import HierarchicalDatabase, RecognitionConfig
+from hdb_collab.core.atomic import write_text_atomically
 from hdb_collab.core.methods import METHODS, method_arguments
 from hdb_collab.core.metrics import arc_length_mse
 from hdb_collab.live.accounting import recogniser_counts, synthesiser_counts, unaccounted
@@ -213,7 +214,7 @@ def run_pipeline(
         timeout=timeout,
     )
     _figure(live, out / "demo.png")
-    (out / "demo.json").write_text(json.dumps(asdict(live.result), indent=2) + "\n")
+    write_text_atomically(out / "demo.json", json.dumps(asdict(live.result), indent=2) + "\n")
     return live.result, live.run
 
 
@@ -289,6 +290,8 @@ def _figure(live: LiveRun, png: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from hdb_collab.evaluation.figures import save_figure
+
     figure, (human_ax, robot_ax) = plt.subplots(1, 2, figsize=(11, 4.8))
     human_ax.plot(*truth.human.T, color="0.8", lw=4, label="human demonstration")
     human_ax.plot(*run.poses.T, color="k", lw=1.2, label="human input (replayed poses)")
@@ -311,9 +314,7 @@ def _figure(live: LiveRun, png: Path) -> None:
         f"live {result.method} pipeline, {result.pair} demo {result.left_out} left out: pose-to-trajectory latency "
         f"median {result.latency_median_ms:.1f} ms, p99 {result.latency_p99_ms:.1f} ms"
     )
-    figure.tight_layout()
-    figure.savefig(png, dpi=110)
-    plt.close(figure)
+    save_figure(figure, png, dpi=110)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from hdb_collab.bags import bag_folders, write_demonstration_bag
+from hdb_collab.core.atomic import write_text_atomically
 from hdb_collab.datasets.handover import DEFAULT_SEED, FAMILIES, HUMAN_AXES, HandoverConfig, HandoverDemo, generate
 from hdb_collab.demo import (
     LiveRun,
@@ -60,6 +61,8 @@ def _figure(live: LiveRun, demo: HandoverDemo, errors: dict[str, float], png: Pa
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from hdb_collab.evaluation.figures import save_figure
+
     robot = HandoverConfig().robot()
     run, result = live.run, live.result
     figure = plt.figure(figsize=(13, 5.5))
@@ -98,9 +101,7 @@ def _figure(live: LiveRun, demo: HandoverDemo, errors: dict[str, float], png: Pa
         f"live {result.method} pipeline, unseen {demo.family} handover: executed MSE {result.live_mse:.4f} "
         f"(offline {result.offline_mse:.4f}), latency median {result.latency_median_ms:.1f} ms"
     )
-    figure.tight_layout()
-    figure.savefig(png, dpi=110)
-    plt.close(figure)
+    save_figure(figure, png, dpi=110)
 
 
 def run_handover(
@@ -139,7 +140,7 @@ def run_handover(
         "training_bags": len(training),
     }
     _figure(live, demo, errors, out / "handover.png")
-    (out / "handover.json").write_text(json.dumps(summary, indent=2) + "\n")
+    write_text_atomically(out / "handover.json", json.dumps(summary, indent=2) + "\n")
     return live, summary
 
 

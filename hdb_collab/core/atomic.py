@@ -33,6 +33,12 @@ def write_atomically(path: Path, write: Callable[[BinaryIO], None]) -> None:
     _sync_folder(path.parent)
 
 
+def write_text_atomically(path: Path, text: str) -> Path:
+    """``text`` (UTF-8) into ``path`` atomically (``write_atomically``); returns ``path``."""
+    write_atomically(path, lambda handle: handle.write(text.encode()))
+    return path
+
+
 def _mode_for(path: Path) -> int:
     """The permission bits ``path`` has, or a new file made with ``open`` would get."""
     try:

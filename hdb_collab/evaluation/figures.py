@@ -10,6 +10,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402 - the backend is chosen first
 import numpy as np  # noqa: E402
 
+from hdb_collab.core.atomic import write_atomically  # noqa: E402
 from hdb_collab.datasets import load_pair  # noqa: E402
 from hdb_collab.evaluation.runner import Results  # noqa: E402
 
@@ -84,7 +85,7 @@ def figure_pair(results: Results, pair: str, path: Path) -> Path:
     _errorbars(mse_ax, results, [r for r in results.runs if r["pair"] == pair], results.config.conditions, "folds")
     mse_ax.set_title(f"MSE over {len(demos)} folds")
     figure.suptitle(f"{pair} ({results.config.protocol} protocol, {results.config.timing} timing)")
-    return _save(figure, path)
+    return save_figure(figure, path)
 
 
 def figure_mse(results: Results, path: Path) -> Path:
@@ -98,7 +99,7 @@ def figure_mse(results: Results, path: Path) -> Path:
     figure.suptitle(
         f"{len(results.config.pairs)} pairs ({results.config.protocol} protocol, {results.config.timing} timing)"
     )
-    return _save(figure, path)
+    return save_figure(figure, path)
 
 
 def figure_time(results: Results, path: Path) -> Path:
@@ -117,7 +118,7 @@ def figure_time(results: Results, path: Path) -> Path:
     ax.set_title(f"calculation time ({results.config.protocol}, {results.config.timing})")
     ax.grid(alpha=0.3, which="both")
     ax.legend()
-    return _save(figure, path)
+    return save_figure(figure, path)
 
 
 def figure_task_accuracy(results: Results, path: Path) -> Path:
@@ -135,7 +136,7 @@ def figure_task_accuracy(results: Results, path: Path) -> Path:
     ax.set_title(f"{len(results.config.pairs)} tasks in one database ({results.config.protocol})")
     ax.grid(alpha=0.3)
     ax.legend()
-    return _save(figure, path)
+    return save_figure(figure, path)
 
 
 def figure_confusion(results: Results, path: Path, condition: float | None = None) -> Path:
@@ -159,12 +160,13 @@ def figure_confusion(results: Results, path: Path, condition: float | None = Non
         ax.set_title(f"{method}: {accuracy:.0%}", fontsize=9)
         ax.set_xlabel("recognised task (- none)", fontsize=8)
     figure.suptitle(f"task confusion at {condition:g} % observed")
-    return _save(figure, path)
+    return save_figure(figure, path)
 
 
-def _save(figure, path: Path) -> Path:
+def save_figure(figure, path: Path, dpi: int = 100) -> Path:
+    """Lay ``figure`` out, write it to ``path`` atomically (its format from the suffix) and close it."""
     figure.tight_layout()
-    figure.savefig(path, dpi=100)
+    write_atomically(path, lambda handle: figure.savefig(handle, format=path.suffix.lstrip("."), dpi=dpi))
     plt.close(figure)
     return path
 

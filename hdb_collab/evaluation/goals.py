@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 from threadpoolctl import threadpool_limits
 
+from hdb_collab.core.atomic import write_text_atomically
 from hdb_collab.core.demonstrations import Demonstration
 from hdb_collab.core.methods import METHODS
 from hdb_collab.core.metrics import arc_length_mse
@@ -174,7 +175,8 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(str(error))
     rows = evaluate_goals(args.specs, methods, args.jobs)
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps({"specs": args.specs, "methods": methods, "rows": rows}, indent=1) + "\n")
+    document = {"specs": args.specs, "methods": methods, "rows": rows}
+    write_text_atomically(args.out, json.dumps(document, indent=1) + "\n")
     print(goal_table(rows, args.scale, args.tolerance))
     return 0
 

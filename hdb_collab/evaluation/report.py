@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hdb_collab.core.atomic import write_atomically
+from hdb_collab.core.atomic import write_text_atomically
 from hdb_collab.evaluation.runner import Results
 from hdb_collab.evaluation.significance import SIGNIFICANCE, chance_lower_on, sign_flip_p_value
 
@@ -19,22 +19,17 @@ RUN_FIELDS = ("pair", "fold", "condition", "method", "mse", "seconds")
 MULTI_FIELDS = ("task_true", "task_recognised", "mse_oracle")
 
 
-def _write_atomically(path: Path, text: str) -> None:
-    """Never a half-written result (``atomic``)."""
-    write_atomically(path, lambda handle: handle.write(text.encode()))
-
-
 def write_results(results: Results, out: Path) -> tuple[Path, Path]:
     """results.json (the whole document) and results.csv (one row per run) in ``out``."""
     out.mkdir(parents=True, exist_ok=True)
     json_path, csv_path = out / "results.json", out / "results.csv"
-    _write_atomically(json_path, json.dumps(results.to_json(), indent=1) + "\n")
+    write_text_atomically(json_path, json.dumps(results.to_json(), indent=1) + "\n")
     table = io.StringIO(newline="")
     fields = RUN_FIELDS + (MULTI_FIELDS if results.config.multi else ())
     writer = csv.DictWriter(table, fieldnames=fields, lineterminator="\n")
     writer.writeheader()
     writer.writerows(results.runs)
-    _write_atomically(csv_path, table.getvalue())
+    write_text_atomically(csv_path, table.getvalue())
     return json_path, csv_path
 
 
@@ -207,7 +202,7 @@ def main(argv: list[str] | None = None) -> int:
         text = document.read_text()
         rendered = render_readme(text, document.parent)
         if rendered != text:
-            _write_atomically(document, rendered)
+            write_text_atomically(document, rendered)
         print(f"{document}: {'refilled' if rendered != text else 'already current'}")
     for path in args.results:
         results = Results.from_json(json.loads(path.read_text()))

@@ -40,6 +40,8 @@ START = 1_800_000_000  # stamps of the unseen demonstration, seconds since the e
 
 def unseen_demonstration(family: str, seed: int = UNSEEN_SEED) -> HandoverDemo:
     """A handover of ``family`` drawn with a seed the committed data set was not made with."""
+    if seed == DEFAULT_SEED:  # its first reach of each family is the data set's own first: seen in training
+        raise ValueError(f"seed {seed} is the committed handover data set's: its reaches are in the model")
     demos = generate(HandoverConfig(demos_per_family=1), seed)
     return next(d for d in demos if d.family == family)
 
@@ -153,6 +155,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=Path("results/demo_handover"))
     args = parser.parse_args(argv)
     check_method_arguments(parser, args)
+    if args.seed == DEFAULT_SEED:
+        parser.error(f"--seed {args.seed} is the committed handover data set's: that handover is in the model")
     with ros_domain() as domain:
         live, summary = run_handover(args.bags, args.family, args.method, args.out, domain, args.seed, args.option)
     result = live.result

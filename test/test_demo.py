@@ -6,6 +6,7 @@ import numpy as np
 
 from hdb_collab import demo
 from hdb_collab.bags import read_demonstration
+from hdb_collab.datasets.handover import DEFAULT_SEED, HandoverConfig, generate, load_handover
 from hdb_collab.demo import PipelineResult, accounting_lines
 from hdb_collab.live.accounting import recogniser_counts, recogniser_line, synthesiser_counts, synthesiser_line
 
@@ -88,7 +89,16 @@ def test_the_handover_demo_refuses_unusable_options_before_it_builds_anything(ca
 
     error = _usage_error(demo_handover.main, ["--option", "nope=1", "--out", str(tmp_path)], capsys)
     assert "'nope' is not a setting of it" in error
+    # The data set's own seed draws each family's first training reach again: not an unseen handover.
+    error = _usage_error(demo_handover.main, ["--seed", str(DEFAULT_SEED), "--out", str(tmp_path)], capsys)
+    assert f"--seed {DEFAULT_SEED} is the committed handover data set's" in error
     assert not any(tmp_path.iterdir())
+    # Why: that seed's chest handover is the training chest#0's reach, but for tracker noise (within
+    # 8 mm; another seed's is 12 cm away).
+    chest = next(d for d in generate(HandoverConfig(demos_per_family=1), DEFAULT_SEED) if d.family == "chest")
+    seen = load_handover("chest")[0].human_positions
+    assert chest.demonstration.human_positions.shape == seen.shape
+    assert np.abs(chest.demonstration.human_positions - seen).max() < 0.01
 
 
 def test_the_handover_demo_replays_the_handover_of_the_seed_it_is_given(monkeypatch, tmp_path):

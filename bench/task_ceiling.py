@@ -36,12 +36,12 @@ def spans(series: np.ndarray, samples: int) -> np.ndarray:
 
 def accuracy(demos, features: str, condition: float) -> float:
     """1-NN leave-one-out task accuracy at ``condition`` % observed, from ``pos`` or ``pos+vel``."""
-    stacked = np.vstack([d.human for d in demos])
-    scale = stacked.std(axis=0)
     columns = slice(None) if features == "pos+vel" else slice(0, None, 2)
     tasks = [d.task for d in demos]
     correct = 0
     for i, left_out in enumerate(demos):
+        # Standardised as the other demonstrations are spread: the left-out one stays out of it.
+        scale = np.vstack([d.human for j, d in enumerate(demos) if j != i]).std(axis=0)
         samples = condition_samples([condition], len(left_out.human))[0] + 1
         observed = (left_out.human[:samples] / scale)[:, columns]
         best: dict[str, float] = {}

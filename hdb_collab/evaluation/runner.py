@@ -151,16 +151,24 @@ def condition_samples(conditions: Sequence[float], length: int) -> list[int]:
 
 
 class StreamFeed:
-    """Streams a demo's human positions, stamped ``k t_D``, through ``HumanStream`` into a method."""
+    """Streams a demo's human positions, stamped ``k t_D``, through ``HumanStream`` into a method.
+
+    ``seconds``: the wall time of the newest ``push``, the sample into the stream and its states
+    into ``observe``, part of the update it completes: hdb_track recognises there, its forward
+    recursion running once per state.
+    """
 
     def __init__(self, method: Method, demo: Demonstration) -> None:
         self.method, self.demo = method, demo
         self.stream = HumanStream(demo.period, len(demo.human_axes))
+        self.seconds = 0.0
         method.reset()
 
     def push(self, k: int) -> None:
+        start = time.perf_counter()
         for state in self.stream.push(k * self.demo.period, self.demo.human_positions[k]).states:
             self.method.observe(state)
+        self.seconds = time.perf_counter() - start
 
 
 def answer(method: Method, robot_state: np.ndarray, period: float) -> tuple[Trajectory, float, Prediction]:
@@ -218,10 +226,13 @@ class Score:
 
 
 def _score(
-    method: Method, state: np.ndarray, truth: np.ndarray, demo: Demonstration, config: EvaluationConfig
+    feed: StreamFeed, state: np.ndarray, truth: np.ndarray, config: EvaluationConfig
 ) -> tuple[Score, Trajectory]:
-    trajectory, seconds, prediction = answer(method, state, demo.period)
-    return Score(arc_length_mse(trajectory.positions, truth, config.arc_points), seconds, prediction.task), trajectory
+    """The answer at the sample just pushed, timed as the whole update: that push, ``predict`` and
+    ``synthesise``."""
+    trajectory, seconds, prediction = answer(feed.method, state, feed.demo.period)
+    mse = arc_length_mse(trajectory.positions, truth, config.arc_points)
+    return Score(mse, feed.seconds + seconds, prediction.task), trajectory
 
 
 def run_paper(method: Method, demo: Demonstration, config: EvaluationConfig) -> list[Score]:
@@ -232,7 +243,7 @@ def run_paper(method: Method, demo: Demonstration, config: EvaluationConfig) -> 
     for k in range(max(targets) + 1):
         feed.push(k)
         if k in targets:
-            scores[k] = _score(method, demo.robot[k], demo.robot_positions[k:], demo, config)[0]
+            scores[k] = _score(feed, demo.robot[k], demo.robot_positions[k:], config)[0]
     return [scores[k] for k in targets]
 
 
@@ -246,7 +257,7 @@ def run_closed_loop(method: Method, demo: Demonstration, config: EvaluationConfi
         feed.push(k)
         update = k >= 1 and (k - 1) % config.update_every == 0  # from the first observed instant on
         if k in targets:
-            scores[k], trajectory = _score(method, robot.state, demo.robot_positions[k:], demo, config)
+            scores[k], trajectory = _score(feed, robot.state, demo.robot_positions[k:], config)
             if update:
                 robot.follow(trajectory)
         elif update:

@@ -1,5 +1,6 @@
 import json
 import math
+import time
 from pathlib import Path
 
 import numpy as np
@@ -11,6 +12,7 @@ from hdb_collab.core.trajectory import TimedPath
 from hdb_collab.datasets import DEFAULT_PAIRS, HELDOUT_PAIRS, load_pair
 from hdb_collab.evaluation import EvaluationConfig, Results, evaluate, report
 from hdb_collab.evaluation.cli import expand_pairs, main
+from hdb_collab.evaluation.runner import PROTOCOLS, run_closed_loop, run_paper
 
 PAIR = "Leaf_1:Leaf_2"
 SUMMARY_KEYS = {"mse_mean", "mse_std", "seconds_median", "seconds_mean", "seconds_std"}
@@ -210,3 +212,20 @@ def test_unknown_names_are_refused_before_anything_runs(tmp_path, capsys):
 def test_conditions_given_out_of_order_are_run_and_plotted_in_order():
     """Fig. 5's second panel leaves out the first two conditions: given as 50 5 10, it left out 50 and 5."""
     assert EvaluationConfig(conditions=(50, 5, 10)).conditions == (5, 10, 50)
+
+
+class SlowToObserve(Stay):
+    """Test-only: recognises in ``observe``, as hdb_track's forward recursion does, taking 2 ms a state."""
+
+    def observe(self, human_state):
+        time.sleep(0.002)
+
+
+@pytest.mark.parametrize("protocol", PROTOCOLS)
+def test_an_answers_time_is_the_whole_update_with_the_observe_it_follows(protocol):
+    """Timed as predict + synthesise alone, hdb_track's recognition (per sample, in observe) was left out."""
+    config = EvaluationConfig(pairs=(PAIR,), conditions=(10, 50), methods=("slow",), protocol=protocol)
+    demo = load_pair(PAIR)[0]
+    method = SlowToObserve().fit([])
+    scores = run_paper(method, demo, config) if protocol == "paper" else run_closed_loop(method, demo, config)[0]
+    assert all(score.seconds >= 0.002 for score in scores), scores

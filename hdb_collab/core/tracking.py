@@ -175,14 +175,14 @@ class DemonstrationTracker:
         order = np.argsort(targets, kind="stable")
         targets, values = targets[order], values[order]
         first = np.flatnonzero(np.concatenate([[True], targets[1:] != targets[:-1]]))
-        return targets[first], np.logaddexp.reduceat(values, first)
+        return targets[first], _group_log_sum(values, first)
 
     def _pruned(self, states: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         cfg = self.config
         demos, first = _groups(self.demo[states])
         demo_best = np.maximum.reduceat(values, first)
         keep = values >= np.repeat(demo_best, np.diff(np.append(first, states.shape[0]))) - cfg.state_beam
-        likelihood = np.logaddexp.reduceat(values, first)
+        likelihood = _group_log_sum(values, first, demo_best)
         task = self.task_of_demo[demos]
         task_likelihood = np.full(len(self.db.tasks), -np.inf)
         np.logaddexp.at(task_likelihood, task, likelihood)
@@ -199,7 +199,7 @@ class DemonstrationTracker:
             raise RuntimeError("no human state observed yet")
         demos, first = _groups(self.demo[self.active])
         log_likelihood = np.full(self.lengths.shape[0], -np.inf)
-        log_likelihood[demos] = np.logaddexp.reduceat(self.values, first)
+        log_likelihood[demos] = _group_log_sum(self.values, first)
         best = np.maximum.reduceat(self.values, first)
         hits = np.flatnonzero(self.values == np.repeat(best, np.diff(np.append(first, self.active.shape[0]))))
         first_hit = hits[np.unique(self.demo[self.active[hits]], return_index=True)[1]]
@@ -214,6 +214,15 @@ def _unit_steps(points: int) -> np.ndarray:
     u = np.linspace(0.0, 1.0, points)
     u.setflags(write=False)
     return u
+
+
+def _group_log_sum(values: np.ndarray, first: np.ndarray, best: np.ndarray | None = None) -> np.ndarray:
+    """``log(sum(exp(values)))`` of each run of finite ``values`` starting at ``first`` (its maxima
+    ``best``, when known): one ``exp`` a value and one ``log`` a run, where ``logaddexp.reduceat``
+    took an ``exp`` and a ``log1p`` a value, and with many tasks most of an update's time."""
+    best = np.maximum.reduceat(values, first) if best is None else best
+    sizes = np.diff(np.append(first, values.shape[0]))
+    return best + np.log(np.add.reduceat(np.exp(values - np.repeat(best, sizes)), first))
 
 
 def _groups(labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -3,12 +3,14 @@ import sys
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from hdb_collab.core import TimedPath, synthesise, tracking
 from hdb_collab.core.demonstrations import Demonstration
 from hdb_collab.core.methods import make_method
 from hdb_collab.core.metrics import arc_length_mse
-from hdb_collab.core.tracking import HDBTrackMethod, TrackingConfig
+from hdb_collab.core.tracking import HDBTrackMethod, TrackingConfig, _group_log_sum
 from hdb_collab.datasets import load_pair
 from hdb_collab.datasets.series import min_jerk
 
@@ -429,3 +431,17 @@ def test_a_person_no_demonstration_moves_tells_nothing(demos):
         observe(method, still[-1], 50)
         answers.append(method.predict(still[-1].robot[49]).robot_path.points)
     np.testing.assert_allclose(answers[0], answers[1], atol=1e-9)
+
+
+@given(
+    st.lists(st.lists(st.floats(-60.0, 0.0), min_size=1, max_size=5), min_size=1, max_size=30),
+)
+def test_a_group_log_sum_is_logaddexp_over_each_group_to_rounding(groups):
+    """The tracker's runs of log beliefs summed with their maxima taken out: logaddexp.reduceat's values
+    at one exp a value and one log a run."""
+    values = np.concatenate([np.array(g) for g in groups])
+    first = np.cumsum([0] + [len(g) for g in groups[:-1]])
+    expected = np.logaddexp.reduceat(values, first)
+    np.testing.assert_allclose(_group_log_sum(values, first), expected, rtol=1e-12, atol=1e-12)
+    best = np.maximum.reduceat(values, first)
+    np.testing.assert_allclose(_group_log_sum(values, first, best), expected, rtol=1e-12, atol=1e-12)

@@ -383,30 +383,7 @@ def write_streams(path: Path, pose_times, robot_times, joints, velocities=None) 
     """A bag with poses (x = sin t) at ``pose_times`` and joint states ``joints`` ``(len(robot_times), 2)``
     (and ``velocities``, if given) at ``robot_times``, both in seconds from ``START``: any stamps a
     driver or tracker might give."""
-    store = bags.typestore().types
-    Time, Header = store["builtin_interfaces/msg/Time"], store["std_msgs/msg/Header"]  # noqa: N806
-    Point, Quaternion, Pose = (store[f"geometry_msgs/msg/{n}"] for n in ("Point", "Quaternion", "Pose"))  # noqa: N806
-    PoseStamped, JointState = store[bags.POSE], store[bags.JOINT_STATE]  # noqa: N806
-
-    def header(ns: int, frame: str) -> object:
-        return Header(stamp=Time(sec=ns // 10**9, nanosec=ns % 10**9), frame_id=frame)
-
-    events = [(START + round(t * 1e9), 0, i) for i, t in enumerate(pose_times)]
-    events += [(START + round(t * 1e9), 1, i) for i, t in enumerate(robot_times)]
-    with BagWriter(path) as writer:
-        writer.add_topic(Topic("/human/pose", bags.POSE, (make_qos(),)))
-        writer.add_topic(Topic("/joint_states", bags.JOINT_STATE, (make_qos(),)))
-        for stamp, robot, i in sorted(events):
-            if robot:
-                values = np.asarray(joints[i], dtype=float)
-                velocity = np.zeros(0) if velocities is None else np.asarray(velocities[i], dtype=float)
-                state = JointState(header(stamp, ""), ["j1", "j2"], values, velocity, np.zeros(0))
-                writer.write_message("/joint_states", stamp, state)
-            else:
-                position = Point(x=float(np.sin(pose_times[i])), y=0.0, z=0.0)
-                pose = PoseStamped(header(stamp, "world"), Pose(position, Quaternion(0, 0, 0, 1)))
-                writer.write_message("/human/pose", stamp, pose)
-    return path
+    return write_publishers(path, pose_times, [(("j1", "j2"), robot_times, joints, velocities)])
 
 
 POSES = np.arange(0, 4.0, 0.01)  # a 100 Hz tracker for 4 s

@@ -17,8 +17,10 @@ import time
 from pathlib import Path
 
 from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import InvalidTopicNameException
 from rclpy.node import Node
 from rclpy.utilities import remove_ros_args
+from rclpy.validate_topic_name import validate_topic_name
 
 from hdb_collab.bags import BagError, BagWriter, Topic
 from hdb_collab.nodes.common import THROTTLE, now_ns, spin
@@ -104,6 +106,11 @@ def parse_options(argv: list[str]) -> argparse.Namespace:
     options = parser.parse_args(remove_ros_args(argv)[1:])
     if options.duration is not None and not options.duration > 0:
         parser.error(f"--duration must be a positive number of seconds, got {options.duration}")
+    for topic in options.topics:  # rclpy's own check raised a traceback from inside the node
+        try:
+            validate_topic_name(topic)
+        except InvalidTopicNameException as error:
+            parser.error(f"--topics {topic!r}: {str(error).splitlines()[0].rstrip(':')}")
     return options
 
 

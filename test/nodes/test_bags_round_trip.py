@@ -73,6 +73,17 @@ def test_a_recording_of_no_positive_duration_is_refused_before_a_bag_is_made(dur
     assert not out.exists()
 
 
+def test_a_recording_of_an_invalid_topic_name_is_refused_in_one_line_before_a_bag_is_made(group, tmp_path, capsys):
+    """rclpy's own check raised a traceback from inside the node."""
+    with pytest.raises(SystemExit):
+        record_options(["hdb_record", "out", "--topics", "/human/pose", "bad name"])
+    assert "--topics 'bad name': Invalid topic name: topic name must not contain" in capsys.readouterr().err
+    out = tmp_path / "run"
+    group.start("hdb_record", node_command("record", str(out), "--topics", "bad name"))
+    assert group.children["hdb_record"].wait(30) == 2, group.log("hdb_record")
+    assert "Traceback" not in group.log("hdb_record") and not out.exists()
+
+
 def test_a_short_recording_closes_its_bag(group, tmp_path):
     """A deadline passed while the node was being made stopped it there, the bag never closed."""
     out = tmp_path / "run"

@@ -199,8 +199,8 @@ class DemonstrationTracker:
             raise RuntimeError("no human state observed yet")
         demos, first = _groups(self.demo[self.active])
         log_likelihood = np.full(self.lengths.shape[0], -np.inf)
-        log_likelihood[demos] = _group_log_sum(self.values, first)
         best = np.maximum.reduceat(self.values, first)
+        log_likelihood[demos] = _group_log_sum(self.values, first, best)
         hits = np.flatnonzero(self.values == np.repeat(best, np.diff(np.append(first, self.active.shape[0]))))
         first_hit = hits[np.unique(self.demo[self.active[hits]], return_index=True)[1]]
         index = np.zeros(self.lengths.shape[0], dtype=np.int64)

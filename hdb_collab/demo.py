@@ -24,14 +24,14 @@ import numpy as np
 from hdb_collab.bags import BagError, RecordedDemonstration, bag_folders, read_demonstration
 from hdb_collab.core import HierarchicalDatabase, RecognitionConfig
 from hdb_collab.core.atomic import write_text_atomically
-from hdb_collab.core.methods import METHODS, method_arguments
+from hdb_collab.core.methods import METHODS
 from hdb_collab.core.metrics import arc_length_mse
 from hdb_collab.live.accounting import recogniser_counts, synthesiser_counts, unaccounted
 from hdb_collab.live.closed_loop import run_closed_loop
 from hdb_collab.live.conversions import NS
 from hdb_collab.live.planning import DEFAULT_OUTPUT_PERIOD
 from hdb_collab.live.processes import ProcessGroup, node_command, ros_domain
-from hdb_collab.live.recognition import LiveModel, expected_updates
+from hdb_collab.live.recognition import LiveModel, check_method_options, expected_updates
 from hdb_collab.live.recorded_run import TOPICS, RecordedRun
 
 SETTLE = 2.0  # seconds the robot is given after the last pose to finish its last trajectory
@@ -240,9 +240,10 @@ def add_method_arguments(parser: argparse.ArgumentParser, default: str, note: st
 
 
 def check_method_arguments(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
-    """Refuse unusable ``--option`` settings before anything is built (the recogniser would refuse them later)."""
+    """Refuse unusable ``--option`` settings before anything is built, by the recogniser's own rule
+    (it would refuse them once the model is built, hdb's own settings too)."""
     try:
-        method_arguments(args.method, args.option)
+        check_method_options(args.method, args.option)
     except ValueError as error:
         parser.error(f"--option: {error}")
 

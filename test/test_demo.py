@@ -79,6 +79,8 @@ def test_the_demo_refuses_an_unusable_command_line_before_it_builds_anything(cap
         (["--left-out", "-1"], "got -1"),  # not Python's last bag: that would train on the replayed one
         (["--method", "nosuch"], "argument --method: invalid choice: 'nosuch'"),
         (["--method", "hdb_track", "--option", "blend_tasks=0"], "--option: hdb_track options"),
+        # A setting of hdb's own that the recogniser refuses: it exited 1 once the model was built.
+        (["--option", "window=5"], "--option: method hdb takes no method_options"),
     ):
         assert reason in _usage_error(demo.main, argv + out, capsys), argv
     assert not any(tmp_path.iterdir())

@@ -14,6 +14,7 @@ the person is far from anything demonstrated.
 
 from __future__ import annotations
 
+import copy
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
@@ -222,18 +223,35 @@ class LiveRecognition:
         return (stamp_ns - self._origin) / NS
 
     def _feed(self, stamp_ns: int, position: np.ndarray) -> StreamUpdate:
-        update = self._stream.push(self._seconds(stamp_ns), position)
+        """The sample's states into the method; ``StreamError`` if the stream or the method refuses it.
+
+        The method refuses a finite state too far off to compare (its squared distance overflows)
+        only once the stream has made it, so the sample goes to a copy of the stream, kept only if
+        every state is taken: taken, the refused pose would have made the next poses' velocities
+        overflow too. A window holding part of the refused sample, or restarted by its gap, starts over.
+        """
+        stream = copy.copy(self._stream)  # push replaces the stream's arrays, never writes into them
+        update = stream.push(self._seconds(stamp_ns), position)
         if update.restarted:
-            self._filled = 0
-            self._recent.clear()
-            self._model.method.reset()
+            self._restart_window()
+        for taken, state in enumerate(update.states):
+            try:
+                self._model.method.observe(state)
+            except ValueError as error:
+                if taken or update.restarted:
+                    self._restart_window()
+                raise StreamError(f"the method refuses the human state: {error}") from error
+            self._recent.append(state)
+        self._stream = stream
         if update.jumped:
             self._samples.clear()  # on the old clock: never replayed, and the horizon would never drop them
-        for state in update.states:
-            self._model.method.observe(state)
-            self._recent.append(state)
         self._filled += len(update.states)
         return update
+
+    def _restart_window(self) -> None:
+        self._filled = 0
+        self._recent.clear()
+        self._model.method.reset()
 
     def observe(self, stamp_ns: int, position: np.ndarray) -> Observation:
         """Take one sample (integer nanoseconds, ``(len(axes),)``) into the stream and the method's window.
@@ -289,7 +307,10 @@ class LiveRecognition:
         for stamp_ns, position in samples:
             if position.shape != (len(model.human_axes),):
                 continue  # the new model reads other axes: its window fills from the next samples
-            replayed += len(self._feed(stamp_ns, position).states)
+            try:
+                replayed += len(self._feed(stamp_ns, position).states)
+            except StreamError:
+                continue  # a pose the new model's method refuses, as it would refuse it live
             self._remember(stamp_ns, position)
         return replayed
 

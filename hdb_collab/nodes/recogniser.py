@@ -470,7 +470,15 @@ class RecogniserNode(Node):
         """Publish the batch's answer (or a hold, or nothing) and count what happened (worker thread)."""
         log = self.get_logger()
         for _, reason in batch.rejected:
-            kind = "NaN or infinite" if "NaN" in reason else "backwards" if "earlier" in reason else "other"
+            kind = (
+                "NaN or infinite"
+                if "NaN" in reason
+                else "backwards"
+                if "earlier" in reason
+                else "by method"
+                if "method refuses" in reason
+                else "other"
+            )
             self.rejected[kind] = self.rejected.get(kind, 0) + 1
             log.warning(f"human/pose ignored: {reason}", throttle_duration_sec=THROTTLE)
         if batch.clock_jumps:

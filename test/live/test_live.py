@@ -149,3 +149,67 @@ def test_updates_missing_from_a_recorded_run_start_at_the_first_answered_pose_ev
     # Counted from the pose after it, whose stream starts there: the poses after that went unanswered.
     np.testing.assert_array_equal(no_path, poses[6:])
     assert no_trajectory.size == 0
+
+
+class RefusingHDB(HDBMethod):
+    """HDB that refuses, as a method refuses a state too far off, every state beyond ``limit``."""
+
+    limit = 100.0
+
+    def observe(self, human_state):
+        if np.abs(human_state[0::2]).max() > self.limit:
+            raise ValueError("human state is too far from the model")
+        super().observe(human_state)
+
+
+def refusing(database) -> LiveModel:
+    model = LiveModel.of(database, "hdb", RecognitionConfig())
+    return LiveModel(**{**model.__dict__, "method": RefusingHDB(recognition=RecognitionConfig()).use(database)})
+
+
+@pytest.mark.parametrize("method", ["hdb", "hdb_track"])
+def test_a_pose_the_method_refuses_is_refused_like_a_bad_sample_and_the_poses_after_it_answer_as_without_it(
+    database, demos, method
+):
+    """A finite pose so far off that its squared distance overflows: the method refused it after the
+    stream had taken it, so the error escaped the batch and the next poses' velocities overflowed too."""
+    demo, stamps = demos[0], stamps_of(demos[0])
+    config = RecognitionConfig()
+    live, reference = (LiveRecognition(LiveModel.of(database, method, config)) for _ in range(2))
+    for k in range(60):
+        live.push(int(stamps[k]), demo.human_positions[k])
+        reference.push(int(stamps[k]), demo.human_positions[k])
+    with pytest.raises(StreamError, match="refuses the human state: .*too far"):
+        live.push(int(stamps[60]) - 1, np.array([1e200, 0.0]))
+    for k in range(60, 80):
+        answer = live.push(int(stamps[k]), demo.human_positions[k])
+        expected = reference.push(int(stamps[k]), demo.human_positions[k])
+        np.testing.assert_array_equal(answer.prediction.robot_path.points, expected.prediction.robot_path.points)
+
+
+def test_a_pose_the_method_refuses_after_taking_part_of_it_starts_the_window_over(database, demos):
+    """The states between the last pose and a far one stamped later: the first taken, a later one refused.
+    The stream is left as it was and the window, holding part of the refused pose, starts over."""
+    demo, stamps = demos[0], stamps_of(demos[0])
+    live = LiveRecognition(refusing(database))
+    for k in range(60):
+        live.push(int(stamps[k]), demo.human_positions[k])
+    far = int(stamps[59]) + int(10 * database.t_D * NS)  # ten states toward the far pose, within the gap bound
+    with pytest.raises(StreamError, match="refuses the human state"):
+        live.push(far, demo.human_positions[59] + 5 * RefusingHDB.limit)
+    answered = [live.push(int(stamps[k]), demo.human_positions[k]) is not None for k in range(60, 70)]
+    assert answered == [False] * 3 + [True] * 7  # the window of 4 fills again, from the stream as it was
+
+
+def test_a_swap_skips_the_recent_poses_the_new_models_method_refuses(database, demos):
+    demo, stamps = demos[0], stamps_of(demos[0])
+    live = LiveRecognition(LiveModel.of(database, "hdb", RecognitionConfig()))
+    offset = np.array([2 * RefusingHDB.limit, 0.0])  # far, yet comparable for the plain model
+    for k in range(40):
+        live.push(int(stamps[k]), demo.human_positions[k] + (offset if k >= 30 else 0.0))
+    assert live.swap(refusing(database)) == 30  # a state a pose before the far ones (two the second), none after
+    reference = LiveRecognition(refusing(database))
+    for k in [*range(30), 40]:
+        expected = reference.push(int(stamps[k]), demo.human_positions[k])
+    answer = live.push(int(stamps[40]), demo.human_positions[40])  # back near the demonstrations
+    np.testing.assert_array_equal(answer.prediction.robot_path.points, expected.prediction.robot_path.points)

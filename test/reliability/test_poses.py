@@ -98,6 +98,25 @@ def test_nan_and_infinite_poses_are_refused_and_counted(rig, gshape, tally):
     tally.bad_input("pose: infinite coordinates", 5)
 
 
+def test_finite_poses_too_far_to_compare_are_refused_and_counted_and_the_poses_after_them_answered(rig, gshape, tally):
+    """1e200 is finite, but its squared distance overflows: the method refused it after the stream had
+    taken it, the error ended the batch as a worker failure, and the next poses overflowed too."""
+    group, driver = rig
+    before = counters(driver, settled(driver))
+    poses = segment(gshape, 150, 120).copy()
+    poses[[30, 70], 0] = 1e200
+    stamps = driver.stream(poses, gshape.period)
+    driver.wait_for(lambda: len(paths_for(driver, stamps[72:])) >= 30, 10, "answers after the far poses")
+    after = counters(driver, settled(driver))
+    assert int(after["poses_rejected_by_method"]) - int(before.get("poses_rejected_by_method", 0)) == 2
+    assert after["worker_failures"] == before["worker_failures"]
+    assert not paths_for(driver, [stamps[30], stamps[70]])
+    assert "human/pose ignored: the method refuses the human state: human state is too far" in group.log(
+        "hdb_recogniser", 200
+    )
+    tally.bad_input("pose: finite but too far to compare (overflow)", 2)
+
+
 def test_poses_in_another_frame_are_refused(rig, gshape, tally):
     group, driver = rig
     before = counters(driver, settled(driver))

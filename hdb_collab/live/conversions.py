@@ -80,9 +80,9 @@ def joint_trajectory_arrays(message: object) -> tuple[list[str], np.ndarray, np.
     if not points:
         raise ConversionError("the trajectory has no points")
     times = np.array([stamp_ns(point.time_from_start) for point in points], dtype=float) / NS
-    positions = np.array([list(point.positions) for point in points], dtype=float)
-    if positions.shape != (len(points), len(names)):
+    if any(len(point.positions) != len(names) for point in points):  # uneven points would fail inside numpy
         raise ConversionError(f"trajectory points do not all have {len(names)} positions")
+    positions = np.array([list(point.positions) for point in points], dtype=float).reshape(len(points), len(names))
     velocities = None
     if all(len(point.velocities) == len(names) for point in points):
         velocities = np.array([list(point.velocities) for point in points], dtype=float)

@@ -179,3 +179,59 @@ def test_a_damaged_raw_trajectory_is_a_conversion_error_never_a_crash():
             pass
     with pytest.raises(ConversionError, match="no points"):
         decode_joint_trajectory(encode_joint_trajectory(5, "", ["a"], np.zeros(0), np.zeros((0, 1))))
+
+
+def trajectory_with_positions(counts: list[int], joints: int) -> bytes:
+    """CDR bytes (serialised by rosbags) of a JointTrajectory of ``joints`` names whose k-th point has
+    ``counts[k]`` positions and as many velocities."""
+    from hdb_collab.bags import typestore
+
+    store = typestore()
+    types = {name.rsplit("/", 1)[1]: cls for name, cls in store.types.items()}
+    point, duration = types["JointTrajectoryPoint"], types["Duration"]
+    msg = types["JointTrajectory"](
+        header=types["Header"](stamp=types["Time"](sec=1, nanosec=2), frame_id="world"),
+        joint_names=[f"j{i}" for i in range(joints)],
+        points=[
+            point(
+                positions=np.arange(n, dtype=float) + k,
+                velocities=np.ones(n),
+                accelerations=np.zeros(0),
+                effort=np.zeros(0),
+                time_from_start=duration(sec=0, nanosec=10_000_000 * k),
+            )
+            for k, n in enumerate(counts)
+        ],
+    )
+    return bytes(store.serialize_cdr(msg, "trajectory_msgs/msg/JointTrajectory"))
+
+
+@pytest.mark.parametrize(
+    "counts",
+    [
+        [3, 3],  # every point one too many
+        [1, 1, 1, 1, 1, 1, 1, 1],  # every point one too few (past the 4 read one by one)
+        [2, 1, 2],  # one point short, among few
+        [1] + [2] * 9,  # the first point short: the layout read from it is wrong for the rest
+        [2] * 6 + [3] + [2] * 5,  # one point long, where the others' layout is laid without reading
+        [2] * 11 + [0],  # the last point without positions
+    ],
+)
+def test_a_raw_trajectory_whose_points_do_not_all_have_one_position_per_joint_is_refused(counts):
+    """Read where the names' count says, a short point's positions would be taken from the bytes after it."""
+    from hdb_collab.live.conversions import decode_joint_trajectory
+
+    data = trajectory_with_positions(counts, joints=2)
+    with pytest.raises(ConversionError, match="trajectory points do not all have 2 positions"):
+        decode_joint_trajectory(data)
+
+
+@pytest.mark.parametrize("counts", [[1] * 5, [3] * 5, [2, 2, 1, 2, 2]], ids=["short", "long", "uneven"])
+def test_a_trajectory_message_whose_points_have_another_number_of_positions_than_joints_is_refused(counts):
+    """Uneven points failed inside numpy ("inhomogeneous shape"), a ValueError but no ConversionError."""
+    from hdb_collab.bags import typestore
+
+    data = trajectory_with_positions(counts, joints=2)
+    message = typestore().deserialize_cdr(data, "trajectory_msgs/msg/JointTrajectory")
+    with pytest.raises(ConversionError, match="trajectory points do not all have 2 positions"):
+        joint_trajectory_arrays(message)

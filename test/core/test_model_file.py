@@ -1,3 +1,4 @@
+import hashlib
 import io
 import json
 import os
@@ -364,3 +365,75 @@ def test_a_header_or_tree_that_passes_its_checksums_but_makes_no_sense_is_named(
     rewrite(saved, change)
     with pytest.raises(ModelFileError, match=re.escape(reason)):
         HierarchicalDatabase.load(saved)
+
+
+def _set_element(name, index, value):
+    """An edit of ``rewrite``'s members: element ``index`` of array ``name`` set to ``value``."""
+
+    def edit(members):
+        array = np.load(io.BytesIO(members[f"{name}.npy"]))
+        array[index] = value
+        members[f"{name}.npy"] = npy_bytes(array)
+
+    return edit
+
+
+@pytest.mark.parametrize(
+    ("name", "index", "value"),
+    [
+        ("human", (3, 1), np.nan),
+        ("robot", (10, 0), np.inf),
+        ("scaler_scale", 2, np.nan),
+        ("scaler_mean", 0, -np.inf),
+    ],
+)
+def test_a_non_finite_array_value_is_refused_naming_the_array_even_when_the_checksums_match(saved, name, index, value):
+    """A file written by another tool (or re-signed by hand) passes both checksums: finiteness is
+    checked on its own, or a NaN reaches recognition."""
+
+    def change(members):
+        _set_element(name, index, value)(members)
+        _with_consistent_checksums(members, header_of(members))
+
+    rewrite(saved, change)
+    with pytest.raises(ModelFileError, match=re.escape(f"array {name!r} contains NaN or infinite values")):
+        HierarchicalDatabase.load(saved)
+
+
+@pytest.mark.parametrize(
+    ("name", "index", "value", "bounds"),
+    [
+        ("level6_labels", 0, 28, "[0, 27]"),  # level 6 has 28 nodes: 28 indexes none of them
+        ("level6_labels", 5, -1, "[0, 27]"),  # -1 would index the last node
+        ("level3_parent", 3, 2, "[0, 1]"),  # level 2 has 2 nodes
+        ("offsets", -1, 836, "[0, 835]"),  # 835 samples
+    ],
+)
+def test_an_integer_array_value_out_of_range_is_refused_naming_the_array_and_range_even_when_the_checksums_match(
+    database, saved, name, index, value, bounds
+):
+    assert database.depth == 6 and database.human.shape[0] == 835 and len(database.levels[5].parent) == 28
+
+    def change(members):
+        _set_element(name, index, value)(members)
+        _with_consistent_checksums(members, header_of(members))
+
+    rewrite(saved, change)
+    with pytest.raises(ModelFileError, match=re.escape(f"array {name!r} has values outside {bounds}")):
+        HierarchicalDatabase.load(saved)
+
+
+def test_the_source_files_and_their_sha256_given_at_build_time_are_read_back_from_the_header(demos, tmp_path):
+    """DESIGN.md 7: a model says which files it was built from, each with its SHA-256."""
+    files = []
+    for number in range(2):
+        source = tmp_path / f"demo_{number}" / "demo_0.mcap"
+        source.parent.mkdir()
+        source.write_bytes(f"recorded bag {number}".encode())
+        files.append(source)
+    sources = {str(source): model_file.file_sha256(source) for source in files}
+    assert list(sources.values()) == [hashlib.sha256(source.read_bytes()).hexdigest() for source in files]
+    db = HierarchicalDatabase(DatabaseConfig(min_node_size=10, max_levels=3)).fit(demos[:2], sources=sources)
+    path = db.save(tmp_path / "m.hdb")
+    assert model_file.read_header(path)["sources"] == sources
+    assert HierarchicalDatabase.load(path).sources == sources

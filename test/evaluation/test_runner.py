@@ -8,11 +8,12 @@ import pytest
 
 from hdb_collab.core.methods import METHODS, Prediction
 from hdb_collab.core.metrics import arc_length_mse, time_aligned_mse
+from hdb_collab.core.synthesis import synthesise
 from hdb_collab.core.trajectory import TimedPath
 from hdb_collab.datasets import DEFAULT_PAIRS, HELDOUT_PAIRS, load_pair
 from hdb_collab.evaluation import EvaluationConfig, Results, evaluate, report
 from hdb_collab.evaluation.cli import expand_pairs, main
-from hdb_collab.evaluation.runner import PROTOCOLS, run_closed_loop, run_paper
+from hdb_collab.evaluation.runner import PROTOCOLS, condition_samples, run_closed_loop, run_paper
 
 PAIR = "Leaf_1:Leaf_2"
 SUMMARY_KEYS = {"mse_mean", "mse_std", "seconds_median", "seconds_mean", "seconds_std"}
@@ -229,3 +230,59 @@ def test_an_answers_time_is_the_whole_update_with_the_observe_it_follows(protoco
     method = SlowToObserve().fit([])
     scores = run_paper(method, demo, config) if protocol == "paper" else run_closed_loop(method, demo, config)[0]
     assert all(score.seconds >= 0.002 for score in scores), scores
+
+
+class Spy:
+    """Test-only: records, at every ``predict``, how many human states it has observed, the robot state
+    it is given and the path it answers (a straight line to the demonstration's last robot position)."""
+
+    name = "spy"
+
+    def __init__(self, goal: np.ndarray) -> None:
+        self.goal = np.array(goal, dtype=float)
+
+    def fit(self, demos):
+        return self
+
+    def reset(self):
+        self.observed, self.calls = 0, []
+
+    def observe(self, human_state):
+        self.observed += 1
+
+    def predict(self, robot_state):
+        path = TimedPath([0.0, 1.0], [robot_state[0::2], self.goal], 1.0)
+        self.calls.append((self.observed, np.array(robot_state, dtype=float), path))
+        return Prediction(robot_path=path)
+
+
+def test_in_the_paper_protocol_an_answer_starts_at_the_last_observed_true_state_and_is_scored_on_the_remainder():
+    """DESIGN.md 6: the method is given the left-out robot demo's state at instant k (not its first state),
+    and the synthesised trajectory is compared with that demo's robot positions from k to the end."""
+    demo = load_pair(PAIR)[0]
+    config = EvaluationConfig(pairs=(PAIR,), conditions=(10, 50, 90), methods=("spy",))
+    spy = Spy(demo.robot_positions[-1]).fit([])
+    scores = run_paper(spy, demo, config)
+    targets = condition_samples(config.conditions, len(demo))
+    assert [observed for observed, _, _ in spy.calls] == [k + 1 for k in targets]  # humans 0..k observed
+    assert len(scores) == len(targets)
+    for k, (_, state, path), score in zip(targets, spy.calls, scores, strict=True):
+        assert not np.allclose(demo.robot[k], demo.robot[0])  # the state at k is not the first one
+        np.testing.assert_array_equal(state, demo.robot[k])
+        trajectory = synthesise(path, demo.robot[k][0::2], demo.period, current_velocity=demo.robot[k][1::2])
+        assert score.mse == arc_length_mse(trajectory.positions, demo.robot_positions[k:], config.arc_points)
+        assert score.mse != arc_length_mse(trajectory.positions, demo.robot_positions, config.arc_points)
+
+
+def test_in_the_paper_protocol_the_true_remainder_from_the_true_state_scores_almost_nothing():
+    """Answered with the left-out robot demo's own remainder, only the DMP re-encoding is left: < 1 % of
+    standing still, at every fold and condition (from the demo's first state, or scored against the
+    whole demo, the oracle's error is a third of standing still's or more)."""
+    config = EvaluationConfig(pairs=(PAIR,), conditions=(5, 20, 50, 90), methods=("oracle", "stay"))
+    demos = load_pair(PAIR)
+    for fold, test in enumerate(demos):
+        training = [d for d in demos if d.name != test.name]
+        oracle = run_paper(Oracle().fit(training), test, config)
+        stay = run_paper(Stay().fit(training), test, config)
+        for condition, right, still in zip(config.conditions, oracle, stay, strict=True):
+            assert right.mse < 0.01 * still.mse, (fold, condition, right.mse, still.mse)

@@ -523,10 +523,25 @@ def test_a_non_finite_joint_velocity_falls_back_to_the_positions_differences(tmp
             bags.read_demonstration(write_streams(tmp_path / name, POSES, ROBOT, positions, velocities))
 
 
-def write_publishers(path: Path, pose_times, publishers) -> Path:
-    """A bag with poses (x = sin t) at ``pose_times`` and, on ``/joint_states``, the messages of every
-    publisher ``(names, times, positions (len(times), len(names)), velocities or None)`` (times in
-    seconds from ``START``), merged in stamp order, as an arm's and a gripper's driver publish."""
+@pytest.mark.parametrize(("row", "axis", "value"), [(123, 0, np.nan), (0, 1, np.inf), (399, 0, -np.inf)])
+def test_a_non_finite_human_pose_is_refused_naming_the_bag_message_and_topic(tmp_path, row, axis, value):
+    """Like a NaN joint state (above), a NaN pose must not reach the database as a position."""
+    poses = np.column_stack([np.sin(POSES), np.zeros_like(POSES)])
+    good = bags.read_demonstration(
+        write_publishers(tmp_path / "good", POSES, [(("j1", "j2"), ROBOT, moving(ROBOT), None)], poses)
+    )
+    np.testing.assert_array_equal(good.human, poses)  # every pose read, as written
+    poses[row, axis] = value
+    bag = write_publishers(tmp_path / "human_nan", POSES, [(("j1", "j2"), ROBOT, moving(ROBOT), None)], poses)
+    with pytest.raises(BagError, match=rf"^bag \S*human_nan: message {row} on /human/pose has NaN or infinite values$"):
+        bags.read_demonstration(bag)
+
+
+def write_publishers(path: Path, pose_times, publishers, pose_xy=None) -> Path:
+    """A bag with poses (x = sin t, or ``pose_xy`` ``(len(pose_times), 2)`` if given) at ``pose_times``
+    and, on ``/joint_states``, the messages of every publisher ``(names, times, positions (len(times),
+    len(names)), velocities or None)`` (times in seconds from ``START``), merged in stamp order, as an
+    arm's and a gripper's driver publish."""
     store = bags.typestore().types
     Time, Header = store["builtin_interfaces/msg/Time"], store["std_msgs/msg/Header"]  # noqa: N806
     Point, Quaternion, Pose = (store[f"geometry_msgs/msg/{n}"] for n in ("Point", "Quaternion", "Pose"))  # noqa: N806
@@ -551,7 +566,8 @@ def write_publishers(path: Path, pose_times, publishers) -> Path:
                 )
                 writer.write_message("/joint_states", stamp, state)
             else:
-                position = Point(x=float(np.sin(pose_times[i])), y=0.0, z=0.0)
+                x, y = (np.sin(pose_times[i]), 0.0) if pose_xy is None else pose_xy[i]
+                position = Point(x=float(x), y=float(y), z=0.0)
                 writer.write_message(
                     "/human/pose", stamp, PoseStamped(header(stamp, "world"), Pose(position, Quaternion(0, 0, 0, 1)))
                 )

@@ -2,9 +2,11 @@ from collections import Counter
 
 import numpy as np
 import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
 
 from hdb_collab.core import DatabaseConfig, Demonstration, HierarchicalDatabase, Recogniser, RecognitionConfig
-from hdb_collab.core.database import NotFittedError, _variability
+from hdb_collab.core.database import NotFittedError, Scaler, _variability
 from hdb_collab.core.tracking import HDBTrackMethod
 
 
@@ -50,6 +52,132 @@ def test_stop_criterion_is_respected(database, demos):
             )
             if not level.is_leaf[node]:
                 assert not stops
+
+
+def spread(z):
+    """RMS distance of standardised samples ``(n, d)`` to their mean (DESIGN.md 2, "variability")."""
+    return float(np.sqrt(np.mean(np.sum((z - z.mean(axis=0)) ** 2, axis=1))))
+
+
+def test_every_leaf_above_the_last_level_meets_the_stop_criterion(database):
+    """A node stops splitting below max_levels only when it is too small or varies too little."""
+    cfg = database.config
+    z = database.scaler.transform(database.human)
+    root = spread(z)
+    early = 0
+    for number, level in enumerate(database.levels[: cfg.max_levels - 1], start=1):
+        for node in np.flatnonzero(level.is_leaf):
+            idx = members(level, node)
+            assert idx.size < cfg.min_node_size or spread(z[idx]) < cfg.variability_threshold * root, (number, node)
+            early += 1
+    assert early > 0  # the fixture's tree has such leaves (level 5 of 6)
+
+
+def small_random_demos(seed, n_demos, dims, jump=False):
+    """A few short random walks, some states held for a few samples (a node is left and entered again);
+    with ``jump`` each ends with a leap far away (a node that only the demonstrations' ends reach)."""
+    rng = np.random.default_rng(seed)
+    demos = []
+    for i in range(n_demos):
+        steps = rng.normal(size=(int(rng.integers(2, 25)), dims))
+        human = np.repeat(np.cumsum(steps, axis=0), rng.integers(1, 4, size=steps.shape[0]), axis=0)
+        if jump:
+            human = np.vstack([human, human[-1] + 30.0 * rng.normal(size=dims)])
+        robot = np.cumsum(rng.normal(size=(human.shape[0], 1)), axis=0)
+        axes = ("x", "y", "z")[:dims]
+        demos.append(Demonstration.from_positions(f"d{i}", human, robot, 0.01, axes, ("j",)))
+    return demos
+
+
+@settings(max_examples=25, deadline=None, derandomize=True, database=None)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    n_demos=st.integers(1, 5),
+    dims=st.integers(1, 3),
+    min_node_size=st.integers(2, 8),
+    max_levels=st.integers(1, 6),
+    variability_threshold=st.sampled_from([0.0, 0.05, 0.2]),
+    jump=st.booleans(),
+)
+def test_the_tree_of_small_random_demonstrations_keeps_its_invariants(
+    seed, n_demos, dims, min_node_size, max_levels, variability_threshold, jump
+):
+    """Every level partitions all samples and nests under the one above; n_v, m_v, the transition counts
+    (pairs within one demonstration), the start and end counts are what the labels say; rows sum to 1."""
+    demos = small_random_demos(seed, n_demos, dims, jump)
+    config = DatabaseConfig(min_node_size, variability_threshold, max_levels, kmeans_restarts=1)
+    db = HierarchicalDatabase(config).fit(demos)
+    n = sum(len(d) for d in demos)
+    z = db.scaler.transform(db.human)
+    root = spread(z)
+    assert db.n_samples == n and 1 <= db.depth <= max_levels
+    assert db.levels[0].size == 1 and db.levels[-1].is_leaf.all()
+    for number, level in enumerate(db.levels, start=1):
+        k = level.size
+        assert level.labels.shape == (n,) and set(level.labels.tolist()) == set(range(k))
+        assert level.count.sum() == n
+        np.testing.assert_array_equal(level.count, [np.sum(level.labels == v) for v in range(k)])
+        passes, pairs = np.zeros(k, dtype=int), np.zeros((k, k), dtype=int)
+        starts, ends = np.zeros(k, dtype=int), np.zeros(k, dtype=int)
+        for demo, start in zip(demos, db.offsets[:-1], strict=True):
+            seq = level.labels[start : start + len(demo)].tolist()
+            starts[seq[0]] += 1
+            ends[seq[-1]] += 1
+            for i, node in enumerate(seq):
+                passes[node] += i == 0 or seq[i - 1] != node  # a maximal run of this demo in the node
+                if i + 1 < len(seq):
+                    pairs[node, seq[i + 1]] += 1
+        np.testing.assert_array_equal(level.passes, passes)
+        np.testing.assert_array_equal(level.transition_counts, pairs)
+        assert level.transition_counts.sum() == n - len(demos)  # no pair across two demonstrations
+        np.testing.assert_array_equal(level.start_count, starts)
+        np.testing.assert_array_equal(level.end_count, ends)
+        np.testing.assert_allclose(level.transitions.sum(axis=1), 1.0)
+        for node in range(k):
+            idx = members(level, node)
+            stops = idx.size < min_node_size or spread(z[idx]) < variability_threshold * root
+            if not level.is_leaf[node]:
+                assert not stops and number < max_levels
+            elif number < max_levels:
+                assert stops or (z[idx] == z[idx][0]).all(), (number, node)  # or it cannot be split in two
+    for upper, lower in zip(db.levels[:-1], db.levels[1:], strict=True):
+        np.testing.assert_array_equal(lower.parent[lower.labels], upper.labels)
+        assert np.all(np.diff(lower.parent) >= 0)  # nodes in the order of their parents
+        children = np.bincount(lower.parent, minlength=upper.size)
+        np.testing.assert_array_equal(children, np.where(upper.is_leaf, 1, 2))
+
+
+@settings(max_examples=30, deadline=None, derandomize=True, database=None)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    rows=st.integers(2, 60),
+    columns=st.integers(1, 5),
+    magnitude=st.integers(-4, 4),
+)
+def test_the_scaler_gives_the_fitted_samples_zero_mean_and_unit_std(seed, rows, columns, magnitude):
+    rng = np.random.default_rng(seed)
+    scale = 10.0**magnitude
+    states = scale * (
+        rng.normal(size=columns) * 5 + rng.uniform(0.1, 3.0, size=columns) * rng.normal(size=(rows, columns))
+    )
+    assume(np.all(states.std(axis=0) > 1e-6 * scale))  # not a (nearly) still column: a case of its own below
+    z = Scaler.fit(states).transform(states)
+    np.testing.assert_allclose(z.mean(axis=0), 0.0, atol=1e-9)
+    np.testing.assert_allclose(z.std(axis=0), 1.0, rtol=1e-9)
+
+
+def test_the_fixture_database_standardises_its_human_states_and_keeps_a_constant_column_in_raw_units(database):
+    z = database.scaler.transform(database.human)
+    np.testing.assert_allclose(z.mean(axis=0), 0.0, atol=1e-12)
+    np.testing.assert_allclose(z.std(axis=0), 1.0, rtol=1e-12)
+    states = np.column_stack([database.human, np.full(database.n_samples, 0.3)])
+    scaler = Scaler.fit(states)
+    assert scaler.scale[-1] == 1.0 and scaler.mean[-1] == pytest.approx(0.3, rel=1e-12)
+    np.testing.assert_array_equal(scaler.transform(states)[:, -1], states[:, -1] - scaler.mean[-1])
+    live = states[:3].copy()
+    live[:, -1] += 1e-6  # a micron off the constant height is a micron off in standardised units
+    np.testing.assert_allclose(scaler.transform(live)[:, -1], 1e-6, rtol=1e-6)
+    np.testing.assert_allclose(scaler.transform(live)[:, :-1], z[:3], atol=1e-12)
 
 
 def test_node_means_are_the_means_of_their_members(database):

@@ -1,5 +1,7 @@
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from hdb_collab.core import DMP, DMPConfig, TimedPath, dmp, synthesise
 from hdb_collab.core.dmp import basis
@@ -71,6 +73,54 @@ def test_synthesis_starts_at_the_current_joints_and_ends_on_the_goal_at_rest():
     assert np.all(np.isfinite(trajectory.positions))
     # The snap onto the goal is tiny: the rollout had already settled there.
     assert np.linalg.norm(trajectory.positions[-2] - path.goal) < 0.02
+
+
+def test_synthesis_follows_the_shape_of_a_curved_path_and_ends_on_its_goal_at_rest():
+    """A half circle (radius 1, from rest to rest in 2 s, 21 via points): started at the path's start, the
+    trajectory is at each via point when the path is, to 1 % of the path's range per axis, as a DMP
+    reproduces a smooth curve (above); a straight line to the goal would miss the top by the radius."""
+    s = np.linspace(0.0, 1.0, 21)
+    angle = np.pi * (10 * s**3 - 15 * s**4 + 6 * s**5)
+    points = np.column_stack([np.cos(angle), np.sin(angle)])
+    path = TimedPath(times=2.0 * s, points=points, duration=2.2)
+    trajectory = synthesise(path, points[0], 0.01)
+    at_via_times = np.column_stack([np.interp(path.times, trajectory.times, c) for c in trajectory.positions.T])
+    error = np.abs(at_via_times - points).max(axis=0) / np.ptp(points, axis=0)
+    assert error.max() < 0.01
+    np.testing.assert_array_equal(trajectory.positions[0], points[0])
+    np.testing.assert_array_equal(trajectory.positions[-1], path.goal)
+    np.testing.assert_array_equal(trajectory.velocities[-1], 0.0)
+    assert trajectory.duration == pytest.approx(path.duration)
+
+
+@settings(max_examples=40, deadline=None, derandomize=True, database=None)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    n_basis=st.integers(1, 40),
+    dims=st.integers(1, 3),
+    magnitude=st.floats(-2.0, 4.0),
+    steps=st.integers(3, 400),
+)
+def test_a_dmp_of_random_weights_starts_at_its_start_and_settles_on_its_goal(seed, n_basis, dims, magnitude, steps):
+    """Whatever the forcing term: the rollout starts at the given position and velocity, and, the phase
+    gone (6 tau: x = 1e-12), rests on the goal up to rounding of the movement's size."""
+    rng = np.random.default_rng(seed)
+    config = DMPConfig(n_basis=n_basis)
+    weights = rng.normal(scale=10.0**magnitude, size=(n_basis, dims))
+    goal, start, velocity = rng.normal(scale=5.0, size=(3, dims))
+    tau = rng.uniform(0.2, 5.0)
+    movement = DMP(config, weights=weights, goal=goal, tau=tau)
+    period = tau / steps
+    out = movement.rollout(start, period, start_velocity=velocity, end_time=6 * tau)
+    np.testing.assert_array_equal(out.positions[0], start)
+    np.testing.assert_allclose(out.velocities[0], velocity, rtol=1e-12, atol=1e-12)
+    size = (
+        np.abs(weights).max() / (config.alpha_z * config.beta_z)
+        + np.abs(start - goal).max()
+        + np.abs(velocity).max() * tau
+    )
+    np.testing.assert_allclose(out.positions[-1], goal, rtol=0, atol=1e-9 * size)
+    np.testing.assert_allclose(out.velocities[-1], 0.0, atol=1e-9 * size / tau)
 
 
 def test_a_single_point_path_is_a_smooth_move_to_it():

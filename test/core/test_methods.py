@@ -57,6 +57,36 @@ def test_mean_method_reads_the_mean_demo_at_the_elapsed_time(demos):
     np.testing.assert_allclose(late.goal, end, atol=1e-9)
 
 
+def straight_robot_demos():
+    """Robots moving at constant speed from their own start to their own end, over 1, 1.5 and 2 s: their
+    mean over phase is the straight line from the mean start to the mean end, exactly, at any phase."""
+    demos = []
+    ends = [(101, [0.0, 1.0], [2.0, -1.0]), (151, [0.5, 0.0], [3.0, 1.0]), (201, [1.0, 2.0], [4.0, 0.0])]
+    for i, (n, start, end) in enumerate(ends):
+        s = np.linspace(0.0, 1.0, n)[:, None]
+        robot = np.array(start) + s * (np.array(end) - np.array(start))
+        human = np.column_stack([np.sin(3 * s[:, 0]), s[:, 0] ** 2])
+        demos.append(Demonstration.from_positions(f"line{i}", human, robot, 0.01, ("x", "y"), ("j1", "j2")))
+    return demos
+
+
+@pytest.mark.parametrize("phase", [0.2, 0.5, 0.8])
+def test_the_mean_method_reads_the_mean_demo_at_elapsed_time_over_the_mean_duration(phase):
+    """Phase = elapsed time / mean training duration (1.5 s), not its square nor the sample count; the
+    path runs from there along the mean demo to its end, over the mean duration's remaining share."""
+    demos = straight_robot_demos()
+    start, end = np.array([0.5, 1.0]), np.array([3.0, 0.0])  # the mean start and end
+    method = MeanDemonstrationMethod().fit(demos)
+    observed = round(phase * 1.5 / 0.01) + 1  # the first observed sample is at elapsed time 0
+    for state in demos[2].human[:observed]:
+        method.observe(state)
+    path = method.predict(demos[2].robot[observed - 1]).robot_path
+    np.testing.assert_allclose(path.points[0], start + phase * (end - start), atol=1e-12)
+    np.testing.assert_allclose(path.points, start + (phase + path.times[:, None] / 1.5) * (end - start), atol=1e-12)
+    np.testing.assert_allclose(path.goal, end, atol=1e-12)
+    assert path.duration == pytest.approx((1.0 - phase) * 1.5, rel=1e-12)
+
+
 def test_the_mean_method_refuses_a_curve_of_fewer_than_two_phases():
     """With one phase sample its mean curve was the start alone, and it answered 'stay there' to the end."""
     with pytest.raises(ValueError, match="phase_samples must be at least 2"):

@@ -1,7 +1,57 @@
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from hdb_collab.core.metrics import arc_length_mse, arc_length_resample, time_aligned_mse
+
+
+def random_polyline(rng, dims):
+    """A polyline of 2-30 vertices ``(M, dims)`` with steps of varied lengths."""
+    steps = rng.normal(size=(int(rng.integers(1, 30)), dims)) * rng.uniform(0.01, 3.0, size=(1, 1))
+    return np.cumsum(np.vstack([rng.normal(size=(1, dims)), steps]), axis=0)
+
+
+def retimed(rng, polyline):
+    """The same path sampled at other instants: extra points on its segments, some samples held (a pause)."""
+    pieces = []
+    for a, b in zip(polyline[:-1], polyline[1:], strict=True):
+        fractions = np.sort(rng.uniform(0.0, 1.0, size=int(rng.integers(0, 4))))
+        pieces.append(np.vstack([a, a + fractions[:, None] * (b - a)]))
+    pieces.append(polyline[-1:])
+    points = np.vstack(pieces)
+    return np.repeat(points, rng.integers(1, 3, size=points.shape[0]), axis=0)
+
+
+curves = {"seed": st.integers(0, 2**32 - 1), "dims": st.integers(1, 3), "n": st.integers(2, 120)}
+
+
+@settings(max_examples=40, deadline=None, derandomize=True, database=None)
+@given(**curves)
+def test_the_arc_length_mse_of_a_curve_with_itself_is_zero(seed, dims, n):
+    curve = random_polyline(np.random.default_rng(seed), dims)
+    assert arc_length_mse(curve, curve, n) == 0.0
+
+
+@settings(max_examples=40, deadline=None, derandomize=True, database=None)
+@given(**curves)
+def test_the_arc_length_mse_is_symmetric(seed, dims, n):
+    rng = np.random.default_rng(seed)
+    a, b = random_polyline(rng, dims), random_polyline(rng, dims)
+    assert arc_length_mse(a, b, n) == pytest.approx(arc_length_mse(b, a, n), rel=1e-12, abs=1e-12)
+
+
+@settings(max_examples=40, deadline=None, derandomize=True, database=None)
+@given(**curves)
+def test_the_arc_length_mse_does_not_change_when_a_curve_is_sampled_at_other_instants(seed, dims, n):
+    """Arc length ignores timing: a slow, fast or pausing execution of one path is the same path."""
+    rng = np.random.default_rng(seed)
+    a, b = random_polyline(rng, dims), random_polyline(rng, dims)
+    slow = retimed(rng, a)
+    scale = np.ptp(np.vstack([a, b]), axis=0).max()
+    np.testing.assert_allclose(arc_length_resample(slow, n), arc_length_resample(a, n), rtol=0, atol=1e-9 * scale)
+    assert arc_length_mse(slow, a, n) == pytest.approx(0.0, abs=1e-18 * scale**2)
+    assert arc_length_mse(slow, b, n) == pytest.approx(arc_length_mse(a, b, n), rel=1e-9, abs=1e-18 * scale**2)
 
 
 def test_a_line_against_itself_is_zero():

@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
+
 import numpy as np
 import pytest
 
 from hdb_collab.core import DatabaseConfig, Demonstration, HierarchicalDatabase
-from hdb_collab.live.processes import ProcessGroup, ros_domain
+from hdb_collab.live.processes import ProcessGroup, ros_domain, use_discovery_profile
 
 
 def synthetic_demos(n_demos: int = 5, seed: int = 0, period: float = 0.01) -> list[Demonstration]:
@@ -40,6 +43,23 @@ def domain():
     """A ROS domain of this test's own (nodes of other tests do not hear it)."""
     with ros_domain() as reserved:
         yield reserved
+
+
+@contextmanager
+def ros_context() -> Iterator[object]:
+    """An rclpy context for nodes made in this process, on a ROS domain of its own with discovery on
+    this machine: what they publish (a recogniser's real path publisher) reaches no other test's nodes,
+    as on domain 0, anyone's, it could. rclpy is imported here: the core's tests run without it."""
+    import rclpy
+
+    use_discovery_profile()
+    with ros_domain() as reserved:
+        context = rclpy.Context()
+        rclpy.init(context=context, domain_id=reserved)
+        try:
+            yield context
+        finally:
+            rclpy.try_shutdown(context=context)
 
 
 @pytest.fixture

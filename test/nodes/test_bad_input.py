@@ -21,19 +21,18 @@ from hdb_collab.core.cancel import Cancelled
 from hdb_collab.core.recognition import RecognitionConfig
 from hdb_collab.core.tracking import HDBTrackMethod
 from hdb_collab.datasets import load_pair
+from hdb_collab.live.processes import use_discovery_profile
 from hdb_collab.nodes.common import OK, WARN, spin
 from hdb_collab.nodes.recogniser import RecogniserNode, load_model
 from hdb_collab.nodes.sim_robot import SimRobotNode
 from hdb_collab.nodes.synthesiser import SynthesiserNode
-from test.conftest import synthetic_demos
+from test.conftest import ros_context, synthetic_demos
 
 
 @pytest.fixture(scope="module")
 def context():
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=0)  # nothing is spun: no message goes on the wire
-    yield context
-    rclpy.try_shutdown(context=context)
+    with ros_context() as context:
+        yield context
 
 
 def pose(t, x, y):
@@ -315,33 +314,32 @@ def test_a_parameter_change_while_an_announced_model_loads_reloads_that_model_no
 
 
 def test_an_answer_made_while_the_context_shuts_down_is_counted_unsent(tmp_path):
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=0)
-    node = answering_recogniser(context, tmp_path)
-    try:
-        for k in range(10):
-            node.on_pose(pose(0.01 * k, 0.1 * k, 0.0))
-            node.worker.step()
-        assert node.counts["published"] > 0 and node.counts["unsent"] == 0
-        published = node.counts["published"]
+    with ros_context() as context:
+        node = answering_recogniser(context, tmp_path)
+        try:
+            for k in range(10):
+                node.on_pose(pose(0.01 * k, 0.1 * k, 0.0))
+                node.worker.step()
+            assert node.counts["published"] > 0 and node.counts["unsent"] == 0
+            published = node.counts["published"]
 
-        class ShutDownAfterSending:  # Ctrl-C right after the answer went out, before the human path
-            def __init__(self, publisher):
-                self.publisher = publisher
+            class ShutDownAfterSending:  # Ctrl-C right after the answer went out, before the human path
+                def __init__(self, publisher):
+                    self.publisher = publisher
 
-            def publish(self, message):
-                self.publisher.publish(message)
-                rclpy.try_shutdown(context=context)
+                def publish(self, message):
+                    self.publisher.publish(message)
+                    rclpy.try_shutdown(context=context)
 
-        node.path_pub = ShutDownAfterSending(node.path_pub)
-        node.on_pose(pose(0.1, 1.0, 0.0))
-        node.worker.step()  # the human path and the diagnostics fail to publish: not sent, no error
-        assert node.counts["published"] == published + 1 and node.counts["unsent"] == 0
-        node.on_pose(pose(0.11, 1.1, 0.0))
-        node.worker.step()  # the next answer cannot go out at all: counted unsent
-        assert node.counts["published"] == published + 1 and node.counts["unsent"] == 1
-    finally:
-        node.destroy_node()
+            node.path_pub = ShutDownAfterSending(node.path_pub)
+            node.on_pose(pose(0.1, 1.0, 0.0))
+            node.worker.step()  # the human path and the diagnostics fail to publish: not sent, no error
+            assert node.counts["published"] == published + 1 and node.counts["unsent"] == 0
+            node.on_pose(pose(0.11, 1.1, 0.0))
+            node.worker.step()  # the next answer cannot go out at all: counted unsent
+            assert node.counts["published"] == published + 1 and node.counts["unsent"] == 1
+        finally:
+            node.destroy_node()
 
 
 class FailingNode(Node):
@@ -372,7 +370,14 @@ class FreezeProbe(Node):
         rclpy.try_shutdown()
 
 
-def test_spin_freezes_what_start_up_made_out_of_the_garbage_collector():
+@pytest.fixture
+def own_domain(domain, monkeypatch):
+    """``spin`` makes the default context from the environment: on this test's own domain, not on 0."""
+    use_discovery_profile()
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(domain))
+
+
+def test_spin_freezes_what_start_up_made_out_of_the_garbage_collector(own_domain):
     nodes = []
 
     def make():
@@ -387,7 +392,7 @@ def test_spin_freezes_what_start_up_made_out_of_the_garbage_collector():
         gc.unfreeze()
 
 
-def test_spin_stops_cleanly_when_the_context_shuts_down_under_the_executor():
+def test_spin_stops_cleanly_when_the_context_shuts_down_under_the_executor(own_domain):
     assert spin(lambda: FailingNode(shut_down_first=True)) == 0
     with pytest.raises(RuntimeError, match="Unable to convert"):  # the same error while running: a bug, raised
         spin(lambda: FailingNode(shut_down_first=False))

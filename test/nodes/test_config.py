@@ -4,7 +4,6 @@ import math
 from pathlib import Path
 
 import pytest
-import rclpy
 import yaml
 
 from hdb_collab.core import DatabaseConfig
@@ -13,6 +12,7 @@ from hdb_collab.nodes.common import params_sections, section_applies, warn_unmat
 from hdb_collab.nodes.recogniser import RecogniserNode
 from hdb_collab.nodes.sim_robot import SimRobotNode
 from hdb_collab.nodes.synthesiser import SynthesiserNode
+from test.conftest import ros_context
 
 CONFIG = Path(__file__).parents[2] / "config"
 BUILT_IN = {"use_sim_time", "start_type_description_service"}
@@ -28,10 +28,8 @@ def same(a, b):
 
 @pytest.fixture(scope="module")
 def context():
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=0)  # no entity is used: nothing goes on the wire
-    yield context
-    rclpy.try_shutdown(context=context)
+    with ros_context() as context:
+        yield context
 
 
 @pytest.mark.parametrize("node_class", [BuilderNode, RecogniserNode, SynthesiserNode, SimRobotNode])

@@ -16,6 +16,7 @@ from hdb_collab.live.recognition import NS, ConfidenceGate, LiveModel, LiveRecog
 from hdb_collab.live.worker import LatestSlot, LatestWorker, PoseInbox, RecognitionWorker, Sample, process_batch
 from test.conftest import synthetic_demos
 from test.live.test_live import START, stamps_of
+from test.nodes.conftest import wait_for
 
 
 class SlowHDB(HDBMethod):
@@ -124,14 +125,15 @@ def test_a_slow_worker_answers_the_newest_pose_and_its_latency_stays_bounded(dat
         stamp = START + k * NS // 1000
         sent[stamp] = time.monotonic()
         inbox.put(Sample(stamp, position))
-    deadline = time.monotonic() + 10
-    while (len(inbox) or counted["updates"] < live.updates) and time.monotonic() < deadline:
-        time.sleep(0.01)
-    time.sleep(0.1)
+    states = int(np.floor(1.499 / database.t_D + 1e-9)) + 1  # every grid instant of the poses
+
+    def done() -> bool:  # every pose taken, every state observed, and the batch that observed the last handed on
+        return not len(inbox) and model.method.observed >= states and counted["updates"] == live.updates
+
+    wait_for(done, 10, "the worker through every pose")
     worker.stop()
     assert worker.failures == []
-    stream_states = model.method.observed
-    assert stream_states == int(np.floor(1.499 / database.t_D + 1e-9)) + 1  # every grid instant of the poses
+    assert model.method.observed == states
     assert counted["updates"] == live.updates == len(answered) + counted["superseded"]
     assert counted["superseded"] > len(answered)  # it fell behind, by design
     latencies = np.array([t - sent[stamp] for stamp, t in answered])
@@ -158,11 +160,11 @@ def test_a_model_swapped_while_predicting_takes_effect_between_batches(database)
     demo = synthetic_demos(1, seed=4, period=database.t_D)[0]
     for k, position in enumerate(demo.human_positions):
         inbox.put(Sample(START + k * int(database.t_D * NS), position))
-        time.sleep(database.t_D / 2)
+        time.sleep(database.t_D / 2)  # poses streaming at twice the model's rate
         if k == len(demo) // 2:
             with lock:
                 pending.append(slow_model(database, delay=0.005, tag="b"))
-    time.sleep(0.3)
+    wait_for(lambda: not len(inbox) and "b" in seen, 10, "an answer of the swapped-in model")
     worker.stop()
     assert worker.failures == []  # SlowHDB asserts no observation ever ran during its prediction
     switch = seen.index("b")
@@ -245,30 +247,23 @@ def test_the_latest_slot_keeps_the_newest_and_counts_the_rest():
     assert not worker.step()
 
 
-def until(condition, timeout: float = 2.0) -> bool:
-    deadline = time.monotonic() + timeout
-    while not condition() and time.monotonic() < deadline:
-        time.sleep(0.005)
-    return condition()
-
-
 def test_a_shorter_min_period_applies_at_once_and_stop_ends_a_long_wait():
     """Set to 600 s and back to 0, the worker slept out the 600 s before it read 0 again."""
     slot, handled, period = LatestSlot(), [], [600.0]
     worker = LatestWorker(slot, handled.append, lambda: period[0]).start()
     slot.put(1)
-    assert until(lambda: handled == [1])
+    wait_for(lambda: handled == [1], 10, "the first item handled")
     slot.put(2)
-    time.sleep(0.1)
+    time.sleep(0.1)  # a while for a wrong worker to take it: nothing to wait for when it is right
     assert handled == [1]  # waiting out the 600 s
     period[0] = 0.0
     worker.wake()
-    assert until(lambda: handled == [1, 2]), "the worker still waits out the old period"
+    wait_for(lambda: handled == [1, 2], 10, "the worker no longer waiting out the old period")
     worker.stop()
     waiting = LatestWorker(slot, handled.append, lambda: 600.0).start()
     slot.put(3)
-    assert until(lambda: handled == [1, 2, 3])
-    time.sleep(0.1)  # waiting out the 600 s
+    wait_for(lambda: handled == [1, 2, 3], 10, "the item handled")
+    time.sleep(0.1)  # into its wait of the 600 s (stopped sooner, it ends no wait: weaker, not wrong)
     started = time.monotonic()
     waiting.stop()
     assert not waiting.alive and time.monotonic() - started < 1.0

@@ -1,30 +1,19 @@
 """The recogniser switches to a newly announced model while poses stream, losing no update."""
 
-import numpy as np
-
-from hdb_collab.bags import bag_folders, demonstrations_from_bags
+from hdb_collab.bags import bag_folders
 from hdb_collab.core import DatabaseConfig, HierarchicalDatabase
 from hdb_collab.live.accounting import recogniser_counts, unaccounted
 from hdb_collab.live.processes import node_command
 from hdb_collab.live.recorded_run import RecordedRun
-from test.nodes.conftest import BAGS, log_count, wait_for_log
+from test.nodes.conftest import BAGS, gshape_training, log_count, robot_means, source_of, wait_for_log
 
 QUICK = ["-p", "max_levels:=5", "-p", "kmeans_restarts:=1"]
 
 
-def robot_means(db):
-    return np.concatenate([level.robot_mean[:, 0::2] for level in db.levels])
-
-
-def from_model(points, means):
-    return bool(np.all(np.min(np.linalg.norm(points[:, None, :] - means[None], axis=2), axis=1) < 1e-9))
-
-
 def test_a_new_model_is_swapped_in_between_updates(group, tmp_path):
     gshape = bag_folders([BAGS / "GShape_JShape"])
-    demos, _ = demonstrations_from_bags(gshape[:6])
-    model_a = HierarchicalDatabase(DatabaseConfig(max_levels=5, kmeans_restarts=1)).fit(demos)
-    model_a.save(tmp_path / "a.hdb")
+    quick = DatabaseConfig(max_levels=5, kmeans_restarts=1)  # as QUICK builds model B
+    HierarchicalDatabase(quick).fit(gshape_training().demonstrations).save(tmp_path / "a.hdb")
     # Model B is of another pair: the poses are far from its demonstrations, so no confidence check.
     recogniser = node_command(
         "recogniser", "--ros-args", "-p", f"model_path:={tmp_path / 'a.hdb'}", "-p", "max_cost:=0.0"
@@ -71,9 +60,8 @@ def test_a_new_model_is_swapped_in_between_updates(group, tmp_path):
     a, b = HierarchicalDatabase.load(tmp_path / "a.hdb"), HierarchicalDatabase.load(tmp_path / "b.hdb")
     run = RecordedRun.read(tmp_path / "run", ("x", "y"), ("joint_1", "joint_2"))
     assert len(run.path_stamps) == published
-    means_a, means_b = robot_means(a), robot_means(b)
-    paths = [points for points in _robot_paths(tmp_path / "run")]
-    source = ["a" if from_model(p, means_a) else "b" if from_model(p, means_b) else "?" for p in paths]
+    models = {"a": robot_means(a), "b": robot_means(b)}
+    source = [source_of(points, models) for points in _robot_paths(tmp_path / "run")]
     switch = source.index("b")
     assert set(source[:switch]) == {"a"} and set(source[switch:]) == {"b"}, "one switch, from A to B"
     assert switch > 50 and len(source) - switch > 50

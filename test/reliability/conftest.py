@@ -16,9 +16,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hdb_collab.bags import bag_folders, read_demonstration, read_demonstration_bags
+from hdb_collab.bags import bag_folders, read_demonstration
 from hdb_collab.core import DatabaseConfig, HierarchicalDatabase
 from hdb_collab.live.processes import ProcessGroup, use_discovery_profile
+from test.nodes.conftest import gshape_training
 
 BAGS = Path(__file__).parents[2] / "bags"
 # The test's own participants announce themselves as often as the nodes do (set at collection,
@@ -82,11 +83,10 @@ class Pair:
 
 @pytest.fixture(scope="session")
 def gshape(tmp_path_factory) -> Pair:
-    bags = bag_folders([BAGS / "GShape_JShape"])
-    found = read_demonstration_bags(bags[:6])
+    found = gshape_training()
     db = HierarchicalDatabase(DatabaseConfig()).fit(found.demonstrations, human_frame=found.frame_id)
     path = db.save(tmp_path_factory.mktemp("models") / "gshape.hdb")
-    truth = read_demonstration(bags[6])
+    truth = read_demonstration(bag_folders([BAGS / "GShape_JShape"])[6])
     t = (truth.stamps - truth.stamps[0]) / 1e9
     grid = np.arange(0.0, t[-1], db.t_D)
     human = np.stack([np.interp(grid, t, c) for c in truth.human.T], axis=1)

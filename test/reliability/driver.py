@@ -29,6 +29,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from hdb_collab.live.conversions import NS, joint_trajectory_arrays, split_ns
 from hdb_collab.nodes.common import DIAGNOSTICS_QOS, MODEL_QOS, STREAM_QOS, sensor_qos
+from test.nodes.conftest import wait_for
 
 
 @dataclass(frozen=True)
@@ -44,6 +45,31 @@ class Received:
 def header_stamp(data: bytes) -> int:
     """The header stamp of a serialised message that starts with a std_msgs/Header."""
     return int.from_bytes(data[4:8], "little", signed=True) * NS + int.from_bytes(data[8:12], "little")
+
+
+def values_of(status: DiagnosticStatus) -> dict[str, str]:
+    return {kv.key: kv.value for kv in status.values}
+
+
+def poses_heard(values: dict[str, str]) -> int:
+    """Poses the recogniser's diagnostics count as heard: queued for its worker, or refused on arrival."""
+    return sum(int(values[k]) for k in ("poses_received", "poses_wrong_frame", "poses_without_model"))
+
+
+def recogniser_idle(
+    driver: Driver, since_ns: int = 0, heard: int | None = None, timeout: float = 30.0
+) -> tuple[int, dict[str, str]]:
+    """Wait until the recogniser has finished with every pose it heard (``heard`` of them, if given):
+    two of its diagnostics after ``since_ns``, half a second or more apart, with nothing queued and the
+    same poses heard and batches done (``Driver.wait_for_settled``: a batch under way as the first was
+    published shows in the second). Returns the second's receive time and values."""
+
+    def ready(values: dict[str, str]) -> bool:
+        return values["inbox_length"] == "0" and (heard is None or poses_heard(values) == heard)
+
+    keys = ("poses_received", "poses_wrong_frame", "poses_without_model", "batches")
+    what = "the recogniser idle" + ("" if heard is None else f" with {heard} poses heard")
+    return driver.wait_for_settled("hdb_recogniser", keys, since_ns, ready, timeout, what)
 
 
 class Driver:
@@ -64,6 +90,7 @@ class Driver:
             msg_type = JointState if topic == "/joint_states" else JointTrajectory
             self.node.create_subscription(msg_type, topic, lambda data, t=topic: self._on(t, data), qos, raw=True)
         self.diagnostics: list[tuple[int, DiagnosticArray]] = []
+        self.poses_sent = 0  # every pose this driver has published on /human/pose
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, DIAGNOSTICS_QOS)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
@@ -103,6 +130,8 @@ class Driver:
         msg.pose.position.x, msg.pose.position.y = float(x), float(y)
         msg.pose.orientation.w = 1.0
         self.pose_pub.publish(msg)
+        with self.lock:
+            self.poses_sent += 1
 
     def stream(
         self,
@@ -148,8 +177,17 @@ class Driver:
         msg.velocity = [] if velocities is None else [float(v) for v in velocities]
         self.joint_pub.publish(msg)
 
-    def keep_joints(self, names: Sequence[str] | None, positions: Sequence[float] = (), rate: float = 50.0) -> None:
-        """Publish these joints at ``rate`` Hz from a thread until called again (``names`` None: stop)."""
+    def keep_joints(
+        self,
+        names: Sequence[str] | None,
+        positions: Sequence[float] = (),
+        rate: float = 50.0,
+        *,
+        velocities: Sequence[float] | None = None,
+        lag_ns: int = 0,
+    ) -> None:
+        """Publish these joints at ``rate`` Hz from a thread until called again (``names`` None: stop),
+        each message stamped ``lag_ns`` before it is sent (a state measured that long ago)."""
         if getattr(self, "_joints_thread", None) is not None:
             self._joints_stop.set()
             self._joints_thread.join()
@@ -158,11 +196,14 @@ class Driver:
             return
         self._joints_stop = threading.Event()
 
+        def send() -> None:
+            self.joints(names, positions, velocities, self.now_ns() - lag_ns)
+
         def run() -> None:
             while not self._joints_stop.wait(1.0 / rate):
-                self.joints(names, positions)
+                send()
 
-        self.joints(names, positions)
+        send()
         self._joints_thread = threading.Thread(target=run, daemon=True)
         self._joints_thread.start()
 
@@ -186,11 +227,7 @@ class Driver:
     # --- waiting and reading ------------------------------------------------------------------
 
     def wait_for(self, condition: Callable[[], object], timeout: float = 30.0, what: str = "condition") -> None:
-        deadline = time.monotonic() + timeout
-        while not condition():
-            if time.monotonic() > deadline:
-                raise AssertionError(f"{what} not reached within {timeout} s")
-            time.sleep(0.02)
+        wait_for(condition, timeout, what)
 
     def wait_for_subscribers(self, publisher: object, count: int = 1, timeout: float = 30.0) -> None:
         self.wait_for(lambda: publisher.get_subscription_count() >= count, timeout, f"{count} subscriber(s)")
@@ -203,20 +240,97 @@ class Driver:
         with self.lock:
             return [r for r in self.received[topic] if r.received_ns >= start_ns]
 
-    def status(self, name: str, since_ns: int = 0) -> DiagnosticStatus | None:
-        """The newest diagnostic status named ``name`` received after ``since_ns``."""
+    def statuses(self, name: str, since_ns: int = 0) -> list[tuple[int, int, DiagnosticStatus]]:
+        """Every diagnostic status named ``name`` received after ``since_ns``, oldest first: its receive
+        time, the header stamp of its array (when its node published it, on that node's clock) and itself."""
+        found = []
         with self.lock:
             for received, array in reversed(self.diagnostics):
                 if received < since_ns:
                     break
-                for status in array.status:
-                    if status.name == name:
-                        return status
-        return None
+                stamp = array.header.stamp.sec * NS + array.header.stamp.nanosec
+                found += [(received, stamp, status) for status in reversed(array.status) if status.name == name]
+        return found[::-1]
+
+    def status(self, name: str, since_ns: int = 0) -> DiagnosticStatus | None:
+        """The newest diagnostic status named ``name`` received after ``since_ns``."""
+        found = self.statuses(name, since_ns)
+        return found[-1][2] if found else None
 
     def status_values(self, name: str, since_ns: int = 0) -> dict[str, str]:
         status = self.status(name, since_ns)
-        return {} if status is None else {kv.key: kv.value for kv in status.values}
+        return {} if status is None else values_of(status)
+
+    def wait_for_status(
+        self,
+        name: str,
+        condition: Callable[[dict[str, str]], object],
+        since_ns: int = 0,
+        timeout: float = 30.0,
+        what: str = "diagnostics",
+    ) -> tuple[int, dict[str, str]]:
+        """Wait until the newest status named ``name`` received after ``since_ns`` has values that meet
+        ``condition``; returns when it was received and its values (``status_values(name, that time)``
+        gives them, or newer ones, again)."""
+
+        def newest(found: list[tuple[int, int, DiagnosticStatus]]) -> tuple[int, dict[str, str]] | None:
+            values = values_of(found[-1][2])
+            return (found[-1][0], values) if condition(values) else None
+
+        return self._wait_on_statuses(name, since_ns, newest, timeout, what)
+
+    def wait_for_settled(
+        self,
+        name: str,
+        keys: Sequence[str],
+        since_ns: int = 0,
+        ready: Callable[[dict[str, str]], object] = lambda values: True,
+        timeout: float = 30.0,
+        what: str = "diagnostics to settle",
+        apart_ns: int = NS // 2,
+    ) -> tuple[int, dict[str, str]]:
+        """Wait for two statuses named ``name`` received after ``since_ns``, the newest and one published
+        ``apart_ns`` or more before it, that both meet ``ready`` and give the same ``keys`` (counters
+        that only grow): nothing they count changed in between, so work under way as the earlier was
+        published is done (and shows) in the later. Returns the later's receive time and values.
+
+        A node publishes its diagnostics on a timer, and some also when their state changes: the
+        earlier is the newest at least ``apart_ns`` older, not simply the one before."""
+
+        def settled(found: list[tuple[int, int, DiagnosticStatus]]) -> tuple[int, dict[str, str]] | None:
+            received, published, newest = found[-1]
+            earlier = [status for _, stamp, status in found if stamp <= published - apart_ns]
+            if not earlier:
+                return None
+            first, second = values_of(earlier[-1]), values_of(newest)
+            same = all(first.get(key) == second.get(key) for key in keys)
+            return (received, second) if same and ready(first) and ready(second) else None
+
+        return self._wait_on_statuses(name, since_ns, settled, timeout, what)
+
+    def _wait_on_statuses(
+        self,
+        name: str,
+        since_ns: int,
+        pick: Callable[[list[tuple[int, int, DiagnosticStatus]]], tuple[int, dict[str, str]] | None],
+        timeout: float,
+        what: str,
+    ) -> tuple[int, dict[str, str]]:
+        """Wait until ``pick`` finds what it looks for in the statuses named ``name`` since ``since_ns``."""
+        met: list[tuple[int, dict[str, str]]] = []
+
+        def found() -> bool:
+            statuses = self.statuses(name, since_ns)
+            if statuses and (picked := pick(statuses)) is not None:
+                met.append(picked)
+            return bool(met)
+
+        try:
+            self.wait_for(found, timeout, what)
+        except AssertionError as error:
+            newest = self.status_values(name, since_ns)
+            raise AssertionError(f"{error}; the newest {name} diagnostics: {newest}") from None
+        return met[0]
 
     def set_parameters(self, node: str, values: dict[str, object], timeout: float = 30.0) -> list[SetParametersResult]:
         """Set parameters of another node through its parameter service (as ``ros2 param set`` does)."""
@@ -230,11 +344,7 @@ class Driver:
                 for name, value in values.items()
             ]
             future = client.call_async(request)
-            deadline = time.monotonic() + timeout
-            while not future.done():
-                if time.monotonic() > deadline:
-                    raise AssertionError(f"/{node}/set_parameters did not answer within {timeout} s")
-                time.sleep(0.01)
+            self.wait_for(future.done, timeout, f"an answer from /{node}/set_parameters")
             return list(future.result().results)
         finally:
             self.node.destroy_client(client)

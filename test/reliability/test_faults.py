@@ -24,7 +24,7 @@ from hdb_collab.live.accounting import recogniser_counts, unaccounted
 from hdb_collab.live.controller import check_joint_trajectory
 from hdb_collab.live.processes import ProcessGroup, node_command, ros_domain
 from hdb_collab.nodes.common import stop_on_signals
-from test.nodes.conftest import wait_for_log
+from test.nodes.conftest import robot_means, source_of, until, wait_for_log
 from test.reliability.conftest import BAGS, log_time
 from test.reliability.driver import Driver
 
@@ -215,6 +215,12 @@ def commands(gshape) -> dict[str, list[str]]:
 
 
 OUTPUT = {"hdb_recogniser": "/hdb/robot_path", "hdb_synthesiser": "/joint_trajectory", "hdb_sim_robot": "/joint_states"}
+# A killed node is restarted this long after the kill (a supervisor's restart delay), within the peers'
+# 5 s lease: the resume times are measured on that restart. Sooner is another test: restarted at once,
+# the synthesiser's first trajectory came over 1 s after it was ready in 3 of 6 runs of this test
+# alone; restarted some 0.8 s after, 3 of 9 runs of this file needed a rerun (once the restarted
+# recogniser heard no pose for 30 s). At 1.5 s, none of 6 did.
+DOWN = 1.5
 
 
 # Resuming within a second rests on DDS discovery: the restarted synthesiser must find three peers.
@@ -240,21 +246,24 @@ def test_nodes_killed_and_restarted_while_poses_stream_resume_and_the_others_kee
                 group.children[victim].send_signal(signal.SIGKILL)
                 group.children[victim].wait(30)
                 killed = driver.now_ns()
-                time.sleep(1.5)
+                # The others carry on with what they can still do: more than 20 messages from 0.5 s on.
+                for topic in ("/hdb/robot_path", "/joint_states"):
+                    if OUTPUT[victim] != topic:
+                        driver.wait_for(
+                            lambda t=topic, s=killed + 500_000_000: len(driver.since(t, s)) > 20,
+                            30,
+                            f"{topic} going on after {victim} was killed",
+                        )
                 assert all(group.alive(n) for n in others), (
                     f"{victim} killed: {[n for n in others if not group.alive(n)]}"
                 )
-                # The others carry on with what they can still do.
-                if victim != "hdb_recogniser":
-                    assert len(driver.since("/hdb/robot_path", killed + 500_000_000)) > 20, "paths stopped"
-                if victim != "hdb_sim_robot":
-                    assert len(driver.since("/joint_states", killed + 500_000_000)) > 20, "joint_states stopped"
                 if victim == "hdb_sim_robot":  # no trajectory from an unknown start, and it says why
+                    wait_for_log(group, "hdb_synthesiser", "joint_states is stale", timeout=10)
                     # The last joint state was measured before the kill: no trajectory answers a pose
                     # later than max_joint_state_age (0.5 s) after it, however late anything arrives.
                     late = [r for r in driver.since("/joint_trajectory", killed) if r.stamp_ns > killed + 600_000_000]
                     assert not late, f"{len(late)} trajectories answer poses sent after the robot died"
-                    wait_for_log(group, "hdb_synthesiser", "joint_states is stale", timeout=10)
+                time.sleep(max(0.0, DOWN - (driver.now_ns() - killed) / 1e9))  # the rest of the down time
                 group.start(victim, nodes[victim])
                 started = driver.now_ns()
                 ready = log_time(group, victim, "ready")
@@ -357,10 +366,9 @@ def test_a_recogniser_stopped_while_it_loads_its_model_path_at_start_exits_witho
     """Start-up waits for ``model_path`` to load, before ``spin`` can act on a stop: the stop waited
     for the whole load. It now abandons it: exit 0."""
     child = group.start("hdb_recogniser", node_command("recogniser", "--ros-args", "-p", f"model_path:={huge}"))
-    deadline = time.monotonic() + 60
-    while not reads(child.pid, huge):  # no node to hear from yet: it is still being made
-        assert child.poll() is None and time.monotonic() < deadline, group.log("hdb_recogniser", 50)
-        time.sleep(0.05)
+    # No node to hear from yet: it is still being made.
+    until(lambda: reads(child.pid, huge) or child.poll() is not None, 60, interval=0.05)
+    assert child.poll() is None and reads(child.pid, huge), group.log("hdb_recogniser", 50)
     child.send_signal(sig)
     code = child.wait(30)  # a guard against the wait only: it exits within the stop check's 0.2 s
     log = group.log("hdb_recogniser", 200)
@@ -458,36 +466,37 @@ def test_a_second_stop_signal_landing_while_the_handler_runs_is_recorded_not_dea
 # --- models announced while the recogniser is busy -------------------------------------------
 
 
-def model_means(db: HierarchicalDatabase) -> np.ndarray:
-    return np.concatenate([level.robot_mean[:, 0::2] for level in db.levels])
+def wait_for_a_path_of(driver: Driver, name: str, models: dict[str, np.ndarray], since_ns: int) -> None:
+    """Wait until a path received after ``since_ns`` comes from model ``name`` (``source_of``)."""
+    looked = 0
 
+    def found() -> bool:
+        nonlocal looked
+        paths = driver.since("/hdb/robot_path", since_ns)
+        new, looked = paths[looked:], len(paths)
+        return any(source_of(r.trajectory()[2], models) == name for r in new)
 
-def source_of(points: np.ndarray, models: dict[str, np.ndarray]) -> str:
-    """Which model every point of a path comes from ('mixed' if no single model has them all)."""
-    for name, means in models.items():
-        if np.all(np.min(np.linalg.norm(points[:, None, :] - means[None], axis=2), axis=1) < 1e-9):
-            return name
-    return "mixed"
+    driver.wait_for(found, 30, f"a path from model {name}")
 
 
 def test_models_announced_while_the_recogniser_is_busy_swap_between_updates(gshape, group, domain, tmp_path, tally):
     demos, _ = demonstrations_from_bags(bag_folders([BAGS / "Trapezoid_Worm"])[:6])
     other = HierarchicalDatabase(DatabaseConfig(max_levels=6, kmeans_restarts=1)).fit(demos).save(tmp_path / "b.hdb")
-    models = {"a": model_means(gshape.db), "b": model_means(HierarchicalDatabase.load(other))}
+    models = {"a": robot_means(gshape.db), "b": robot_means(HierarchicalDatabase.load(other))}
     recogniser = node_command("recogniser", "--ros-args", "-p", f"model_path:={gshape.model}", "-p", "max_cost:=0.0")
     group.start("hdb_recogniser", recogniser)
     wait_for_log(group, "hdb_recogniser", "ready")
-    announcements = [other, gshape.model, other]
+    announcements = [(other, "b"), (gshape.model, "a"), (other, "b")]
     with Driver(domain) as driver:
         driver.wait_for_subscribers(driver.pose_pub)
         driver.wait_for_subscribers(driver.model_pub)
         with Streamer(driver, gshape.human, 0.001):  # 1 kHz until every announced model has answered
             driver.wait_for(lambda: driver.count("/hdb/robot_path") > 100, 30, "paths")
-            for k, path in enumerate(announcements):
+            for k, (path, name) in enumerate(announcements):
+                announced = driver.now_ns()
                 driver.announce(str(path))
                 wait_for_log(group, "hdb_recogniser", "using model", timeout=30, count=k + 2)
-                time.sleep(0.8)
-        time.sleep(0.5)
+                wait_for_a_path_of(driver, name, models, announced)
         sources = [source_of(r.trajectory()[2], models) for r in driver.since("/hdb/robot_path", 0)]
     assert group.stop("hdb_recogniser") == 0
     counts = recogniser_counts(group.log("hdb_recogniser", 40))

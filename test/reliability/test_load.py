@@ -19,14 +19,12 @@ from pathlib import Path
 
 import numpy as np
 
-from hdb_collab.bags import bag_folders, demonstrations_from_bags
 from hdb_collab.core import DatabaseConfig, HierarchicalDatabase
 from hdb_collab.live.accounting import recogniser_counts, synthesiser_counts, unaccounted
 from hdb_collab.live.controller import check_joint_trajectory
 from hdb_collab.live.processes import ProcessGroup, node_command, ros_domain
-from test.nodes.conftest import wait_for_log
-from test.reliability.conftest import BAGS
-from test.reliability.driver import Driver
+from test.nodes.conftest import gshape_training, wait_for_log
+from test.reliability.driver import Driver, recogniser_idle
 
 SECONDS = float(os.environ.get("HDB_LOAD_SECONDS", "60"))
 RATE = 1000.0
@@ -51,6 +49,26 @@ def percentiles(values: list[float]) -> dict[str, float]:
         return {"median": float("nan"), "p99": float("nan"), "max": float("nan")}
     array = np.array(values) * 1e3
     return {"median": float(np.median(array)), "p99": float(np.percentile(array, 99)), "max": float(array.max())}
+
+
+def answers_arrived(driver: Driver, since_ns: int, synthesiser: bool = True) -> dict[str, str]:
+    """Wait until the answers in flight at the stream's end (``since_ns``) have arrived: the recogniser
+    idle and every path it sent here; with ``synthesiser``, that settled too (every path received, its
+    counts alike in two diagnostics apart) and every trajectory it sent here. Returns the recogniser's
+    diagnostics."""
+    received, values = recogniser_idle(driver, since_ns)
+    paths = int(values["paths_published"]) + int(values["holds_sent"])
+    driver.wait_for(lambda: driver.count("/hdb/robot_path") >= paths, 30, f"the recogniser's {paths} paths")
+    if synthesiser:
+
+        def every_path(values: dict[str, str]) -> bool:
+            return int(values["paths_received"]) >= paths
+
+        keys = ("paths_received", "trajectories_published", "superseded_newest_wins")
+        done = driver.wait_for_settled("hdb_synthesiser", keys, received, every_path, 30, "the synthesiser done")[1]
+        sent = int(done["trajectories_published"])
+        driver.wait_for(lambda: driver.count("/joint_trajectory") >= sent, 30, f"the synthesiser's {sent} trajectories")
+    return values
 
 
 def test_1khz_poses_for_60_seconds(gshape, tmp_path, tally):
@@ -84,9 +102,8 @@ def test_1khz_poses_for_60_seconds(gshape, tmp_path, tally):
             samples.append({"t": round(elapsed, 2), **{name: rss_mb(pid) for name, pid in pids.items()}})
             streamer.join(timeout=max(0.0, len(samples) - elapsed))
         wall = time.monotonic() - began
-        time.sleep(1.0)  # answers in flight arrive
+        diagnostics = answers_arrived(driver, driver.now_ns())
         cpu = {name: 100 * (cpu_seconds(pid) - cpu_before[name]) / wall for name, pid in pids.items()}
-        diagnostics = driver.status_values("hdb_recogniser")
         alive = {name: group.alive(name) for name in NODES}
         for name in NODES:
             group.stop(name)
@@ -173,7 +190,7 @@ def test_a_recogniser_slower_than_the_stream_answers_the_newest_pose(gshape, tmp
     update: the recogniser falls behind a 1 kHz stream, as on a starved CPU. Newest wins keeps its
     answers fresh; how busy it was is read from its diagnostics."""
     fine = DatabaseConfig(min_node_size=20, variability_threshold=0.05, max_levels=8)
-    demos, _ = demonstrations_from_bags(bag_folders([BAGS / "GShape_JShape"])[:6])
+    demos = gshape_training().demonstrations
     model = HierarchicalDatabase(fine).fit(demos, human_frame="world").save(tmp_path / "fine.hdb")
     slow = ["-p", f"model_path:={model}", "-p", "solver:=exhaustive", "-p", "cut_off:=6.0"]
     with ros_domain() as domain, ProcessGroup(domain, tmp_path / "logs") as group, Driver(domain) as driver:
@@ -190,8 +207,7 @@ def test_a_recogniser_slower_than_the_stream_answers_the_newest_pose(gshape, tmp
         began = time.monotonic()
         sent = driver.stream(np.stack([np.interp(t, grid, c) for c in gshape.human.T], axis=1), 0.0, rate=RATE)
         wall = time.monotonic() - began
-        time.sleep(1.5)
-        diagnostics = driver.status_values("hdb_recogniser")
+        diagnostics = answers_arrived(driver, driver.now_ns(), synthesiser=False)
         assert group.alive("hdb_recogniser")
         group.stop("hdb_recogniser")
         counts = recogniser_counts(group.log("hdb_recogniser", 40))

@@ -19,10 +19,11 @@ from hdb_collab.live.accounting import recogniser_counts, unaccounted
 from hdb_collab.live.conversions import NS
 from hdb_collab.live.processes import ProcessGroup, node_command, ros_domain
 from hdb_collab.live.recognition import expected_updates
-from test.nodes.conftest import wait_for_log
-from test.reliability.driver import Driver
+from test.nodes.conftest import until, wait_for_log
+from test.reliability.driver import Driver, poses_heard, recogniser_idle
 
 JOINTS = ["joint_1", "joint_2"]
+UNHEARD = {"poses": 0}  # warm-up poses the recogniser never heard (sent before it had matched the driver)
 
 
 @pytest.fixture(scope="module")
@@ -34,12 +35,15 @@ def rig(gshape, tmp_path_factory):
         driver.wait_for_subscribers(driver.pose_pub)
         driver.wait_for(lambda: driver.node.count_publishers("/hdb/robot_path") >= 1, what="recogniser's publisher")
         driver.joints(JOINTS, gshape.robot[0])
-        # Warm up until answers arrive: both ends of both topics are matched (discovery can lag on a busy machine).
-        deadline = time.monotonic() + 60
-        while not driver.count("/hdb/robot_path") and time.monotonic() < deadline:
+
+        def answered_warm_up() -> int:
             driver.stream(segment(gshape, 0, 40), gshape.period)
-            time.sleep(0.2)
-        assert driver.count("/hdb/robot_path"), group.log("hdb_recogniser")
+            return driver.count("/hdb/robot_path")
+
+        # Warm up until answers arrive: both ends of both topics are matched (discovery can lag on a busy machine).
+        assert until(answered_warm_up, 60, interval=0.2), group.log("hdb_recogniser")
+        # The poses sent before the recogniser matched the driver were lost: from here on, every one is heard.
+        UNHEARD["poses"] = driver.poses_sent - poses_heard(recogniser_idle(driver, driver.now_ns())[1])
         yield group, driver
         group.stop("hdb_recogniser")
 
@@ -65,9 +69,9 @@ def changes(before: dict[str, str], after: dict[str, str]) -> dict[str, int]:
 
 
 def settled(driver: Driver) -> int:
-    """A moment after the poses sent so far have been processed (the worker drains within ms)."""
-    time.sleep(0.3)
-    return driver.now_ns()
+    """Once the recogniser has processed every pose sent so far: when its diagnostics said so (``counters``
+    of that time gives those diagnostics)."""
+    return recogniser_idle(driver, 0, driver.poses_sent - UNHEARD["poses"])[0]
 
 
 def level(driver: Driver, since_ns: int) -> bytes | None:
@@ -303,10 +307,14 @@ def test_predictions_without_the_robots_state_and_unreadable_joint_states_are_co
             assert made >= 30 and delta["predictions_without_robot_state"] == (made if answered_without else 0), delta
         assert "joint_1 position 1e+200 is beyond" in group.log("hdb_recogniser", 300)
         before = counters(driver, settled(driver))
+        sent = driver.now_ns()
         driver.joints(["joint_1", "joint_1"], [0.0, 2.0])
         driver.joints(JOINTS, [0.0])
-        after = counters(driver, settled(driver))
-        assert int(after["joint_states_rejected"]) == int(before["joint_states_rejected"]) + 2, after
+        rejected = int(before["joint_states_rejected"])
+        after = driver.wait_for_status(
+            "hdb_recogniser", lambda v: int(v["joint_states_rejected"]) >= rejected + 2, sent, 10, "2 rejected"
+        )[1]
+        assert int(after["joint_states_rejected"]) == rejected + 2, after
     finally:
         driver.keep_joints(None)
     tally.bad_input("robot: NaN, huge or unreadable joint_states at the recogniser (counted)")

@@ -6,8 +6,8 @@ the synthesiser sent, refused and why is read from ``joint_trajectory`` and ``/d
 
 from __future__ import annotations
 
+import re
 import threading
-import time
 
 import numpy as np
 import pytest
@@ -18,8 +18,8 @@ from hdb_collab.live.controller import JointLimits
 from hdb_collab.live.conversions import NS
 from hdb_collab.live.processes import ProcessGroup, node_command, ros_domain
 from hdb_collab.live.safety import SafetyConfig, safety_problems
-from test.nodes.conftest import log_count, wait_for_log
-from test.reliability.driver import Driver
+from test.nodes.conftest import log_count, until, wait_for_log
+from test.reliability.driver import Driver, values_of
 
 JOINTS = ["joint_1", "joint_2"]
 LIMITS = JointLimits(tuple(JOINTS), (-10.0, -10.0), (10.0, 10.0), (5.0, 5.0))
@@ -57,24 +57,89 @@ def values(driver: Driver) -> dict[str, str]:
     return driver.status_values("hdb_synthesiser", after)
 
 
-def send_path(driver: Driver, path=PATH) -> int:
-    """Send a path; returns its stamp once the synthesiser has had time to answer it."""
-    stamp = driver.path(*path)
-    time.sleep(0.4)
-    return stamp
-
-
 def answered(driver: Driver, stamp: int) -> list:
     return [r for r in driver.since("/joint_trajectory", 0) if r.stamp_ns == stamp]
 
 
+def send_answered(driver: Driver, path=PATH) -> int:
+    """Send a path; returns its stamp once its trajectory has arrived."""
+    stamp = driver.path(*path)
+    driver.wait_for(lambda: answered(driver, stamp), 10, "a trajectory for the path")
+    return stamp
+
+
+def counted(driver: Driver, key: str, before: int, since_ns: int) -> dict[str, str]:
+    """The first diagnostics after ``since_ns`` whose counter ``key`` is above ``before`` (waits for it)."""
+
+    def rose(values: dict[str, str]) -> bool:
+        return int(values.get(key, 0)) > before
+
+    return driver.wait_for_status("hdb_synthesiser", rose, since_ns, 10, f"{key} to rise above {before}")[1]
+
+
 def refused_for(driver: Driver, kind: str, text: str) -> None:
-    before = int(values(driver).get(f"no_start_{kind}", 0))
-    stamp = send_path(driver)
-    after = values(driver)
-    assert int(after[f"no_start_{kind}"]) == before + 1, after
+    key = f"no_start_{kind}"
+    before = int(values(driver).get(key, 0))
+    stamp = driver.path(*PATH)
+    after = counted(driver, key, before, stamp)
+    assert int(after[key]) == before + 1, after
     assert text in after["last_problem"], after["last_problem"]
     assert not answered(driver, stamp)
+
+
+# Joint states and paths are separate topics, in no order: a path sent just after a joint state may
+# be synthesised before the joint state is taken. The synthesiser's diagnostics give no count or value
+# of joint states, only the newest one's age at their header stamp ("newest 0.03 s ago", to 10 ms):
+# when it arrived, to within 5 ms. The tests wait for an arrival after they sent, and send the state
+# they need as a stream (``keep_joints``), as a robot does: the newest is then theirs whichever message
+# of it was seen, and it cannot go stale while a loaded machine is slow to answer.
+NEWEST = re.compile(r"newest (\d+\.\d+) s ago")
+ROUNDING = NS // 200
+
+
+def newest_arrival(status: tuple[int, int, DiagnosticStatus]) -> int | None:
+    """When the synthesiser's newest joint state arrived (its clock, ±5 ms), from one of ``driver.statuses``."""
+    _, stamp, diagnostic = status
+    age = NEWEST.fullmatch(values_of(diagnostic)["joint_state"])
+    return None if age is None else stamp - round(float(age[1]) * NS)
+
+
+def joints_taken(driver: Driver, sent_ns: int) -> None:
+    """Wait until the synthesiser has taken a joint state that arrived after ``sent_ns``."""
+
+    def taken() -> bool:
+        found = driver.statuses("hdb_synthesiser", sent_ns)
+        arrival = newest_arrival(found[-1]) if found else None
+        return arrival is not None and arrival >= sent_ns - ROUNDING
+
+    driver.wait_for(taken, 10, "the synthesiser taking the joint state")
+
+
+def keep_joints(driver: Driver, names, positions, rate: float = 50.0, **state) -> None:
+    """``driver.keep_joints``, then wait until the synthesiser has taken one of the new stream's states
+    (timed after the old stream has stopped: what arrives later is the new stream's)."""
+    driver.keep_joints(names, positions, rate, **state)
+    joints_taken(driver, driver.now_ns())
+
+
+def send_joints(driver: Driver, names, positions) -> None:
+    """Send one joint state (no stream) and wait until the synthesiser has taken it: first until none
+    has arrived there for 0.05 s, so that an arrival after the send is this one's, not an earlier
+    stream's still on its way."""
+
+    def quiet() -> bool:
+        found = driver.statuses("hdb_synthesiser", asked)
+        if not found:
+            return False
+        arrival = newest_arrival(found[-1])
+        return arrival is None or arrival <= found[-1][1] - NS // 20
+
+    driver.keep_joints(None)
+    asked = driver.now_ns()
+    driver.wait_for(quiet, 10, "no joint state arriving at the synthesiser")
+    sent = driver.now_ns()
+    driver.joints(names, positions)
+    joints_taken(driver, sent)
 
 
 def test_no_joint_states_no_trajectory(rig, tally):
@@ -87,35 +152,36 @@ def test_no_joint_states_no_trajectory(rig, tally):
 
 def test_joint_states_without_the_paths_joints_no_trajectory(rig, tally):
     group, driver = rig
-    driver.joints(["shoulder", "elbow"], [0.0, 0.0])
-    time.sleep(0.1)
+    keep_joints(driver, ["shoulder", "elbow"], [0.0, 0.0])
     refused_for(driver, "joints_missing", "joint(s) ['joint_1', 'joint_2'] missing")
     tally.bad_input("robot: joint_states without the model's joints")
 
 
 def test_stale_joint_states_no_trajectory(rig, tally):
     group, driver = rig
-    driver.joints(JOINTS, [0.0, 0.0])
-    time.sleep(1.0)  # max_joint_state_age is 0.5 s
+    send_joints(driver, JOINTS, [0.0, 0.0])
+
+    def stale(values: dict[str, str]) -> bool:  # max_joint_state_age is 0.5 s: as the synthesiser says
+        age = NEWEST.fullmatch(values["joint_state"])
+        return age is not None and float(age[1]) > 0.5
+
+    driver.wait_for_status("hdb_synthesiser", stale, driver.now_ns(), 10, "the joint state stale")
     refused_for(driver, "stale", "joint_states is stale")
     tally.bad_input("robot: joint_states stale")
 
 
 def test_non_finite_joint_states_no_trajectory(rig, tally):
     group, driver = rig
-    driver.joints(JOINTS, [float("nan"), 0.0])
-    time.sleep(0.1)
+    keep_joints(driver, JOINTS, [float("nan"), 0.0])
     refused_for(driver, "not_finite", "non-finite positions")
     tally.bad_input("robot: joint_states with NaN")
 
 
 def test_a_fresh_joint_state_gives_a_safe_trajectory_clamped_into_the_limits(rig, tally):
     group, driver = rig
-    driver.keep_joints(JOINTS, [1.0, -1.0])
-    time.sleep(0.1)
+    keep_joints(driver, JOINTS, [1.0, -1.0])
     far = (JOINTS, [0.0, 0.3, 0.6], np.array([[1.0, -1.0], [15.0, -14.0], [25.0, -30.0]]))  # beyond limits, fast
-    stamp = send_path(driver, far)
-    driver.wait_for(lambda: answered(driver, stamp), 10, "a trajectory")
+    stamp = send_answered(driver, far)
     names, times, positions, velocities = answered(driver, stamp)[0].trajectory()
     assert names == JOINTS
     assert safety_problems(names, times, positions, velocities, np.array([1.0, -1.0]), SafetyConfig(LIMITS)) == []
@@ -127,7 +193,7 @@ def test_an_arm_and_a_gripper_publishing_apart_on_joint_states_make_one_robot(ri
     """The newest message was the robot's state: with a gripper's driver speaking last, the arm's
     joints were missing and no trajectory was made."""
     group, driver = rig
-    driver.keep_joints(JOINTS, [1.0, -1.0], rate=20.0)  # as the tests around it leave the robot
+    keep_joints(driver, JOINTS, [1.0, -1.0], rate=20.0)  # as the tests around it leave the robot
     stop = threading.Event()
 
     def gripper() -> None:
@@ -138,12 +204,14 @@ def test_an_arm_and_a_gripper_publishing_apart_on_joint_states_make_one_robot(ri
     thread.start()
     try:
         before = values(driver)
-        stamps = [send_path(driver) for _ in range(5)]
+        for _ in range(5):  # one after the other: a path sent before the last is answered supersedes it
+            stamp = driver.path(*PATH)
+            if not until(lambda s=stamp: answered(driver, s), 10):
+                raise AssertionError(f"no trajectory for a path: {values(driver)['last_problem']}")
         after = values(driver)
     finally:
         stop.set()
         thread.join()
-    assert all(answered(driver, stamp) for stamp in stamps), after["last_problem"]
     missing = "no_start_joints_missing"
     assert int(after.get(missing, 0)) == int(before.get(missing, 0)), after
     tally.bad_input("robot: an arm and a gripper publishing apart on joint_states")
@@ -153,15 +221,18 @@ def test_an_unreadable_joint_state_is_counted_and_the_one_before_kept(rig, tally
     """A JointState naming a joint twice or with fewer positions than names was refused with a
     warning but counted nowhere on /diagnostics."""
     group, driver = rig
-    driver.keep_joints(JOINTS, [1.0, -1.0], rate=20.0)
+    keep_joints(driver, JOINTS, [1.0, -1.0], rate=20.0)
     before = values(driver)
+    sent = driver.now_ns()
     driver.joints(["joint_1", "joint_1"], [0.0, 2.0])
     driver.joints(JOINTS, [0.0])
-    after = values(driver)
-    assert int(after["joint_states_rejected"]) == int(before["joint_states_rejected"]) + 2, after
+    rejected = int(before["joint_states_rejected"])
+    after = driver.wait_for_status(
+        "hdb_synthesiser", lambda v: int(v["joint_states_rejected"]) >= rejected + 2, sent, 10, "2 rejected"
+    )[1]
+    assert int(after["joint_states_rejected"]) == rejected + 2, after
     assert "a joint_states message not used" in after["last_problem"], after["last_problem"]
-    stamp = send_path(driver)
-    assert answered(driver, stamp)  # from the robot's joints as they were
+    stamp = send_answered(driver)  # from the robot's joints as they were
     assert np.allclose(answered(driver, stamp)[0].trajectory()[2][0], [1.0, -1.0], atol=0.05)
     tally.bad_input("robot: unreadable joint_states (counted, the one before kept)")
 
@@ -169,10 +240,10 @@ def test_an_unreadable_joint_state_is_counted_and_the_one_before_kept(rig, tally
 def test_a_malformed_path_is_refused(rig, tally):
     group, driver = rig
     before = int(values(driver)["malformed_paths"])
-    stamp = send_path(driver, (JOINTS, [0.0, 0.5], np.array([[0.0, 0.0], [np.nan, 1.0]])))
-    assert int(values(driver)["malformed_paths"]) == before + 1 and not answered(driver, stamp)
-    stamp = send_path(driver, (JOINTS, [0.0, 0.5], np.array([[0.0, 0.0], [1.0, 1.0]])))
-    driver.wait_for(lambda: answered(driver, stamp), 10, "a trajectory after the malformed path")
+    stamp = driver.path(JOINTS, [0.0, 0.5], np.array([[0.0, 0.0], [np.nan, 1.0]]))
+    after = counted(driver, "malformed_paths", before, stamp)
+    assert int(after["malformed_paths"]) == before + 1 and not answered(driver, stamp), after
+    send_answered(driver, (JOINTS, [0.0, 0.5], np.array([[0.0, 0.0], [1.0, 1.0]])))  # and the next is answered
     tally.bad_input("robot: path with NaN points")
 
 
@@ -198,10 +269,10 @@ def test_a_path_too_long_due_before_its_stamp_huge_or_without_distinct_joints_is
     rig, tally, what, path, reason
 ):
     group, driver = rig
-    driver.keep_joints(JOINTS, [0.0, 0.0])
+    keep_joints(driver, JOINTS, [0.0, 0.0])
     before = values(driver)
-    stamp = send_path(driver, path)
-    after = values(driver)
+    stamp = driver.path(*path)
+    after = counted(driver, "malformed_paths", int(before["malformed_paths"]), stamp)
     assert int(after["malformed_paths"]) == int(before["malformed_paths"]) + 1, after
     assert int(after["refused_unsafe"]) == int(before["refused_unsafe"])
     assert after["worker_failures"] == "0", after
@@ -214,9 +285,9 @@ def test_in_refuse_mode_a_path_beyond_the_limits_is_refused(rig, tally):
     (result,) = driver.set_parameters("hdb_synthesiser", {"limit_mode": "refuse"})
     assert result.successful, result.reason
     before = int(values(driver)["refused_unsafe"])
-    stamp = send_path(driver, (JOINTS, [0.0, 1.0], np.array([[1.0, -1.0], [12.0, -1.0]])))
-    after = values(driver)
-    assert int(after["refused_unsafe"]) == before + 1 and not answered(driver, stamp)
+    stamp = driver.path(JOINTS, [0.0, 1.0], np.array([[1.0, -1.0], [12.0, -1.0]]))
+    after = counted(driver, "refused_unsafe", before, stamp)
+    assert int(after["refused_unsafe"]) == before + 1 and not answered(driver, stamp), after
     assert "joint_1 position" in after["last_problem"] and "outside [-10, 10]" in after["last_problem"]
     (result,) = driver.set_parameters("hdb_synthesiser", {"limit_mode": "clamp"})
     assert result.successful
@@ -225,13 +296,11 @@ def test_in_refuse_mode_a_path_beyond_the_limits_is_refused(rig, tally):
 
 def test_a_start_outside_the_limits_would_jump_and_is_refused(rig, tally):
     group, driver = rig
-    driver.keep_joints(JOINTS, [12.0, 0.0])  # the robot is beyond position_max: clipping would jump 2
-    time.sleep(0.1)
+    keep_joints(driver, JOINTS, [12.0, 0.0])  # the robot is beyond position_max: clipping would jump 2
     before = int(values(driver)["refused_unsafe"])
     stamp = driver.path(JOINTS, [0.0, 1.0], np.array([[12.0, 0.0], [5.0, 0.0]]))
-    time.sleep(0.4)
-    after = values(driver)
-    assert int(after["refused_unsafe"]) == before + 1 and not answered(driver, stamp)
+    after = counted(driver, "refused_unsafe", before, stamp)
+    assert int(after["refused_unsafe"]) == before + 1 and not answered(driver, stamp), after
     assert "joint_1 first point 10 jumps 2 from the current 12" in after["last_problem"], after["last_problem"]
     tally.bad_input("robot: first point would jump from the current joints")
 
@@ -239,9 +308,7 @@ def test_a_start_outside_the_limits_would_jump_and_is_refused(rig, tally):
 def test_a_joint_state_beyond_any_joints_no_trajectory(rig, tally):
     """A velocity of 1e160 is finite: squared in time scaling it raised OverflowError (worker_failures 1)."""
     group, driver = rig
-    driver.keep_joints(None)
-    driver.joints(JOINTS, [0.0, 0.0], [1e160, 0.0])
-    time.sleep(0.1)
+    keep_joints(driver, JOINTS, [0.0, 0.0], velocities=[1e160, 0.0])
     refused_for(driver, "unsafe", "joint_1 velocity 1e+160 is beyond ±1e+09")
     assert values(driver)["worker_failures"] == "0"
     tally.bad_input("robot: joint_states velocity beyond any joint's")
@@ -250,12 +317,9 @@ def test_a_joint_state_beyond_any_joints_no_trajectory(rig, tally):
 def test_a_joint_velocity_over_its_limit_is_clipped_or_refused(rig, tally):
     """Moved on at a 50 rad/s spike (limit 5) for 0.1 s, the first point was 5 rad from the joints."""
     group, driver = rig
-    driver.keep_joints(None)
     before = int(values(driver).get("start_velocities_clipped", 0))
-    driver.joints(JOINTS, [0.0, 0.0], [50.0, 0.0], stamp_ns=driver.now_ns() - NS // 10)
-    time.sleep(0.05)
-    stamp = driver.path(JOINTS, [0.0, 0.5], np.array([[0.0, 0.0], [0.1, 0.0]]))
-    driver.wait_for(lambda: answered(driver, stamp), 10, "a trajectory")
+    keep_joints(driver, JOINTS, [0.0, 0.0], velocities=[50.0, 0.0], lag_ns=NS // 10)
+    stamp = send_answered(driver, (JOINTS, [0.0, 0.5], np.array([[0.0, 0.0], [0.1, 0.0]])))
     positions = answered(driver, stamp)[0].trajectory()[2]
     assert np.abs(positions[0]).max() <= 0.1 + 5.0 * 0.1 + 1e-9, positions[0]  # max_start_step + 5 rad/s for 0.1 s
     after = values(driver)
@@ -263,8 +327,7 @@ def test_a_joint_velocity_over_its_limit_is_clipped_or_refused(rig, tally):
     assert "joint_1 velocity 50 over its limit 5: clipped" in after["last_problem"], after["last_problem"]
     (result,) = driver.set_parameters("hdb_synthesiser", {"limit_mode": "refuse"})
     assert result.successful, result.reason
-    driver.joints(JOINTS, [0.0, 0.0], [50.0, 0.0])
-    time.sleep(0.05)
+    keep_joints(driver, JOINTS, [0.0, 0.0], velocities=[50.0, 0.0])
     refused_for(driver, "unsafe", "joint_1 velocity 50 over its limit 5 (limit_mode refuse)")
     (result,) = driver.set_parameters("hdb_synthesiser", {"limit_mode": "clamp"})
     assert result.successful, result.reason
@@ -274,13 +337,16 @@ def test_a_joint_velocity_over_its_limit_is_clipped_or_refused(rig, tally):
 def test_min_publish_period_set_back_applies_at_once(rig):
     """Set to 600 s and back to 0, no trajectory came for the 600 s: the worker slept out the old period."""
     group, driver = rig
-    driver.keep_joints(JOINTS, [0.0, 0.0])
-    time.sleep(0.1)
+    keep_joints(driver, JOINTS, [0.0, 0.0])
     small = (JOINTS, [0.0, 0.5], np.array([[0.0, 0.0], [0.3, 0.3]]))
-    driver.wait_for(lambda: answered(driver, send_path(driver, small)), 10, "a trajectory")
+    send_answered(driver, small)
     (result,) = driver.set_parameters("hdb_synthesiser", {"min_publish_period": 600.0})
     assert result.successful, result.reason
-    assert not answered(driver, send_path(driver, small))  # within 600 s of the last one
+    before = values(driver)
+    stamp = driver.path(*small)
+    counted(driver, "paths_received", int(before["paths_received"]), stamp)  # it has the path
+    after = values(driver)  # and a diagnostics period later, still no trajectory: within 600 s of the last one
+    assert after["trajectories_published"] == before["trajectories_published"] and not answered(driver, stamp), after
     (result,) = driver.set_parameters("hdb_synthesiser", {"min_publish_period": 0.0})
     assert result.successful, result.reason
     stamp = driver.path(*small)

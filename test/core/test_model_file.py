@@ -378,6 +378,16 @@ def _set_element(name, index, value):
     return edit
 
 
+def _re_signed(change):
+    """``change``, then both checksums made to match the changed members, as a careful forger would."""
+
+    def re_signed(members):
+        change(members)
+        _with_consistent_checksums(members, header_of(members))
+
+    return re_signed
+
+
 @pytest.mark.parametrize(
     ("name", "index", "value"),
     [
@@ -391,11 +401,7 @@ def test_a_non_finite_array_value_is_refused_naming_the_array_even_when_the_chec
     """A file written by another tool (or re-signed by hand) passes both checksums: finiteness is
     checked on its own, or a NaN reaches recognition."""
 
-    def change(members):
-        _set_element(name, index, value)(members)
-        _with_consistent_checksums(members, header_of(members))
-
-    rewrite(saved, change)
+    rewrite(saved, _re_signed(_set_element(name, index, value)))
     with pytest.raises(ModelFileError, match=re.escape(f"array {name!r} contains NaN or infinite values")):
         HierarchicalDatabase.load(saved)
 
@@ -414,11 +420,7 @@ def test_an_integer_array_value_out_of_range_is_refused_naming_the_array_and_ran
 ):
     assert database.depth == 6 and database.human.shape[0] == 835 and len(database.levels[5].parent) == 28
 
-    def change(members):
-        _set_element(name, index, value)(members)
-        _with_consistent_checksums(members, header_of(members))
-
-    rewrite(saved, change)
+    rewrite(saved, _re_signed(_set_element(name, index, value)))
     with pytest.raises(ModelFileError, match=re.escape(f"array {name!r} has values outside {bounds}")):
         HierarchicalDatabase.load(saved)
 

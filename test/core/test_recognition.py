@@ -7,13 +7,13 @@ from hypothesis import strategies as st
 
 from hdb_collab.core import (
     DatabaseConfig,
-    Demonstration,
     HierarchicalDatabase,
     Recogniser,
     RecognitionConfig,
     RecognitionError,
 )
 from hdb_collab.core.recognition import future_path, robot_path
+from test.core.test_database import small_random_demos
 
 
 def is_end_node(level, node):
@@ -40,17 +40,12 @@ def assert_follows_the_future_path_rule(level, node, path):
         assert ahead.get(path[i + 1], 0) == max(ahead.values()), f"{path}: from node {here}, counts {ahead}"
 
 
-def small_random_demos(seed, n_demos, dims):
-    """A few short random walks, some states held for a few samples (revisits, and ties in the counts)."""
-    rng = np.random.default_rng(seed)
-    demos = []
-    for i in range(n_demos):
-        steps = rng.normal(size=(int(rng.integers(2, 25)), dims))
-        human = np.repeat(np.cumsum(steps, axis=0), rng.integers(1, 4, size=steps.shape[0]), axis=0)
-        robot = np.cumsum(rng.normal(size=(human.shape[0], 1)), axis=0)
-        axes = ("x", "y", "z")[:dims]
-        demos.append(Demonstration.from_positions(f"d{i}", human, robot, 0.01, axes, ("j",)))
-    return demos
+def recognised(rec, states):
+    """The recognition of a window of ``states`` alone (the recogniser reset first)."""
+    rec.reset()
+    for state in states:
+        rec.observe(state)
+    return rec.recognise()
 
 
 def windows_of(database, demos, window, stride=7):
@@ -75,10 +70,7 @@ def test_training_windows_are_recognised_as_their_own_nodes(database, demos):
         rows = slice(database.offsets[d] + start, database.offsets[d] + start + 4)
         if not unambiguous[rows].all():
             continue
-        rec.reset()
-        for state in states:
-            rec.observe(state)
-        result = rec.recognise()
+        result = recognised(rec, states)
         assert result.level == database.depth
         np.testing.assert_array_equal(result.sequence, deepest.labels[rows])
         total += 1
@@ -89,10 +81,7 @@ def test_own_nodes_cost_no_more_than_the_recognised_sequence_plus_the_gap(databa
     """With lambda = 0 the best cost is at most the distance of the window to its own nodes."""
     rec = Recogniser(database, RecognitionConfig(window=4, transition_weight=0.0, cut_off=50.0))
     for d, start, states in windows_of(database, demos, 4, stride=23):
-        rec.reset()
-        for state in states:
-            rec.observe(state)
-        result = rec.recognise()
+        result = recognised(rec, states)
         level = database.levels[result.level - 1]
         own = level.labels[database.offsets[d] + start : database.offsets[d] + start + 4]
         own_cost = np.linalg.norm(rec.window - level.human_mean_std[own], axis=1).sum()
@@ -103,10 +92,7 @@ def test_predicted_path_ends_where_demonstrations_end(database, demos):
     rec = Recogniser(database)
     ends = total = 0
     for _, _, states in windows_of(database, demos, 4, stride=11):
-        rec.reset()
-        for state in states:
-            rec.observe(state)
-        result = rec.recognise()
+        result = recognised(rec, states)
         level = database.levels[result.level - 1]
         assert len(set(result.human_path.tolist())) == len(result.human_path)  # never revisits
         ends += is_end_node(level, result.human_path[-1])
@@ -188,10 +174,7 @@ def test_the_recognised_path_starts_at_the_last_node_of_the_recognised_sequence(
     rec = Recogniser(database, RecognitionConfig(transition_weight=0.0))
     moved = 0
     for _, _, states in windows_of(database, demos, 4, stride=5):
-        rec.reset()
-        for state in states:
-            rec.observe(state)
-        result = rec.recognise()
+        result = recognised(rec, states)
         level = database.levels[result.level - 1]
         assert_follows_the_future_path_rule(level, result.sequence[-1], result.human_path)
         np.testing.assert_array_equal(result.human_path_states, level.human_mean[result.human_path])

@@ -16,7 +16,7 @@ from hdb_collab.live.conversions import NS
 from hdb_collab.live.processes import ProcessGroup, node_command, ros_domain
 from test.nodes.conftest import wait_for_log
 from test.reliability.driver import Driver
-from test.reliability.test_robot import answered, send_path, values
+from test.reliability.test_robot import answered, counted, values
 
 JOINTS = ["joint_1", "joint_2"]
 SPEED = 0.5  # rad/s, every joint
@@ -85,8 +85,8 @@ def test_a_path_older_than_max_path_age_is_refused_and_the_robot_stays(rig, tall
     driver.wait_for(lambda: at(driver, OUT[1][-1]), 15, "the robot at the goal of the path before")
     before = values(driver)
     sent_at = driver.now_ns()
-    stamp = send_path(driver, (JOINTS, *BACK, driver.now_ns() - round(late * NS)))
-    after = values(driver)
+    stamp = driver.path(JOINTS, *BACK, driver.now_ns() - round(late * NS))
+    after = counted(driver, "paths_too_old", int(before.get("paths_too_old", 0)), sent_at)
     assert int(after["paths_too_old"]) == int(before.get("paths_too_old", 0)) + 1, after
     assert says in after["last_problem"] and "max_path_age 1.0" in after["last_problem"], after["last_problem"]
     assert not answered(driver, stamp)

@@ -85,6 +85,8 @@ LOW_CONFIDENCE_ACTIONS = ("hold", "none")
 STALE_JOINT_STATE = 0.5  # seconds: an older joint state is not used as the robot's state
 RELOAD = {"method", "method_options", "window", "start_level", "cut_off", "transition_weight", "solver", "max_pose_gap"}
 STARVED = 3  # window restarts in a row without an update: the poses are too far apart to be answered
+# What a refused pose's reason says -> its poses_rejected_<kind> counter ("other" for the rest).
+REJECTION_KINDS = (("NaN", "NaN or infinite"), ("earlier", "backwards"), ("method refuses", "by method"))
 FAILING = 3  # failed window updates in a row above which the method cannot answer at all (not one odd window)
 PARAMETERS = (
     "model_path",
@@ -470,15 +472,7 @@ class RecogniserNode(Node):
         """Publish the batch's answer (or a hold, or nothing) and count what happened (worker thread)."""
         log = self.get_logger()
         for _, reason in batch.rejected:
-            kind = (
-                "NaN or infinite"
-                if "NaN" in reason
-                else "backwards"
-                if "earlier" in reason
-                else "by method"
-                if "method refuses" in reason
-                else "other"
-            )
+            kind = next((kind for text, kind in REJECTION_KINDS if text in reason), "other")
             self.rejected[kind] = self.rejected.get(kind, 0) + 1
             log.warning(f"human/pose ignored: {reason}", throttle_duration_sec=THROTTLE)
         if batch.clock_jumps:

@@ -203,9 +203,8 @@ class LiveRecognition:
     def _install(self, model: LiveModel) -> None:
         self._model = model
         self._stream = HumanStream(model.period, len(model.human_axes), self.max_pose_gap)
-        self._filled = 0
         self._recent: deque[np.ndarray] = deque(maxlen=max(model.window, 1))
-        model.method.reset()
+        self._restart_window()
 
     @property
     def gap_bound(self) -> float:
@@ -238,7 +237,7 @@ class LiveRecognition:
             try:
                 self._model.method.observe(state)
             except ValueError as error:
-                if taken or update.restarted:
+                if taken:  # a window restarted by the sample's gap is empty already
                     self._restart_window()
                 raise StreamError(f"the method refuses the human state: {error}") from error
             self._recent.append(state)

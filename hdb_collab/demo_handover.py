@@ -38,10 +38,15 @@ UNSEEN_SEED = DEFAULT_SEED + 1000
 START = 1_800_000_000  # stamps of the unseen demonstration, seconds since the epoch
 
 
+def check_unseen_seed(seed: int) -> None:
+    """``ValueError`` for the data set's own seed: its first reach of each family is in the model."""
+    if seed == DEFAULT_SEED:
+        raise ValueError(f"seed {seed} is the committed handover data set's: that handover is in the model")
+
+
 def unseen_demonstration(family: str, seed: int = UNSEEN_SEED) -> HandoverDemo:
     """A handover of ``family`` drawn with a seed the committed data set was not made with."""
-    if seed == DEFAULT_SEED:  # its first reach of each family is the data set's own first: seen in training
-        raise ValueError(f"seed {seed} is the committed handover data set's: its reaches are in the model")
+    check_unseen_seed(seed)
     demos = generate(HandoverConfig(demos_per_family=1), seed)
     return next(d for d in demos if d.family == family)
 
@@ -155,8 +160,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=Path("results/demo_handover"))
     args = parser.parse_args(argv)
     check_method_arguments(parser, args)
-    if args.seed == DEFAULT_SEED:
-        parser.error(f"--seed {args.seed} is the committed handover data set's: that handover is in the model")
+    try:
+        check_unseen_seed(args.seed)
+    except ValueError as error:
+        parser.error(f"--{error}")
     with ros_domain() as domain:
         live, summary = run_handover(args.bags, args.family, args.method, args.out, domain, args.seed, args.option)
     result = live.result

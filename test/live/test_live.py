@@ -1,3 +1,5 @@
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -164,7 +166,7 @@ class RefusingHDB(HDBMethod):
 
 def refusing(database) -> LiveModel:
     model = LiveModel.of(database, "hdb", RecognitionConfig())
-    return LiveModel(**{**model.__dict__, "method": RefusingHDB(recognition=RecognitionConfig()).use(database)})
+    return replace(model, method=RefusingHDB(recognition=RecognitionConfig()).use(database))
 
 
 @pytest.mark.parametrize("method", ["hdb", "hdb_track"])

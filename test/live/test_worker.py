@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import threading
 import time
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -47,7 +48,7 @@ def slow_model(database, delay: float, tag: str = "") -> LiveModel:
     model = LiveModel.of(database, "hdb", RecognitionConfig())
     method = SlowHDB(delay, recognition=RecognitionConfig()).use(database)
     method.tag = tag
-    return LiveModel(**{**model.__dict__, "method": method, "label": tag})
+    return replace(model, method=method, label=tag)
 
 
 def samples_of(demo, start=START):
@@ -272,8 +273,6 @@ def test_a_shorter_min_period_applies_at_once_and_stop_ends_a_long_wait():
 def test_the_cost_scale_skips_windows_the_method_refuses(database, demos):
     """A window the method cannot answer (an exhaustive search too large) is no evidence of the
     demonstrations' cost: calibration skips it instead of refusing the model."""
-    from dataclasses import replace
-
     model = LiveModel.of(database, "hdb", RecognitionConfig())
 
     class RefusesEveryOther:

@@ -240,22 +240,29 @@ class Driver:
         with self.lock:
             return [r for r in self.received[topic] if r.received_ns >= start_ns]
 
-    def statuses(self, name: str, since_ns: int = 0) -> list[tuple[int, int, DiagnosticStatus]]:
-        """Every diagnostic status named ``name`` received after ``since_ns``, oldest first: its receive
-        time, the header stamp of its array (when its node published it, on that node's clock) and itself."""
+    def _newest_first(
+        self, name: str, since_ns: int, most: int | None = None
+    ) -> list[tuple[int, int, DiagnosticStatus]]:
+        """Up to ``most`` (all if None) diagnostic statuses named ``name`` received after ``since_ns``,
+        newest first: its receive time, the header stamp of its array (when its node published it, on
+        that node's clock) and itself."""
         found = []
         with self.lock:
             for received, array in reversed(self.diagnostics):
-                if received < since_ns:
+                if received < since_ns or len(found) == most:
                     break
                 stamp = array.header.stamp.sec * NS + array.header.stamp.nanosec
                 found += [(received, stamp, status) for status in reversed(array.status) if status.name == name]
-        return found[::-1]
+        return found[:most]
+
+    def statuses(self, name: str, since_ns: int = 0) -> list[tuple[int, int, DiagnosticStatus]]:
+        """Every diagnostic status named ``name`` received after ``since_ns``, oldest first (``_newest_first``)."""
+        return self._newest_first(name, since_ns)[::-1]
 
     def status(self, name: str, since_ns: int = 0) -> DiagnosticStatus | None:
-        """The newest diagnostic status named ``name`` received after ``since_ns``."""
-        found = self.statuses(name, since_ns)
-        return found[-1][2] if found else None
+        """The newest diagnostic status named ``name`` received after ``since_ns`` (the older not read)."""
+        newest = self._newest_first(name, since_ns, most=1)
+        return newest[0][2] if newest else None
 
     def status_values(self, name: str, since_ns: int = 0) -> dict[str, str]:
         status = self.status(name, since_ns)

@@ -24,7 +24,12 @@ MAX_POSE_GAP = 0.15  # seconds: the default bound on a gap that is bridged (a 10
 
 
 class StreamError(ValueError):
-    """A sample the stream cannot take (wrong shape, not finite, stamp going backwards)."""
+    """A sample the stream cannot take; ``kind`` names why in a word a counter can be keyed on
+    (``"shape"``, ``"NaN or infinite"``, ``"backwards"``, ``"by method"``)."""
+
+    def __init__(self, message: str, kind: str) -> None:
+        super().__init__(message)
+        self.kind = kind
 
 
 @dataclass
@@ -70,14 +75,15 @@ class HumanStream:
         """Take one sample; returns the grid states it completes (oldest first)."""
         position = np.asarray(position, dtype=float)
         if position.shape != (self.n_axes,):
-            raise StreamError(f"position has shape {position.shape}, expected ({self.n_axes},)")
+            raise StreamError(f"position has shape {position.shape}, expected ({self.n_axes},)", "shape")
         if not (np.isfinite(stamp) and np.all(np.isfinite(position))):
-            raise StreamError("sample contains NaN or infinite values")
+            raise StreamError("sample contains NaN or infinite values", "NaN or infinite")
         update = StreamUpdate()
         if self._last_stamp is not None:
             step = stamp - self._last_stamp
             if -self.gap_bound <= step < 0:
-                raise StreamError(f"stamp {stamp:.6f} is earlier than the previous one {self._last_stamp:.6f}")
+                earlier = f"stamp {stamp:.6f} is earlier than the previous one {self._last_stamp:.6f}"
+                raise StreamError(earlier, "backwards")
             if step == 0:
                 return update  # a repeated stamp carries no new instant
             update.gap = step

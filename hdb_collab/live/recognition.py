@@ -239,7 +239,7 @@ class LiveRecognition:
             except ValueError as error:
                 if taken:  # a window restarted by the sample's gap is empty already
                     self._restart_window()
-                raise StreamError(f"the method refuses the human state: {error}") from error
+                raise StreamError(f"the method refuses the human state: {error}", "by method") from error
             self._recent.append(state)
         self._stream = stream
         if update.jumped:
@@ -259,7 +259,9 @@ class LiveRecognition:
         """
         position = np.asarray(position, dtype=float)
         if position.shape != (len(self._model.human_axes),):
-            raise StreamError(f"position has shape {position.shape}, expected ({len(self._model.human_axes)},)")
+            raise StreamError(
+                f"position has shape {position.shape}, expected ({len(self._model.human_axes)},)", "shape"
+            )
         fed = self._feed(int(stamp_ns), position)
         self._remember(int(stamp_ns), position)
         added = len(fed.states)

@@ -93,7 +93,7 @@ class Batch:
     superseded: int = 0  # updates not predicted: a newer one, or a gap that restarted the window, followed
     restarted: int = 0  # gaps that restarted the window
     clock_jumps: list[float] = field(default_factory=list)  # of them, stamps jumping backwards: by how much (s)
-    rejected: list[tuple[Sample, str]] = field(default_factory=list)  # samples the stream refused, with why
+    rejected: list[tuple[Sample, StreamError]] = field(default_factory=list)  # samples refused, with why
     newest: Sample | None = None  # the sample of the newest update
     prediction: Prediction | None = None
     error: str | None = None  # the prediction failed (the reason)
@@ -110,7 +110,7 @@ def process_batch(live: LiveRecognition, samples: list[Sample], robot_state: Cal
         try:
             observation = live.observe(sample.stamp_ns, sample.position)
         except StreamError as error:
-            batch.rejected.append((sample, str(error)))
+            batch.rejected.append((sample, error))
             continue
         if observation.restarted:  # a gap ended the window: its updates can no longer be answered
             batch.restarted += 1

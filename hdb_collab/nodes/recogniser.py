@@ -85,8 +85,6 @@ LOW_CONFIDENCE_ACTIONS = ("hold", "none")
 STALE_JOINT_STATE = 0.5  # seconds: an older joint state is not used as the robot's state
 RELOAD = {"method", "method_options", "window", "start_level", "cut_off", "transition_weight", "solver", "max_pose_gap"}
 STARVED = 3  # window restarts in a row without an update: the poses are too far apart to be answered
-# What a refused pose's reason says -> its poses_rejected_<kind> counter ("other" for the rest).
-REJECTION_KINDS = (("NaN", "NaN or infinite"), ("earlier", "backwards"), ("method refuses", "by method"))
 FAILING = 3  # failed window updates in a row above which the method cannot answer at all (not one odd window)
 PARAMETERS = (
     "model_path",
@@ -471,10 +469,9 @@ class RecogniserNode(Node):
     def on_batch(self, batch: Batch) -> None:
         """Publish the batch's answer (or a hold, or nothing) and count what happened (worker thread)."""
         log = self.get_logger()
-        for _, reason in batch.rejected:
-            kind = next((kind for text, kind in REJECTION_KINDS if text in reason), "other")
-            self.rejected[kind] = self.rejected.get(kind, 0) + 1
-            log.warning(f"human/pose ignored: {reason}", throttle_duration_sec=THROTTLE)
+        for _, refusal in batch.rejected:  # counted as poses_rejected_<kind>
+            self.rejected[refusal.kind] = self.rejected.get(refusal.kind, 0) + 1
+            log.warning(f"human/pose ignored: {refusal}", throttle_duration_sec=THROTTLE)
         if batch.clock_jumps:
             log.warning(
                 f"human/pose stamps jumped back {batch.clock_jumps[-1]:.3f} s (a tracker restart, a looped bag, "

@@ -54,12 +54,15 @@ def test_bad_samples_raise_and_leave_the_stream_as_it_was(database, demos):
     live = LiveRecognition(LiveModel.of(database, "hdb", RecognitionConfig()))
     stream(live, demos[0])
     last = int(stamps_of(demos[0])[-1])
-    with pytest.raises(StreamError, match="NaN"):
-        live.push(last + 10**7, np.array([np.nan, 0.0]))
-    with pytest.raises(StreamError, match="shape"):
-        live.push(last + 10**7, np.zeros(3))
-    with pytest.raises(StreamError, match="earlier"):
-        live.push(last - 10**7, np.zeros(2))
+    for stamp, position, text, kind in (
+        (last + 10**7, np.array([np.nan, 0.0]), "NaN", "NaN or infinite"),
+        (last + 10**7, np.zeros(3), "shape", "shape"),
+        (last - 10**7, np.zeros(2), "earlier", "backwards"),
+        (last + 10**7, np.array([1e200, 0.0]), "refuses the human state", "by method"),
+    ):
+        with pytest.raises(StreamError, match=text) as refused:
+            live.push(stamp, position)
+        assert refused.value.kind == kind  # the recogniser's poses_rejected_<kind> counter
     assert live.push(last + 10**7, demos[0].human_positions[-1]) is not None
 
 

@@ -88,7 +88,7 @@ def test_rejected_samples_are_reported_and_the_rest_observed(database, demos):
     bad = [Sample(samples[5].stamp_ns + 1, np.array([np.nan, 0.0])), Sample(samples[3].stamp_ns, np.zeros(2))]
     live = LiveRecognition(LiveModel.of(database, "hdb", RecognitionConfig()))
     batch = process_batch(live, samples[:10] + bad + samples[10:], lambda: None)
-    assert [reason.split(" ")[0] for _, reason in batch.rejected] == ["sample", "stamp"]
+    assert [refusal.kind for _, refusal in batch.rejected] == ["NaN or infinite", "backwards"]
     assert batch.prediction is not None and batch.newest is samples[-1]
 
 

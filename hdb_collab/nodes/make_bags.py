@@ -21,6 +21,7 @@ from rclpy.utilities import remove_ros_args
 
 from hdb_collab.bags import BagError, write_demonstration_bag
 from hdb_collab.core import DemonstrationError
+from hdb_collab.core.atomic import write_text_atomically
 from hdb_collab.datasets import TIMINGS, load_pair
 from hdb_collab.datasets import handover as ho
 
@@ -55,7 +56,8 @@ def make_bags(
         write_demonstration_bag(folder / name, demo, (start + 100 * i) * NS)
     if pair.startswith(ho.PREFIX):
         made = {d.demonstration.name: d for d in ho.generated()}
-        (folder / MANIFEST).write_text(
+        write_text_atomically(
+            folder / MANIFEST,
             json.dumps(
                 {
                     "seed": ho.DEFAULT_SEED,
@@ -74,7 +76,7 @@ def make_bags(
                 },
                 indent=1,
             )
-            + "\n"
+            + "\n",
         )
     return [folder]
 

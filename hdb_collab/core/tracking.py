@@ -180,8 +180,9 @@ class DemonstrationTracker:
     def _pruned(self, states: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         cfg = self.config
         demos, first = _groups(self.demo[states])
+        sizes = np.diff(np.append(first, states.shape[0]))  # each demonstration's states
         demo_best = np.maximum.reduceat(values, first)
-        keep = values >= np.repeat(demo_best, np.diff(np.append(first, states.shape[0]))) - cfg.state_beam
+        keep = values >= np.repeat(demo_best, sizes) - cfg.state_beam
         likelihood = _group_log_sum(values, first, demo_best)
         task = self.task_of_demo[demos]
         task_likelihood = np.full(len(self.db.tasks), -np.inf)
@@ -190,7 +191,7 @@ class DemonstrationTracker:
         np.maximum.at(best_in_task, task, likelihood)
         tempered = cfg.sharpness * (likelihood - best_in_task[task]) / self.observed
         alive = (task_likelihood[task] >= task_likelihood.max() - cfg.task_beam) & (tempered >= -cfg.demo_beam)
-        keep &= np.repeat(alive, np.diff(np.append(first, states.shape[0])))
+        keep &= np.repeat(alive, sizes)
         return states[keep], values[keep]
 
     def demonstration_estimates(self) -> tuple[np.ndarray, np.ndarray]:

@@ -3,8 +3,9 @@
 A *window update* is a sample that moves the window on by at least one database period once the
 window is full (a sample between two grid instants adds no state and so no update). The method
 can be swapped between updates (a new model): the recent samples (``history``, 1 s, or the old
-model's window if longer) are kept and replayed into the new method's stream, so a new window
-within that span is full at once and no update is lost, even when the new model has another period.
+model's window if longer; at most ``HISTORY_SAMPLES``, each stamp once) are kept and replayed into
+the new method's stream, so a new window within that span is full at once and no update is lost,
+even when the new model has another period.
 
 ``observe`` and ``predict`` are the two halves of ``push``: a caller that falls behind observes
 every sample (the stream and the method's window need all of them) but predicts only for the
@@ -21,6 +22,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from hdb_collab.core import cancel
 from hdb_collab.core.database import HierarchicalDatabase
 from hdb_collab.core.demonstrations import Demonstration
 from hdb_collab.core.methods import HDBMethod, Method, Prediction, make_method, method_arguments
@@ -30,6 +32,7 @@ from hdb_collab.core.stream import MAX_POSE_GAP, HumanStream, StreamError, Strea
 NS = 1_000_000_000
 REGAIN = 0.8  # once confidence is lost, answers are confident again only at this share of max_cost or below
 CALIBRATION_WINDOWS = 300  # windows of the training demonstrations that set a model's cost scale
+HISTORY_SAMPLES = 10_000  # recent samples kept for a swap at most (a second of poses at 10 kHz)
 
 
 def method_for(
@@ -138,6 +141,7 @@ class LiveModel:
         costs = []
         reports_cost = True  # until the first prediction says otherwise: then no method call is needed
         for d, k in picked:
+            cancel.check("calibrating the model's cost scale")  # hdb's fit checks nothing: this is its long part
             window, method_cost = states[d][k - self.window : k], None
             if reports_cost:
                 self.method.reset()
@@ -182,7 +186,7 @@ class LiveRecognition:
 
     def __init__(self, model: LiveModel, max_pose_gap: float = MAX_POSE_GAP, history: float = 1.0) -> None:
         self.max_pose_gap, self.history = float(max_pose_gap), float(history)
-        self._samples: deque[tuple[int, np.ndarray]] = deque()
+        self._samples: deque[tuple[int, np.ndarray]] = deque(maxlen=HISTORY_SAMPLES)
         self._origin: int | None = None  # stamps go to the stream in seconds from here (float precision)
         self.updates = 0  # window updates observed
         self.restarts = 0  # gaps that restarted the window
@@ -294,6 +298,10 @@ class LiveRecognition:
         )
 
     def _remember(self, stamp_ns: int, position: np.ndarray) -> None:
+        """Keep the sample for a swap to replay, unless it repeats the last one's stamp (it adds no
+        instant, and a source repeating one stamp would otherwise fill the history forever)."""
+        if self._samples and self._samples[-1][0] == stamp_ns:
+            return
         self._samples.append((stamp_ns, position))
         horizon = max(self.history, (self._model.window + 3) * self._model.period)
         while self._samples and stamp_ns - self._samples[0][0] > horizon * NS:

@@ -4,13 +4,21 @@ import numpy as np
 import pytest
 
 from hdb_collab.core import DatabaseConfig, HierarchicalDatabase, RecognitionConfig
+from hdb_collab.core.cancel import Cancelled, cancellable
 from hdb_collab.core.methods import HDBMethod
 from hdb_collab.core.metrics import arc_length_mse
 from hdb_collab.core.stream import HumanStream, StreamError
 from hdb_collab.live.closed_loop import run_closed_loop
 from hdb_collab.live.controller import check_joint_trajectory
 from hdb_collab.live.planning import plan_trajectory
-from hdb_collab.live.recognition import NS, LiveModel, LiveRecognition, expected_updates, method_for
+from hdb_collab.live.recognition import (
+    HISTORY_SAMPLES,
+    NS,
+    LiveModel,
+    LiveRecognition,
+    expected_updates,
+    method_for,
+)
 from hdb_collab.live.recorded_run import RecordedRun
 from test.conftest import synthetic_demos
 
@@ -218,3 +226,36 @@ def test_a_swap_skips_the_recent_poses_the_new_models_method_refuses(database, d
         expected = reference.push(int(stamps[k]), demo.human_positions[k])
     answer = live.push(int(stamps[40]), demo.human_positions[40])  # back near the demonstrations
     np.testing.assert_array_equal(answer.prediction.robot_path.points, expected.prediction.robot_path.points)
+
+
+def test_poses_repeating_a_stamp_are_not_kept_for_a_swap_to_replay(database, demos, monkeypatch):
+    """An unstamped publisher (every stamp 0) or a frozen tracker repeats one stamp forever: such poses
+    add no instant, and kept they grew the history without bound and a swap replayed them all."""
+    live = LiveRecognition(LiveModel.of(database, "hdb", RecognitionConfig()))
+    stream(live, demos[0])
+    last, position = int(stamps_of(demos[0])[-1]), demos[0].human_positions[-1]
+    for _ in range(5000):
+        live.observe(last, position)
+    new, pushed, push = LiveModel.of(database, "hdb", RecognitionConfig()), [], HumanStream.push
+    monkeypatch.setattr(HumanStream, "push", lambda self, *sample: pushed.append(sample) or push(self, *sample))
+    live.swap(new)
+    assert 0 < len(pushed) <= 1 + round(live.history / database.t_D)  # the last second, each stamp once
+
+
+def test_the_history_a_swap_replays_is_bounded_however_close_the_stamps(database, demos, monkeypatch):
+    live = LiveRecognition(LiveModel.of(database, "hdb", RecognitionConfig()))
+    start, position = int(stamps_of(demos[0])[0]), demos[0].human_positions[0]
+    for k in range(3 * HISTORY_SAMPLES):
+        live.observe(start + k, position)  # a nanosecond apart: all within the history's second
+    new, pushed, push = LiveModel.of(database, "hdb", RecognitionConfig()), [], HumanStream.push
+    monkeypatch.setattr(HumanStream, "push", lambda self, *sample: pushed.append(sample) or push(self, *sample))
+    live.swap(new)
+    assert len(pushed) == HISTORY_SAMPLES
+
+
+def test_making_a_live_model_can_be_stopped_during_its_calibration(database):
+    """hdb's fit checks nothing; the calibration's 300 predictions took 10 s with an exhaustive window
+    of 10, and a node stopped while loading waited for them all."""
+    calls = []
+    with cancellable(lambda: calls.append(1) or len(calls) > 2), pytest.raises(Cancelled, match="calibrating"):
+        LiveModel.of(database, "hdb", RecognitionConfig())

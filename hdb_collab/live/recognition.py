@@ -308,14 +308,16 @@ class LiveRecognition:
             self._samples.popleft()
 
     def swap(self, model: LiveModel) -> int:
-        """Switch to ``model`` between updates, replaying the recent samples; returns the states replayed."""
-        samples = list(self._samples)
+        """Switch to ``model`` between updates, replaying the recent samples; returns the states replayed.
+
+        Positions read for other axes or in another frame mean other things to the new model (x, y
+        replayed as x, z): then nothing is replayed, and its window fills from the next samples."""
+        same_reading = (model.human_axes, model.frame_id) == (self._model.human_axes, self._model.frame_id)
+        samples = list(self._samples) if same_reading else []
         self._install(model)
         self._samples.clear()
         replayed = 0
         for stamp_ns, position in samples:
-            if position.shape != (len(model.human_axes),):
-                continue  # the new model reads other axes: its window fills from the next samples
             try:
                 replayed += len(self._feed(stamp_ns, position).states)
             except StreamError:

@@ -38,6 +38,7 @@ class Sample:
     position: np.ndarray
     frame_id: str = ""
     arrived_ns: int = 0  # arrival in the node, on the monotonic clock (for the queue wait)
+    axes: tuple[str, ...] = ()  # the axes ``position`` was read as (the model's at arrival; () unknown)
 
 
 class PoseInbox:
@@ -107,6 +108,10 @@ def process_batch(live: LiveRecognition, samples: list[Sample], robot_state: Cal
     batch = Batch(samples=len(samples), started_ns=time.monotonic_ns())
     pending = 0  # updates of the current window not answered yet
     for sample in samples:
+        if sample.axes and sample.axes != live.model.human_axes:  # queued before a swap to other axes
+            read_as = f"read as {list(sample.axes)} for the model before, the model in use reads"
+            batch.rejected.append((sample, StreamError(f"{read_as} {list(live.model.human_axes)}", "other axes")))
+            continue
         try:
             observation = live.observe(sample.stamp_ns, sample.position)
         except StreamError as error:

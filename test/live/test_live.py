@@ -259,3 +259,16 @@ def test_making_a_live_model_can_be_stopped_during_its_calibration(database):
     calls = []
     with cancellable(lambda: calls.append(1) or len(calls) > 2), pytest.raises(Cancelled, match="calibrating"):
         LiveModel.of(database, "hdb", RecognitionConfig())
+
+
+def test_a_swap_to_a_model_reading_other_axes_or_another_frame_replays_nothing(database, demos):
+    """x, y replayed as x, z (or in another frame) would be states of another movement."""
+    model = LiveModel.of(database, "hdb", RecognitionConfig())
+    stamps = stamps_of(demos[0])
+    for other in (replace(model, human_axes=("x", "z")), replace(model, frame_id="camera")):
+        live = LiveRecognition(model)
+        for k in range(60):
+            live.push(int(stamps[k]), demos[0].human_positions[k])
+        assert live.swap(other) == 0 and not live.ready
+        answers = [live.push(int(stamps[k]), demos[0].human_positions[k]) for k in range(60, 70)]
+        assert [a is not None for a in answers] == [False] * 3 + [True] * 7  # filled from the next samples

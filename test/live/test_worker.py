@@ -92,6 +92,17 @@ def test_rejected_samples_are_reported_and_the_rest_observed(database, demos):
     assert batch.prediction is not None and batch.newest is samples[-1]
 
 
+def test_samples_read_as_other_axes_than_the_models_are_refused(database, demos):
+    """Poses queued before a swap to a model of other axes were read as the old model's axes."""
+    live = LiveRecognition(LiveModel.of(database, "hdb", RecognitionConfig()))
+    samples = [replace(s, axes=live.model.human_axes) for s in samples_of(demos[0])[:20]]
+    stale = [replace(s, axes=("x", "z")) for s in samples[10:12]]
+    batch = process_batch(live, samples[:10] + stale + samples[12:], lambda: None)
+    assert [(sample, refusal.kind) for sample, refusal in batch.rejected] == [(s, "other axes") for s in stale]
+    assert "read as ['x', 'z'] for the model before, the model in use reads ['x', 'y']" in str(batch.rejected[0][1])
+    assert batch.prediction is not None and batch.newest is samples[-1]
+
+
 def test_the_inbox_is_bounded_and_counts_what_it_drops():
     inbox = PoseInbox(capacity=3)
     for k in range(5):

@@ -265,7 +265,7 @@ def accounting_lines(result: PipelineResult) -> list[str]:
         f" {unaccounted(r)} lost; {r['overflowed']} poses dropped by a full queue (oldest first)",
         f"  synthesiser: {s['received']} paths -> {s['published']} trajectories, {s['superseded']} paths superseded"
         f" by a newer one, {s['rejected']} refused as unsafe, {s['no_start']} without a known start,"
-        f" {s['too_old']} too old (max_path_age), {s['malformed']} malformed",
+        f" {s['too_old']} too old (max_path_age), {s['malformed']} malformed, {s['unsent']} unsent at shutdown",
     ]
 
 

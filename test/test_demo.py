@@ -22,7 +22,7 @@ def _result(method: str = "hdb", options: tuple[str, ...] = ()) -> PipelineResul
         missing_paths=12,
         missing_trajectories=3,
         recogniser=recogniser_counts(recogniser_line(1081, 1069, 8, 0, 0, 2, 5)),
-        synthesiser=synthesiser_counts(synthesiser_line(1070, 1066, 0, 3, 0, 1, 0)),
+        synthesiser=synthesiser_counts(synthesiser_line(1070, 1066, 0, 2, 0, 1, 0, 1)),
         method=method,
         method_options=list(options),
     )
@@ -32,8 +32,8 @@ def test_the_demo_summary_says_what_became_of_every_update_and_path():
     summary = "\n".join(accounting_lines(_result()))
     assert "1069 updates answered, 8 superseded by a newer pose" in summary
     assert "0 failed, 2 unsent at shutdown, 2 lost; 5 poses dropped by a full queue (oldest first)" in summary
-    assert "1070 paths -> 1066 trajectories, 3 paths superseded by a newer one" in summary
-    assert "1 too old (max_path_age), 0 malformed" in summary
+    assert "1070 paths -> 1066 trajectories, 2 paths superseded by a newer one" in summary
+    assert "1 too old (max_path_age), 0 malformed, 1 unsent at shutdown" in summary
     assert "0 without a known start, 1 too old (max_path_age)" in summary
 
 

@@ -4,7 +4,8 @@ The recogniser and the synthesiser each log one line as they shut down. The demo
 and the reliability suite read the counts back from the logs, so the format is defined here once.
 A window update is answered (a path published), superseded by a newer one while the recogniser was
 busy (newest wins), withheld (low confidence), failed, or caught unsent by the shutdown; any other
-is lost.
+is lost. A path is published, superseded, rejected, without a known start, too old, malformed or
+caught unsent by the shutdown, each in exactly one of them.
 """
 
 from __future__ import annotations
@@ -35,7 +36,7 @@ _RECOGNISER = _ClosingLine(
 _SYNTHESISER = _ClosingLine(
     "{received} paths received: {published} trajectories published, {rejected} rejected, "
     "{superseded} superseded (newest wins), {no_start} without a known start, {too_old} paths too old, "
-    "{malformed} malformed"
+    "{malformed} malformed, {unsent} unsent (shutting down)"
 )
 RECOGNISER_COUNTS = _RECOGNISER.names
 SYNTHESISER_COUNTS = _SYNTHESISER.names
@@ -49,10 +50,18 @@ def recogniser_line(
 
 
 def synthesiser_line(
-    received: int, published: int, rejected: int, superseded: int, no_start: int, too_old: int, malformed: int
+    received: int,
+    published: int,
+    rejected: int,
+    superseded: int,
+    no_start: int,
+    too_old: int,
+    malformed: int,
+    unsent: int,
 ) -> str:
-    """The synthesiser's closing line (``too_old``: paths stamped longer ago than ``max_path_age``)."""
-    return _SYNTHESISER.write(received, published, rejected, superseded, no_start, too_old, malformed)
+    """The synthesiser's closing line (``too_old``: paths stamped longer ago than ``max_path_age``;
+    ``unsent``: publish refused at shutdown, or left in the slot by the stopped worker)."""
+    return _SYNTHESISER.write(received, published, rejected, superseded, no_start, too_old, malformed, unsent)
 
 
 def recogniser_counts(log: str) -> dict[str, int]:

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import sys
 import time
+from dataclasses import dataclass
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
@@ -116,8 +117,23 @@ class NoStart(ValueError):
         self.kind = kind
 
 
-def check_parameters(values: dict[str, object]) -> SafetyConfig:
-    """The safety configuration, once every parameter is usable (``ValueError`` says which is not)."""
+@dataclass(frozen=True)
+class Settings:
+    """The parameters a path is synthesised with, taken whole once a path: a change of several at once
+    (a shorter ``max_path_duration`` and a finer ``output_period``) never plans one path with a mix."""
+
+    safety: SafetyConfig
+    output_period: float
+    min_publish_period: float
+    use_joint_velocities: bool
+    max_extrapolation: float
+    max_joint_state_age: float
+    max_path_duration: float
+    max_path_age: float
+
+
+def check_parameters(values: dict[str, object]) -> Settings:
+    """The settings, once every parameter is usable (``ValueError`` says which is not)."""
     for name in ("output_period", "max_joint_state_age", "max_path_duration", "max_path_age", "diagnostics_period"):
         if not (np.isfinite(values[name]) and values[name] > 0):
             raise ValueError(f"{name} must be positive, got {values[name]}")
@@ -137,9 +153,19 @@ def check_parameters(values: dict[str, object]) -> SafetyConfig:
             position_max=tuple(values["position_max"]),
             max_velocity=tuple(values["max_velocity"]),
         )
-        return SafetyConfig(limits=limits, mode=values["limit_mode"], max_start_step=values["max_start_step"])
+        safety = SafetyConfig(limits=limits, mode=values["limit_mode"], max_start_step=values["max_start_step"])
     except ValueError as error:
         raise ValueError(f"joint limits: {error}") from None
+    return Settings(
+        safety=safety,
+        output_period=values["output_period"],
+        min_publish_period=values["min_publish_period"],
+        use_joint_velocities=values["use_joint_velocities"],
+        max_extrapolation=values["max_extrapolation"],
+        max_joint_state_age=values["max_joint_state_age"],
+        max_path_duration=values["max_path_duration"],
+        max_path_age=values["max_path_age"],
+    )
 
 
 class SynthesiserNode(Node):
@@ -160,8 +186,8 @@ class SynthesiserNode(Node):
         declare(self, "max_path_duration", 60.0, "seconds from a path's stamp to its end; longer: refused as malformed")
         declare(self, "max_path_age", 1.0, "seconds a path's stamp may be from now (before or after); further: refused")
         diagnostics_period = declare(self, "diagnostics_period", 1.0, "seconds between /diagnostics messages")
-        self.safety = guard_parameters(self, PARAMETERS, check_parameters, self.apply_parameters, STATIC)
-        self.apply_parameters(self.safety, set())
+        self.settings: Settings = guard_parameters(self, PARAMETERS, check_parameters, self.apply_parameters, STATIC)
+        self.warn_unlimited_speeds()
 
         self.publisher = self.create_publisher(JointTrajectory, "joint_trajectory", STREAM_QOS)
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
@@ -170,34 +196,28 @@ class SynthesiserNode(Node):
         self.create_timer(diagnostics_period, self.publish_diagnostics)
         self.joint_states = JointStates()  # each joint's newest value, from every publisher
         self.published = self.rejected = self.malformed = self.too_old = self.clipped = self.joint_states_rejected = 0
+        self.unsent = 0  # paths the shutdown caught: their publish refused, or left in the slot
         self.no_start: dict[str, int] = {}
         self.last_problem = ""
         self.refusing = ""  # why the newest path had no start ("" once a trajectory went out)
         self.unnamed_warned: tuple[JointLimits | None, set[str]] = (None, set())  # the limits, joints said
         self.slot = LatestSlot()
         self.stage_times = StageTimes()  # of the trajectories published
-        self.worker = LatestWorker(self.slot, self.synthesise, lambda: self.min_period)
+        self.worker = LatestWorker(self.slot, self.synthesise, lambda: self.settings.min_publish_period)
         if start_worker:
             self.worker.start()
+        settings = self.settings
         self.get_logger().info(
-            f"ready: limits {self.safety.limits}, limit_mode {self.safety.mode}, "
-            f"max_start_step {self.safety.max_start_step}, max_joint_state_age {self.max_age} s, "
-            f"max_path_age {self.max_path_age} s"
+            f"ready: limits {settings.safety.limits}, limit_mode {settings.safety.mode}, "
+            f"max_start_step {settings.safety.max_start_step}, max_joint_state_age {settings.max_joint_state_age} s, "
+            f"max_path_age {settings.max_path_age} s"
         )
 
-    def apply_parameters(self, safety: SafetyConfig, changed: set[str]) -> None:
-        """Take the (checked) parameters; the worker reads them per path, each a whole value."""
-        self.safety = safety
-        self.period = self.get_parameter("output_period").value
-        self.min_period = self.get_parameter("min_publish_period").value
-        self.use_velocities = self.get_parameter("use_joint_velocities").value
-        self.max_extrapolation = self.get_parameter("max_extrapolation").value
-        self.max_age = self.get_parameter("max_joint_state_age").value
-        self.max_duration = self.get_parameter("max_path_duration").value
-        self.max_path_age = self.get_parameter("max_path_age").value
-        if changed:
-            self.get_logger().info(f"parameters {sorted(changed)} changed")
-        if not changed or changed & {"limit_joint_names", "max_velocity"}:
+    def apply_parameters(self, settings: Settings, changed: set[str]) -> None:
+        """Take the (checked) settings in one assignment: the worker reads them once a path."""
+        self.settings = settings
+        self.get_logger().info(f"parameters {sorted(changed)} changed")
+        if changed & {"limit_joint_names", "max_velocity"}:
             self.warn_unlimited_speeds()
         if "min_publish_period" in changed:
             self.worker.wake()  # waiting out the old period, it would not see the new one
@@ -205,7 +225,7 @@ class SynthesiserNode(Node):
     def warn_unlimited_speeds(self) -> None:
         """Say once (at start, and when the limits change) which joints have no speed limit: their
         measured velocities move the start and the trajectory however large a spike in them is."""
-        unlimited = unlimited_speeds(self.safety.limits)
+        unlimited = unlimited_speeds(self.settings.safety.limits)
         if unlimited:
             self.get_logger().warning(
                 f"no speed limit for {', '.join(unlimited)} ('*': any joint not named; max_velocity inf): "
@@ -242,11 +262,9 @@ class SynthesiserNode(Node):
     def on_path(self, data: bytes) -> None:
         self.slot.put(data)  # the worker takes the newest (decoded there: the executor only queues)
 
-    def current_joints(
-        self, names: list[str], stamp: int, safety: SafetyConfig
-    ) -> tuple[np.ndarray, np.ndarray | None]:
+    def current_joints(self, names: list[str], stamp: int, settings: Settings) -> tuple[np.ndarray, np.ndarray | None]:
         """The robot's joints at ``stamp``: the newest joint state moved on with its velocities,
-        within ``safety``'s speed limits (``start_state``).
+        within ``settings``' speed limits (``start_state``).
 
         Raises ``NoStart`` when there is no joint state, it is stale, lacks a joint, is not finite
         or gives no safe start.
@@ -263,27 +281,27 @@ class SynthesiserNode(Node):
         by_stamp = (stamps != 0) & (np.abs(received - stamps) <= CLOCK_AGREEMENT * NS) & (stamps < received)
         ages = (now - np.where(by_stamp, stamps, received)) / NS
         oldest = int(np.argmax(ages))
-        if ages[oldest] > self.max_age:
+        if ages[oldest] > settings.max_joint_state_age:
             since = "was stamped" if by_stamp[oldest] else "arrived"
             raise NoStart(
                 "stale",
                 f"joint_states is stale: {names[oldest]}'s newest {since} {ages[oldest]:.2f} s ago "
-                f"(max_joint_state_age {self.max_age})",
+                f"(max_joint_state_age {settings.max_joint_state_age})",
             )
         positions, velocities = state.positions, state.velocities
         if not np.all(np.isfinite(positions)):
             raise NoStart("not finite", f"joint_states has non-finite positions {positions.tolist()} for {names}")
-        limit = self.max_extrapolation
+        limit = settings.max_extrapolation
         ahead = np.where((stamps != 0) & (stamp != 0), np.clip((stamp - stamps) / NS, -limit, limit), 0.0)
         try:
-            positions, velocities, clipped = start_state(names, positions, velocities, ahead, safety)
+            positions, velocities, clipped = start_state(names, positions, velocities, ahead, settings.safety)
         except UnsafeStart as error:
             raise NoStart("unsafe", f"joint_states gives no safe start: {error}") from None
         if clipped:
             self.clipped += 1
             self.last_problem = f"joint_states gives {clipped}: clipped (limit_mode clamp)"
             self.get_logger().warning(self.last_problem, throttle_duration_sec=THROTTLE)
-        return positions, velocities if self.use_velocities else None
+        return positions, velocities if settings.use_joint_velocities else None
 
     def wait_for_clock(self) -> bool:
         """On sim time, wait for the first /clock; False if the node stops first.
@@ -308,11 +326,12 @@ class SynthesiserNode(Node):
         started = time.monotonic_ns()
         waited = self.slot.waited
         log = self.get_logger()
-        safety = self.safety
+        settings = self.settings
+        safety = settings.safety
         try:
             msg = decode_joint_trajectory(data)
             names = msg.joint_names
-            path, delay = robot_path(names, msg.times, msg.positions, self.max_duration)
+            path, delay = robot_path(names, msg.times, msg.positions, settings.max_path_duration)
         except (ConversionError, PathError, ValueError) as error:
             self.malformed += 1
             self.last_problem = f"the path is malformed: {error}"
@@ -326,10 +345,10 @@ class SynthesiserNode(Node):
         # robot runs from the moment the trajectory arrives.
         stamp = msg.stamp_ns
         elapsed = (now_ns(self) - stamp) / NS if stamp != 0 else 0.0
-        if abs(elapsed) > self.max_path_age:
+        if abs(elapsed) > settings.max_path_age:
             self.too_old += 1
             when = f"{elapsed:.3f} s ago" if elapsed > 0 else f"{-elapsed:.3f} s ahead of this node's clock"
-            self.last_problem = f"the path was stamped {when} (max_path_age {self.max_path_age} s)"
+            self.last_problem = f"the path was stamped {when} (max_path_age {settings.max_path_age} s)"
             log.warning(f"hdb/robot_path not synthesised: {self.last_problem}", throttle_duration_sec=THROTTLE)
             return
         # Joints the joint state can be moved on to the stamp (``max_extrapolation``): planned on the
@@ -339,16 +358,16 @@ class SynthesiserNode(Node):
         # reaches a first point due ``delay`` after the stamp then, from the joints it starts at. A
         # path whose first point is due later is planned from now even then: planned from the stamp,
         # the way to that point would be partly gone on arrival and the robot jump along it.
-        since = max(elapsed, 0.0) if delay > 0 or elapsed > self.max_extrapolation else 0.0
+        since = max(elapsed, 0.0) if delay > 0 or elapsed > settings.max_extrapolation else 0.0
         try:
-            current, velocity = self.current_joints(names, stamp + round(since * NS) if stamp != 0 else 0, safety)
+            current, velocity = self.current_joints(names, stamp + round(since * NS) if stamp != 0 else 0, settings)
         except NoStart as error:
             self.refuse(str(error), error.kind)
             return
         try:
             # Held long enough not to end in the past on arrival; make_safe checks the hold too.
             hold = elapsed - since + HOLD if stamp != 0 else 0.0
-            trajectory = plan_from(path, since, names, current, velocity, self.period, hold, delay, safety)
+            trajectory = plan_from(path, since, names, current, velocity, settings.output_period, hold, delay, safety)
             trajectory = make_safe(trajectory, names, current, safety)
         except (PlanningError, UnsafeTrajectory) as error:
             self.rejected += 1
@@ -357,20 +376,23 @@ class SynthesiserNode(Node):
             return
         times, positions, velocities = trajectory.times, trajectory.positions, trajectory.velocities
         # Serialised directly: no Python object per point.
-        if published(
+        if not published(
             self, self.publisher, encode_joint_trajectory(stamp, msg.frame_id, names, times, positions, velocities)
         ):
-            self.published += 1
-            self.refusing = ""
-            computed = (time.monotonic_ns() - started) / 1e9
-            self.stage_times.add(queue_wait=waited, compute=computed, in_node=waited + computed)
+            self.unsent += 1  # Ctrl-C shut the context down while this path was being synthesised
+            return
+        self.published += 1
+        self.refusing = ""
+        computed = (time.monotonic_ns() - started) / 1e9
+        self.stage_times.add(queue_wait=waited, compute=computed, in_node=waited + computed)
 
     def publish_diagnostics(self) -> None:
+        settings = self.settings
         state = "no joint_states yet"
         newest = self.joint_states.newest_received_ns
         if newest is not None:
             state = f"newest {(now_ns(self) - newest) / NS:.2f} s ago"
-        fresh = newest is not None and (now_ns(self) - newest) / NS <= self.max_age
+        fresh = newest is not None and (now_ns(self) - newest) / NS <= settings.max_joint_state_age
         level, message = (OK, "synthesising") if fresh else (WARN, f"no trajectory from an unknown start: {state}")
         if fresh and self.refusing:  # fresh joint states, but lacking the path's joints, NaN or unsafe
             level, message = WARN, f"no trajectory from an unknown start: {self.refusing}"
@@ -381,12 +403,13 @@ class SynthesiserNode(Node):
             "refused_unsafe": self.rejected,
             "malformed_paths": self.malformed,
             "paths_too_old": self.too_old,
+            "unsent_shutting_down": self.unsent,
             "start_velocities_clipped": self.clipped,
             "joint_states_rejected": self.joint_states_rejected,
             **{f"no_start_{kind.replace(' ', '_')}": count for kind, count in sorted(self.no_start.items())},
             "joint_state": state,
-            "limit_mode": self.safety.mode,
-            "max_start_step": self.safety.max_start_step,
+            "limit_mode": settings.safety.mode,
+            "max_start_step": settings.safety.max_start_step,
             "last_problem": self.last_problem,
             "worker_failures": len(self.worker.failures),
             **self.stage_times.summary(),
@@ -395,6 +418,8 @@ class SynthesiserNode(Node):
 
     def destroy_node(self) -> None:
         self.worker.stop()
+        if self.slot.take(0.0) is not None:  # stopped (joined) before it took this path
+            self.unsent += 1
         self.get_logger().info(
             synthesiser_line(
                 received=self.slot.received,
@@ -404,6 +429,7 @@ class SynthesiserNode(Node):
                 no_start=sum(self.no_start.values()),
                 too_old=self.too_old,
                 malformed=self.malformed,
+                unsent=self.unsent,
             )
         )
         for failure in self.worker.failures:

@@ -36,4 +36,4 @@ def test_a_log_without_a_closing_line_is_refused_with_its_tail():
         synthesiser_counts("[INFO] ready\nkilled mid-run")
     assert str(refused.value).endswith("ready\nkilled mid-run")
     with pytest.raises(ValueError, match="no closing line of the recogniser"):
-        recogniser_counts(synthesiser_line(1, 1, 0, 0, 0, 0, 0))
+        recogniser_counts(synthesiser_line(1, 1, 0, 0, 0, 0, 0, 0))

@@ -62,7 +62,9 @@ def test_a_bag_replayed_with_its_clock_runs_the_pipeline_on_sim_time(gshape_mode
         status,
         synthesiser,
     )
-    assert synthesiser["published"] + synthesiser["superseded"] + synthesiser["no_start"] == synthesiser["received"]
+    assert synthesiser["received"] == sum(
+        synthesiser[name] for name in ("published", "superseded", "no_start", "unsent")
+    ), synthesiser
     assert synthesiser["received"] == recogniser["published"]
     # The trajectories carry the bag's stamps, which the sim robot's clock reads as now.
     bag_span = [m.timestamp for m in read_messages(bag, ["/human/pose"])]

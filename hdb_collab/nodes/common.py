@@ -8,6 +8,7 @@ import os
 import re
 import signal
 import sys
+import threading
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from contextlib import contextmanager
 
@@ -256,9 +257,13 @@ def guard_parameters(
     parameter service, and nothing changes. ``static`` parameters only take effect at start: a
     runtime change to them is refused; setting the value they have is no change (arrays compared
     item by item). After an accepted change ``apply(checked, changed)`` is called with what
-    ``check`` returned and the names that changed.
+    ``check`` returned for it and the names that changed. It is not checked again: what the check
+    reads may change in between (the recogniser's model, swapped in by its worker), and a second
+    check raising there reached ``spin`` through the parameter service, which ended the node as if
+    started with a bad parameter. An ``apply`` that fails is logged; the node keeps running.
     """
     names, static = list(names), set(static)
+    accepted = threading.local()  # on_set's result, for the after_set of the same change (same thread, next)
 
     def values(overrides: dict[str, object]) -> dict[str, object]:
         return {name: node.get_parameter(name).value for name in names} | overrides
@@ -277,7 +282,7 @@ def guard_parameters(
             node.get_logger().warning(f"parameter change refused: {reason}")
             return SetParametersResult(successful=False, reason=reason)
         try:
-            check(values(proposed))
+            accepted.checked = check(values(proposed))
         except ValueError as error:
             node.get_logger().warning(f"parameter change {sorted(proposed)} refused: {error}")
             return SetParametersResult(successful=False, reason=str(error))
@@ -285,8 +290,15 @@ def guard_parameters(
 
     def after_set(parameters: list) -> None:
         changed = {p.name for p in parameters if p.name in names}
-        if changed and apply is not None:
-            apply(check(values({})), changed)
+        if not changed or apply is None:
+            return
+        try:
+            apply(accepted.checked, changed)
+        except Exception as error:  # noqa: BLE001 - raised here it reaches spin, which ends the node
+            node.get_logger().error(
+                f"parameter change {sorted(changed)} accepted but not applied: {type(error).__name__}: {error}; "
+                f"{node.get_name()} keeps running"
+            )
 
     checked = check(values({}))
     node.add_on_set_parameters_callback(on_set)

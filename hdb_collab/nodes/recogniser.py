@@ -1,10 +1,11 @@
 """hdb_recogniser: human poses in, the predicted robot path (and human path) out, per window update.
 
 Loads ``model_path`` at start and reloads whenever ``hdb/model`` announces a model file (unless it
-is the one in use). A model is loaded in a worker thread and swapped in between two updates, the
-window carried over (``LiveRecognition.swap``), so no update is lost. A model that cannot be read,
-or is built for joints the robot does not have, is refused and the model in use kept; without
-any usable model the node stays up and waits for an announcement.
+is the one the node is moving to: the newest announcement wins). A model is loaded in a worker
+thread and swapped in between two updates, the window carried over (``LiveRecognition.swap``), so
+no update is lost. A model that cannot be read, or is built for joints the robot does not have, is
+refused and the model in use kept; without any usable model the node stays up and waits for an
+announcement.
 
 Newest wins (``live.worker``): the pose subscription only queues poses; the recognition thread
 observes every one and predicts for the newest window update, so a busy machine answers late
@@ -205,15 +206,24 @@ class RecogniserNode(Node):
 
         self.model_in_use: str | None = None
         self.sha: str | None = None
+        self.settings_in_use: tuple | None = None  # what the model in use was loaded with (``settings``)
         self.joint_states = JointStates()  # each joint's newest value, from every publisher
         self.loader = ThreadPoolExecutor(max_workers=1, thread_name_prefix="model_loader")
-        self._load_lock = threading.Lock()
+        # Held to change or read what the node is moving to (a load, a swap); re-entered: announced and
+        # apply_parameters look and request under it.
+        self._load_lock = threading.RLock()
         # Set as the node is destroyed: the loader stops hashing or reading between two blocks, and
         # starts and logs nothing more (a 4 GB file took 7.5 s to hash, and the process waited for it).
         self._stopping = threading.Event()
         self.loading: Future | None = None
         self.loading_path: str | None = None
+        self.loading_sha: str | None = None  # the load under way's hash, when an announcement took it
+        self.loading_settings: tuple | None = None
         self._superseded = threading.Event()  # the load under way's: a newer request stops it
+        # The newest announcement the loader thread has not read yet: newest wins, so a burst of them
+        # costs one hash (each queued its own, and a model announced after 2000 waited for all).
+        self._announcement: str | None = None
+        self._announcement_lock = threading.Lock()
         self.inbox = PoseInbox()
         self.counts = dict.fromkeys(
             (
@@ -283,10 +293,11 @@ class RecogniserNode(Node):
         # A reload takes the model the node is moving to: reloading the one in use dropped a model
         # announced just before (latched: never sent again), and during the first load nothing
         # reloaded it, so it ran with the configuration it was asked for.
-        if "model_path" in changed and self.get_parameter("model_path").value:
-            self.request(self.get_parameter("model_path").value)
-        elif changed & RELOAD and (path := self.newest_requested()) is not None:
-            self.request(path)
+        with self._load_lock:  # an announcement handled between the look and the request would be undone
+            if "model_path" in changed and self.get_parameter("model_path").value:
+                self.request(self.get_parameter("model_path").value)
+            elif changed & RELOAD and (path := self.newest_requested()) is not None:
+                self.request(path)
         self.get_logger().info(f"parameters {sorted(changed)} changed")
 
     def robot_joints(self) -> list[str] | None:
@@ -303,14 +314,19 @@ class RecogniserNode(Node):
 
     # --- models -------------------------------------------------------------------------------
 
+    def settings(self) -> tuple:
+        """What a model is loaded with besides its file: the same file loaded otherwise is another model."""
+        return self.method, self.config, tuple(self.method_options), self.max_pose_gap
+
     def request(self, path: str, sha: str | None = None) -> None:
         """Load ``path`` with the configuration as it is now; a load still under way is superseded."""
         with self._load_lock:
             if self._stopping.is_set():
                 return  # the node is being destroyed
             self.get_logger().info(f"loading model {path}")
-            self._superseded.set()  # a load under way stops at its next check (``cancel``), untaken
+            self.drop_load()
             superseded = self._superseded = threading.Event()
+            self.loading_sha, self.loading_settings = sha, self.settings()
             self.loading = self.loader.submit(
                 load_model,
                 path,
@@ -322,18 +338,33 @@ class RecogniserNode(Node):
             )
             self.loading_path = path
 
+    def drop_load(self) -> None:
+        """Stop the load under way at its next check (``cancel``), or before it starts; it is never
+        taken (the caller holds ``_load_lock``)."""
+        self._superseded.set()
+        if self.loading is not None:
+            self.loading.cancel()
+            self.loading = None
+
     def newest_requested(self) -> str | None:
         """The model the node is moving to: the one loading, else the one in use."""
         with self._load_lock:
             return self.loading_path if self.loading is not None else self.model_in_use
 
     def on_model(self, msg: String) -> None:
-        """Hand the announcement to the loader thread: hashing a large file takes long, and this thread
-        must stay free for the poses and for Ctrl-C."""
-        self.loader.submit(self.announced, msg.data)
+        """Leave the announcement to the loader thread: hashing a large file takes long, and this thread
+        must stay free for the poses and for Ctrl-C. One waits at most, the newest."""
+        with self._announcement_lock:
+            waiting, self._announcement = self._announcement is not None, msg.data
+        if not waiting:  # else the loader thread is yet to read the one waiting, and reads this instead
+            self.loader.submit(self.announced)
 
-    def announced(self, path: str) -> None:
-        """Load an announced model unless it is the one in use (a late-joining announcement of it)."""
+    def announced(self) -> None:
+        """Load the newest announcement unless it is the model the node is moving to (a late-joining or
+        repeated announcement); one of the model in use drops a load under way (a rollback: compared
+        with the model in use alone it was ignored, and the other model swapped in for good, latched)."""
+        with self._announcement_lock:
+            path, self._announcement = self._announcement, None
         try:
             with cancellable(self._stopping.is_set):
                 sha = model_sha256(path)
@@ -343,8 +374,24 @@ class RecogniserNode(Node):
             if not self._stopping.is_set():
                 self.refuse(f"hdb/model announced {path!r}: {error}")
             return
-        if sha != self.sha:
+        with self._load_lock:  # take_loaded swaps under it: the model in use and the one loading agree
+            wanted = (sha, self.settings())
+            if self._stopping.is_set() or wanted == self.moving_to():
+                return
+            if self.loading is not None and wanted == (self.sha, self.settings_in_use):
+                self.get_logger().info(
+                    f"hdb/model announced {path}, the model in use: the load of {self.loading_path} dropped"
+                )
+                self.drop_load()
+                return
             self.request(path, sha)  # hashed once: a model file is read in full for it
+
+    def moving_to(self) -> tuple[str | None, tuple | None]:
+        """The hash (None: not known until it is loaded) and settings of the model the node will be using
+        once the load under way, if any, is taken (the caller holds ``_load_lock``)."""
+        if self.loading is not None:
+            return self.loading_sha, self.loading_settings
+        return self.sha, self.settings_in_use
 
     def refuse(self, reason: str) -> None:
         kept = f"keeping {self.model_in_use}" if self.model_in_use else "no model in use, waiting for an announcement"
@@ -352,35 +399,37 @@ class RecogniserNode(Node):
         self.get_logger().error(f"model refused ({kept}): {reason}")
 
     def take_loaded(self) -> None:
-        """Swap in a model the loader finished (the worker calls this between batches only)."""
+        """Swap in a model the loader finished (the worker calls this between batches only), all under
+        ``_load_lock``: an announcement compared meanwhile sees the model loading or the one in use."""
         with self._load_lock:
             if self.loading is None or not self.loading.done():
                 return
             future, self.loading = self.loading, None
-        try:
-            model, sha = future.result()
-        except Cancelled:
-            return  # stopped half-way (a read or a fit): nothing of it is used
-        except (ModelFileError, OSError, ValueError) as error:
-            self.refuse(str(error))
-            return
-        robot = self.robot_joints()
-        if robot is not None and not set(model.joint_names) <= set(robot):
-            missing = sorted(set(model.joint_names) - set(robot))
-            self.refuse(
-                f"model {model.label} is built for joints {list(model.joint_names)}, the robot has {robot} "
-                f"(no {missing})"
-            )
-            return
-        if self.live is None:
-            self.live = LiveRecognition(model, max_pose_gap=self.max_pose_gap)
-            replayed = 0
-        else:
-            self.live.max_pose_gap = self.max_pose_gap
-            replayed = self.live.swap(model)
-        self.gate.reset()
-        self.failures_in_a_row = 0  # the failures were the previous model's or configuration's
-        self.sha, self.model_in_use, self.last_refusal = sha, model.label, ""
+            try:
+                model, sha = future.result()
+            except Cancelled:
+                return  # stopped half-way (a read or a fit): nothing of it is used
+            except (ModelFileError, OSError, ValueError) as error:
+                self.refuse(str(error))
+                return
+            robot = self.robot_joints()
+            if robot is not None and not set(model.joint_names) <= set(robot):
+                missing = sorted(set(model.joint_names) - set(robot))
+                self.refuse(
+                    f"model {model.label} is built for joints {list(model.joint_names)}, the robot has {robot} "
+                    f"(no {missing})"
+                )
+                return
+            if self.live is None:
+                self.live = LiveRecognition(model, max_pose_gap=self.max_pose_gap)
+                replayed = 0
+            else:
+                self.live.max_pose_gap = self.max_pose_gap
+                replayed = self.live.swap(model)
+            self.gate.reset()
+            self.failures_in_a_row = 0  # the failures were the previous model's or configuration's
+            self.sha, self.settings_in_use = sha, self.loading_settings
+            self.model_in_use, self.last_refusal = model.label, ""
         options = "".join(f", {o.strip()}" for o in self.method_options if o.strip())
         self.get_logger().info(
             f"using model {model.label} ({self.method}{options}, period {model.period * 1e3:.3f} ms, "

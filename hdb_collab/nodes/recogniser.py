@@ -510,8 +510,8 @@ class RecogniserNode(Node):
         if stamp == self.last_stamp:
             self.counts["repeated"] += 1  # the stream takes it as no new instant
         self.last_stamp = stamp
-        position = pose_position(msg, live.model.human_axes)
-        self.inbox.put(Sample(stamp, position, msg.header.frame_id, time.monotonic_ns()))
+        axes = live.model.human_axes  # a swap before the worker takes it refuses it (``process_batch``)
+        self.inbox.put(Sample(stamp, pose_position(msg, axes), msg.header.frame_id, time.monotonic_ns(), axes))
 
     # --- output -------------------------------------------------------------------------------
 
@@ -695,8 +695,8 @@ class RecogniserNode(Node):
 
     def stop_loader(self) -> None:
         """Abandon any model load and wait for the loader thread, which stops within one block read (at
-        most 1 MiB) or, making a method's live model, within one step of its fit (``cancel.check``):
-        nothing of it logs after this."""
+        most 1 MiB) or, making a method's live model, within one step of its fit or one window of its
+        calibration (``cancel.check``): nothing of it logs after this."""
         with self._load_lock:  # a request either went out before this, or sees the flag and logs nothing
             self._stopping.set()
         self.loader.shutdown(wait=True, cancel_futures=True)

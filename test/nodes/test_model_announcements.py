@@ -6,13 +6,16 @@ the points where the worker could.
 
 import threading
 from concurrent.futures import wait
+from dataclasses import replace
 
 import pytest
+from geometry_msgs.msg import PoseStamped
 from rclpy.parameter import Parameter
 from std_msgs.msg import String
 
 from hdb_collab.core import DatabaseConfig, HierarchicalDatabase
 from hdb_collab.core.model_file import model_sha256
+from hdb_collab.live.worker import process_batch
 from hdb_collab.nodes import recogniser
 from hdb_collab.nodes.recogniser import RecogniserNode
 from test.conftest import ros_context, synthetic_demos
@@ -175,3 +178,16 @@ def test_a_parameter_change_checked_before_a_model_swap_is_applied_after_it_with
         assert node.model_in_use == str(tmp_path / "big.hdb") and "cannot run on this model" in node.last_refusal
     finally:
         node.destroy_node()
+
+
+def test_poses_queued_before_a_swap_to_a_model_of_other_axes_are_refused_and_counted(node):
+    """A pose is read as the axes of the model in use when it arrives; the worker may swap in a model
+    that reads others (x, z) before it takes the pose."""
+    pose = PoseStamped()
+    pose.header.stamp.sec, pose.header.frame_id = 1000, node.expected_frame()
+    node.on_pose(pose)
+    queued = node.inbox.take_all(0.0)
+    assert [sample.axes for sample in queued] == [node.live.model.human_axes]
+    node.live.swap(replace(node.live.model, human_axes=("x", "z")))
+    node.on_batch(process_batch(node.live, queued, lambda: None))
+    assert node.rejected == {"other axes": 1}

@@ -15,6 +15,7 @@ so a swap can never happen in the middle of an update. Nothing here imports ROS.
 
 from __future__ import annotations
 
+import logging
 import threading
 import time
 from collections import deque
@@ -133,18 +134,23 @@ def process_batch(live: LiveRecognition, samples: list[Sample], robot_state: Cal
             batch.prediction = live.predict(robot_state())
         except (RuntimeError, ValueError) as error:  # RecognitionError, a method refusing the window
             batch.error = str(error)
+        except Exception as error:  # noqa: BLE001 - a method's bug (IndexError, MemoryError): a failed update too
+            batch.error = f"{type(error).__name__}: {error}"
     batch.seconds = time.perf_counter() - started
     return batch
 
 
 class SurvivingThread:
-    """A daemon thread calling ``step()`` until stopped, surviving (and keeping the last ten of) any
-    exception a step raises: one bad input must not end a node's processing."""
+    """A daemon thread calling ``step()`` until stopped, surviving any exception a step raises (one bad
+    input must not end a node's processing), counting them, keeping the last ten and handing each to
+    ``on_failure`` at once: kept silently, a bug showed only in the log at shutdown."""
 
-    def __init__(self, name: str, wake: Callable[[], None]) -> None:
+    def __init__(self, name: str, wake: Callable[[], None], on_failure: Callable[[str], None] | None = None) -> None:
         self._stop = threading.Event()
         self._wake = wake
-        self.failures: list[str] = []  # exceptions the loop survived (a bug, not bad input), newest last
+        self._on_failure = on_failure or logging.getLogger(f"{__name__}.{name}").error
+        self.failures: list[str] = []  # the last ten exceptions the loop survived (a bug, not bad input), newest last
+        self.failed = 0  # all of them
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
 
     def start(self) -> SurvivingThread:
@@ -162,6 +168,11 @@ class SurvivingThread:
         return self._thread.is_alive()
 
     @property
+    def survived(self) -> str:
+        """What the loop survived, for a status line ("" for nothing)."""
+        return f"survived {self.failed} exceptions, the newest {self.failures[-1]}" if self.failed else ""
+
+    @property
     def stopping(self) -> bool:
         return self._stop.is_set()
 
@@ -170,7 +181,9 @@ class SurvivingThread:
             try:
                 self.step()
             except Exception as error:  # noqa: BLE001 - the worker must outlive any one bad input
-                self.failures = [*self.failures[-9:], f"{type(error).__name__}: {error}"]
+                failure = f"{type(error).__name__}: {error}"
+                self.failures, self.failed = [*self.failures[-9:], failure], self.failed + 1
+                self._on_failure(failure)
                 self._stop.wait(0.01)  # a fault that repeats must not spin the CPU
 
     def step(self) -> object:
@@ -194,8 +207,9 @@ class RecognitionWorker(SurvivingThread):
         on_batch: Callable[[Batch], None],
         before_batch: Callable[[], None] = lambda: None,
         idle: float = 0.05,
+        on_failure: Callable[[str], None] | None = None,
     ) -> None:
-        super().__init__("recognition_worker", inbox.wake)
+        super().__init__("recognition_worker", inbox.wake, on_failure)
         self.inbox, self._live, self._robot_state = inbox, live, robot_state
         self._on_batch, self._before_batch, self.idle = on_batch, before_batch, idle
         self.batches = 0
@@ -266,8 +280,9 @@ class LatestWorker(SurvivingThread):
         handle: Callable[[object], None],
         min_period: Callable[[], float] = lambda: 0.0,
         idle: float = 0.05,
+        on_failure: Callable[[str], None] | None = None,
     ) -> None:
-        super().__init__("latest_worker", self.wake)
+        super().__init__("latest_worker", self.wake, on_failure)
         self.slot, self._handle, self._min_period, self.idle = slot, handle, min_period, idle
         self._changed = threading.Condition()
         self._last = -np.inf

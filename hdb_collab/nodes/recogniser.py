@@ -252,7 +252,14 @@ class RecogniserNode(Node):
         self.latest_task: str | None = None  # the newest answer's task, announced or not
         self.task_changes = 0
         self.worker = RecognitionWorker(
-            self.inbox, lambda: self.live, self.robot_state_for_prediction, self.on_batch, before_batch=self.take_loaded
+            self.inbox,
+            lambda: self.live,
+            self.robot_state_for_prediction,
+            self.on_batch,
+            before_batch=self.take_loaded,
+            on_failure=lambda failure: self.get_logger().error(
+                f"recognition thread survived {failure} (a bug: the batch is lost)", throttle_duration_sec=THROTTLE
+            ),
         )
         if self.model_path:
             self.request(self.model_path)
@@ -629,6 +636,8 @@ class RecogniserNode(Node):
             return WARN, self.starved_message()
         if self.failures_in_a_row > FAILING:
             return WARN, f"no answers: the last {self.failures_in_a_row} predictions failed: {self.last_failure}"
+        if self.worker.failed:
+            return WARN, f"the recognition thread {self.worker.survived}"
         if self.gate.low:
             return (
                 WARN,
@@ -686,7 +695,7 @@ class RecogniserNode(Node):
             "task_latest": self.latest_task or "",
             "task_confidence": "" if self.task_confidence is None else f"{self.task_confidence:.3f}",
             "task_changes": self.task_changes,
-            "worker_failures": len(self.worker.failures),
+            "worker_failures": self.worker.failed,
             "batches": self.worker.batches,
             "busy_seconds": f"{self.worker.busy:.3f}",
             **self.stage_times.summary(),
@@ -711,8 +720,8 @@ class RecogniserNode(Node):
                 updates, c["published"], c["superseded"], c["withheld"], c["failed"], c["unsent"], self.inbox.overflowed
             )
         )
-        for failure in self.worker.failures:
-            self.get_logger().error(f"recognition thread survived: {failure}")
+        if self.worker.failed:
+            self.get_logger().error(f"the recognition thread {self.worker.survived}")
         super().destroy_node()
 
 

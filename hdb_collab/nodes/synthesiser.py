@@ -203,7 +203,14 @@ class SynthesiserNode(Node):
         self.unnamed_warned: tuple[JointLimits | None, set[str]] = (None, set())  # the limits, joints said
         self.slot = LatestSlot()
         self.stage_times = StageTimes()  # of the trajectories published
-        self.worker = LatestWorker(self.slot, self.synthesise, lambda: self.settings.min_publish_period)
+        self.worker = LatestWorker(
+            self.slot,
+            self.synthesise,
+            lambda: self.settings.min_publish_period,
+            on_failure=lambda failure: self.get_logger().error(
+                f"synthesis thread survived {failure} (a bug: the path is lost)", throttle_duration_sec=THROTTLE
+            ),
+        )
         if start_worker:
             self.worker.start()
         settings = self.settings
@@ -396,6 +403,9 @@ class SynthesiserNode(Node):
         level, message = (OK, "synthesising") if fresh else (WARN, f"no trajectory from an unknown start: {state}")
         if fresh and self.refusing:  # fresh joint states, but lacking the path's joints, NaN or unsafe
             level, message = WARN, f"no trajectory from an unknown start: {self.refusing}"
+        if level == OK and self.worker.failed:
+            level = WARN
+            message = f"the synthesis thread {self.worker.survived}"
         values = {
             "paths_received": self.slot.received,
             "trajectories_published": self.published,
@@ -411,7 +421,7 @@ class SynthesiserNode(Node):
             "limit_mode": settings.safety.mode,
             "max_start_step": settings.safety.max_start_step,
             "last_problem": self.last_problem,
-            "worker_failures": len(self.worker.failures),
+            "worker_failures": self.worker.failed,
             **self.stage_times.summary(),
         }
         publish_diagnostics(self, self.diagnostics_pub, [diagnostic_status(status_name(self), level, message, values)])
@@ -432,8 +442,8 @@ class SynthesiserNode(Node):
                 unsent=self.unsent,
             )
         )
-        for failure in self.worker.failures:
-            self.get_logger().error(f"synthesis thread survived: {failure}")
+        if self.worker.failed:
+            self.get_logger().error(f"the synthesis thread {self.worker.survived}")
         super().destroy_node()
 
 

@@ -14,7 +14,15 @@ from hypothesis import strategies as st
 from hdb_collab.core import RecognitionConfig
 from hdb_collab.core.methods import HDBMethod
 from hdb_collab.live.recognition import NS, ConfidenceGate, LiveModel, LiveRecognition
-from hdb_collab.live.worker import LatestSlot, LatestWorker, PoseInbox, RecognitionWorker, Sample, process_batch
+from hdb_collab.live.worker import (
+    LatestSlot,
+    LatestWorker,
+    PoseInbox,
+    RecognitionWorker,
+    Sample,
+    SurvivingThread,
+    process_batch,
+)
 from test.conftest import synthetic_demos
 from test.live.test_live import START, stamps_of
 from test.nodes.conftest import wait_for
@@ -101,6 +109,38 @@ def test_samples_read_as_other_axes_than_the_models_are_refused(database, demos)
     assert [(sample, refusal.kind) for sample, refusal in batch.rejected] == [(s, "other axes") for s in stale]
     assert "read as ['x', 'z'] for the model before, the model in use reads ['x', 'y']" in str(batch.rejected[0][1])
     assert batch.prediction is not None and batch.newest is samples[-1]
+
+
+class BuggyHDB(HDBMethod):
+    """HDB with a bug in its prediction: not the RecognitionError or ValueError of a refused window."""
+
+    def predict(self, robot_state):
+        raise IndexError("index 7 is out of bounds for axis 0 with size 7")
+
+
+def test_a_prediction_raising_any_exception_is_a_failed_update(database, demos):
+    """A method's bug escaped the batch, whose updates then counted in no category (lost)."""
+    model = LiveModel.of(database, "hdb", RecognitionConfig())
+    live = LiveRecognition(replace(model, method=BuggyHDB(recognition=RecognitionConfig()).use(database)))
+    batch = process_batch(live, samples_of(demos[0])[:20], lambda: None)
+    assert batch.prediction is None and batch.updates > 0
+    assert batch.error == "IndexError: index 7 is out of bounds for axis 0 with size 7"
+
+
+def test_a_surviving_thread_reports_every_failure_at_once_and_counts_them_all():
+    """Kept silently (only the last ten), a bug showed in the log at shutdown, and the count stopped at 10."""
+    reported = []
+
+    class Failing(SurvivingThread):
+        def step(self):
+            raise KeyError(len(reported))
+
+    thread = Failing("failing", lambda: None, on_failure=reported.append).start()
+    wait_for(lambda: len(reported) >= 12, 10, "twelve failures")
+    thread.stop()
+    assert thread.failed == len(reported) >= 12 and len(thread.failures) == 10
+    assert reported[:2] == ["KeyError: 0", "KeyError: 1"] and thread.failures[-1] == reported[-1]
+    assert thread.survived == f"survived {thread.failed} exceptions, the newest {reported[-1]}"
 
 
 def test_the_inbox_is_bounded_and_counts_what_it_drops():

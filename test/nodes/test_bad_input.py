@@ -4,6 +4,8 @@ The nodes' worker threads are not started: each test steps them by hand, one inp
 """
 
 import gc
+import re
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -18,6 +20,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from hdb_collab.core import DatabaseConfig, HierarchicalDatabase
 from hdb_collab.core.cancel import Cancelled
+from hdb_collab.core.methods import HDBMethod
 from hdb_collab.core.recognition import RecognitionConfig
 from hdb_collab.core.tracking import HDBTrackMethod
 from hdb_collab.datasets import load_pair
@@ -27,6 +30,7 @@ from hdb_collab.nodes.recogniser import RecogniserNode, load_model
 from hdb_collab.nodes.sim_robot import SimRobotNode
 from hdb_collab.nodes.synthesiser import SynthesiserNode
 from test.conftest import ros_context, synthetic_demos
+from test.nodes.conftest import wait_for
 
 
 @pytest.fixture(scope="module")
@@ -77,6 +81,36 @@ def test_the_recogniser_survives_a_missing_model_nan_poses_and_bad_announcements
         node.on_joint_state(JointState(name=["other"], position=[1.0]))  # joints missing: ignored
         on_pose(pose(0.11, 1.1, 0.0))
         assert node.counts["published"] == published + 2
+    finally:
+        node.destroy_node()
+
+
+class BrokenObserve(HDBMethod):
+    """A method with a bug in ``observe`` (not the ValueError of a state it refuses)."""
+
+    def observe(self, state):
+        raise IndexError("a bug")
+
+
+def test_a_bug_the_recognition_thread_survives_turns_its_diagnostics_to_warn(context, tmp_path):
+    """Kept silently before: /diagnostics stayed OK, and the exception was logged only at shutdown."""
+    database = HierarchicalDatabase(DatabaseConfig(min_node_size=10, max_levels=4)).fit(synthetic_demos(3))
+    path = database.save(tmp_path / "m.hdb")
+    node = RecogniserNode(
+        start_worker=False, context=context, parameter_overrides=[Parameter("model_path", value=str(path))]
+    )
+    try:
+        assert node.level()[0] == OK
+        method = BrokenObserve(recognition=RecognitionConfig()).use(database)
+        node.live.swap(replace(node.live.model, method=method))
+        node.worker.start()
+        for k in range(3):  # the first pose starts the stream, the next make states
+            node.on_pose(pose(0.01 * k, 0.0, 0.0))
+        wait_for(lambda: node.worker.failed, 10, "the worker to survive the bug")
+        assert node.worker.alive  # the node's report of it (a throttled log line) raised nothing
+        level, message = node.level()  # each batch of the three poses may fail: 1 or 2 exceptions
+        survived = r"the recognition thread survived \d exceptions, the newest IndexError: a bug"
+        assert level == WARN and re.fullmatch(survived, message)
     finally:
         node.destroy_node()
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import array
 import gc
 import os
@@ -29,6 +30,7 @@ from rclpy.qos import (
     qos_profile_sensor_data,
 )
 from rclpy.signals import SignalHandlerOptions
+from rclpy.utilities import remove_ros_args
 from sensor_msgs.msg import JointState
 
 from hdb_collab.live.conversions import ConversionError, stamp_ns
@@ -156,6 +158,16 @@ def apply_realtime_settings(node: Node) -> int | None:
     if held is not None:
         log.info(f"every CPU wakes within {latency} us while the node runs")
     return held
+
+
+def tool_arguments(parser: argparse.ArgumentParser, argv: Sequence[str]) -> list[str]:
+    """A command-line tool's own arguments (the program name dropped), with the ROS arguments
+    (``--ros-args ... [--]``) removed; ROS arguments rclpy cannot read, or a tool option among them,
+    are a usage error (exit 2) naming them, not rclpy's ``UnknownROSArgsError`` traceback."""
+    try:
+        return remove_ros_args(list(argv))[1:]
+    except RuntimeError as error:  # rclpy's UnknownROSArgsError
+        parser.error(f"unknown ROS arguments {error}: the tool's options go before --ros-args, or after a closing --")
 
 
 def params_files(args: Sequence[str]) -> list[str]:

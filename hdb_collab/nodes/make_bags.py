@@ -17,13 +17,12 @@ import shutil
 import sys
 from pathlib import Path
 
-from rclpy.utilities import remove_ros_args
-
 from hdb_collab.bags import BagError, write_demonstration_bag
 from hdb_collab.core import DemonstrationError
 from hdb_collab.core.atomic import write_text_atomically
 from hdb_collab.datasets import TIMINGS, load_pair
 from hdb_collab.datasets import handover as ho
+from hdb_collab.nodes.common import tool_arguments
 
 NS = 1_000_000_000
 MANIFEST = "handover.json"
@@ -90,7 +89,7 @@ def main(args: list[str] | None = None) -> int:
     parser.add_argument("--timing", choices=TIMINGS, default="recorded")
     parser.add_argument("--start", type=int, default=1_700_000_000, help="first stamp, seconds since the epoch")
     parser.add_argument("--force", action="store_true", help="replace existing bags")
-    options = parser.parse_args(remove_ros_args(sys.argv if args is None else args)[1:])
+    options = parser.parse_args(tool_arguments(parser, sys.argv if args is None else args))
     try:
         for pair in options.pair or ["GShape:JShape"]:
             for folder in make_bags(pair, options.out, options.timing, options.start, options.force):

@@ -19,11 +19,10 @@ from pathlib import Path
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import InvalidTopicNameException
 from rclpy.node import Node
-from rclpy.utilities import remove_ros_args
 from rclpy.validate_topic_name import validate_topic_name
 
 from hdb_collab.bags import BagError, BagWriter, Topic
-from hdb_collab.nodes.common import THROTTLE, now_ns, spin
+from hdb_collab.nodes.common import THROTTLE, now_ns, spin, tool_arguments
 from hdb_collab.nodes.qos_convert import adapted_profile, recorded_offer
 from hdb_collab.nodes.replay import message_class
 
@@ -103,7 +102,7 @@ def parse_options(argv: list[str]) -> argparse.Namespace:
     parser.add_argument("out", type=Path, help="bag folder to create")
     parser.add_argument("--topics", nargs="+", required=True)
     parser.add_argument("--duration", type=float, help="seconds to record (default: until stopped)")
-    options = parser.parse_args(remove_ros_args(argv)[1:])
+    options = parser.parse_args(tool_arguments(parser, argv))
     if options.duration is not None and not options.duration > 0:
         parser.error(f"--duration must be a positive number of seconds, got {options.duration}")
     for topic in options.topics:  # rclpy's own check raised a traceback from inside the node

@@ -25,12 +25,11 @@ from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
-from rclpy.utilities import remove_ros_args
 from rosgraph_msgs.msg import Clock
 
 from hdb_collab.bags import BagError, BagMessage, read_messages, read_topics, restamp
 from hdb_collab.live.conversions import split_ns
-from hdb_collab.nodes.common import SIGNAL_CHECK, init, now_ns, stop_on_signals
+from hdb_collab.nodes.common import SIGNAL_CHECK, init, now_ns, stop_on_signals, tool_arguments
 from hdb_collab.nodes.qos_convert import adapted_profile
 
 CLOCK_TOPIC = "/clock"
@@ -163,7 +162,7 @@ def parse_options(argv: list[str]) -> argparse.Namespace:
     )
     parser.add_argument("--wait", type=float, default=10.0, help="seconds to wait for subscribers")
     parser.add_argument("--subscribers", type=int, default=1, help="subscribers to wait for on each topic")
-    options = parser.parse_args(clock_rate_given(remove_ros_args(argv)[1:]))
+    options = parser.parse_args(clock_rate_given(tool_arguments(parser, argv)))
     if not options.rate > 0:
         parser.error("--rate must be positive")
     if options.clock is not None and not 0 < options.clock < float("inf"):

@@ -15,6 +15,7 @@ from rosbags.rosbag2 import Reader
 from hdb_collab.bags import bag_folders, read_messages, read_topics
 from hdb_collab.live.conversions import NS, stamp_ns
 from hdb_collab.live.processes import node_command
+from hdb_collab.nodes.make_bags import main as make_bags_main
 from hdb_collab.nodes.probe import GraphProbe
 from hdb_collab.nodes.record import parse_options as record_options
 from hdb_collab.nodes.replay import DEFAULT_CLOCK_RATE, parse_options
@@ -180,3 +181,17 @@ def test_hdb_replay_refuses_a_clock_rate_that_is_no_positive_number(capsys):
         with pytest.raises(SystemExit):
             parse_options(["hdb_replay", "b", "--clock", rate])
         assert "--clock must be a positive rate in Hz" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    "parse",
+    [parse_options, record_options, make_bags_main],
+    ids=["hdb_replay", "hdb_record", "hdb_make_bags"],
+)
+@pytest.mark.parametrize("ros_arguments", [["--ros-args", "--bogus"], ["--ros-args", "-p", "x:=1", "--wait", "1"]])
+def test_the_tools_refuse_ros_arguments_rclpy_cannot_read_as_a_usage_error(parse, ros_arguments, capsys):
+    """rclpy's UnknownROSArgsError was a traceback (a tool option after --ros-args without a closing --)."""
+    with pytest.raises(SystemExit) as stopped:
+        parse(["tool", "b", "--topics", "/a", *ros_arguments])
+    assert stopped.value.code == 2
+    assert "unknown ROS arguments" in capsys.readouterr().err

@@ -33,18 +33,18 @@ setup(
     license="Apache-2.0",
     tests_require=["pytest"],
     entry_points={
-        "console_scripts": [
-            f"{name} = hdb_collab.nodes.{module}:main"
-            for name, module in (
-                ("hdb_builder", "builder"),
-                ("hdb_recogniser", "recogniser"),
-                ("hdb_synthesiser", "synthesiser"),
-                ("hdb_replay", "replay"),
-                ("hdb_record", "record"),
-                ("hdb_sim_robot", "sim_robot"),
-                ("hdb_make_bags", "make_bags"),
+        "console_scripts": [  # each started through hdb_collab.entry (a Ctrl-C while importing: one line)
+            f"{name} = hdb_collab.entry:{name}"
+            for name in (
+                "hdb_builder",
+                "hdb_recogniser",
+                "hdb_synthesiser",
+                "hdb_replay",
+                "hdb_record",
+                "hdb_sim_robot",
+                "hdb_make_bags",
+                "hdb_evaluate",
             )
-        ]
-        + ["hdb_evaluate = hdb_collab.evaluation.cli:main"],
+        ],
     },
 )

@@ -1,0 +1,44 @@
+"""The executables start through ``hdb_collab.entry``: a Ctrl-C while they import is one line."""
+
+import importlib.metadata
+import subprocess
+import sys
+
+import pytest
+
+from hdb_collab import entry
+
+
+def test_a_ctrl_c_while_an_executable_imports_ends_it_with_one_line_and_exit_130(tmp_path, monkeypatch, capsys):
+    (tmp_path / "interrupted_import.py").write_text("raise KeyboardInterrupt\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    assert entry.run("hdb_tool", "interrupted_import") == 130
+    assert capsys.readouterr().err == "hdb_tool: interrupted while starting\n"
+
+
+def test_an_executable_returns_what_its_main_returns(tmp_path, monkeypatch):
+    (tmp_path / "a_tool.py").write_text("def main():\n    return 7\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    assert entry.run("a_tool", "a_tool") == 7
+
+
+@pytest.mark.parametrize(
+    "point", sorted(importlib.metadata.entry_points(group="console_scripts").select(module="hdb_collab.entry"))
+)
+def test_every_installed_executable_is_a_guarded_main(point):
+    target = point.load()
+    assert target.func is entry.run and target.args[0] == point.name
+    assert callable(importlib.import_module(target.args[1]).main)
+
+
+def test_every_executable_of_the_package_is_installed_through_the_guard():
+    ours = [p for p in importlib.metadata.entry_points(group="console_scripts") if p.value.startswith("hdb_collab")]
+    assert len(ours) == 8 and all(p.module == "hdb_collab.entry" for p in ours)
+
+
+def test_importing_the_package_imports_nothing_heavy_until_the_core_is_used():
+    """The guard can only catch a Ctrl-C in imports that happen after it: the package itself is light."""
+    probe = "import sys, hdb_collab; print(sorted({'sklearn', 'numpy', 'rclpy'} & set(sys.modules)))"
+    assert subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True).stdout == "[]\n"
+    probe = "from hdb_collab import HierarchicalDatabase, __all__; print(HierarchicalDatabase.__name__ in __all__)"
+    assert subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True).stdout == "True\n"

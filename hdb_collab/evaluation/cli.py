@@ -1,11 +1,21 @@
-"""``hdb_evaluate``: the paper's LOOCV comparison on LASA pairs, written to results.json, CSV and figures."""
+"""``hdb_evaluate``: the paper's LOOCV comparison on LASA pairs, written to results.json, CSV and figures.
+
+``--out`` is made and checked writable before any fold runs. SIGINT (Ctrl-C) or SIGTERM ends the
+evaluation at once, its workers with it: one line says so and what was written, and the exit code
+is 130 or 143 (128 + the signal's number, as a shell reports a command the signal killed).
+"""
 
 from __future__ import annotations
 
 import argparse
 import functools
+import signal
+import sys
+import tempfile
+import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from pathlib import Path
 
 from hdb_collab.core.methods import METHODS, make_method, method_arguments
@@ -85,9 +95,77 @@ def check_run(methods: Sequence[str], specs: Sequence[str], jobs: int, timing: s
         load_pair(spec, timing)  # DemonstrationError names an unknown shape or family
 
 
-def main(argv: list[str] | None = None) -> int:
-    arguments = parser()
-    args = arguments.parse_args(argv)
+def prepare_out(out: Path) -> list[Path]:
+    """Make ``out`` and check a file can be made in it (``ValueError`` naming it if not); returns the
+    folders made, deepest first, to be taken away if nothing is written after all."""
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {out}: is a file, not a folder")
+    made = [folder for folder in (out, *out.parents) if not folder.exists()]
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=out, prefix=".hdb_evaluate.", suffix=".probe") as probe:
+            probe.write(b"probe")
+            probe.flush()
+    except OSError as error:
+        remove_empty(made)
+        raise ValueError(f"--out {out}: cannot write there: {error.strerror or error}") from error
+    return made
+
+
+def remove_empty(folders: Sequence[Path]) -> None:
+    """Take away those of ``folders`` (deepest first) that are empty."""
+    for folder in folders:
+        try:
+            folder.rmdir()
+        except OSError:
+            pass
+
+
+class Interrupted(BaseException):
+    """A stop signal, raised where the main thread is (a ``BaseException``, as ``KeyboardInterrupt``)."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signum)
+        self.signum = signum
+
+
+class StopSignals:
+    """While inside, the first SIGINT or SIGTERM raises ``Interrupted``, later ones are ignored (the
+    first one's clean-up is running); within ``held()`` a stop waits for the block's end."""
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+        self._holding = False
+
+    def _stop(self, signum: int, frame: object) -> None:
+        if self.signum is None:
+            self.signum = signum
+            if not self._holding:
+                raise Interrupted(signum)
+
+    @contextmanager
+    def held(self) -> Iterator[None]:
+        self._holding = True
+        try:
+            yield
+        finally:
+            self._holding = False
+        if self.signum is not None:
+            raise Interrupted(self.signum)
+
+    def __enter__(self) -> StopSignals:
+        self._replaced = {}
+        if threading.current_thread() is threading.main_thread():  # signal.signal works there alone
+            self._replaced = {sig: signal.signal(sig, self._stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for sig, handler in self._replaced.items():
+            signal.signal(sig, handler)
+
+
+def configure(arguments: argparse.ArgumentParser, args: argparse.Namespace) -> tuple[EvaluationConfig, dict]:
+    """The evaluation the arguments ask for and its method factories; a usage error (exit 2) if refused."""
     methods = sorted(METHODS) if args.methods == ["all"] else args.methods
     try:
         config = EvaluationConfig(
@@ -111,15 +189,49 @@ def main(argv: list[str] | None = None) -> int:
         }
     except ValueError as error:
         arguments.error(str(error))
+    return config, factories
 
-    from hdb_collab.evaluation.figures import write_figures
-    from hdb_collab.evaluation.report import markdown_summary, write_results
 
-    start = time.perf_counter()
-    results = evaluate(config, factories, jobs=args.jobs)
-    elapsed = time.perf_counter() - start
-    json_path, _ = write_results(results, args.out)
-    figures = write_figures(results, args.out)
+def main(argv: list[str] | None = None) -> int:
+    arguments = parser()
+    args = arguments.parse_args(argv)
+    made: list[Path] = []  # the folders of --out made here: taken away again if nothing is written
+    json_path = None
+    with StopSignals() as stops:
+        try:
+            config, factories = configure(arguments, args)
+            try:
+                made = prepare_out(args.out)
+            except ValueError as error:
+                arguments.error(str(error))
+
+            from hdb_collab.evaluation.figures import write_figures
+            from hdb_collab.evaluation.report import markdown_summary, write_results
+
+            start = time.perf_counter()
+            results = evaluate(config, factories, jobs=args.jobs)
+            elapsed = time.perf_counter() - start
+            with stops.held():  # results.json and results.csv both, or neither
+                json_path, _ = write_results(results, args.out)
+            figures = write_figures(results, args.out)
+        except Interrupted as stop:
+            name = signal.Signals(stop.signum).name
+            if json_path is None:
+                remove_empty(made)
+                previous = args.out / "results.json"
+                kept = f"; the previous {previous} is left as it was" if previous.exists() else ""
+                print(f"hdb_evaluate: evaluation interrupted by {name}: nothing written{kept}", file=sys.stderr)
+            else:
+                print(
+                    f"hdb_evaluate: interrupted by {name} while drawing the figures: {json_path} and results.csv "
+                    "are written, the figures may be missing",
+                    file=sys.stderr,
+                )
+            return 128 + stop.signum
+        except OSError as error:
+            written = "nothing written" if json_path is None else f"{json_path} and results.csv are written"
+            print(f"hdb_evaluate: cannot write in {args.out}: {error}; {written}", file=sys.stderr)
+            return 1
     print(markdown_summary(results))
     print(f"{len(results.runs)} runs in {elapsed:.0f} s -> {json_path}, results.csv and {len(figures)} figures")
     return 0

@@ -151,11 +151,31 @@ def _fold_errors(results: Results, pair: str, condition: float, method: str) -> 
 _BLOCK = re.compile(r"(<!-- results: (?P<args>[^>]*?) -->\n)(?P<body>.*?)(<!-- /results -->)", re.DOTALL)
 
 
+class ResultsFileError(ValueError):
+    """A results.json that cannot be read: missing, not JSON, or not what ``hdb_evaluate`` writes."""
+
+
+def read_results(path: Path) -> Results:
+    """The results of a results.json file; ``ResultsFileError`` naming it if it cannot be read."""
+    try:
+        text = path.read_text()
+    except OSError as error:
+        raise ResultsFileError(f"{path}: cannot read it: {error.strerror or error}") from error
+    try:
+        document = json.loads(text)
+    except ValueError as error:  # JSONDecodeError, or bytes that are not UTF-8
+        raise ResultsFileError(f"{path}: not JSON ({error})") from error
+    try:
+        return Results.from_json(document)
+    except (KeyError, TypeError, ValueError, AttributeError) as error:
+        raise ResultsFileError(f"{path}: not a results.json of hdb_evaluate ({error!r})") from error
+
+
 def _block_tables(args: str, root: Path) -> str:
     """The tables a README block asks for: ``PATH`` (the summary), ``PATH per-pair FIRST SECOND`` or
     ``PATH pairs-target FIRST SECOND AT_LEAST``."""
     path, *rest = args.split()
-    results = Results.from_json(json.loads((root / path).read_text()))
+    results = read_results(root / path)
     if not rest:
         return markdown_summary(results)
     if rest[0] == "per-pair" and len(rest) == 3:
@@ -178,7 +198,7 @@ def render_readme(text: str, root: Path) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     """Print the README tables of one or more results.json files, or refill the blocks of documents."""
-    parser = argparse.ArgumentParser(description=main.__doc__)
+    parser = argparse.ArgumentParser(prog="python -m hdb_collab.evaluation.report", description=main.__doc__)
     parser.add_argument("results", nargs="*", type=Path)
     parser.add_argument("--per-pair", nargs=2, metavar=("FIRST", "SECOND"), help="also compare two methods per pair")
     parser.add_argument(
@@ -196,16 +216,26 @@ def main(argv: list[str] | None = None) -> int:
         help="refill these documents' '<!-- results: ... -->' blocks in place (paths relative to each document)",
     )
     args = parser.parse_args(argv)
+    if not args.results and not args.readme:
+        parser.error("give one or more results.json files, or --readme DOCUMENT ...")
     if args.pairs_target is not None and not args.per_pair:
         parser.error("--pairs-target compares the two methods of --per-pair: give --per-pair FIRST SECOND")
     for document in args.readme:
-        text = document.read_text()
-        rendered = render_readme(text, document.parent)
-        if rendered != text:
-            write_text_atomically(document, rendered)
+        try:
+            text = document.read_text()
+            rendered = render_readme(text, document.parent)
+            if rendered != text:
+                write_text_atomically(document, rendered)
+        except OSError as error:
+            parser.error(f"{document}: {error.strerror or error}")
+        except ValueError as error:  # a block malformed, or naming a results file that cannot be read
+            parser.error(f"{document}: {error}")
         print(f"{document}: {'refilled' if rendered != text else 'already current'}")
     for path in args.results:
-        results = Results.from_json(json.loads(path.read_text()))
+        try:
+            results = read_results(path)
+        except ResultsFileError as error:
+            parser.error(str(error))
         print(f"### {path} ({results.config.protocol} protocol, {results.config.timing} timing)\n")
         print(markdown_summary(results) + "\n")
         if args.per_pair:

@@ -17,9 +17,12 @@ current_joints, t_D, current_velocity)``, from the robot's whole state, timed to
 
 from __future__ import annotations
 
+import queue
+import signal
 import time
-from collections.abc import Callable, Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from concurrent.futures import Future, ProcessPoolExecutor
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field, is_dataclass, replace
 from functools import lru_cache
 
@@ -385,20 +388,82 @@ def evaluate(
     ]  # in multi-task mode too: one fold per demonstration, now left out of the shared database
     results = Results(config, method_parameters={name: describe(used[name]()) for name in config.methods})
     bar = tqdm(total=len(tasks), desc="folds", unit="fold", disable=not progress)
-    if jobs == 1:
-        outcomes = []
-        for task in tasks:
-            outcomes.append(run_fold(task))
-            bar.update()
-    else:
-        with ProcessPoolExecutor(max_workers=jobs) as pool:
-            futures = {pool.submit(run_fold, task): i for i, task in enumerate(tasks)}
-            outcomes = [None] * len(tasks)
-            for future in as_completed(futures):
-                outcomes[futures[future]] = future.result()
-                bar.update()
-    bar.close()
+    try:
+        outcomes = _run_folds(tasks, jobs, bar.update)
+    finally:
+        bar.close()
     for runs, executed in outcomes:
         results.runs.extend(runs)
         results.executed.extend(executed)
     return results
+
+
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+WORKER_GRACE = 5.0  # s a terminated worker is given before it is killed
+
+
+def _run_folds(tasks: Sequence[FoldTask], jobs: int, done: Callable[[], object]) -> list[tuple[list, list]]:
+    """Every fold's ``run_fold`` outcome, in order; ``jobs`` above 1 in worker processes.
+
+    Whatever ends the parent early (Ctrl-C, a fold's error) ends the pool at once: folds not started
+    are cancelled, workers running one terminated (``shutdown(wait=True)``, the pool's ``with``, ran
+    every fold left first). Workers ignore SIGINT, which a terminal sends them too: the parent alone
+    acts on it. The stop signals wait while the workers are forked, so none finds a worker before it
+    has set its handlers.
+    """
+    if jobs == 1:
+        outcomes = []
+        for task in tasks:
+            outcomes.append(run_fold(task))
+            done()
+        return outcomes
+    pool = ProcessPoolExecutor(max_workers=jobs, initializer=_start_worker)  # forks at the first submit
+    finished: queue.SimpleQueue[Future] = queue.SimpleQueue()  # a stop raises in its get, cleanly
+    try:
+        with _blocked(STOP_SIGNALS):
+            futures = {pool.submit(run_fold, task): i for i, task in enumerate(tasks)}
+            for future in futures:
+                future.add_done_callback(finished.put)
+        outcomes = [None] * len(tasks)
+        for _ in tasks:
+            future = finished.get()
+            outcomes[futures[future]] = future.result()
+            done()
+    except BaseException:
+        _abandon(pool)
+        raise
+    pool.shutdown()
+    return outcomes
+
+
+@contextmanager
+def _blocked(signals: Sequence[signal.Signals]) -> Iterator[None]:
+    """Inside, ``signals`` wait (for this thread, and the processes and threads it starts)."""
+    before = signal.pthread_sigmask(signal.SIG_BLOCK, signals)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, before)
+
+
+def _start_worker() -> None:
+    """A worker's stop signals: SIGINT ignored (the parent acts on it), SIGTERM ends it (the default,
+    not the parent's handler a fork inherits), then unblocked."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)
+
+
+def _abandon(pool: ProcessPoolExecutor) -> None:
+    """End ``pool`` now: pending folds cancelled, running workers terminated (killed after
+    ``WORKER_GRACE``) and reaped. ``ProcessPoolExecutor`` has no public way to terminate its workers
+    before Python 3.14 (``terminate_workers``), hence its ``_processes``."""
+    workers = list((getattr(pool, "_processes", None) or {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    for worker in workers:
+        worker.terminate()
+    for worker in workers:
+        worker.join(WORKER_GRACE)
+        if worker.is_alive():
+            worker.kill()
+            worker.join()

@@ -12,7 +12,12 @@ zstd chunks in the MCAP file.
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+import os
+import secrets
+import shutil
+import signal
+from collections.abc import Iterable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from functools import cache
 from pathlib import Path
@@ -40,6 +45,9 @@ JOINT_STATE = "sensor_msgs/msg/JointState"
 METADATA = "metadata.yaml"
 VERSION = 9
 INFINITE = QosTime(sec=9223372036, nsec=854775807)  # RMW_DURATION_INFINITE, as ros2 bag writes it
+# The latest stamp a message header holds: builtin_interfaces/Time has int32 seconds (2038-01-19);
+# the MCAP log time, a uint64 of nanoseconds, holds more. Stamps before the epoch fit neither.
+MAX_STAMP_NS = (2**31 - 1) * NS + NS - 1
 
 
 class BagError(ValueError):
@@ -890,7 +898,13 @@ def write_demonstration_bag(
         msgs["geometry_msgs/msg/Pose"],
     )
     PoseStamped, JointState = msgs[POSE], msgs[JOINT_STATE]  # noqa: N806
-    stamps = start_ns + np.round(np.arange(len(demo)) * demo.period * NS).astype(np.int64)
+    offsets = np.round(np.arange(len(demo)) * demo.period * NS).astype(np.int64)
+    if not 0 <= start_ns <= start_ns + int(offsets[-1]) <= MAX_STAMP_NS:
+        raise BagError(
+            f"bag {path}: stamps from {start_ns} to {start_ns + int(offsets[-1])} ns do not fit a message header"
+            f" (0 to {MAX_STAMP_NS} ns: int32 seconds since the epoch)"
+        )
+    stamps = start_ns + offsets
     axes = check_axes(demo.human_axes)
     robot_positions, robot_velocities = demo.robot[:, 0::2], demo.robot[:, 1::2]
     with BagWriter(path) as writer:
@@ -911,3 +925,89 @@ def write_demonstration_bag(
             writer.write_message(human_topic, stamp, pose)
             writer.write_message(robot_topic, stamp, state)
     return Path(path)
+
+
+# --- putting bag folders in place ---------------------------------------------------------------
+
+
+@contextmanager
+def staging_folder(target: str | Path) -> Iterator[Path]:
+    """A new hidden folder beside ``target`` to write a bag, or a folder of bags, in before
+    ``put_in_place`` renames it to ``target``. Removed with whatever is left in it however the block
+    ends, so a failed or interrupted write leaves nothing that looks like a bag (and bag discovery
+    passes over hidden folders); the folders made to hold it go again if they end up empty."""
+    target = Path(target)
+    made = []
+    folder = target.parent
+    while not folder.exists() and folder != folder.parent:
+        made.append(folder)
+        folder = folder.parent
+    try:
+        for folder in reversed(made):
+            folder.mkdir(exist_ok=True)
+        stage = _unused_sibling(target, "tmp", Path.mkdir)
+        try:
+            yield stage
+        finally:
+            shutil.rmtree(stage, ignore_errors=True)
+    finally:
+        for folder in made:  # the deepest first
+            try:
+                folder.rmdir()
+            except OSError:
+                break  # not empty: it holds ``target`` (or another's files), and so do its parents
+
+
+def put_in_place(source: str | Path, target: str | Path, *, replace: bool = False) -> None:
+    """Rename ``source`` (a bag folder, a folder of them or a file) to ``target``, on one file system.
+
+    An existing ``target`` is a ``BagError`` unless ``replace``: then it is put aside, ``source``
+    takes its place and it is removed (kept, if the rename fails). SIGINT and SIGTERM wait until this
+    is done: between the two renames ``target`` is missing.
+    """
+    source, target = Path(source), Path(target)
+    with _signals_held():
+        if not (target.exists() or target.is_symlink()):
+            os.rename(source, target)
+            return
+        if not replace:
+            raise BagError(f"{target} exists")
+        if not (source.is_dir() or target.is_dir()):
+            os.replace(source, target)  # a file over a file: at once
+            return
+        old = _unused_sibling(target, "old", os.rename, target)
+        try:
+            os.rename(source, target)
+        except BaseException:
+            os.rename(old, target)
+            raise
+        if old.is_dir() and not old.is_symlink():
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            old.unlink(missing_ok=True)
+
+
+def _unused_sibling(target: Path, suffix: str, make, *arguments: object) -> Path:
+    """``.<name>.<random>.<suffix>`` beside ``target``, made by ``make(*arguments, path)``."""
+    for _ in range(100):
+        sibling = target.with_name(f".{target.name}.{secrets.token_hex(4)}.{suffix}")
+        if not (sibling.exists() or sibling.is_symlink()):
+            try:
+                make(*arguments, sibling)
+                return sibling
+            except FileExistsError:
+                pass
+    raise BagError(f"no unused name beside {target}")
+
+
+@contextmanager
+def _signals_held() -> Iterator[None]:
+    """SIGINT and SIGTERM held back (in this thread) for the block; a signal sent meanwhile acts after it."""
+    if not hasattr(signal, "pthread_sigmask"):
+        yield
+        return
+    held = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, held)

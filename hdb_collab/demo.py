@@ -5,15 +5,18 @@ hdb_sim_robot start; hdb_replay plays the 7th demonstration's human poses (resta
 hdb_record records what the graph did. The robot starts at the true robot's first position and
 moves only as the trajectories make it. Writes ``demo.png`` (human input, predicted human paths,
 executed and true robot paths), ``demo.json`` (MSE, latency) and the run bag under ``--out``.
-The same run without ROS (``closed_loop``) gives the offline MSE it is compared with.
+The same run without ROS (``closed_loop``) gives the offline MSE it is compared with. The model
+and the recording go to a hidden folder in ``--out`` first and replace the previous run's only
+once the run has results: a failed run leaves the previous results as they were.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import shutil
+import re
 import sys
+import tempfile
 import time
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
@@ -21,7 +24,14 @@ from pathlib import Path
 
 import numpy as np
 
-from hdb_collab.bags import BagError, RecordedDemonstration, bag_folders, read_demonstration
+from hdb_collab.bags import (
+    BagError,
+    RecordedDemonstration,
+    bag_folders,
+    put_in_place,
+    read_demonstration,
+    staging_folder,
+)
 from hdb_collab.core import HierarchicalDatabase, RecognitionConfig
 from hdb_collab.core.atomic import write_text_atomically
 from hdb_collab.core.methods import METHODS
@@ -30,7 +40,7 @@ from hdb_collab.live.accounting import recogniser_counts, synthesiser_counts, un
 from hdb_collab.live.closed_loop import run_closed_loop
 from hdb_collab.live.conversions import NS
 from hdb_collab.live.planning import DEFAULT_OUTPUT_PERIOD
-from hdb_collab.live.processes import ProcessGroup, node_command, ros_domain
+from hdb_collab.live.processes import ProcessError, ProcessGroup, node_command, ros_domain
 from hdb_collab.live.recognition import LiveModel, check_method_options, expected_updates
 from hdb_collab.live.recorded_run import TOPICS, RecordedRun
 
@@ -86,102 +96,106 @@ def run_live(
     left_out: int = -1,
     timeout: float = 120.0,
 ) -> LiveRun:
-    """Build from ``training`` bags, run the graph on ``test_bag``'s human, analyse the recording."""
+    """Build from ``training`` bags, run the graph on ``test_bag``'s human, analyse the recording.
+
+    Model and recording are made in a hidden folder in ``out`` and replace ``out/model.hdb`` and
+    the run bag ``out/run`` once analysed; a failure anywhere before leaves both as they were."""
     started = time.monotonic()
-    if out.exists():
-        shutil.rmtree(out / "run", ignore_errors=True)
     out.mkdir(parents=True, exist_ok=True)
-    model_path = (out / "model.hdb").absolute()
     truth = read_demonstration(test_bag, human_axes=tuple(human_axes))
-    with ProcessGroup(domain, out / "logs") as group:
-        group.run(
-            "hdb_builder",
-            node_command(
-                "builder",
-                "--ros-args",
-                "-p",
-                f"demonstrations:={[str(b) for b in training]}",
-                "-p",
-                f"human_axes:={list(human_axes)}",  # quoted: YAML reads a bare y as a boolean
-                "-p",
-                f"output:={model_path}",
-            ),
-            timeout,
+    with staging_folder(out / "run") as stage:
+        model_path, recording = (stage / "model.hdb").absolute(), stage / "run"
+        with ProcessGroup(domain, out / "logs") as group:
+            group.run(
+                "hdb_builder",
+                node_command(
+                    "builder",
+                    "--ros-args",
+                    "-p",
+                    f"demonstrations:={[str(b) for b in training]}",
+                    "-p",
+                    f"human_axes:={list(human_axes)}",  # quoted: YAML reads a bare y as a boolean
+                    "-p",
+                    f"output:={model_path}",
+                ),
+                timeout,
+            )
+            db = HierarchicalDatabase.load(model_path)
+            start = ", ".join(repr(float(p)) for p in truth.robot[0])
+            options = ", ".join("'" + o.replace("'", "''") + "'" for o in method_options)  # YAML strings
+            group.start(
+                "hdb_recogniser",
+                node_command(
+                    "recogniser",
+                    "--ros-args",
+                    "-p",
+                    f"model_path:={model_path}",
+                    "-p",
+                    f"method:={method}",
+                    *(("-p", f"method_options:=[{options}]") if method_options else ()),
+                ),
+            )
+            group.start("hdb_synthesiser", node_command("synthesiser"))
+            group.start(
+                "hdb_sim_robot",
+                node_command(
+                    "sim_robot",
+                    "--ros-args",
+                    "-p",
+                    f"joint_names:={list(db.joint_names)}",
+                    "-p",
+                    f"initial_positions:=[{start}]",
+                ),
+            )
+            group.start("hdb_record", node_command("record", str(recording), "--topics", *TOPICS))
+            group.wait_for_log("hdb_recogniser", "using model", timeout)  # a method other than hdb is fitted first
+            _wait_for_graph(domain, timeout)
+            group.run(
+                "hdb_replay",
+                node_command("replay", str(test_bag), "--topics", "/human/pose", "--restamp", "--subscribers", "2"),
+                timeout,
+            )
+            time.sleep(SETTLE)  # the robot finishes its last trajectory; nothing is discovered here
+            group.stop("hdb_record")
+            for name in ("hdb_recogniser", "hdb_synthesiser", "hdb_sim_robot"):
+                if not group.alive(name):
+                    raise ProcessError(f"{name} died during the run:\n{group.log(name)}")
+        run = RecordedRun.read(recording, tuple(db.human_axes), tuple(db.joint_names))
+        window = RecognitionConfig().window
+        no_path, no_trajectory = run.missing_updates(db.t_D, window)
+        latencies = run.latencies() * 1e3
+        executed = run.executed(int(run.pose_stamps[0]), int(run.pose_stamps[-1] + SETTLE * NS))
+        offline = run_closed_loop(
+            LiveModel.of(db, method, RecognitionConfig(), options=method_options),
+            truth.stamps,
+            truth.human,
+            truth.robot[0],
+            DEFAULT_OUTPUT_PERIOD,
         )
-        db = HierarchicalDatabase.load(model_path)
-        start = ", ".join(repr(float(p)) for p in truth.robot[0])
-        options = ", ".join("'" + o.replace("'", "''") + "'" for o in method_options)  # YAML strings
-        group.start(
-            "hdb_recogniser",
-            node_command(
-                "recogniser",
-                "--ros-args",
-                "-p",
-                f"model_path:={model_path}",
-                "-p",
-                f"method:={method}",
-                *(("-p", f"method_options:=[{options}]") if method_options else ()),
-            ),
+        result = PipelineResult(
+            pair=label or test_bag.parent.name,
+            left_out=left_out,
+            poses=len(run.pose_stamps),
+            window_updates=int(np.sum(expected_updates(run.pose_stamps, db.t_D, window))),
+            paths=len(run.path_stamps),
+            trajectories=len(run.trajectory_stamps),
+            missing_paths=len(no_path),
+            missing_trajectories=len(no_trajectory),
+            recogniser=_closing_counts(recogniser_counts, out / "logs" / "hdb_recogniser.log"),
+            synthesiser=_closing_counts(synthesiser_counts, out / "logs" / "hdb_synthesiser.log"),
+            method=method,
+            method_options=list(method_options),
+            invalid=run.invalid_trajectories(tuple(db.joint_names))[:20],
+            live_mse=arc_length_mse(executed, truth.robot) if len(executed) else float("nan"),
+            offline_mse=arc_length_mse(offline.positions, truth.robot),
+            latency_median_ms=float(np.median(latencies)) if latencies.size else float("nan"),
+            latency_p99_ms=float(np.percentile(latencies, 99)) if latencies.size else float("nan"),
+            latency_max_ms=float(np.max(latencies)) if latencies.size else float("nan"),
+            tasks_announced=run.tasks,
+            seconds=time.monotonic() - started,
         )
-        group.start("hdb_synthesiser", node_command("synthesiser"))
-        group.start(
-            "hdb_sim_robot",
-            node_command(
-                "sim_robot",
-                "--ros-args",
-                "-p",
-                f"joint_names:={list(db.joint_names)}",
-                "-p",
-                f"initial_positions:=[{start}]",
-            ),
-        )
-        group.start("hdb_record", node_command("record", str(out / "run"), "--topics", *TOPICS))
-        group.wait_for_log("hdb_recogniser", "using model", timeout)  # a method other than hdb is fitted first
-        _wait_for_graph(domain, timeout)
-        group.run(
-            "hdb_replay",
-            node_command("replay", str(test_bag), "--topics", "/human/pose", "--restamp", "--subscribers", "2"),
-            timeout,
-        )
-        time.sleep(SETTLE)  # the robot finishes its last trajectory; nothing is discovered here
-        group.stop("hdb_record")
-        for name in ("hdb_recogniser", "hdb_synthesiser", "hdb_sim_robot"):
-            if not group.alive(name):
-                raise RuntimeError(f"{name} died during the run:\n{group.log(name)}")
-    run = RecordedRun.read(out / "run", tuple(db.human_axes), tuple(db.joint_names))
-    window = RecognitionConfig().window
-    no_path, no_trajectory = run.missing_updates(db.t_D, window)
-    latencies = run.latencies() * 1e3
-    executed = run.executed(int(run.pose_stamps[0]), int(run.pose_stamps[-1] + SETTLE * NS))
-    offline = run_closed_loop(
-        LiveModel.of(db, method, RecognitionConfig(), options=method_options),
-        truth.stamps,
-        truth.human,
-        truth.robot[0],
-        DEFAULT_OUTPUT_PERIOD,
-    )
-    result = PipelineResult(
-        pair=label or test_bag.parent.name,
-        left_out=left_out,
-        poses=len(run.pose_stamps),
-        window_updates=int(np.sum(expected_updates(run.pose_stamps, db.t_D, window))),
-        paths=len(run.path_stamps),
-        trajectories=len(run.trajectory_stamps),
-        missing_paths=len(no_path),
-        missing_trajectories=len(no_trajectory),
-        recogniser=_closing_counts(recogniser_counts, out / "logs" / "hdb_recogniser.log"),
-        synthesiser=_closing_counts(synthesiser_counts, out / "logs" / "hdb_synthesiser.log"),
-        method=method,
-        method_options=list(method_options),
-        invalid=run.invalid_trajectories(tuple(db.joint_names))[:20],
-        live_mse=arc_length_mse(executed, truth.robot) if len(executed) else float("nan"),
-        offline_mse=arc_length_mse(offline.positions, truth.robot),
-        latency_median_ms=float(np.median(latencies)) if latencies.size else float("nan"),
-        latency_p99_ms=float(np.percentile(latencies, 99)) if latencies.size else float("nan"),
-        latency_max_ms=float(np.max(latencies)) if latencies.size else float("nan"),
-        tasks_announced=run.tasks,
-        seconds=time.monotonic() - started,
-    )
+        put_in_place(recording, out / "run", replace=True)
+        put_in_place(model_path, out / "model.hdb", replace=True)
     return LiveRun(result, run, truth, executed, offline.positions, db)
 
 
@@ -222,7 +236,33 @@ def _closing_counts(read, log: Path) -> dict[str, int]:
     try:
         return read(log.read_text(errors="replace"))
     except ValueError as error:
-        raise RuntimeError(f"{log.stem} did not account for its work: {error}") from None
+        raise ProcessError(f"{log.stem} did not account for its work: {error}") from None
+
+
+_COLOURS = re.compile(r"\x1b\[[0-9;]*m")
+# A logged error, or the exception line that ends a Python traceback.
+_ERROR_LINE = re.compile(r"\[(ERROR|FATAL)\]|^[A-Za-z_][\w.]*(Error|Exception|Interrupt|Exit)\b")
+
+
+def process_failure(error: ProcessError) -> str:
+    """A failed child in one line: what became of it and the last error line of its log's tail (a
+    logged error, a traceback's exception), else the tail's last line; colours removed."""
+    head, _, log = str(error).partition("\n")
+    lines = [line for line in (_COLOURS.sub("", raw).strip() for raw in log.splitlines()) if line]
+    errors = [line for line in lines if _ERROR_LINE.search(line)]
+    last = (errors or lines or [""])[-1]
+    return f"{head.rstrip(':')}: {last}" if last else head.rstrip(":")
+
+
+def check_out(parser: argparse.ArgumentParser, out: Path) -> None:
+    """A usage error unless ``out`` is a folder this process can write in (made if missing), before anything runs."""
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        tempfile.TemporaryFile(dir=out).close()
+    except OSError as error:
+        if out.exists() and not out.is_dir():
+            parser.error(f"--out {out} is a file, not a folder")
+        parser.error(f"--out {out} cannot be made or written: {error.strerror} ({error.filename})")
 
 
 def add_method_arguments(parser: argparse.ArgumentParser, default: str, note: str) -> None:
@@ -319,13 +359,14 @@ def _figure(live: LiveRun, png: Path) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python -m hdb_collab.demo", description=__doc__.splitlines()[0])
     parser.add_argument("--bags", type=Path, default=Path("bags/GShape_JShape"), help="a pair's bag folder")
     parser.add_argument("--left-out", type=int, default=6, help="index of the demonstration to replay")
     add_method_arguments(parser, "hdb", "hdb: the paper's")
     parser.add_argument("--out", type=Path, default=Path("results/demo"))
     args = parser.parse_args(argv)
     check_method_arguments(parser, args)
+    check_out(parser, args.out)
     try:
         with ros_domain() as domain:
             result, _ = run_pipeline(
@@ -333,6 +374,8 @@ def main(argv: list[str] | None = None) -> int:
             )
     except (ValueError, BagError) as error:
         parser.error(str(error))
+    except ProcessError as error:
+        parser.error(process_failure(error))
     print(f"{result.pair}, demonstration {result.left_out} replayed as {result.poses} poses, {method_label(result)}")
     print("\n".join(accounting_lines(result)))
     print(f"  executed robot path MSE {result.live_mse:.3f} (offline closed loop {result.offline_mse:.3f})")

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hdb_collab.bags import bag_folders, write_demonstration_bag
+from hdb_collab.bags import BagError, bag_folders, put_in_place, staging_folder, write_demonstration_bag
 from hdb_collab.core.atomic import write_text_atomically
 from hdb_collab.datasets.handover import DEFAULT_SEED, FAMILIES, HUMAN_AXES, HandoverConfig, HandoverDemo, generate
 from hdb_collab.demo import (
@@ -28,18 +28,24 @@ from hdb_collab.demo import (
     accounting_lines,
     add_method_arguments,
     check_method_arguments,
+    check_out,
     method_label,
+    process_failure,
     run_live,
 )
 from hdb_collab.live.conversions import NS
-from hdb_collab.live.processes import ros_domain
+from hdb_collab.live.processes import ProcessError, ros_domain
 
 UNSEEN_SEED = DEFAULT_SEED + 1000
+BAGS = Path("bags/handover")  # the committed families, from the repository's root
 START = 1_800_000_000  # stamps of the unseen demonstration, seconds since the epoch
 
 
 def check_unseen_seed(seed: int) -> None:
-    """``ValueError`` for the data set's own seed: its first reach of each family is in the model."""
+    """``ValueError`` for the data set's own seed (its first reach of each family is in the model)
+    and for a seed numpy's generator does not take."""
+    if seed < 0:
+        raise ValueError(f"seed {seed}: a seed is a non-negative integer")
     if seed == DEFAULT_SEED:
         raise ValueError(f"seed {seed} is the committed handover data set's: that handover is in the model")
 
@@ -121,13 +127,16 @@ def run_handover(
     method_options: Sequence[str] = (),
 ) -> tuple[LiveRun, dict]:
     """Build from every family's bags under ``bags``, replay an unseen ``family`` handover, write figure and JSON."""
+    training = bag_folders([bags])  # the families' folders, each a task (hidden folders are none)
     demo = unseen_demonstration(family, seed)
     out.mkdir(parents=True, exist_ok=True)
-    # Kept per seed: a bag written for one seed must never be replayed for another.
+    # Kept per seed: a bag written for one seed must never be replayed for another. Written afresh
+    # each run (what is replayed is what is scored against), beside its place and renamed into it
+    # once complete: an interrupted write never looks like a finished bag.
     test_bag = out / "unseen" / f"seed_{seed}" / demo.demonstration.name.replace(":", "_").replace("#", "_")
-    if not test_bag.exists():
-        write_demonstration_bag(test_bag, demo.demonstration, START * NS)
-    training = bag_folders(sorted(p for p in bags.iterdir() if p.is_dir()))
+    with staging_folder(test_bag) as stage:
+        write_demonstration_bag(stage / test_bag.name, demo.demonstration, START * NS)
+        put_in_place(stage / test_bag.name, test_bag, replace=True)
     live = run_live(
         training,
         test_bag,
@@ -152,8 +161,8 @@ def run_handover(
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--bags", type=Path, default=Path("bags/handover"), help="folder of the families' bag folders")
+    parser = argparse.ArgumentParser(prog="python -m hdb_collab.demo_handover", description=__doc__.splitlines()[0])
+    parser.add_argument("--bags", type=Path, default=BAGS, help="folder of the families' bag folders")
     parser.add_argument("--family", choices=[f.name for f in FAMILIES], default="chest")
     add_method_arguments(parser, "hdb_track", "ip answers best offline but cannot keep up with 100 Hz live")
     parser.add_argument("--seed", type=int, default=UNSEEN_SEED, help="seed of the unseen demonstration")
@@ -164,8 +173,20 @@ def main(argv: list[str] | None = None) -> int:
         check_unseen_seed(args.seed)
     except ValueError as error:
         parser.error(f"--{error}")
-    with ros_domain() as domain:
-        live, summary = run_handover(args.bags, args.family, args.method, args.out, domain, args.seed, args.option)
+    if args.bags == BAGS and not BAGS.exists():
+        parser.error(f"--bags: there is no {BAGS} here: run from the repository's root or give --bags")
+    try:
+        bag_folders([args.bags])
+    except BagError as error:
+        parser.error(f"--bags: {error}")
+    check_out(parser, args.out)
+    try:
+        with ros_domain() as domain:
+            live, summary = run_handover(args.bags, args.family, args.method, args.out, domain, args.seed, args.option)
+    except (ValueError, BagError) as error:
+        parser.error(str(error))
+    except ProcessError as error:
+        parser.error(process_failure(error))
     result = live.result
     print(f"unseen {args.family} handover (seed {args.seed}) replayed as {result.poses} poses, {method_label(result)}")
     print("\n".join(accounting_lines(result)))

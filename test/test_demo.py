@@ -1,14 +1,17 @@
 """``make demo``'s command line and summary, without running the pipeline (test/nodes/test_pipeline.py runs it)."""
 
+import shutil
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from hdb_collab import demo
 from hdb_collab.bags import read_demonstration
 from hdb_collab.datasets.handover import DEFAULT_SEED, HandoverConfig, generate, load_handover
 from hdb_collab.demo import PipelineResult, accounting_lines
 from hdb_collab.live.accounting import recogniser_counts, recogniser_line, synthesiser_counts, synthesiser_line
+from hdb_collab.live.processes import ProcessError
 
 
 def _result(method: str = "hdb", options: tuple[str, ...] = ()) -> PipelineResult:
@@ -124,3 +127,83 @@ def test_the_handover_demo_replays_the_handover_of_the_seed_it_is_given(monkeypa
 
 class _Stop(Exception):
     pass
+
+
+REPO = Path(__file__).parents[1]
+
+
+def _no_pipeline(monkeypatch) -> None:
+    def run_pipeline(*arguments, **options):
+        raise AssertionError("the pipeline was started")
+
+    monkeypatch.setattr(demo, "run_pipeline", run_pipeline)
+    monkeypatch.setattr(demo, "ros_domain", lambda: _Domain())
+
+
+def test_the_demo_refuses_an_out_it_cannot_write_before_it_builds_anything(monkeypatch, capsys, tmp_path):
+    """A regular file (FileExistsError) or a folder under one (the machine runs as root: nothing else
+    is unwritable; PermissionError elsewhere): tracebacks once the pipeline had started."""
+    _no_pipeline(monkeypatch)
+    a_file = tmp_path / "a_file"
+    a_file.write_text("not a folder\n")
+    for out in (a_file, a_file / "sub"):
+        error = _usage_error(demo.main, ["--out", str(out)], capsys)
+        assert "Traceback" not in error and f"error: --out {out}" in error, error
+    assert a_file.read_text() == "not a folder\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a_file"]
+
+
+def test_the_demo_usage_names_the_command_that_runs_it(capsys, tmp_path):
+    assert _usage_error(demo.main, ["--method", "nosuch"], capsys).startswith("usage: python -m hdb_collab.demo ")
+
+
+class _FailingBuilder:
+    """A ``ProcessGroup`` whose builder fails as the real one does, with its log's tail."""
+
+    def __init__(self, domain: int, logs: Path) -> None:
+        logs.mkdir(parents=True, exist_ok=True)
+
+    def __enter__(self) -> "_FailingBuilder":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        return None
+
+    def run(self, name: str, command: list[str], timeout: float) -> int:
+        raise ProcessError(
+            f"{name} exited with 1:\n\x1b[37;1mRTPS noise\x1b[m\n[ERROR] [1.0] [hdb_builder]: bad bag x: truncated\n"
+            "[FATAL] [1.1] [hdb_builder]: no good bags: nothing to build from\n"
+        )
+
+
+def _previous_run(out: Path) -> dict[str, str]:
+    """What a finished run left in ``out`` (its bag stands in for the real one), as path: text."""
+    files = {"demo.json": '{"live_mse": 1.0}\n', "demo.png": "png", "model.hdb": "model", "run/metadata.yaml": "bag"}
+    for name, text in files.items():
+        (out / name).parent.mkdir(parents=True, exist_ok=True)
+        (out / name).write_text(text)
+    return files
+
+
+def _contents(out: Path) -> dict[str, str]:
+    return {str(p.relative_to(out)): p.read_text() for p in out.rglob("*") if p.is_file() and "logs" not in p.parts}
+
+
+@pytest.mark.parametrize("failure", ["left-out bag truncated", "builder fails"])
+def test_a_failed_demo_leaves_the_previous_results_untouched(failure, monkeypatch, capsys, tmp_path):
+    """The previous run's bag was deleted as the run began: a failed run left demo.json without it."""
+    bags, out = tmp_path / "GShape_JShape", tmp_path / "out"
+    shutil.copytree(REPO / "bags" / "GShape_JShape", bags)
+    if failure == "builder fails":
+        monkeypatch.setattr(demo, "ProcessGroup", _FailingBuilder)
+        reason, argv = "error: hdb_builder exited with 1: [FATAL] [1.1] [hdb_builder]: no good bags", []
+    else:
+        with open(bags / "demo_0" / "demo_0.mcap", "r+b") as mcap:
+            mcap.truncate(5000)
+        reason, argv = "demo_0.mcap is truncated or corrupt", ["--left-out", "0"]
+    monkeypatch.setattr(demo, "ros_domain", lambda: _Domain())
+    out.mkdir()
+    previous = _previous_run(out)
+    error = _usage_error(demo.main, ["--bags", str(bags), "--out", str(out), *argv], capsys)
+    assert "Traceback" not in error and reason in error, error
+    assert _contents(out) == previous  # and nothing else: no temporary folder either

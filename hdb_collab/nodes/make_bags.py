@@ -7,18 +7,25 @@ velocities), both at the same stamps, one every t_D. Folders: ``H_R`` for ``H:R`
 ``H_R_coupled`` for ``H:R@coupled``, ``handover/<family>`` for ``handover:<family>``
 (``handover:all``: every family), where ``handover.json`` holds each demonstration's handover
 point and timing.
+
+A folder's bags are written in a hidden folder beside it and renamed into place once all are
+complete (``--force``: the old folder replaced only then), so a failure or SIGINT (exit 130) leaves
+the old folder as it was and no half-written one.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import shutil
+import os
 import sys
+from collections.abc import Sequence
 from pathlib import Path
 
-from hdb_collab.bags import BagError, write_demonstration_bag
-from hdb_collab.core import DemonstrationError
+import numpy as np
+
+from hdb_collab.bags import MAX_STAMP_NS, BagError, put_in_place, staging_folder, write_demonstration_bag
+from hdb_collab.core import Demonstration, DemonstrationError
 from hdb_collab.core.atomic import write_text_atomically
 from hdb_collab.datasets import TIMINGS, load_pair
 from hdb_collab.datasets import handover as ho
@@ -26,6 +33,10 @@ from hdb_collab.nodes.common import tool_arguments
 
 NS = 1_000_000_000
 MANIFEST = "handover.json"
+DEMO_SPACING = 100  # seconds from one demonstration's first stamp to the next one's
+INTERRUPTED = 130  # the exit status of a program ended by SIGINT, as a shell reports it
+
+BagSets = Sequence[tuple[str, Sequence[Demonstration]]]  # (spec, its demonstrations) per bag folder
 
 
 def bag_folder(spec: str) -> Path:
@@ -35,49 +46,106 @@ def bag_folder(spec: str) -> Path:
     return Path(spec.replace(":", "_").replace("@", "_"))
 
 
+def folder_specs(pair: str) -> list[str]:
+    """The specs of the bag folders a spec writes: ``handover:all`` one per family, any other itself."""
+    return [ho.PREFIX + family.name for family in ho.FAMILIES] if pair == ho.PREFIX + ho.ALL else [pair]
+
+
+def span_ns(demos: Sequence[Demonstration]) -> int:
+    """Nanoseconds from the first stamp of the bags of ``demos`` to their last (``write_demonstration_bag``'s)."""
+    return max(DEMO_SPACING * i * NS + int(np.round((len(d) - 1) * d.period * NS)) for i, d in enumerate(demos))
+
+
+def latest_start(sets: BagSets) -> int:
+    """The latest ``start`` (s) whose bags of every set still fit a message header's stamp."""
+    return (MAX_STAMP_NS - max(span_ns(demos) for _, demos in sets)) // NS
+
+
+def check_start(start: int, sets: BagSets) -> None:
+    """``ValueError`` unless every stamp of the bags of ``sets`` from ``start`` (s) fits a bag: from
+    the epoch to the last second of a header stamp's int32 (the MCAP log time's uint64 holds more)."""
+    latest = latest_start(sets)
+    if not 0 <= start <= latest:
+        raise ValueError(
+            f"{start}: the stamps must fit a message header (int32 seconds since the epoch), so the first"
+            f" must be from 0 to {latest} for these bags ({max(span_ns(d) for _, d in sets) / NS:.1f} s of stamps)"
+        )
+
+
 def make_bags(
     pair: str, out: Path, timing: str = "recorded", start: int = 1_700_000_000, force: bool = False
 ) -> list[Path]:
     """Write the spec's bags under ``out``; demo i starts at ``start + 100 i`` seconds (epoch)."""
-    if pair == ho.PREFIX + ho.ALL:
-        return [
-            folder for family in ho.FAMILIES for folder in make_bags(ho.PREFIX + family.name, out, timing, start, force)
-        ]
-    demos = load_pair(pair, timing)
-    folder = out / bag_folder(pair)
-    if folder.exists():
-        if not force:
-            raise BagError(f"{folder} exists; pass --force to replace it")
-        shutil.rmtree(folder)
-    folder.mkdir(parents=True)
+    for spec in folder_specs(pair):
+        check_absent(out, spec, force)
+    sets = [(spec, load_pair(spec, timing)) for spec in folder_specs(pair)]
+    check_start(start, sets)
+    return [write_bags(spec, demos, out, timing, start, force) for spec, demos in sets]
+
+
+def check_absent(out: Path, spec: str, force: bool) -> None:
+    """``BagError`` if the spec's folder exists and is not to be replaced."""
+    folder = out / bag_folder(spec)
+    if not force and (folder.exists() or folder.is_symlink()):
+        raise BagError(f"{folder} exists; pass --force to replace it")
+
+
+def write_bags(
+    spec: str, demos: Sequence[Demonstration], out: Path, timing: str, start: int, force: bool = False
+) -> Path:
+    """The bags of ``demos`` (and a handover spec's manifest) in a folder beside the spec's, renamed
+    to it once complete (``force``: replacing the old one then); a failure or an interrupt removes
+    them and leaves an old folder as it was."""
+    folder = out / bag_folder(spec)
+    check_absent(out, spec, force)
     names = [f"demo_{i:0{len(str(len(demos) - 1))}d}" for i in range(len(demos))]  # name order is demo order
-    for i, (name, demo) in enumerate(zip(names, demos, strict=True)):
-        write_demonstration_bag(folder / name, demo, (start + 100 * i) * NS)
-    if pair.startswith(ho.PREFIX):
-        made = {d.demonstration.name: d for d in ho.generated()}
-        write_text_atomically(
-            folder / MANIFEST,
-            json.dumps(
-                {
-                    "seed": ho.DEFAULT_SEED,
-                    "timing": timing,
-                    "demos": [
-                        {
-                            "bag": name,
-                            "name": demo.name,
-                            "handover_point": made[demo.name].handover_point.tolist(),
-                            "hand_start": made[demo.name].hand_start,
-                            "hand_arrival": made[demo.name].hand_arrival,
-                            "robot_arrival": made[demo.name].robot_arrival,
-                        }
-                        for name, demo in zip(names, demos, strict=True)
-                    ],
-                },
-                indent=1,
-            )
-            + "\n",
+    with staging_folder(folder) as stage:
+        staged = stage / folder.name
+        staged.mkdir()
+        for i, (name, demo) in enumerate(zip(names, demos, strict=True)):
+            write_demonstration_bag(staged / name, demo, (start + DEMO_SPACING * i) * NS)
+        if spec.startswith(ho.PREFIX):
+            write_text_atomically(staged / MANIFEST, _manifest(names, demos, timing))
+        put_in_place(staged, folder, replace=force)
+    return folder
+
+
+def _manifest(names: Sequence[str], demos: Sequence[Demonstration], timing: str) -> str:
+    made = {d.demonstration.name: d for d in ho.generated()}
+    return (
+        json.dumps(
+            {
+                "seed": ho.DEFAULT_SEED,
+                "timing": timing,
+                "demos": [
+                    {
+                        "bag": name,
+                        "name": demo.name,
+                        "handover_point": made[demo.name].handover_point.tolist(),
+                        "hand_start": made[demo.name].hand_start,
+                        "hand_arrival": made[demo.name].hand_arrival,
+                        "robot_arrival": made[demo.name].robot_arrival,
+                    }
+                    for name, demo in zip(names, demos, strict=True)
+                ],
+            },
+            indent=1,
         )
-    return [folder]
+        + "\n"
+    )
+
+
+def out_problem(out: Path) -> str | None:
+    """Why bag folders cannot be made under ``out`` (it, or the nearest existing folder above it, is
+    a file or not writable), or ``None``; nothing is created."""
+    existing = out
+    while not (existing.exists() or existing.is_symlink()) and existing != existing.parent:
+        existing = existing.parent
+    if not existing.is_dir():
+        return f"{existing} is not a folder" + ("" if existing == out else f", so {out} cannot be one")
+    if not os.access(existing, os.W_OK | os.X_OK):
+        return f"cannot write in {existing}"
+    return None
 
 
 def main(args: list[str] | None = None) -> int:
@@ -88,15 +156,34 @@ def main(args: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=Path("bags"))
     parser.add_argument("--timing", choices=TIMINGS, default="recorded")
     parser.add_argument("--start", type=int, default=1_700_000_000, help="first stamp, seconds since the epoch")
-    parser.add_argument("--force", action="store_true", help="replace existing bags")
+    parser.add_argument("--force", action="store_true", help="replace existing bags (once the new ones are complete)")
     options = parser.parse_args(tool_arguments(parser, sys.argv if args is None else args))
+    if options.start < 0:
+        parser.error(f"--start {options.start}: the stamps must fit a message header, seconds since the epoch")
+    if (problem := out_problem(options.out)) is not None:
+        print(f"hdb_make_bags: --out {options.out}: {problem}", file=sys.stderr)
+        return 1
+    specs = [spec for pair in options.pair or ["GShape:JShape"] for spec in folder_specs(pair)]
     try:
-        for pair in options.pair or ["GShape:JShape"]:
-            for folder in make_bags(pair, options.out, options.timing, options.start, options.force):
-                print(f"{pair}: {sum(1 for p in folder.iterdir() if p.is_dir())} bags in {folder}")
+        for spec in specs:
+            check_absent(options.out, spec, options.force)
+        sets = [(spec, load_pair(spec, options.timing)) for spec in specs]
+        try:
+            check_start(options.start, sets)
+        except ValueError as error:
+            parser.error(f"--start {error}")
+        for spec, demos in sets:
+            folder = write_bags(spec, demos, options.out, options.timing, options.start, options.force)
+            print(f"{spec}: {sum(1 for p in folder.iterdir() if p.is_dir())} bags in {folder}")
     except (BagError, DemonstrationError) as error:
         print(f"hdb_make_bags: {error}", file=sys.stderr)
         return 1
+    except OSError as error:
+        print(f"hdb_make_bags: cannot write the bags under {options.out}: {error}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("hdb_make_bags: interrupted; the bags being written were removed, older ones left", file=sys.stderr)
+        return INTERRUPTED
     return 0
 
 

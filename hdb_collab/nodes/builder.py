@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import signal
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -115,6 +116,37 @@ def check_parameters(values: dict[str, object]) -> DatabaseConfig:
         raise ValueError(f"database parameters: {error}") from None
 
 
+def check_output(output: Path) -> None:
+    """Raise ``BuildError`` naming why ``output`` cannot be written: a folder, a file where a folder
+    is, a folder missing or one that takes no new file (tried: a temporary file made and removed).
+
+    Checked before the bags are read: found when the model was saved, after the build, a folder was
+    refused as "[Errno 21] Is a directory ...: the previous model is left as it was", and an output
+    under a regular file as in a folder that "does not exist".
+    """
+    folder = output.parent
+    try:
+        if output.is_dir():
+            example = output / "model.hdb"
+            raise BuildError(f"cannot write {output}: it is a folder, not a model file (name one in it, {example} say)")
+        existing = next(p for p in (folder, *folder.parents) if p.exists())  # the root exists
+        if not existing.is_dir():
+            what = "is a file, not a folder" if existing.is_file() else "is not a folder"
+            raise BuildError(f"cannot write {output}: {existing} {what}")
+        if existing != folder:
+            raise BuildError(f"cannot write {output}: folder {folder} does not exist")
+    except OSError as error:  # a folder on the way that may not be looked into
+        raise BuildError(f"cannot write {output}: {error}") from None
+    try:
+        # Named, as the model's own temporary file is (an unnamed O_TMPFILE may pass where it fails).
+        with tempfile.NamedTemporaryFile(dir=folder, prefix=f".{output.name}.", suffix=".probe"):
+            pass
+    except OSError as error:
+        raise BuildError(
+            f"cannot write {output}: folder {folder} takes no new file ({error.strerror or error})"
+        ) from None
+
+
 class BuilderNode(Node):
     def __init__(self, **node_options: object) -> None:
         super().__init__("hdb_builder", **node_options)
@@ -165,7 +197,7 @@ class BuilderNode(Node):
     def kept(self) -> str:
         """What became of the model file when no model was written."""
         output = Path(self.output).absolute()
-        return "the previous model is left as it was" if output.exists() else "no model file is written"
+        return "the previous model is left as it was" if output.is_file() else "no model file is written"
 
     def build(self) -> HierarchicalDatabase:
         """Read the bags and build the database; raises ``BuildError`` (every bad bag logged first)."""
@@ -173,8 +205,7 @@ class BuilderNode(Node):
         output = Path(self.output).absolute()
         if not self.demonstrations:
             raise BuildError("parameter demonstrations is empty: give bag folders or folders of them")
-        if not output.parent.is_dir():
-            raise BuildError(f"cannot write {output}: folder {output.parent} does not exist")
+        check_output(output)
         self.started = time.perf_counter()
         try:
             found = read_demonstration_bags(
@@ -272,7 +303,7 @@ def run(node: BuilderNode, requested: StopRequest) -> int:
     except Interrupted as stop:
         name = signal.Signals(stop.signum).name
         previous = Path(node.output).absolute()
-        kept = f"; the previous model {previous} is left as it was" if previous.exists() else ""
+        kept = f"; the previous model {previous} is left as it was" if previous.is_file() else ""
         log.fatal(f"build interrupted by {name}: no model written{kept}")
         return 128 + stop.signum
     if not requested.is_set():

@@ -80,6 +80,13 @@ _WIDENED = {
     (Parameter.Type.INTEGER, Parameter.Type.DOUBLE): float,
     (Parameter.Type.INTEGER_ARRAY, Parameter.Type.DOUBLE_ARRAY): lambda values: [float(v) for v in values],
 }
+_ARRAYS = {
+    Parameter.Type.BYTE_ARRAY,
+    Parameter.Type.BOOL_ARRAY,
+    Parameter.Type.INTEGER_ARRAY,
+    Parameter.Type.DOUBLE_ARRAY,
+    Parameter.Type.STRING_ARRAY,
+}
 
 
 def declare(node: Node, name: str, default: object, description: str, read_only: bool = False) -> object:
@@ -87,7 +94,10 @@ def declare(node: Node, name: str, default: object, description: str, read_only:
 
     ROS refuses ``-p hold_duration:=2`` (or ``max_velocity:=[1, 2]``) for a floating-point
     parameter as the wrong type; here an integer given for one, at start or at runtime, is read as
-    the float it names.
+    the float it names. ``[]`` for a list parameter is its empty list: rcl reads ``-p x:=[]`` (or
+    ``x: []`` in a params file) as a parameter of no type, which left the parameter unset ("The
+    parameter ... is not initialized"; ``None`` for the builder); at runtime an empty list of any
+    type (rclpy sends ``[]`` as a byte array) is the parameter's.
     """
     descriptor = ParameterDescriptor(description=description, read_only=read_only)
     if not hasattr(node, "_hdb_widens_integers"):
@@ -95,6 +105,14 @@ def declare(node: Node, name: str, default: object, description: str, read_only:
         node.add_pre_set_parameters_callback(lambda parameters: [_as_declared(node, p) for p in parameters])
     kind = Parameter.Type.from_parameter_value(default)
     override = node._parameter_overrides.get(name)  # rclpy's own record (as in warn_unknown_parameters)
+    if override is not None and override.type_ == Parameter.Type.NOT_SET and kind in _ARRAYS:
+        # Declared with its type and no value, then set: rclpy's declare takes the type of a value
+        # given, and an empty list's is a byte array.
+        node.declare_parameter(name, kind, descriptor)
+        (result,) = node.set_parameters([Parameter(name, kind, [])])
+        if not result.successful:
+            raise ValueError(f"{name}: [] not taken: {result.reason}")
+        return node.get_parameter(name).value
     widen = None if override is None else _WIDENED.get((override.type_, kind))
     if widen is None:
         return node.declare_parameter(name, default, descriptor).value
@@ -102,11 +120,45 @@ def declare(node: Node, name: str, default: object, description: str, read_only:
 
 
 def _as_declared(node: Node, parameter: Parameter) -> Parameter:
-    """``parameter`` as the floating-point type it was declared with, if it is an integer for one."""
+    """``parameter`` as the type it was declared with: an integer for a floating-point one as that
+    float, an empty array of another type (``[]``, whose type nothing tells) as an empty one of it."""
     if not node.has_parameter(parameter.name):
         return parameter
-    widen = _WIDENED.get((parameter.type_, Parameter.Type(node.describe_parameter(parameter.name).type)))
+    declared = Parameter.Type(node.describe_parameter(parameter.name).type)
+    if parameter.type_ != declared and {parameter.type_, declared} <= _ARRAYS and len(parameter.value) == 0:
+        return Parameter(parameter.name, declared, [])
+    widen = _WIDENED.get((parameter.type_, declared))
     return parameter if widen is None else Parameter(parameter.name, value=widen(parameter.value))
+
+
+# A timer's period, in seconds. rcl keeps it in int64 nanoseconds, 292 years at most (rclpy's
+# create_timer raised a TypeError traceback past that: diagnostics_period 1e12, a sim robot rate of
+# 1e-12); the bounds are much narrower. Under 1 ms a timer takes the executor's thread, which also
+# takes the node's messages, more and more of the time: the sim robot used 11 % of a core at 100 Hz,
+# 23 % at 1 kHz and all of it at rate 1e9. No real arm's controller exchanges states or commands
+# faster than 1 kHz (Franka's; UR's 500 Hz, ros2_control's default 100 Hz). Over a day, a period is
+# no status or joint-state rate but a slip of the exponent.
+MIN_TIMER_PERIOD = 1e-3
+MAX_TIMER_PERIOD = 86400.0
+
+
+def check_timer_period(name: str, period: float) -> float:
+    """``period`` (s) as a float if a timer can run at it (1 ms to one day); ``ValueError`` if not (NaN too)."""
+    if not MIN_TIMER_PERIOD <= period <= MAX_TIMER_PERIOD:
+        raise ValueError(
+            f"{name} must be between {MIN_TIMER_PERIOD:g} s and {MAX_TIMER_PERIOD:g} s (1 ms to one day), got {period}"
+        )
+    return float(period)
+
+
+def check_timer_rate(name: str, rate: float) -> float:
+    """``rate`` (Hz) as a float if a timer can run at it (once a day to 1 kHz); ``ValueError`` if not (NaN too)."""
+    if not 1.0 / MAX_TIMER_PERIOD <= rate <= 1.0 / MIN_TIMER_PERIOD:
+        raise ValueError(
+            f"{name} must be between 1/{MAX_TIMER_PERIOD:g} Hz (one a day) and {1.0 / MIN_TIMER_PERIOD:g} Hz "
+            f"(one a millisecond), got {rate}"
+        )
+    return float(rate)
 
 
 def declare_realtime_settings(node: Node) -> None:

@@ -68,6 +68,7 @@ from hdb_collab.nodes.common import (
     THROTTLE,
     WARN,
     StartupStopped,
+    check_timer_period,
     declare,
     declare_realtime_settings,
     diagnostic_status,
@@ -153,8 +154,7 @@ def check_parameters(values: dict[str, object]) -> RecognitionConfig:
         raise ValueError(f"hold_duration must be positive, got {values['hold_duration']}")
     if not 0 <= values["task_min_confidence"] <= 1:
         raise ValueError(f"task_min_confidence must be in [0, 1], got {values['task_min_confidence']}")
-    if not (np.isfinite(values["diagnostics_period"]) and values["diagnostics_period"] > 0):
-        raise ValueError(f"diagnostics_period must be positive, got {values['diagnostics_period']}")
+    check_timer_period("diagnostics_period", values["diagnostics_period"])
     joints = [j for j in values["robot_joint_names"] if j]
     if (repeated := first_repeated(joints)) is not None:
         raise ValueError(f"robot_joint_names repeat a joint: {repeated!r} in {joints}")

@@ -34,6 +34,8 @@ class RecordNode(Node):
         self.writer = BagWriter(out)
         self.subscriptions_ = {}
         self.count = 0
+        self.heard: set[str] = set()  # topics with a message recorded
+        self.early: set[str] = set()  # topics with a message dropped as before the first /clock
         self.dropped = 0  # messages that came before the first /clock, not recorded
         self.deadline = None if duration is None else time.monotonic() + duration
         # On the steady clock, as --duration is: on the node's, under use_sim_time with no /clock, it
@@ -78,6 +80,7 @@ class RecordNode(Node):
         stamp = now_ns(self)
         if stamp == 0 and self.get_clock().ros_time_is_active:
             self.dropped += 1
+            self.early.add(topic)
             self.get_logger().warning(
                 f"{topic}: a message not recorded: use_sim_time is true and no /clock came yet ({self.dropped} so far)",
                 throttle_duration_sec=THROTTLE,
@@ -85,6 +88,7 @@ class RecordNode(Node):
             return
         self.writer.write(topic, stamp, data)
         self.count += 1
+        self.heard.add(topic)
 
     def subscribed(self) -> list[str]:
         return list(self.subscriptions_)
@@ -93,7 +97,19 @@ class RecordNode(Node):
         self.writer.close()
         before = f" ({self.dropped} before the first /clock not recorded)" if self.dropped else ""
         self.get_logger().info(f"wrote {self.count} messages on {self.subscribed()} to {self.writer.path}{before}")
+        if unheard := self.unheard():  # an INFO line alone said so, of a bag holding nothing
+            self.get_logger().warning(f"nothing recorded on {', '.join(unheard)}")
         super().destroy_node()
+
+    def unheard(self) -> list[str]:
+        """Each wanted topic without a message recorded, and why."""
+
+        def why(name: str) -> str:
+            if name not in self.subscriptions_:
+                return "no publisher appeared"
+            return "only messages before the first /clock came" if name in self.early else "subscribed, no message came"
+
+        return [f"{name} ({why(name)})" for name in dict.fromkeys(self.wanted) if name not in self.heard]
 
 
 def parse_options(argv: list[str]) -> argparse.Namespace:

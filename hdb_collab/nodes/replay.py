@@ -54,6 +54,9 @@ class ReplayNode(Node):
         if clock and any(t.name == CLOCK_TOPIC for t in recorded):
             raise BagError(f"bag {bag} has a {CLOCK_TOPIC} of its own: play it without --clock, or leave it out")
         self.messages: list[BagMessage] = read_messages(bag, [t.name for t in recorded])
+        if not self.messages:  # with --loop, passes of nothing followed one another at full CPU
+            asked = f" on {[t.name for t in recorded]}" if topics is not None else ""
+            raise BagError(f"bag {bag} has no messages{asked} to play")
         self.publishers_ = {
             t.name: self.create_publisher(message_class(t.msgtype), t.name, adapted_profile(t.offered_qos))
             for t in recorded
@@ -64,10 +67,16 @@ class ReplayNode(Node):
     def wait_for_subscribers(self, count: int, timeout: float, stopped: Callable[[], bool] = lambda: False) -> bool:
         """Wait until every topic has ``count`` subscribers (graph events only: no spinning needed)."""
         deadline = time.monotonic() + timeout
+        told = False
         while not stopped():
             waiting = [n for n, p in self.publishers_.items() if p.get_subscription_count() < count]
             if not waiting:
                 return True
+            if not told:  # else a wait, 10 s by default, printed nothing until it gave up
+                told = True
+                self.get_logger().info(
+                    f"waiting up to {timeout:g} s for {count} subscriber(s) on each of {', '.join(self.publishers_)}"
+                )
             if time.monotonic() > deadline:
                 self.get_logger().warning(f"playing although {waiting} have fewer than {count} subscriber(s)")
                 return False
@@ -165,6 +174,8 @@ def parse_options(argv: list[str]) -> argparse.Namespace:
     options = parser.parse_args(clock_rate_given(tool_arguments(parser, argv)))
     if not options.rate > 0:
         parser.error("--rate must be positive")
+    if not 0 <= options.wait < float("inf"):  # NaN and inf waited for subscribers, silently, for good
+        parser.error(f"--wait must be a finite number of seconds >= 0, got {options.wait:g}")
     if options.clock is not None and not 0 < options.clock < float("inf"):
         parser.error("--clock must be a positive rate in Hz")
     if options.clock is not None and options.restamp:

@@ -20,6 +20,7 @@ from hdb_collab.nodes.common import (
     COMMAND_QOS,
     STATE_QOS,
     THROTTLE,
+    check_timer_rate,
     declare,
     declare_realtime_settings,
     guard_parameters,
@@ -42,9 +43,7 @@ def check_parameters(values: dict[str, object]) -> tuple[list[str], list[float],
         initial = initial * len(names)
     if len(initial) != len(names) or not np.all(np.isfinite(initial)):
         raise ValueError(f"initial_positions must be one finite value, or one per joint of {names}, got {initial}")
-    if not (np.isfinite(rate) and rate > 0):
-        raise ValueError(f"rate must be positive, got {rate}")
-    return names, initial, float(rate)
+    return names, initial, check_timer_rate("rate", rate)
 
 
 class SimRobotNode(Node):

@@ -72,6 +72,7 @@ from hdb_collab.nodes.common import (
     STREAM_QOS,
     THROTTLE,
     WARN,
+    check_timer_period,
     declare,
     declare_realtime_settings,
     diagnostic_status,
@@ -134,9 +135,10 @@ class Settings:
 
 def check_parameters(values: dict[str, object]) -> Settings:
     """The settings, once every parameter is usable (``ValueError`` says which is not)."""
-    for name in ("output_period", "max_joint_state_age", "max_path_duration", "max_path_age", "diagnostics_period"):
+    for name in ("output_period", "max_joint_state_age", "max_path_duration", "max_path_age"):
         if not (np.isfinite(values[name]) and values[name] > 0):
             raise ValueError(f"{name} must be positive, got {values[name]}")
+    check_timer_period("diagnostics_period", values["diagnostics_period"])
     for name in ("min_publish_period", "max_extrapolation"):
         if not (np.isfinite(values[name]) and values[name] >= 0):
             raise ValueError(f"{name} must be finite and non-negative, got {values[name]}")

@@ -3,7 +3,9 @@ any rate); committed bags open with rosbags and mcap."""
 
 import re
 import signal
+import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -11,8 +13,10 @@ import pytest
 import yaml
 from mcap.reader import make_reader
 from rosbags.rosbag2 import Reader
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
 
-from hdb_collab.bags import bag_folders, read_messages, read_topics
+from hdb_collab.bags import BagWriter, Topic, bag_folders, read_messages, read_topics, typestore
 from hdb_collab.live.conversions import NS, stamp_ns
 from hdb_collab.live.processes import node_command
 from hdb_collab.nodes.make_bags import main as make_bags_main
@@ -195,3 +199,85 @@ def test_the_tools_refuse_ros_arguments_rclpy_cannot_read_as_a_usage_error(parse
         parse(["tool", "b", "--topics", "/a", *ros_arguments])
     assert stopped.value.code == 2
     assert "unknown ROS arguments" in capsys.readouterr().err
+
+
+def empty_bags(tmp_path: Path) -> dict[str, Path]:
+    """A bag with no topic (``hdb_record`` of topics that never appeared) and one with a topic but no message."""
+    none = BagWriter(tmp_path / "no_topic")
+    none.close()
+    silent = BagWriter(tmp_path / "no_message")
+    silent.add_topic(Topic("/human/pose", "geometry_msgs/msg/PoseStamped"))
+    silent.close()
+    mixed = BagWriter(tmp_path / "mixed")  # a message on /note only
+    mixed.add_topic(Topic("/human/pose", "geometry_msgs/msg/PoseStamped"))
+    mixed.add_topic(Topic("/note", "std_msgs/msg/String"))
+    mixed.write_message("/note", 1_700_000_000_000_000_000, typestore().types["std_msgs/msg/String"](data="x"))
+    mixed.close()
+    return {"no topic": tmp_path / "no_topic", "no message": tmp_path / "no_message", "mixed": tmp_path / "mixed"}
+
+
+@pytest.mark.parametrize("loop", [False, True], ids=["once", "loop"])
+def test_a_bag_with_nothing_to_play_is_refused_up_front(loop, group, tmp_path):
+    """With --loop such a bag spun at full CPU, ``played 0 messages`` 7715 times in 3 s; without it
+    the replay exited 0 having played nothing."""
+    bags = empty_bags(tmp_path)
+    cases = {
+        "no topic": [str(bags["no topic"])],
+        "no message": [str(bags["no message"])],
+        "none on the topics asked for": [str(bags["mixed"]), "--topics", "/human/pose"],
+    }
+    for k, (name, arguments) in enumerate(cases.items()):
+        extra = ["--loop"] if loop else []
+        child = group.start(f"r{k}", node_command("replay", *arguments, *extra, "--subscribers", "0"))
+        try:
+            code = child.wait(30)
+        except subprocess.TimeoutExpired:
+            code = None
+        log = group.log(f"r{k}")
+        assert code == 1, f"{name}: exit {code}\n{log}"
+        assert re.search(r"bag .* has no message(s)? (on \[.*\] )?to play", log), f"{name}:\n{log}"
+        assert "played" not in log and "Traceback" not in log, f"{name}:\n{log}"
+
+
+@pytest.mark.parametrize("wait", ["nan", "inf", "-inf", "-1"])
+def test_hdb_replay_refuses_a_wait_that_is_no_finite_number_of_seconds(wait, capsys):
+    """``--wait nan`` (and ``inf``) waited for subscribers silently for good."""
+    with pytest.raises(SystemExit) as stopped:
+        parse_options(["hdb_replay", "b", f"--wait={wait}"])  # = : argparse takes -1 for an option
+    assert stopped.value.code == 2
+    assert f"--wait must be a finite number of seconds >= 0, got {wait}" in capsys.readouterr().err
+    assert parse_options(["hdb_replay", "b", "--wait", "0"]).wait == 0.0
+
+
+def test_hdb_replay_says_once_what_it_waits_for(group, domain):
+    """The wait for subscribers (10 s by default) printed nothing until it gave up."""
+    bag = str(BAGS / "GShape_JShape" / "demo_1")
+    group.start("hdb_replay", node_command("replay", bag, "--wait", "60", "--subscribers", "2"))
+    waiting = re.escape("waiting up to 60 s for 2 subscriber(s) on each of /human/pose, /joint_states")
+    wait_for_log(group, "hdb_replay", waiting)
+    with GraphProbe(domain) as probe:
+        probe.wait_for_publishers("/joint_states", 1)
+        subscription = probe.node.create_subscription(JointState, "/joint_states", lambda msg: None, 10)
+        probe.wait_for_subscribers("/joint_states", 1)
+        time.sleep(1.0)  # the replay has seen the subscriber; still one short
+        probe.node.destroy_subscription(subscription)
+    group.stop("hdb_replay")
+    assert len(re.findall(waiting, group.log("hdb_replay", 100))) == 1, group.log("hdb_replay", 100)
+
+
+def test_a_recording_names_the_topics_it_never_heard(group, domain, tmp_path):
+    """None of --topics appeared: hdb_record wrote an empty bag with only an INFO line."""
+    out = tmp_path / "run"
+    with GraphProbe(domain) as probe:
+        probe.node.create_publisher(String, "/silent", 10)  # a publisher that never publishes
+        command = node_command("record", str(out), "--topics", "/absent", "/silent", "--duration", "3")
+        assert group.run("hdb_record", command, 60) == 0
+    log = group.log("hdb_record")
+    assert re.search(
+        r"WARN.*nothing recorded on /absent \(no publisher appeared\), /silent \(subscribed, no message came\)", log
+    ), log
+    assert read_messages(out) == []
+    # rosbag2's own writer (rosbag2_cpp SequentialWriter::init_metadata) writes an empty bag's
+    # starting_time as nanoseconds::max(), and rosbags does the same: the convention, kept.
+    metadata = yaml.safe_load((out / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert metadata["message_count"] == 0 and metadata["starting_time"]["nanoseconds_since_epoch"] == 2**63 - 1

@@ -10,11 +10,16 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.parameter import Parameter
 
+from hdb_collab.core import HierarchicalDatabase
 from hdb_collab.live.processes import ProcessGroup, node_command, ros_domain
+from hdb_collab.nodes.recogniser import RecogniserNode
 from hdb_collab.nodes.sim_robot import SimRobotNode
+from hdb_collab.nodes.synthesiser import SynthesiserNode
 from test.nodes.conftest import BAGS, wait_for_log
 from test.reliability.driver import Driver
 
+RATE_RANGE = "rate must be between 1/86400 Hz (one a day) and 1000 Hz (one a millisecond)"
+PERIOD_RANGE = "must be between 0.001 s and 86400 s (1 ms to one day)"
 AT_START = {
     "recogniser window < 1": ("recogniser", ["window:=0"], "window must be at least 1, got 0"),
     "recogniser unknown solver": ("recogniser", ["solver:=magic"], "unknown solver 'magic'"),
@@ -79,7 +84,41 @@ AT_START = {
         ["output_period:=0.0001"],
         "max_path_duration / output_period allows 600000 points a trajectory, more than 100000",
     ),
-    "sim robot negative rate": ("sim_robot", ["rate:=-1.0"], "rate must be positive"),
+    "sim robot negative rate": ("sim_robot", ["rate:=-1.0"], f"{RATE_RANGE}, got -1.0"),
+    # rclpy's create_timer raised a TypeError traceback for a period past int64 nanoseconds; a rate
+    # of 1e9 spun a core at 100 %; an infinite one was refused as not positive
+    "sim robot rate too low for a timer": ("sim_robot", ["rate:=1e-12"], f"{RATE_RANGE}, got 1e-12"),
+    "sim robot rate too high": ("sim_robot", ["rate:=1e9"], f"{RATE_RANGE}, got 1000000000.0"),
+    "sim robot infinite rate": ("sim_robot", ["rate:=.inf"], f"{RATE_RANGE}, got inf"),
+    "recogniser diagnostics period too long": (
+        "recogniser",
+        ["diagnostics_period:=1e12"],
+        f"diagnostics_period {PERIOD_RANGE}, got 1000000000000.0",
+    ),
+    "synthesiser diagnostics period too short": (
+        "synthesiser",
+        ["diagnostics_period:=1e-300"],
+        f"diagnostics_period {PERIOD_RANGE}, got 1e-300",
+    ),
+    # ROS reads [] as a parameter of no type: it is the empty list, refused where entries are needed
+    # (before: a TypeError traceback in the builder, "The parameter ... is not initialized" elsewhere)
+    "builder no demonstrations": ("builder", ["demonstrations:=[]"], "parameter demonstrations is empty"),
+    "builder no human axes": (
+        "builder",
+        ["human_axes:=[]"],
+        "human_axes: human axes must be distinct names among ['x', 'y', 'z'], got []",
+    ),
+    "synthesiser no speed limit for its limit joint": (
+        "synthesiser",
+        ["max_velocity:=[]"],
+        "max_velocity has 0 values for 1 limit joint names ['*']",
+    ),
+    "sim robot no joints": ("sim_robot", ["joint_names:=[]"], "joint_names must be distinct non-empty names, got []"),
+    "sim robot no start positions": (
+        "sim_robot",
+        ["initial_positions:=[]"],
+        "initial_positions must be one finite value, or one per joint of ['joint_1', 'joint_2'], got []",
+    ),
     "sim robot start of the wrong length": (
         "sim_robot",
         ["initial_positions:=[0.0, 1.0, 2.0]"],
@@ -135,6 +174,79 @@ def test_an_integer_for_a_floating_point_parameter_is_read_as_that_float(tmp_pat
         assert group.children["hdb_sim_robot"].poll() is None
 
 
+def test_an_empty_list_is_the_empty_list_with_the_meaning_documented(gshape, tmp_path, tally):
+    """ROS reads ``[]`` (on the command line or in a params file) as a parameter of no type: the
+    builder raised a TypeError traceback, the other nodes ended with "The parameter ... is not
+    initialized"; only ``['']`` gave the empty meanings the README documents."""
+    training = BAGS / "GShape_JShape"
+    params = tmp_path / "builder.yaml"
+    params.write_text("/**/hdb_builder:\n  ros__parameters:\n    joint_names: []\n")
+    build = [f"demonstrations:=[{training}/demo_0, {training}/demo_1]", "max_levels:=4", "kmeans_restarts:=1"]
+    started = {
+        # empty: the joints the bags have; from the command line and from a params file
+        "builder -p": ("builder", [*build, "joint_names:=[]", f"output:={tmp_path / 'a.hdb'}"], []),
+        "builder params file": ("builder", [*build, f"output:={tmp_path / 'b.hdb'}"], ["--params-file", str(params)]),
+        # empty: the joints on joint_states; the method's defaults
+        "recogniser": (
+            "recogniser",
+            [f"model_path:={gshape.model}", "robot_joint_names:=[]", "method_options:=[]"],
+            [],
+        ),
+        # four empty limit lists: no limits at all
+        "synthesiser": (
+            "synthesiser",
+            ["limit_joint_names:=[]", "position_min:=[]", "position_max:=[]", "max_velocity:=[]"],
+            [],
+        ),
+    }
+    with ros_domain() as domain, ProcessGroup(domain, tmp_path / "logs") as group:
+        for name, (module, values, extra) in started.items():
+            arguments = [a for value in values for a in ("-p", value)]
+            group.start(name, node_command(module, "--ros-args", *arguments, *extra))
+        wait_for_log(group, "recogniser", re.escape(f"ready: model {gshape.model}"))
+        wait_for_log(group, "synthesiser", re.escape("ready: limits JointLimits(joint_names=(), position_min=()"))
+        for name in ("builder -p", "builder params file"):
+            code = group.children[name].wait(120)
+            assert code == 0, f"{name}: exit {code}\n{group.log(name, 40)}"
+            assert "built " in group.log(name, 40)
+        for name in started:
+            assert "Traceback" not in group.log(name, 60) and "not initialized" not in group.log(name, 60), name
+            tally.bad_input(f"parameter at start: [] for {name}")
+    for model in ("a.hdb", "b.hdb"):
+        assert HierarchicalDatabase.load(tmp_path / model).joint_names == ("joint_1", "joint_2")
+
+
+def test_an_empty_list_at_start_or_at_runtime_is_the_empty_list_of_its_parameter(domain, tally):
+    """At start ``[]`` arrives with no type; at runtime as an empty array of some other type (rclpy
+    sends ``[]`` as a byte array, ``ros2 param set`` as a bool array), refused as the wrong type."""
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=domain)  # nothing is spun
+    recogniser = RecogniserNode(
+        start_worker=False,
+        context=context,
+        parameter_overrides=[Parameter("robot_joint_names"), Parameter("method_options")],  # no type: []
+    )
+    synthesiser = SynthesiserNode(start_worker=False, context=context)
+    try:
+        for name in ("robot_joint_names", "method_options"):
+            assert recogniser.get_parameter(name).type_ == Parameter.Type.STRING_ARRAY
+            assert recogniser.get_parameter(name).value == []
+        assert recogniser.robot_joints() is None
+        limits = ("limit_joint_names", "position_min", "position_max", "max_velocity")
+        for kind in (Parameter.Type.BYTE_ARRAY, Parameter.Type.BOOL_ARRAY):
+            result = synthesiser.set_parameters_atomically([Parameter(name, kind, []) for name in limits])
+            assert result.successful, f"{kind}: {result.reason}"
+            assert synthesiser.settings.safety.limits.joint_names == ()
+            assert synthesiser.get_parameter("max_velocity").type_ == Parameter.Type.DOUBLE_ARRAY
+            (result,) = synthesiser.set_parameters([Parameter("limit_joint_names", value=["*"])])  # lengths differ
+            assert not result.successful and "position_min has 0 values for 1 limit joint names" in result.reason
+        tally.bad_input("parameter at runtime: [] for the synthesiser's limits")
+    finally:
+        recogniser.destroy_node()
+        synthesiser.destroy_node()
+        rclpy.try_shutdown(context=context)
+
+
 AT_RUNTIME = {
     "hdb_recogniser": {
         "window": (0, "window must be at least 1"),
@@ -155,7 +267,7 @@ AT_RUNTIME = {
         "max_joint_state_age": (-1.0, "max_joint_state_age must be positive"),
     },
     "hdb_sim_robot": {
-        "rate": (0.0, "rate must be positive"),
+        "rate": (0.0, RATE_RANGE),
         "joint_names": (["a", "b"], "joint_names only take(s) effect at start"),
     },
     "hdb_builder": {

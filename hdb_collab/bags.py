@@ -15,7 +15,6 @@ from __future__ import annotations
 import os
 import secrets
 import shutil
-import signal
 from collections.abc import Iterable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -30,6 +29,7 @@ from rosbags.typesys.store import Typestore
 
 from hdb_collab.core.demonstrations import Demonstration, DemonstrationError, state_vectors
 from hdb_collab.core.model_file import file_sha256
+from hdb_collab.core.stop_signals import held_signals
 from hdb_collab.live.conversions import (
     NS,
     ConversionError,
@@ -966,7 +966,7 @@ def put_in_place(source: str | Path, target: str | Path, *, replace: bool = Fals
     is done: between the two renames ``target`` is missing.
     """
     source, target = Path(source), Path(target)
-    with _signals_held():
+    with held_signals():
         if not (target.exists() or target.is_symlink()):
             os.rename(source, target)
             return
@@ -998,16 +998,3 @@ def _unused_sibling(target: Path, suffix: str, make, *arguments: object) -> Path
             except FileExistsError:
                 pass
     raise BagError(f"no unused name beside {target}")
-
-
-@contextmanager
-def _signals_held() -> Iterator[None]:
-    """SIGINT and SIGTERM held back (in this thread) for the block; a signal sent meanwhile acts after it."""
-    if not hasattr(signal, "pthread_sigmask"):
-        yield
-        return
-    held = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
-    try:
-        yield
-    finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, held)

@@ -16,7 +16,6 @@ import argparse
 import json
 import re
 import sys
-import tempfile
 import time
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
@@ -33,7 +32,7 @@ from hdb_collab.bags import (
     staging_folder,
 )
 from hdb_collab.core import HierarchicalDatabase, RecognitionConfig
-from hdb_collab.core.atomic import write_text_atomically
+from hdb_collab.core.atomic import unwritable, write_text_atomically
 from hdb_collab.core.methods import METHODS
 from hdb_collab.core.metrics import arc_length_mse
 from hdb_collab.live.accounting import recogniser_counts, synthesiser_counts, unaccounted
@@ -258,11 +257,10 @@ def check_out(parser: argparse.ArgumentParser, out: Path) -> None:
     """A usage error unless ``out`` is a folder this process can write in (made if missing), before anything runs."""
     try:
         out.mkdir(parents=True, exist_ok=True)
-        tempfile.TemporaryFile(dir=out).close()
-    except OSError as error:
-        if out.exists() and not out.is_dir():
-            parser.error(f"--out {out} is a file, not a folder")
-        parser.error(f"--out {out} cannot be made or written: {error.strerror} ({error.filename})")
+    except OSError:
+        pass  # ``unwritable`` says why
+    if (problem := unwritable(out)) is not None:
+        parser.error(f"--out {out}: {problem}")
 
 
 def add_method_arguments(parser: argparse.ArgumentParser, default: str, note: str) -> None:

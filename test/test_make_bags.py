@@ -13,6 +13,7 @@ from pathlib import Path
 import pytest
 
 from hdb_collab.bags import BagError, bag_folders, read_demonstration, write_demonstration_bag
+from hdb_collab.core.stop_signals import Interrupted
 from hdb_collab.nodes import make_bags as mb
 
 PAIR = "GShape:JShape"  # 7 bags in a fraction of a second
@@ -80,7 +81,7 @@ def test_the_latest_start_that_fits_is_accepted_and_one_more_second_is_not(tmp_p
 @pytest.mark.parametrize(
     "failure, code",
     [
-        (KeyboardInterrupt(), 130),  # Ctrl-C: one line, exit 130
+        (Interrupted(signal.SIGINT), 130),  # what Ctrl-C raises there: one line, exit 130
         (BagError("bag demo_3: no space left"), 1),
         (OSError(28, "No space left on device"), 1),
     ],

@@ -39,6 +39,25 @@ def write_text_atomically(path: Path, text: str) -> Path:
     return path
 
 
+def unwritable(folder: Path) -> str | None:
+    """Why no file can be written in ``folder``, or None: it, or one on the way to it, is not a
+    folder, it does not exist, or it takes no new file (tried as ``write_atomically`` writes: a named
+    temporary file made there and removed). Every command that writes checks its output so before
+    its work, not after it."""
+    folder = Path(folder)
+    try:
+        existing = next(p for p in (folder, *folder.parents) if p.exists())  # the root exists
+        if not existing.is_dir():
+            return f"{existing} is {'a file' if existing.is_file() else 'no folder'}, not a folder"
+        if existing != folder:
+            return f"folder {folder} does not exist"
+        with tempfile.NamedTemporaryFile(dir=folder, prefix=".probe.", suffix=".tmp"):
+            pass
+    except OSError as error:  # one on the way that may not be looked into, or the file refused
+        return f"folder {folder} takes no new file ({error.strerror or error})"
+    return None
+
+
 def _mode_for(path: Path) -> int:
     """The permission bits ``path`` has, or a new file made with ``open`` would get."""
     try:

@@ -9,16 +9,14 @@ from __future__ import annotations
 
 import argparse
 import functools
-import signal
 import sys
-import tempfile
-import threading
 import time
-from collections.abc import Iterator, Sequence
-from contextlib import contextmanager
+from collections.abc import Sequence
 from pathlib import Path
 
+from hdb_collab.core.atomic import unwritable
 from hdb_collab.core.methods import METHODS, make_method, method_arguments
+from hdb_collab.core.stop_signals import Interrupted, stop_on_signals
 from hdb_collab.datasets import DEFAULT_PAIRS, PAIR_SETS, TIMINGS, load_pair
 from hdb_collab.evaluation.runner import DEFAULT_CONDITIONS, DEFAULT_METHODS, PROTOCOLS, EvaluationConfig, evaluate
 
@@ -96,19 +94,16 @@ def check_run(methods: Sequence[str], specs: Sequence[str], jobs: int, timing: s
 
 
 def prepare_out(out: Path) -> list[Path]:
-    """Make ``out`` and check a file can be made in it (``ValueError`` naming it if not); returns the
-    folders made, deepest first, to be taken away if nothing is written after all."""
-    if out.exists() and not out.is_dir():
-        raise ValueError(f"--out {out}: is a file, not a folder")
+    """Make ``out`` and check a file can be written in it (``ValueError`` naming why not); returns
+    the folders made, deepest first, to be taken away if nothing is written after all."""
     made = [folder for folder in (out, *out.parents) if not folder.exists()]
     try:
         out.mkdir(parents=True, exist_ok=True)
-        with tempfile.NamedTemporaryFile(dir=out, prefix=".hdb_evaluate.", suffix=".probe") as probe:
-            probe.write(b"probe")
-            probe.flush()
-    except OSError as error:
+    except OSError:
+        pass  # ``unwritable`` says why
+    if (problem := unwritable(out)) is not None:
         remove_empty(made)
-        raise ValueError(f"--out {out}: cannot write there: {error.strerror or error}") from error
+        raise ValueError(f"--out {out}: {problem}")
     return made
 
 
@@ -119,49 +114,6 @@ def remove_empty(folders: Sequence[Path]) -> None:
             folder.rmdir()
         except OSError:
             pass
-
-
-class Interrupted(BaseException):
-    """A stop signal, raised where the main thread is (a ``BaseException``, as ``KeyboardInterrupt``)."""
-
-    def __init__(self, signum: int) -> None:
-        super().__init__(signum)
-        self.signum = signum
-
-
-class StopSignals:
-    """While inside, the first SIGINT or SIGTERM raises ``Interrupted``, later ones are ignored (the
-    first one's clean-up is running); within ``held()`` a stop waits for the block's end."""
-
-    def __init__(self) -> None:
-        self.signum: int | None = None
-        self._holding = False
-
-    def _stop(self, signum: int, frame: object) -> None:
-        if self.signum is None:
-            self.signum = signum
-            if not self._holding:
-                raise Interrupted(signum)
-
-    @contextmanager
-    def held(self) -> Iterator[None]:
-        self._holding = True
-        try:
-            yield
-        finally:
-            self._holding = False
-        if self.signum is not None:
-            raise Interrupted(self.signum)
-
-    def __enter__(self) -> StopSignals:
-        self._replaced = {}
-        if threading.current_thread() is threading.main_thread():  # signal.signal works there alone
-            self._replaced = {sig: signal.signal(sig, self._stop) for sig in (signal.SIGINT, signal.SIGTERM)}
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        for sig, handler in self._replaced.items():
-            signal.signal(sig, handler)
 
 
 def configure(arguments: argparse.ArgumentParser, args: argparse.Namespace) -> tuple[EvaluationConfig, dict]:
@@ -197,37 +149,37 @@ def main(argv: list[str] | None = None) -> int:
     args = arguments.parse_args(argv)
     made: list[Path] = []  # the folders of --out made here: taken away again if nothing is written
     json_path = None
-    with StopSignals() as stops:
+    with stop_on_signals() as requested:
         try:
-            config, factories = configure(arguments, args)
-            try:
-                made = prepare_out(args.out)
-            except ValueError as error:
-                arguments.error(str(error))
+            with requested.raising(Interrupted):  # a stop ends the run at once, its workers with it
+                config, factories = configure(arguments, args)
+                try:
+                    made = prepare_out(args.out)
+                except ValueError as error:
+                    arguments.error(str(error))
 
-            from hdb_collab.evaluation.figures import write_figures
-            from hdb_collab.evaluation.report import markdown_summary, write_results
+                from hdb_collab.evaluation.figures import write_figures
+                from hdb_collab.evaluation.report import markdown_summary, write_results
 
-            start = time.perf_counter()
-            results = evaluate(config, factories, jobs=args.jobs)
-            elapsed = time.perf_counter() - start
-            with stops.held():  # results.json and results.csv both, or neither
-                json_path, _ = write_results(results, args.out)
-            figures = write_figures(results, args.out)
+                start = time.perf_counter()
+                results = evaluate(config, factories, jobs=args.jobs)
+                elapsed = time.perf_counter() - start
+            json_path, _ = write_results(results, args.out)  # results.json and results.csv: a stop waits
+            with requested.raising(Interrupted):
+                figures = write_figures(results, args.out)
         except Interrupted as stop:
-            name = signal.Signals(stop.signum).name
             if json_path is None:
                 remove_empty(made)
                 previous = args.out / "results.json"
                 kept = f"; the previous {previous} is left as it was" if previous.exists() else ""
-                print(f"hdb_evaluate: evaluation interrupted by {name}: nothing written{kept}", file=sys.stderr)
+                print(f"hdb_evaluate: evaluation interrupted by {stop.name}: nothing written{kept}", file=sys.stderr)
             else:
                 print(
-                    f"hdb_evaluate: interrupted by {name} while drawing the figures: {json_path} and results.csv "
-                    "are written, the figures may be missing",
+                    f"hdb_evaluate: interrupted by {stop.name} while drawing the figures: {json_path} and "
+                    "results.csv are written, the figures may be missing",
                     file=sys.stderr,
                 )
-            return 128 + stop.signum
+            return stop.exit_code
         except OSError as error:
             written = "nothing written" if json_path is None else f"{json_path} and results.csv are written"
             print(f"hdb_evaluate: cannot write in {args.out}: {error}; {written}", file=sys.stderr)

@@ -20,9 +20,8 @@ from __future__ import annotations
 import queue
 import signal
 import time
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor
-from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field, is_dataclass, replace
 from functools import lru_cache
 
@@ -33,6 +32,7 @@ from tqdm import tqdm
 from hdb_collab.core.demonstrations import Demonstration, first_repeated
 from hdb_collab.core.methods import METHODS, Method, Prediction
 from hdb_collab.core.metrics import arc_length_mse, time_aligned_mse
+from hdb_collab.core.stop_signals import STOP_SIGNALS, held_signals
 from hdb_collab.core.stream import HumanStream
 from hdb_collab.core.synthesis import synthesise
 from hdb_collab.core.trajectory import Trajectory
@@ -398,7 +398,6 @@ def evaluate(
     return results
 
 
-STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 WORKER_GRACE = 5.0  # s a terminated worker is given before it is killed
 
 
@@ -420,7 +419,7 @@ def _run_folds(tasks: Sequence[FoldTask], jobs: int, done: Callable[[], object])
     pool = ProcessPoolExecutor(max_workers=jobs, initializer=_start_worker)  # forks at the first submit
     finished: queue.SimpleQueue[Future] = queue.SimpleQueue()  # a stop raises in its get, cleanly
     try:
-        with _blocked(STOP_SIGNALS):
+        with held_signals():
             futures = {pool.submit(run_fold, task): i for i, task in enumerate(tasks)}
             for future in futures:
                 future.add_done_callback(finished.put)
@@ -434,16 +433,6 @@ def _run_folds(tasks: Sequence[FoldTask], jobs: int, done: Callable[[], object])
         raise
     pool.shutdown()
     return outcomes
-
-
-@contextmanager
-def _blocked(signals: Sequence[signal.Signals]) -> Iterator[None]:
-    """Inside, ``signals`` wait (for this thread, and the processes and threads it starts)."""
-    before = signal.pthread_sigmask(signal.SIG_BLOCK, signals)
-    try:
-        yield
-    finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, before)
 
 
 def _start_worker() -> None:

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import signal
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -42,14 +41,14 @@ from hdb_collab.bags import (
     read_demonstration_bags,
 )
 from hdb_collab.core import DatabaseConfig, DemonstrationError, HierarchicalDatabase, ModelFileError
+from hdb_collab.core.atomic import unwritable
+from hdb_collab.core.stop_signals import Interrupted, StopRequest, stop_on_signals
 from hdb_collab.live.conversions import ConversionError, check_axes
 from hdb_collab.nodes.common import (
     MODEL_QOS,
     SIGNAL_CHECK,
-    StopRequest,
     declare,
     init,
-    stop_on_signals,
     warn_unknown_parameters,
 )
 
@@ -81,15 +80,6 @@ class BuildError(RuntimeError):
     """No model was built; the previous model file, if any, is unchanged."""
 
 
-class Interrupted(BaseException):
-    """SIGINT or SIGTERM during the build (nothing written). A ``BaseException``, as ``KeyboardInterrupt``:
-    no ``except Exception`` on the way (a bag's decoding, say) takes it for a fault of the data."""
-
-    def __init__(self, signum: int) -> None:
-        super().__init__(signum)
-        self.signum = signum
-
-
 def check_parameters(values: dict[str, object]) -> DatabaseConfig:
     """The database configuration, once every parameter is usable; ``ValueError`` names the first that is not."""
     try:
@@ -117,34 +107,15 @@ def check_parameters(values: dict[str, object]) -> DatabaseConfig:
 
 
 def check_output(output: Path) -> None:
-    """Raise ``BuildError`` naming why ``output`` cannot be written: a folder, a file where a folder
-    is, a folder missing or one that takes no new file (tried: a temporary file made and removed).
-
-    Checked before the bags are read: found when the model was saved, after the build, a folder was
-    refused as "[Errno 21] Is a directory ...: the previous model is left as it was", and an output
-    under a regular file as in a folder that "does not exist".
-    """
-    folder = output.parent
-    try:
-        if output.is_dir():
-            example = output / "model.hdb"
-            raise BuildError(f"cannot write {output}: it is a folder, not a model file (name one in it, {example} say)")
-        existing = next(p for p in (folder, *folder.parents) if p.exists())  # the root exists
-        if not existing.is_dir():
-            what = "is a file, not a folder" if existing.is_file() else "is not a folder"
-            raise BuildError(f"cannot write {output}: {existing} {what}")
-        if existing != folder:
-            raise BuildError(f"cannot write {output}: folder {folder} does not exist")
-    except OSError as error:  # a folder on the way that may not be looked into
-        raise BuildError(f"cannot write {output}: {error}") from None
-    try:
-        # Named, as the model's own temporary file is (an unnamed O_TMPFILE may pass where it fails).
-        with tempfile.NamedTemporaryFile(dir=folder, prefix=f".{output.name}.", suffix=".probe"):
-            pass
-    except OSError as error:
-        raise BuildError(
-            f"cannot write {output}: folder {folder} takes no new file ({error.strerror or error})"
-        ) from None
+    """Raise ``BuildError`` naming why ``output`` cannot be written (a folder, or ``unwritable``'s
+    reasons for its folder), before the bags are read: found when the model was saved, after the
+    build, a folder was refused as "[Errno 21] Is a directory ...: the previous model is left as it
+    was", and an output under a regular file as in a folder that "does not exist"."""
+    if output.is_dir():
+        example = output / "model.hdb"
+        raise BuildError(f"cannot write {output}: it is a folder, not a model file (name one in it, {example} say)")
+    if (problem := unwritable(output.parent)) is not None:
+        raise BuildError(f"cannot write {output}: {problem}")
 
 
 class BuilderNode(Node):
@@ -301,11 +272,10 @@ def run(node: BuilderNode, requested: StopRequest) -> int:
         log.fatal(f"no model built: {error}")
         return 1
     except Interrupted as stop:
-        name = signal.Signals(stop.signum).name
         previous = Path(node.output).absolute()
         kept = f"; the previous model {previous} is left as it was" if previous.is_file() else ""
-        log.fatal(f"build interrupted by {name}: no model written{kept}")
-        return 128 + stop.signum
+        log.fatal(f"build interrupted by {stop.name}: no model written{kept}")
+        return stop.exit_code
     if not requested.is_set():
         node.announce(path, requested)
     if requested.is_set():

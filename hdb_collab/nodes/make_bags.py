@@ -9,15 +9,14 @@ velocities), both at the same stamps, one every t_D. Folders: ``H_R`` for ``H:R`
 point and timing.
 
 A folder's bags are written in a hidden folder beside it and renamed into place once all are
-complete (``--force``: the old folder replaced only then), so a failure or SIGINT (exit 130) leaves
-the old folder as it was and no half-written one.
+complete (``--force``: the old folder replaced only then), so a failure, SIGINT or SIGTERM (exit
+130 or 143) leaves the old folder as it was and no half-written one.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -26,7 +25,8 @@ import numpy as np
 
 from hdb_collab.bags import MAX_STAMP_NS, BagError, put_in_place, staging_folder, write_demonstration_bag
 from hdb_collab.core import Demonstration, DemonstrationError
-from hdb_collab.core.atomic import write_text_atomically
+from hdb_collab.core.atomic import unwritable, write_text_atomically
+from hdb_collab.core.stop_signals import Interrupted, stop_on_signals
 from hdb_collab.datasets import TIMINGS, load_pair
 from hdb_collab.datasets import handover as ho
 from hdb_collab.nodes.common import tool_arguments
@@ -34,7 +34,6 @@ from hdb_collab.nodes.common import tool_arguments
 NS = 1_000_000_000
 MANIFEST = "handover.json"
 DEMO_SPACING = 100  # seconds from one demonstration's first stamp to the next one's
-INTERRUPTED = 130  # the exit status of a program ended by SIGINT, as a shell reports it
 
 BagSets = Sequence[tuple[str, Sequence[Demonstration]]]  # (spec, its demonstrations) per bag folder
 
@@ -62,23 +61,31 @@ def latest_start(sets: BagSets) -> int:
 
 
 def check_start(start: int, sets: BagSets) -> None:
-    """``ValueError`` unless every stamp of the bags of ``sets`` from ``start`` (s) fits a bag: from
+    """``StartError`` unless every stamp of the bags of ``sets`` from ``start`` (s) fits a bag: from
     the epoch to the last second of a header stamp's int32 (the MCAP log time's uint64 holds more)."""
     latest = latest_start(sets)
     if not 0 <= start <= latest:
-        raise ValueError(
+        raise StartError(
             f"{start}: the stamps must fit a message header (int32 seconds since the epoch), so the first"
             f" must be from 0 to {latest} for these bags ({max(span_ns(d) for _, d in sets) / NS:.1f} s of stamps)"
         )
 
 
+class StartError(ValueError):
+    """A ``--start`` whose stamps the bags cannot hold: a usage error."""
+
+
 def make_bags(
-    pair: str, out: Path, timing: str = "recorded", start: int = 1_700_000_000, force: bool = False
+    pairs: str | Sequence[str], out: Path, timing: str = "recorded", start: int = 1_700_000_000, force: bool = False
 ) -> list[Path]:
-    """Write the spec's bags under ``out``; demo i starts at ``start + 100 i`` seconds (epoch)."""
-    for spec in folder_specs(pair):
+    """Write the specs' bags under ``out``; demo i starts at ``start + 100 i`` seconds (epoch).
+
+    Everything is checked before a bag is written: no folder in the way (unless ``force``), every
+    demonstration loaded, every stamp within a header's range (``StartError``)."""
+    specs = [spec for pair in ([pairs] if isinstance(pairs, str) else pairs) for spec in folder_specs(pair)]
+    for spec in specs:
         check_absent(out, spec, force)
-    sets = [(spec, load_pair(spec, timing)) for spec in folder_specs(pair)]
+    sets = [(spec, load_pair(spec, timing)) for spec in specs]
     check_start(start, sets)
     return [write_bags(spec, demos, out, timing, start, force) for spec, demos in sets]
 
@@ -136,16 +143,10 @@ def _manifest(names: Sequence[str], demos: Sequence[Demonstration], timing: str)
 
 
 def out_problem(out: Path) -> str | None:
-    """Why bag folders cannot be made under ``out`` (it, or the nearest existing folder above it, is
-    a file or not writable), or ``None``; nothing is created."""
-    existing = out
-    while not (existing.exists() or existing.is_symlink()) and existing != existing.parent:
-        existing = existing.parent
-    if not existing.is_dir():
-        return f"{existing} is not a folder" + ("" if existing == out else f", so {out} cannot be one")
-    if not os.access(existing, os.W_OK | os.X_OK):
-        return f"cannot write in {existing}"
-    return None
+    """Why bag folders cannot be made under ``out`` (it, or the nearest existing folder above it,
+    is a file or takes no new file), or ``None``; nothing is created."""
+    existing = next(p for p in (out, *out.parents) if p.exists() or p.is_symlink())
+    return unwritable(existing)
 
 
 def main(args: list[str] | None = None) -> int:
@@ -160,30 +161,30 @@ def main(args: list[str] | None = None) -> int:
     options = parser.parse_args(tool_arguments(parser, sys.argv if args is None else args))
     if options.start < 0:
         parser.error(f"--start {options.start}: the stamps must fit a message header, seconds since the epoch")
+    given = (options.out, options.timing, options.start, options.force)
     if (problem := out_problem(options.out)) is not None:
         print(f"hdb_make_bags: --out {options.out}: {problem}", file=sys.stderr)
         return 1
-    specs = [spec for pair in options.pair or ["GShape:JShape"] for spec in folder_specs(pair)]
-    try:
-        for spec in specs:
-            check_absent(options.out, spec, options.force)
-        sets = [(spec, load_pair(spec, options.timing)) for spec in specs]
+    with stop_on_signals() as requested:
         try:
-            check_start(options.start, sets)
-        except ValueError as error:
+            with requested.raising(Interrupted):  # a bag half-written is removed on the way out
+                folders = make_bags(options.pair or ["GShape:JShape"], *given)
+        except StartError as error:
             parser.error(f"--start {error}")
-        for spec, demos in sets:
-            folder = write_bags(spec, demos, options.out, options.timing, options.start, options.force)
-            print(f"{spec}: {sum(1 for p in folder.iterdir() if p.is_dir())} bags in {folder}")
-    except (BagError, DemonstrationError) as error:
-        print(f"hdb_make_bags: {error}", file=sys.stderr)
-        return 1
-    except OSError as error:
-        print(f"hdb_make_bags: cannot write the bags under {options.out}: {error}", file=sys.stderr)
-        return 1
-    except KeyboardInterrupt:
-        print("hdb_make_bags: interrupted; the bags being written were removed, older ones left", file=sys.stderr)
-        return INTERRUPTED
+        except (BagError, DemonstrationError) as error:
+            print(f"hdb_make_bags: {error}", file=sys.stderr)
+            return 1
+        except OSError as error:
+            print(f"hdb_make_bags: cannot write the bags under {options.out}: {error}", file=sys.stderr)
+            return 1
+        except Interrupted as stop:
+            print(
+                f"hdb_make_bags: interrupted by {stop.name}: the bags being written were removed, older ones left",
+                file=sys.stderr,
+            )
+            return stop.exit_code
+    for folder in folders:
+        print(f"{sum(1 for p in folder.iterdir() if p.is_dir())} bags in {folder}")
     return 0
 
 

@@ -42,6 +42,7 @@ from hdb_collab.core.demonstrations import first_repeated
 from hdb_collab.core.methods import METHODS
 from hdb_collab.core.model_file import model_sha256
 from hdb_collab.core.recognition import SearchConfigError, check_search
+from hdb_collab.core.stop_signals import stop_requested
 from hdb_collab.core.stream import MAX_POSE_GAP, check_max_pose_gap
 from hdb_collab.live.accounting import recogniser_line
 from hdb_collab.live.conversions import (
@@ -79,7 +80,6 @@ from hdb_collab.nodes.common import (
     sensor_qos,
     spin,
     status_name,
-    stop_requested,
     take_joint_state,
 )
 

@@ -28,8 +28,9 @@ from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 
 from hdb_collab.bags import BagError, BagMessage, read_messages, read_topics, restamp
+from hdb_collab.core.stop_signals import stop_on_signals
 from hdb_collab.live.conversions import split_ns
-from hdb_collab.nodes.common import SIGNAL_CHECK, init, now_ns, stop_on_signals, tool_arguments
+from hdb_collab.nodes.common import SIGNAL_CHECK, init, now_ns, tool_arguments
 from hdb_collab.nodes.qos_convert import adapted_profile
 
 CLOCK_TOPIC = "/clock"

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 
+from hdb_collab.core import atomic
 from hdb_collab.evaluation import cli, report
 from hdb_collab.evaluation.cli import main
 
@@ -26,7 +27,8 @@ def test_an_out_folder_that_cannot_be_written_is_refused_before_any_fold_runs(tm
     monkeypatch.setattr(cli, "evaluate", no_fold)
     a_file = tmp_path / "results"
     a_file.write_text("")
-    for out, reason in ((a_file, "is a file, not a folder"), (a_file / "sub", "Not a directory")):
+    for out in (a_file, a_file / "sub"):
+        reason = f"{a_file} is a file, not a folder"
         with pytest.raises(SystemExit) as stop:
             main([*QUICK, "--out", str(out)])
         err = capsys.readouterr().err
@@ -36,12 +38,12 @@ def test_an_out_folder_that_cannot_be_written_is_refused_before_any_fold_runs(tm
     def refuse(*args, **kwargs):  # what a folder of mode 555 does to a user without CAP_DAC_OVERRIDE
         raise PermissionError(13, "Permission denied", str(kwargs.get("dir")))
 
-    monkeypatch.setattr(cli.tempfile, "NamedTemporaryFile", refuse)
+    monkeypatch.setattr(atomic.tempfile, "NamedTemporaryFile", refuse)
     out = tmp_path / "new" / "out"
     with pytest.raises(SystemExit) as stop:
         main([*QUICK, "--out", str(out)])
     err = capsys.readouterr().err
-    assert stop.value.code == 2 and f"--out {out}: cannot write there: Permission denied" in err, err
+    assert stop.value.code == 2 and f"--out {out}: folder {out} takes no new file (Permission denied)" in err, err
     assert not (tmp_path / "new").exists()  # the folders made for the check are taken away again
 
 

@@ -20,10 +20,10 @@ import pytest
 from hdb_collab.bags import bag_folders, demonstrations_from_bags
 from hdb_collab.core import DatabaseConfig, HierarchicalDatabase
 from hdb_collab.core.model_file import file_sha256
+from hdb_collab.core.stop_signals import stop_on_signals
 from hdb_collab.live.accounting import recogniser_counts, unaccounted
 from hdb_collab.live.controller import check_joint_trajectory
 from hdb_collab.live.processes import ProcessGroup, node_command, ros_domain
-from hdb_collab.nodes.common import stop_on_signals
 from test.nodes.conftest import robot_means, source_of, until, wait_for_log
 from test.reliability.conftest import BAGS, log_time
 from test.reliability.driver import Driver
@@ -380,7 +380,7 @@ def test_a_recogniser_stopped_while_it_loads_its_model_path_at_start_exits_witho
 STOP_UNDER_THE_CONTEXT_LOCK = """
 import os, signal, rclpy
 from rclpy.signals import SignalHandlerOptions
-from hdb_collab.nodes.common import stop_on_signals
+from hdb_collab.core.stop_signals import stop_on_signals
 rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
 with stop_on_signals() as requested:
     with rclpy.get_default_context()._lock:  # where the executor's Context.ok() holds it between callbacks
@@ -403,7 +403,7 @@ def test_a_stop_signal_landing_while_the_context_lock_is_held_is_recorded_not_de
 SECOND_STOP_WHILE_THE_HANDLER_RUNS = """
 import os, signal, sys, rclpy
 from rclpy.signals import SignalHandlerOptions
-from hdb_collab.nodes.common import stop_on_signals
+from hdb_collab.core.stop_signals import stop_on_signals
 rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
 with stop_on_signals() as requested:
     handler, sent = signal.getsignal(signal.SIGTERM).__code__, []

@@ -22,8 +22,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -33,10 +33,11 @@ from hdb_collab.core.atomic import write_text_atomically
 from hdb_collab.core.demonstrations import Demonstration
 from hdb_collab.core.methods import METHODS
 from hdb_collab.core.metrics import arc_length_mse
+from hdb_collab.core.stop_signals import Interrupted, stop_on_signals
 from hdb_collab.datasets import load_pair
 from hdb_collab.datasets.handover import PREFIX, SPECS, HandoverConfig, HandoverDemo, generated
-from hdb_collab.evaluation.cli import check_run
-from hdb_collab.evaluation.runner import PROTOCOLS, EvaluationConfig, run_closed_loop, run_paper
+from hdb_collab.evaluation.cli import check_run, prepare_out, remove_empty
+from hdb_collab.evaluation.runner import PROTOCOLS, EvaluationConfig, run_closed_loop, run_in_workers, run_paper
 
 TOLERANCE = 0.03  # metres: the handover target's "within 3 cm"
 
@@ -131,13 +132,14 @@ def fold_errors(spec: str, fold: int, methods: Sequence[str], update_every: int 
     return rows
 
 
+def _task_errors(task: tuple[str, int, tuple[str, ...]]) -> list[dict]:
+    return fold_errors(*task)
+
+
 def evaluate_goals(specs: Sequence[str], methods: Sequence[str], jobs: int = 1) -> list[dict]:
-    """Every fold of every spec, folds in ``jobs`` processes."""
+    """Every fold of every spec, folds in ``jobs`` processes (a stop ends them at once: ``run_in_workers``)."""
     tasks = [(spec, fold, tuple(methods)) for spec in specs for fold in range(len(load_pair(spec)))]
-    if jobs == 1:
-        return [row for task in tasks for row in fold_errors(*task)]
-    with ProcessPoolExecutor(max_workers=jobs) as pool:
-        return [row for rows in pool.map(fold_errors, *zip(*tasks, strict=True)) for row in rows]
+    return [row for rows in run_in_workers(_task_errors, tasks, jobs) for row in rows]
 
 
 def goal_table(rows: list[dict], scale: float = 100.0, tolerance: float = TOLERANCE) -> str:
@@ -171,12 +173,19 @@ def main(argv: list[str] | None = None) -> int:
     methods = sorted(METHODS) if args.methods == ["all"] else args.methods
     try:
         check_run(methods, args.specs, args.jobs)
+        made = prepare_out(args.out.parent)  # before the work: found after it, the work was lost
     except ValueError as error:
         parser.error(str(error))
-    rows = evaluate_goals(args.specs, methods, args.jobs)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    document = {"specs": args.specs, "methods": methods, "rows": rows}
-    write_text_atomically(args.out, json.dumps(document, indent=1) + "\n")
+    with stop_on_signals() as requested:
+        try:
+            with requested.raising(Interrupted):
+                rows = evaluate_goals(args.specs, methods, args.jobs)
+        except Interrupted as stop:
+            remove_empty(made)
+            print(f"goals: interrupted by {stop.name}: nothing written", file=sys.stderr)
+            return stop.exit_code
+        document = {"specs": args.specs, "methods": methods, "rows": rows}
+        write_text_atomically(args.out, json.dumps(document, indent=1) + "\n")
     print(goal_table(rows, args.scale, args.tolerance))
     return 0
 

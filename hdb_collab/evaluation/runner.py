@@ -24,6 +24,7 @@ from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field, is_dataclass, replace
 from functools import lru_cache
+from typing import TypeVar
 
 import numpy as np
 from threadpoolctl import threadpool_limits
@@ -389,7 +390,7 @@ def evaluate(
     results = Results(config, method_parameters={name: describe(used[name]()) for name in config.methods})
     bar = tqdm(total=len(tasks), desc="folds", unit="fold", disable=not progress)
     try:
-        outcomes = _run_folds(tasks, jobs, bar.update)
+        outcomes = run_in_workers(run_fold, tasks, jobs, bar.update)
     finally:
         bar.close()
     for runs, executed in outcomes:
@@ -398,11 +399,15 @@ def evaluate(
     return results
 
 
+Task, Outcome = TypeVar("Task"), TypeVar("Outcome")
 WORKER_GRACE = 5.0  # s a terminated worker is given before it is killed
 
 
-def _run_folds(tasks: Sequence[FoldTask], jobs: int, done: Callable[[], object]) -> list[tuple[list, list]]:
-    """Every fold's ``run_fold`` outcome, in order; ``jobs`` above 1 in worker processes.
+def run_in_workers(
+    function: Callable[[Task], Outcome], tasks: Sequence[Task], jobs: int, done: Callable[[], object] = lambda: None
+) -> list[Outcome]:
+    """``function`` of every task (a fold), in order, ``done()`` after each; ``jobs`` above 1 in
+    worker processes (``function`` and the tasks then go to them: picklable).
 
     Whatever ends the parent early (Ctrl-C, a fold's error) ends the pool at once: folds not started
     are cancelled, workers running one terminated (``shutdown(wait=True)``, the pool's ``with``, ran
@@ -413,14 +418,14 @@ def _run_folds(tasks: Sequence[FoldTask], jobs: int, done: Callable[[], object])
     if jobs == 1:
         outcomes = []
         for task in tasks:
-            outcomes.append(run_fold(task))
+            outcomes.append(function(task))
             done()
         return outcomes
     pool = ProcessPoolExecutor(max_workers=jobs, initializer=_start_worker)  # forks at the first submit
     finished: queue.SimpleQueue[Future] = queue.SimpleQueue()  # a stop raises in its get, cleanly
     try:
         with held_signals():
-            futures = {pool.submit(run_fold, task): i for i, task in enumerate(tasks)}
+            futures = {pool.submit(function, task): i for i, task in enumerate(tasks)}
             for future in futures:
                 future.add_done_callback(finished.put)
         outcomes = [None] * len(tasks)

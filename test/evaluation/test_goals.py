@@ -76,13 +76,17 @@ def test_a_coupled_pair_s_goal_is_the_mirrored_human_end():
         (["--methods", "nosuch"], "unknown method(s) ['nosuch']"),  # was a bare KeyError
         (["--jobs", "0"], "--jobs must be at least 1"),
         (["--specs", "handover:nope"], "unknown handover family 'nope'"),
+        (["--out", "{file}/goals.json"], "{file} is a file, not a folder"),  # found after every fold before
     ],
 )
-def test_an_unusable_command_line_is_refused_with_the_reason(argv, reason, capsys, tmp_path):
-    from hdb_collab.evaluation.goals import main
+def test_an_unusable_command_line_is_refused_with_the_reason(argv, reason, capsys, tmp_path, monkeypatch):
+    from hdb_collab.evaluation import goals
 
+    monkeypatch.setattr(goals, "evaluate_goals", lambda *args: pytest.fail("a fold ran"))
+    a_file = tmp_path / "a_file"
+    a_file.write_text("")
     with pytest.raises(SystemExit) as stop:
-        main([*argv, "--out", str(tmp_path / "goals.json")])
+        goals.main(["--out", str(tmp_path / "goals.json"), *(a.format(file=a_file) for a in argv)])
     assert stop.value.code == 2
-    assert reason in capsys.readouterr().err
+    assert reason.format(file=a_file) in capsys.readouterr().err
     assert not (tmp_path / "goals.json").exists()

@@ -46,7 +46,7 @@ def message_class(msgtype: str) -> type:
 
 
 class ReplayNode(Node):
-    def __init__(self, bag: Path, topics: list[str] | None, clock: bool = False) -> None:
+    def __init__(self, bag: Path, topics: list[str] | None, clock: bool = False, loop: bool = False) -> None:
         super().__init__("hdb_replay")
         recorded = [t for t in read_topics(bag) if topics is None or t.name in topics]
         missing = sorted(set(topics or []) - {t.name for t in recorded})
@@ -58,6 +58,8 @@ class ReplayNode(Node):
         if not self.messages:  # with --loop, passes of nothing followed one another at full CPU
             asked = f" on {[t.name for t in recorded]}" if topics is not None else ""
             raise BagError(f"bag {bag} has no messages{asked} to play")
+        if loop and self.messages[-1].timestamp == self.messages[0].timestamp:  # a pass would take no time
+            raise BagError(f"bag {bag} spans no time (its messages share one stamp): it cannot be looped")
         self.publishers_ = {
             t.name: self.create_publisher(message_class(t.msgtype), t.name, adapted_profile(t.offered_qos))
             for t in recorded
@@ -173,8 +175,10 @@ def parse_options(argv: list[str]) -> argparse.Namespace:
     parser.add_argument("--wait", type=float, default=10.0, help="seconds to wait for subscribers")
     parser.add_argument("--subscribers", type=int, default=1, help="subscribers to wait for on each topic")
     options = parser.parse_args(clock_rate_given(tool_arguments(parser, argv)))
-    if not options.rate > 0:
-        parser.error("--rate must be positive")
+    if not 0 < options.rate < float("inf"):  # inf played every pass at once: with --loop, at full CPU
+        parser.error(f"--rate must be a positive, finite speed factor, got {options.rate:g}")
+    if options.subscribers < 0:
+        parser.error(f"--subscribers must be 0 or more, got {options.subscribers}")
     if not 0 <= options.wait < float("inf"):  # NaN and inf waited for subscribers, silently, for good
         parser.error(f"--wait must be a finite number of seconds >= 0, got {options.wait:g}")
     if options.clock is not None and not 0 < options.clock < float("inf"):
@@ -194,7 +198,7 @@ def main(args: list[str] | None = None) -> int:
     with stop_on_signals() as requested:
         node = None
         try:
-            node = ReplayNode(options.bag, options.topics, clock=options.clock is not None)
+            node = ReplayNode(options.bag, options.topics, clock=options.clock is not None, loop=options.loop)
             node.wait_for_subscribers(options.subscribers, options.wait, requested.is_set)
             while not requested.is_set():
                 count = node.play(options.rate, options.restamp, options.clock, requested.is_set)

@@ -239,6 +239,31 @@ def test_a_bag_with_nothing_to_play_is_refused_up_front(loop, group, tmp_path):
         assert "played" not in log and "Traceback" not in log, f"{name}:\n{log}"
 
 
+def test_a_bag_of_one_instant_is_played_once_but_refused_for_a_loop(group, tmp_path):
+    """Its passes took no time: a loop of them spun at full CPU."""
+    mixed = empty_bags(tmp_path)["mixed"]  # one message on /note
+    once = group.start("once", node_command("replay", str(mixed), "--topics", "/note", "--subscribers", "0"))
+    assert once.wait(30) == 0, group.log("once")
+    looped = node_command("replay", str(mixed), "--topics", "/note", "--loop", "--subscribers", "0")
+    child = group.start("loop", looped)
+    assert child.wait(30) == 1, group.log("loop")
+    assert "spans no time (its messages share one stamp): it cannot be looped" in group.log("loop")
+
+
+@pytest.mark.parametrize(
+    ("arguments", "reason"),
+    [
+        (["--rate", "inf"], "--rate must be a positive, finite speed factor, got inf"),
+        (["--rate", "0"], "--rate must be a positive, finite speed factor, got 0"),
+        (["--subscribers", "-1"], "--subscribers must be 0 or more, got -1"),
+    ],
+)
+def test_hdb_replay_refuses_a_rate_or_subscriber_count_it_cannot_use(arguments, reason, capsys):
+    with pytest.raises(SystemExit) as stopped:
+        parse_options(["hdb_replay", "b", *arguments])
+    assert stopped.value.code == 2 and reason in capsys.readouterr().err
+
+
 @pytest.mark.parametrize("wait", ["nan", "inf", "-inf", "-1"])
 def test_hdb_replay_refuses_a_wait_that_is_no_finite_number_of_seconds(wait, capsys):
     """``--wait nan`` (and ``inf``) waited for subscribers silently for good."""

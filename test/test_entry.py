@@ -42,3 +42,17 @@ def test_importing_the_package_imports_nothing_heavy_until_the_core_is_used():
     assert subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True).stdout == "[]\n"
     probe = "from hdb_collab import HierarchicalDatabase, __all__; print(HierarchicalDatabase.__name__ in __all__)"
     assert subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True).stdout == "True\n"
+
+
+@pytest.mark.parametrize("module", ["builder", "recogniser", "synthesiser", "sim_robot"])
+def test_a_node_prints_its_help_and_refuses_arguments_outside_ros_args(module, capsys):
+    """Both had started the node on its defaults: ``hdb_recogniser --window 5`` ignored the 5."""
+    node = importlib.import_module(f"hdb_collab.nodes.{module}")
+    with pytest.raises(SystemExit) as stopped:
+        node.main([f"hdb_{module}", "--help"])
+    out = capsys.readouterr().out
+    assert stopped.value.code == 0 and f"config/hdb_{module}.yaml" in out
+    assert all(name in out.replace("\n", " ") for name in node.PARAMETERS)
+    with pytest.raises(SystemExit) as stopped:
+        node.main([f"hdb_{module}", "--window", "5", "--ros-args", "-p", "x:=1"])
+    assert stopped.value.code == 2 and "unrecognized arguments: --window 5" in capsys.readouterr().err

@@ -47,6 +47,7 @@ from hdb_collab.live.conversions import ConversionError, check_axes
 from hdb_collab.nodes.common import (
     MODEL_QOS,
     SIGNAL_CHECK,
+    check_node_arguments,
     declare,
     init,
     warn_unknown_parameters,
@@ -292,6 +293,7 @@ def run(node: BuilderNode, requested: StopRequest) -> int:
 
 
 def main(args: list[str] | None = None) -> int:
+    check_node_arguments("hdb_builder", __doc__, PARAMETERS, args)
     # rclpy's handlers raised KeyboardInterrupt wherever the builder was (SIGINT during the build
     # exited 0, no model written) and let SIGTERM finish the build, replace the model and exit 0.
     with stop_on_signals() as requested:

@@ -221,6 +221,20 @@ def tool_arguments(parser: argparse.ArgumentParser, argv: Sequence[str]) -> list
         parser.error(f"unknown ROS arguments {error}: the tool's options go before --ros-args, or after a closing --")
 
 
+def check_node_arguments(name: str, doc: str, parameters: Sequence[str], args: list[str] | None = None) -> None:
+    """A node's own command line: ``--help`` prints what it does and its parameters (exit 0), and any
+    other argument outside ``--ros-args`` is a usage error (exit 2). Both had started the node, which
+    then ran on its defaults (``hdb_recogniser --window 5`` ignored the 5 without a word)."""
+    parser = argparse.ArgumentParser(
+        prog=name,
+        usage=f"{name} [--ros-args [-p NAME:=VALUE ...] [--params-file FILE]]",
+        description=doc.split("\n\n")[0],
+        epilog=f"parameters (defaults in config/{name}.yaml; the README's 'ROS 2 nodes' says what each does): "
+        + ", ".join(parameters),
+    )
+    parser.parse_args(tool_arguments(parser, sys.argv if args is None else args))
+
+
 def params_files(args: Sequence[str]) -> list[str]:
     """The files of every ``--params-file`` among the ROS arguments of a command line."""
     files, ros, rest = [], False, iter(args)

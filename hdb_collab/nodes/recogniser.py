@@ -69,6 +69,7 @@ from hdb_collab.nodes.common import (
     THROTTLE,
     WARN,
     StartupStopped,
+    check_node_arguments,
     check_timer_period,
     declare,
     declare_realtime_settings,
@@ -726,6 +727,7 @@ class RecogniserNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
+    check_node_arguments("hdb_recogniser", __doc__, PARAMETERS, args)
     return spin(RecogniserNode, args)
 
 

@@ -20,6 +20,7 @@ from hdb_collab.nodes.common import (
     COMMAND_QOS,
     STATE_QOS,
     THROTTLE,
+    check_node_arguments,
     check_timer_rate,
     declare,
     declare_realtime_settings,
@@ -96,6 +97,7 @@ class SimRobotNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
+    check_node_arguments("hdb_sim_robot", __doc__, PARAMETERS, args)
     return spin(SimRobotNode, args)
 
 

@@ -72,6 +72,7 @@ from hdb_collab.nodes.common import (
     STREAM_QOS,
     THROTTLE,
     WARN,
+    check_node_arguments,
     check_timer_period,
     declare,
     declare_realtime_settings,
@@ -450,6 +451,7 @@ class SynthesiserNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
+    check_node_arguments("hdb_synthesiser", __doc__, PARAMETERS, args)
     return spin(SynthesiserNode, args)
 
 

@@ -232,7 +232,11 @@ def check_node_arguments(name: str, doc: str, parameters: Sequence[str], args: l
         epilog=f"parameters (defaults in config/{name}.yaml; the README's 'ROS 2 nodes' says what each does): "
         + ", ".join(parameters),
     )
-    parser.parse_args(tool_arguments(parser, sys.argv if args is None else args))
+    try:
+        own = remove_ros_args(list(sys.argv if args is None else args))[1:]
+    except RuntimeError:
+        return  # ROS arguments rcl cannot read: ``init`` names them, as it does for every node
+    parser.parse_args(own)
 
 
 def params_files(args: Sequence[str]) -> list[str]:

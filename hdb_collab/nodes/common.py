@@ -458,8 +458,9 @@ class StartupStopped(Exception):
     """A stop signal came while the node was being made; it was not (``spin`` exits 0)."""
 
 
-def spin(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
-    """The Jazzy main idiom: init, make the node, spin until Ctrl-C, SIGTERM or shutdown, clean up.
+def spin(make_node: Callable[[], Node], args: list[str] | None = None, name: str = "hdb_collab") -> int:
+    """The Jazzy main idiom: init, make the node, spin until Ctrl-C, SIGTERM or shutdown, clean up;
+    ``name`` (the node's) is the logger of what ends it at start (a bad parameter).
 
     A live node's real-time settings (``declare_realtime_settings``) are applied once it is made,
     when all its threads exist; its CPU wake-up request ends with it.
@@ -471,7 +472,7 @@ def spin(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
     (``bench/live.py``: a 51 and an 82 ms latency maximum in two runs without, 10-20 ms in three
     with).
     """
-    if not init(args, "hdb_collab", SignalHandlerOptions.NO):
+    if not init(args, name, SignalHandlerOptions.NO):
         return 1
     with stop_on_signals() as requested:
 
@@ -493,7 +494,7 @@ def spin(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
         except (KeyboardInterrupt, ExternalShutdownException, StartupStopped):
             pass
         except (ValueError, ParameterException) as error:  # a bad parameter: said once, clearly
-            rclpy.logging.get_logger("hdb_collab").fatal(str(error))
+            rclpy.logging.get_logger(name).fatal(str(error))  # the node's name: it may not exist yet
             return 1
         except Exception:
             if rclpy.ok():

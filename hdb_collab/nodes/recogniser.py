@@ -728,7 +728,7 @@ class RecogniserNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     check_node_arguments("hdb_recogniser", __doc__, PARAMETERS, args)
-    return spin(RecogniserNode, args)
+    return spin(RecogniserNode, args, "hdb_recogniser")
 
 
 if __name__ == "__main__":

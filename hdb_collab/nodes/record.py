@@ -134,7 +134,7 @@ def main(args: list[str] | None = None) -> int:
     options = parse_options(argv)
     # rclpy's own Ctrl-C handler raised KeyboardInterrupt wherever the main thread was: inside the
     # bag writer it left a bag whose index or counts did not match its messages.
-    return spin(lambda: RecordNode(options.out, options.topics, options.duration), args)
+    return spin(lambda: RecordNode(options.out, options.topics, options.duration), args, "hdb_record")
 
 
 if __name__ == "__main__":

@@ -98,7 +98,7 @@ class SimRobotNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     check_node_arguments("hdb_sim_robot", __doc__, PARAMETERS, args)
-    return spin(SimRobotNode, args)
+    return spin(SimRobotNode, args, "hdb_sim_robot")
 
 
 if __name__ == "__main__":

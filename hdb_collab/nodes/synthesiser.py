@@ -452,7 +452,7 @@ class SynthesiserNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     check_node_arguments("hdb_synthesiser", __doc__, PARAMETERS, args)
-    return spin(SynthesiserNode, args)
+    return spin(SynthesiserNode, args, "hdb_synthesiser")
 
 
 if __name__ == "__main__":

@@ -27,6 +27,7 @@ from rosbags.rosbag2 import CompressionFormat, CompressionMode, Reader, ReaderEr
 from rosbags.typesys import Stores, get_typestore
 from rosbags.typesys.store import Typestore
 
+from hdb_collab.core.atomic import remove_empty
 from hdb_collab.core.demonstrations import Demonstration, DemonstrationError, state_vectors
 from hdb_collab.core.model_file import file_sha256
 from hdb_collab.core.stop_signals import held_signals
@@ -937,25 +938,16 @@ def staging_folder(target: str | Path) -> Iterator[Path]:
     ends, so a failed or interrupted write leaves nothing that looks like a bag (and bag discovery
     passes over hidden folders); the folders made to hold it go again if they end up empty."""
     target = Path(target)
-    made = []
-    folder = target.parent
-    while not folder.exists() and folder != folder.parent:
-        made.append(folder)
-        folder = folder.parent
+    made = [folder for folder in target.parents if not folder.exists()]  # the deepest first
     try:
-        for folder in reversed(made):
-            folder.mkdir(exist_ok=True)
+        target.parent.mkdir(parents=True, exist_ok=True)
         stage = _unused_sibling(target, "tmp", Path.mkdir)
         try:
             yield stage
         finally:
             shutil.rmtree(stage, ignore_errors=True)
     finally:
-        for folder in made:  # the deepest first
-            try:
-                folder.rmdir()
-            except OSError:
-                break  # not empty: it holds ``target`` (or another's files), and so do its parents
+        remove_empty(made)  # those holding ``target`` now are not empty
 
 
 def put_in_place(source: str | Path, target: str | Path, *, replace: bool = False) -> None:

@@ -32,7 +32,7 @@ from hdb_collab.bags import (
     staging_folder,
 )
 from hdb_collab.core import HierarchicalDatabase, RecognitionConfig
-from hdb_collab.core.atomic import unwritable, write_text_atomically
+from hdb_collab.core.atomic import made_folder, write_text_atomically
 from hdb_collab.core.methods import METHODS
 from hdb_collab.core.metrics import arc_length_mse
 from hdb_collab.live.accounting import recogniser_counts, synthesiser_counts, unaccounted
@@ -256,11 +256,9 @@ def process_failure(error: ProcessError) -> str:
 def check_out(parser: argparse.ArgumentParser, out: Path) -> None:
     """A usage error unless ``out`` is a folder this process can write in (made if missing), before anything runs."""
     try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError:
-        pass  # ``unwritable`` says why
-    if (problem := unwritable(out)) is not None:
-        parser.error(f"--out {out}: {problem}")
+        made_folder(out)
+    except ValueError as error:
+        parser.error(f"--out {out}: {error}")
 
 
 def add_method_arguments(parser: argparse.ArgumentParser, default: str, note: str) -> None:

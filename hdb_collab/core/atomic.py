@@ -11,7 +11,7 @@ from __future__ import annotations
 import os
 import stat
 import tempfile
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import BinaryIO
 
@@ -56,6 +56,31 @@ def unwritable(folder: Path) -> str | None:
     except OSError as error:  # one on the way that may not be looked into, or the file refused
         return f"folder {folder} takes no new file ({error.strerror or error})"
     return None
+
+
+def made_folder(folder: Path) -> list[Path]:
+    """Make ``folder`` (and those above it) and check a file can be written in it: ``ValueError``
+    saying why not (``unwritable``), nothing made left behind. Returns the folders made, deepest
+    first, for ``remove_empty`` once nothing was written after all."""
+    folder = Path(folder)
+    made = [f for f in (folder, *folder.parents) if not f.exists()]
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError:
+        pass  # ``unwritable`` says why
+    if (problem := unwritable(folder)) is not None:
+        remove_empty(made)
+        raise ValueError(problem)
+    return made
+
+
+def remove_empty(folders: Sequence[Path]) -> None:
+    """Take away those of ``folders`` (deepest first) that are empty."""
+    for folder in folders:
+        try:
+            folder.rmdir()
+        except OSError:
+            pass
 
 
 def _mode_for(path: Path) -> int:

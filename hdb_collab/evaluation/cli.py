@@ -14,7 +14,7 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
-from hdb_collab.core.atomic import unwritable
+from hdb_collab.core.atomic import made_folder, remove_empty
 from hdb_collab.core.methods import METHODS, make_method, method_arguments
 from hdb_collab.core.stop_signals import Interrupted, stop_on_signals
 from hdb_collab.datasets import DEFAULT_PAIRS, PAIR_SETS, TIMINGS, load_pair
@@ -93,29 +93,6 @@ def check_run(methods: Sequence[str], specs: Sequence[str], jobs: int, timing: s
         load_pair(spec, timing)  # DemonstrationError names an unknown shape or family
 
 
-def prepare_out(out: Path) -> list[Path]:
-    """Make ``out`` and check a file can be written in it (``ValueError`` naming why not); returns
-    the folders made, deepest first, to be taken away if nothing is written after all."""
-    made = [folder for folder in (out, *out.parents) if not folder.exists()]
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError:
-        pass  # ``unwritable`` says why
-    if (problem := unwritable(out)) is not None:
-        remove_empty(made)
-        raise ValueError(f"--out {out}: {problem}")
-    return made
-
-
-def remove_empty(folders: Sequence[Path]) -> None:
-    """Take away those of ``folders`` (deepest first) that are empty."""
-    for folder in folders:
-        try:
-            folder.rmdir()
-        except OSError:
-            pass
-
-
 def configure(arguments: argparse.ArgumentParser, args: argparse.Namespace) -> tuple[EvaluationConfig, dict]:
     """The evaluation the arguments ask for and its method factories; a usage error (exit 2) if refused."""
     methods = sorted(METHODS) if args.methods == ["all"] else args.methods
@@ -154,9 +131,9 @@ def main(argv: list[str] | None = None) -> int:
             with requested.raising(Interrupted):  # a stop ends the run at once, its workers with it
                 config, factories = configure(arguments, args)
                 try:
-                    made = prepare_out(args.out)
+                    made = made_folder(args.out)
                 except ValueError as error:
-                    arguments.error(str(error))
+                    arguments.error(f"--out {args.out}: {error}")
 
                 from hdb_collab.evaluation.figures import write_figures
                 from hdb_collab.evaluation.report import markdown_summary, write_results

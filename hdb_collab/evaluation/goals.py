@@ -29,14 +29,14 @@ from pathlib import Path
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from hdb_collab.core.atomic import write_text_atomically
+from hdb_collab.core.atomic import made_folder, remove_empty, write_text_atomically
 from hdb_collab.core.demonstrations import Demonstration
 from hdb_collab.core.methods import METHODS
 from hdb_collab.core.metrics import arc_length_mse
 from hdb_collab.core.stop_signals import Interrupted, stop_on_signals
 from hdb_collab.datasets import load_pair
 from hdb_collab.datasets.handover import PREFIX, SPECS, HandoverConfig, HandoverDemo, generated
-from hdb_collab.evaluation.cli import check_run, prepare_out, remove_empty
+from hdb_collab.evaluation.cli import check_run
 from hdb_collab.evaluation.runner import PROTOCOLS, EvaluationConfig, run_closed_loop, run_in_workers, run_paper
 
 TOLERANCE = 0.03  # metres: the handover target's "within 3 cm"
@@ -173,9 +173,12 @@ def main(argv: list[str] | None = None) -> int:
     methods = sorted(METHODS) if args.methods == ["all"] else args.methods
     try:
         check_run(methods, args.specs, args.jobs)
-        made = prepare_out(args.out.parent)  # before the work: found after it, the work was lost
     except ValueError as error:
         parser.error(str(error))
+    try:
+        made = made_folder(args.out.parent)  # before the work: found after it, the work was lost
+    except ValueError as error:
+        parser.error(f"--out {args.out}: {error}")
     with stop_on_signals() as requested:
         try:
             with requested.raising(Interrupted):

@@ -104,7 +104,6 @@ def write_bags(
     to it once complete (``force``: replacing the old one then); a failure or an interrupt removes
     them and leaves an old folder as it was."""
     folder = out / bag_folder(spec)
-    check_absent(out, spec, force)
     names = [f"demo_{i:0{len(str(len(demos) - 1))}d}" for i in range(len(demos))]  # name order is demo order
     with staging_folder(folder) as stage:
         staged = stage / folder.name

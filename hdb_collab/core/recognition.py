@@ -31,7 +31,8 @@ class RecognitionError(RuntimeError):
 
 
 class SearchConfigError(ValueError):
-    """A recognition configuration the tree cannot run: it would fail on every window."""
+    """A recognition configuration the model cannot run: it would fail on every window, or (a window
+    longer than every demonstration, ``live.recognition.check_window``) not be calibrated."""
 
 
 @dataclass(frozen=True)
@@ -66,9 +67,11 @@ def check_search(level_sizes: Sequence[int], config: RecognitionConfig) -> None:
     level = min(config.start_level, len(level_sizes))
     k, n = level_sizes[level - 1], config.window
     if k**n > config.max_sequences:
+        # Python refuses to print an integer of more than 4300 digits (window 10 000 on 4 nodes).
+        count = k**n if n * math.log10(k) < 30 else f"about 10^{n * math.log10(k):.0f}"
         raise SearchConfigError(
             f"solver exhaustive with window {n} cannot run on this model: the first level searched, {level}, "
-            f"has {k} nodes, so {k}^{n} = {k**n} sequences, more than max_sequences={config.max_sequences}; "
+            f"has {k} nodes, so {k}^{n} = {count} sequences, more than max_sequences={config.max_sequences}; "
             "use solver dp, a smaller window or a lower start_level"
         )
 

@@ -156,3 +156,12 @@ def _database(seed: int) -> HierarchicalDatabase:
             synthetic_demos(n_demos=3, seed=seed)
         )
     return _DATABASES[seed]
+
+
+def test_the_refusal_of_an_astronomical_exhaustive_search_can_be_printed():
+    """Python refuses to print an integer of more than 4300 digits: 4^10000 is given as a power of ten."""
+    config = RecognitionConfig(window=10_000, start_level=1, solver="exhaustive")
+    with pytest.raises(SearchConfigError, match=r"4\^10000 = about 10\^6021 sequences"):
+        check_search([4], config)
+    with pytest.raises(SearchConfigError, match=r"4\^12 = 16777216 sequences"):
+        check_search([4], RecognitionConfig(window=12, start_level=1, solver="exhaustive"))

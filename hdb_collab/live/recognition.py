@@ -26,7 +26,7 @@ from hdb_collab.core import cancel
 from hdb_collab.core.database import HierarchicalDatabase
 from hdb_collab.core.demonstrations import Demonstration
 from hdb_collab.core.methods import HDBMethod, Method, Prediction, make_method, method_arguments
-from hdb_collab.core.recognition import RecognitionConfig
+from hdb_collab.core.recognition import RecognitionConfig, SearchConfigError
 from hdb_collab.core.stream import MAX_POSE_GAP, HumanStream, StreamError, StreamUpdate
 
 NS = 1_000_000_000
@@ -60,6 +60,26 @@ def check_method_options(name: str, options: Sequence[str]) -> dict[str, object]
     return method_arguments(name, options)
 
 
+def check_window(window: int, longest: int, period: float) -> None:
+    """Refuse a window longer than the model's longest demonstration, ``longest`` states of ``period``
+    seconds (``SearchConfigError``).
+
+    Such a window holds more than any demonstrated movement, and no window of the demonstrations is
+    that long: the cost scale could not be calibrated (it was 1, silently: ``max_cost`` meant
+    nothing). Every method waits for the window to fill, ``window`` states of poses without a gap,
+    and HDB's update time grows with it: on GShape:JShape (5.9 ms period, demonstrations of 794 to
+    1142 states) 0.2 ms an update at window 4, 19 ms at 100, 250 ms at 1142; ``window:=100000``
+    answered after ten minutes of poses, 13 s an update. The bound is the model's, not a fixed
+    number: what is too long depends on its period and its demonstrations.
+    """
+    if window > longest:
+        raise SearchConfigError(
+            f"window {window} is longer than the model's longest demonstration, {longest} states "
+            f"({longest * period:.3g} s): no demonstrated movement fills it, so no recognition cost can be "
+            f"calibrated on them; the window takes at most {longest}"
+        )
+
+
 @dataclass(frozen=True)
 class LiveModel:
     """What the live loop needs of a model: the fitted method, its period, axes, joints and window."""
@@ -77,6 +97,7 @@ class LiveModel:
     node_means: np.ndarray | None = None  # (K, d_h) standardised means of the deepest level's nodes
     cost_scale: float = 1.0  # the raw cost per state the demonstrations themselves reach (its 99th percentile)
     level_sizes: tuple[int, ...] = ()  # nodes per tree level: what a new search configuration must fit
+    longest_demonstration: int = 0  # states: the longest window the model takes (``check_window``)
 
     @classmethod
     def of(
@@ -87,6 +108,8 @@ class LiveModel:
         label: str = "",
         options: Sequence[str] = (),
     ) -> LiveModel:
+        longest = int(np.diff(db.offsets).max())
+        check_window(recognition.window, longest, db.t_D)  # before HDB's check of it: K^window took 2 s at 1e8
         starts = db.robot[db.offsets[:-1]]
         model = cls(
             method=method_for(db, method, recognition, options),
@@ -101,6 +124,7 @@ class LiveModel:
             scaler_scale=db.scaler.scale,
             node_means=db.levels[-1].human_mean_std,
             level_sizes=tuple(level.size for level in db.levels),
+            longest_demonstration=longest,
         )
         return replace(model, cost_scale=model.calibrate(db.demonstrations()))
 

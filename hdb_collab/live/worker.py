@@ -103,8 +103,15 @@ class Batch:
     seconds: float = 0.0  # time spent on the batch
 
 
-def process_batch(live: LiveRecognition, samples: list[Sample], robot_state: Callable[[], np.ndarray | None]) -> Batch:
-    """Observe every sample, then predict once for the newest window update among them."""
+def process_batch(
+    live: LiveRecognition, samples: list[Sample], robot_state: Callable[[], np.ndarray | None], frame: str = ""
+) -> Batch:
+    """Observe every sample, then predict once for the newest window update among them.
+
+    ``frame``: the frame the poses must be in now ("" any). A sample was checked against the frame
+    expected when it arrived; one queued before a swap to a model of another frame (or a change of
+    the frame expected) is refused, as one read for other axes is: the window is the new model's.
+    """
     started = time.perf_counter()
     batch = Batch(samples=len(samples), started_ns=time.monotonic_ns())
     pending = 0  # updates of the current window not answered yet
@@ -112,6 +119,10 @@ def process_batch(live: LiveRecognition, samples: list[Sample], robot_state: Cal
         if sample.axes and sample.axes != live.model.human_axes:  # queued before a swap to other axes
             read_as = f"read as {list(sample.axes)} for the model before, the model in use reads"
             batch.rejected.append((sample, StreamError(f"{read_as} {list(live.model.human_axes)}", "other axes")))
+            continue
+        if frame and sample.frame_id != frame:  # queued before a swap to another frame
+            taken = f"frame_id {sample.frame_id!r}, taken for the frame before, the frame now expected is {frame!r}"
+            batch.rejected.append((sample, StreamError(taken, "other frame")))
             continue
         try:
             observation = live.observe(sample.stamp_ns, sample.position)
@@ -195,7 +206,8 @@ class RecognitionWorker(SurvivingThread):
 
     ``live()`` gives the current ``LiveRecognition`` (None: no model yet; samples are then
     discarded and counted), ``before_batch()`` runs first in every round (swap a loaded model in),
-    ``robot_state()`` gives the robot's state for the prediction and ``on_batch(batch)`` gets every
+    ``robot_state()`` gives the robot's state for the prediction, ``frame()`` the frame the poses
+    must be in after ``before_batch`` ("" any; ``process_batch``) and ``on_batch(batch)`` gets every
     batch that observed something.
     """
 
@@ -208,9 +220,10 @@ class RecognitionWorker(SurvivingThread):
         before_batch: Callable[[], None] = lambda: None,
         idle: float = 0.05,
         on_failure: Callable[[str], None] | None = None,
+        frame: Callable[[], str] = lambda: "",
     ) -> None:
         super().__init__("recognition_worker", inbox.wake, on_failure)
-        self.inbox, self._live, self._robot_state = inbox, live, robot_state
+        self.inbox, self._live, self._robot_state, self._frame = inbox, live, robot_state, frame
         self._on_batch, self._before_batch, self.idle = on_batch, before_batch, idle
         self.batches = 0
         self.busy = 0.0  # seconds spent processing batches
@@ -226,7 +239,7 @@ class RecognitionWorker(SurvivingThread):
         if live is None:
             self.without_model += len(samples)
             return None
-        batch = process_batch(live, samples, self._robot_state)
+        batch = process_batch(live, samples, self._robot_state, self._frame())
         self.batches += 1
         self.busy += batch.seconds
         self._on_batch(batch)

@@ -96,15 +96,21 @@ def declare(node: Node, name: str, default: object, description: str, read_only:
     the float it names. ``[]`` for a list parameter is its empty list: rcl reads ``-p x:=[]`` (or
     ``x: []`` in a params file) as a parameter of no type, which left the parameter unset ("The
     parameter ... is not initialized"; ``None`` for the builder); at runtime an empty list of any
-    type (rclpy sends ``[]`` as a byte array) is the parameter's.
+    type (rclpy sends ``[]`` as a byte array) is the parameter's. ``[]`` for any other parameter is
+    refused with a reason naming the type it takes: at start ``ValueError`` (the same "not
+    initialized" before), at runtime the set (rclpy's "Wrong parameter type, expected
+    'Type.INTEGER' got 'Type.BYTE_ARRAY'" before, naming neither the parameter nor the value).
     """
     descriptor = ParameterDescriptor(description=description, read_only=read_only)
     if not hasattr(node, "_hdb_widens_integers"):
         node._hdb_widens_integers = True
         node.add_pre_set_parameters_callback(lambda parameters: [_as_declared(node, p) for p in parameters])
+        node.add_on_set_parameters_callback(lambda parameters: _refuse_empty_lists(node, parameters))
     kind = Parameter.Type.from_parameter_value(default)
     override = node._parameter_overrides.get(name)  # rclpy's own record (as in warn_unknown_parameters)
-    if override is not None and override.type_ == Parameter.Type.NOT_SET and kind in _ARRAYS:
+    if override is not None and override.type_ == Parameter.Type.NOT_SET and kind not in _ARRAYS:
+        raise ValueError(_not_a_list(name, kind, default))
+    if override is not None and override.type_ == Parameter.Type.NOT_SET:
         # Declared with its type and no value, then set: rclpy's declare takes the type of a value
         # given, and an empty list's is a byte array.
         node.declare_parameter(name, kind, descriptor)
@@ -118,14 +124,50 @@ def declare(node: Node, name: str, default: object, description: str, read_only:
     return node.declare_parameter(name, widen(override.value), descriptor, ignore_override=True).value
 
 
+# What a parameter that is no list takes, in the words of the refusal of ``[]`` for it.
+_SCALARS = {
+    Parameter.Type.BOOL: "a boolean",
+    Parameter.Type.INTEGER: "an integer",
+    Parameter.Type.DOUBLE: "a floating-point number",
+    Parameter.Type.STRING: "a string",
+}
+
+
+def _not_a_list(name: str, kind: Parameter.Type, example: object) -> str:
+    return f"{name} takes {_SCALARS[kind]} (like {example!r}), not a list: got []"
+
+
+class _EmptyListRefused(Parameter):
+    """``[]`` set for a parameter that is no list, as the parameter's value now: rclpy checks the type
+    before any on-set callback, in its own words, so the set is refused by ``_refuse_empty_lists``
+    with ``reason`` instead."""
+
+    def __init__(self, current: Parameter) -> None:
+        super().__init__(current.name, current.type_, current.value)
+        self.reason = _not_a_list(current.name, current.type_, current.value)
+
+
+def _refuse_empty_lists(node: Node, parameters: list[Parameter]) -> SetParametersResult:
+    reasons = [p.reason for p in parameters if isinstance(p, _EmptyListRefused)]
+    if not reasons:
+        return SetParametersResult(successful=True)
+    reason = "; ".join(reasons)
+    node.get_logger().warning(f"parameter change refused: {reason}")
+    return SetParametersResult(successful=False, reason=reason)
+
+
 def _as_declared(node: Node, parameter: Parameter) -> Parameter:
     """``parameter`` as the type it was declared with: an integer for a floating-point one as that
-    float, an empty array of another type (``[]``, whose type nothing tells) as an empty one of it."""
+    float, an empty array of another type (``[]``, whose type nothing tells) as an empty one of it,
+    and for a parameter that is no list as one to refuse (``_EmptyListRefused``)."""
     if not node.has_parameter(parameter.name):
         return parameter
     declared = Parameter.Type(node.describe_parameter(parameter.name).type)
-    if parameter.type_ != declared and {parameter.type_, declared} <= _ARRAYS and len(parameter.value) == 0:
+    empty = parameter.type_ in _ARRAYS and len(parameter.value) == 0
+    if parameter.type_ != declared and declared in _ARRAYS and empty:
         return Parameter(parameter.name, declared, [])
+    if declared in _SCALARS and empty:
+        return _EmptyListRefused(node.get_parameter(parameter.name))
     widen = _WIDENED.get((parameter.type_, declared))
     return parameter if widen is None else Parameter(parameter.name, value=widen(parameter.value))
 

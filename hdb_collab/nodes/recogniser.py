@@ -56,7 +56,13 @@ from hdb_collab.live.conversions import (
 )
 from hdb_collab.live.joint_states import JointStates
 from hdb_collab.live.latency import StageTimes
-from hdb_collab.live.recognition import ConfidenceGate, LiveModel, LiveRecognition, check_method_options
+from hdb_collab.live.recognition import (
+    ConfidenceGate,
+    LiveModel,
+    LiveRecognition,
+    check_method_options,
+    check_window,
+)
 from hdb_collab.live.safety import state_beyond_magnitude
 from hdb_collab.live.worker import Batch, PoseInbox, RecognitionWorker, Sample
 from hdb_collab.nodes.common import (
@@ -171,8 +177,13 @@ class RecogniserNode(Node):
         self.method_options = declare(
             self, "method_options", [""], "the method's hyper-parameters as field=value, e.g. blend_tasks=1 (hdb: none)"
         )
-        declare(self, "window", 4, "sliding window length n_W, in database periods")
-        declare(self, "start_level", 3, "first tree level searched (1 = root)")
+        declare(
+            self,
+            "window",
+            4,
+            "sliding window length n_W, in database periods; at most the model's longest demonstration",
+        )
+        declare(self, "start_level", 3, "first tree level searched (1 = root; deeper than the model: its deepest)")
         declare(self, "cut_off", 2.0, "keep nodes in sequences costing at most best + cut_off")
         declare(self, "transition_weight", 1.0, "lambda: weight of -log P(transition)")
         declare(self, "solver", "dp", "dp (dynamic programming) or exhaustive")
@@ -261,6 +272,7 @@ class RecogniserNode(Node):
             on_failure=lambda failure: self.get_logger().error(
                 f"recognition thread survived {failure} (a bug: the batch is lost)", throttle_duration_sec=THROTTLE
             ),
+            frame=self.expected_frame,
         )
         if self.model_path:
             self.request(self.model_path)
@@ -285,10 +297,13 @@ class RecogniserNode(Node):
     # --- parameters ---------------------------------------------------------------------------
 
     def check_parameters(self, values: dict[str, object]) -> RecognitionConfig:
-        """``check_parameters``, and a search configuration the model in use can run (HDB's)."""
+        """``check_parameters``, and a window and a search configuration the model in use can run
+        (the search: HDB's); a model loaded later is checked as it is loaded (``LiveModel.of``)."""
         config = check_parameters(values)
-        if self.live is not None and values["method"] == "hdb":
-            check_search(self.live.model.level_sizes, config)
+        if self.live is not None:
+            check_window(config.window, self.live.model.longest_demonstration, self.live.model.period)
+            if values["method"] == "hdb":
+                check_search(self.live.model.level_sizes, config)
         return config
 
     def apply_parameters(self, config: RecognitionConfig, changed: set[str]) -> None:
@@ -438,12 +453,18 @@ class RecogniserNode(Node):
             self.failures_in_a_row = 0  # the failures were the previous model's or configuration's
             self.sha, self.settings_in_use = sha, self.loading_settings
             self.model_in_use, self.last_refusal = model.label, ""
+            method, config = self.settings_in_use[:2]
         options = "".join(f", {o.strip()}" for o in self.method_options if o.strip())
         self.get_logger().info(
             f"using model {model.label} ({self.method}{options}, period {model.period * 1e3:.3f} ms, "
             f"joints {list(model.joint_names)}, frame {model.frame_id!r}; {replayed} recent states replayed "
             "into the window)"
         )
+        if method == "hdb" and config.start_level > (depth := len(model.level_sizes)):
+            self.get_logger().warning(
+                f"start_level {config.start_level} is deeper than model {model.label}, of {depth} levels: "
+                f"its search starts at level {depth}, the deepest"
+            )
 
     # --- input --------------------------------------------------------------------------------
 
@@ -518,7 +539,7 @@ class RecogniserNode(Node):
         if stamp == self.last_stamp:
             self.counts["repeated"] += 1  # the stream takes it as no new instant
         self.last_stamp = stamp
-        axes = live.model.human_axes  # a swap before the worker takes it refuses it (``process_batch``)
+        axes = live.model.human_axes  # a swap to other axes or frame before the worker takes it refuses it
         self.inbox.put(Sample(stamp, pose_position(msg, axes), msg.header.frame_id, time.monotonic_ns(), axes))
 
     # --- output -------------------------------------------------------------------------------
@@ -673,6 +694,7 @@ class RecogniserNode(Node):
             "withheld_low_confidence": self.counts["withheld"],
             "holds_sent": self.counts["holds"],
             "prediction_failures": self.counts["failed"],
+            "unsent_shutting_down": self.counts["unsent"],  # as the closing line's unsent
             "prediction_failures_in_a_row": self.failures_in_a_row,
             "window_restarts": live.restarts if live else 0,
             "clock_jumps_backwards": live.clock_jumps if live else 0,

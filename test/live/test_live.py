@@ -7,6 +7,7 @@ from hdb_collab.core import DatabaseConfig, HierarchicalDatabase, RecognitionCon
 from hdb_collab.core.cancel import Cancelled, cancellable
 from hdb_collab.core.methods import HDBMethod
 from hdb_collab.core.metrics import arc_length_mse
+from hdb_collab.core.recognition import SearchConfigError
 from hdb_collab.core.stream import HumanStream, StreamError
 from hdb_collab.live.closed_loop import run_closed_loop
 from hdb_collab.live.controller import check_joint_trajectory
@@ -272,3 +273,15 @@ def test_a_swap_to_a_model_reading_other_axes_or_another_frame_replays_nothing(d
         assert live.swap(other) == 0 and not live.ready
         answers = [live.push(int(stamps[k]), demos[0].human_positions[k]) for k in range(60, 70)]
         assert [a is not None for a in answers] == [False] * 3 + [True] * 7  # filled from the next samples
+
+
+def test_a_window_longer_than_the_models_longest_demonstration_is_refused_for_every_method(database, demos):
+    """No window of the demonstrations is that long: the cost scale was silently 1 (``max_cost`` meant
+    nothing), and the first answer waited for that many states of poses without a gap."""
+    longest = max(len(demo) for demo in demos)
+    reason = rf"window {longest + 1} is longer than the model's longest demonstration, {longest} states"
+    for method in ("hdb", "mean"):
+        with pytest.raises(SearchConfigError, match=reason):
+            LiveModel.of(database, method, RecognitionConfig(window=longest + 1))
+    model = LiveModel.of(database, "hdb", RecognitionConfig(window=longest))
+    assert model.longest_demonstration == longest and model.cost_scale != 1.0  # calibrated on its one window

@@ -111,6 +111,22 @@ def test_samples_read_as_other_axes_than_the_models_are_refused(database, demos)
     assert batch.prediction is not None and batch.newest is samples[-1]
 
 
+def test_samples_queued_in_another_frame_than_the_one_expected_now_are_refused(database, demos):
+    """Poses checked against the frame of the model before a swap to one of another frame (same axes)
+    went into the new model's window."""
+    live = LiveRecognition(LiveModel.of(database, "hdb", RecognitionConfig()))
+    samples = [replace(s, frame_id="world") for s in samples_of(demos[0])[:20]]
+    stale = [replace(s, frame_id="camera") for s in samples[10:12]]
+    batch = process_batch(live, samples[:10] + stale + samples[12:], lambda: None, frame="world")
+    assert [(sample, refusal.kind) for sample, refusal in batch.rejected] == [(s, "other frame") for s in stale]
+    assert "frame_id 'camera', taken for the frame before, the frame now expected is 'world'" in str(
+        batch.rejected[0][1]
+    )
+    assert batch.prediction is not None and batch.newest is samples[-1]
+    later = [replace(s, frame_id="camera") for s in samples_of(demos[0])[20:22]]
+    assert not process_batch(live, later, lambda: None).rejected  # no frame expected: any is taken
+
+
 class BuggyHDB(HDBMethod):
     """HDB with a bug in its prediction: not the RecognitionError or ValueError of a refused window."""
 

@@ -261,6 +261,14 @@ class Recorded:
         self.messages.append(message)
 
 
+def status_values(node) -> dict[str, str]:
+    """The values of the node's /diagnostics status, published now (into a ``Recorded``)."""
+    node.diagnostics_pub = Recorded()
+    node.publish_diagnostics()
+    (status,) = node.diagnostics_pub.messages[-1].status
+    return {kv.key: kv.value for kv in status.values}
+
+
 def test_the_synthesiser_warns_on_diagnostics_while_fresh_joint_states_give_no_start(context):
     """Joint states lacking the path's joints (or NaN) refused every path while the status said OK."""
     synthesiser = SynthesiserNode(start_worker=False, context=context)
@@ -372,6 +380,7 @@ def test_an_answer_made_while_the_context_shuts_down_is_counted_unsent(tmp_path)
             node.on_pose(pose(0.11, 1.1, 0.0))
             node.worker.step()  # the next answer cannot go out at all: counted unsent
             assert node.counts["published"] == published + 1 and node.counts["unsent"] == 1
+            assert status_values(node)["unsent_shutting_down"] == "1"  # as the synthesiser's (it had none)
         finally:
             node.destroy_node()
 

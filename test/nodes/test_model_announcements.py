@@ -19,6 +19,7 @@ from hdb_collab.live.worker import process_batch
 from hdb_collab.nodes import recogniser
 from hdb_collab.nodes.recogniser import RecogniserNode
 from test.conftest import ros_context, synthetic_demos
+from test.nodes.test_bad_input import status_values
 
 
 @pytest.fixture(scope="module")
@@ -191,3 +192,38 @@ def test_poses_queued_before_a_swap_to_a_model_of_other_axes_are_refused_and_cou
     node.live.swap(replace(node.live.model, human_axes=("x", "z")))
     node.on_batch(process_batch(node.live, queued, lambda: None))
     assert node.rejected == {"other axes": 1}
+
+
+def test_poses_queued_before_a_swap_to_a_model_of_another_frame_are_refused_and_counted(context, tmp_path):
+    """A pose is checked against the frame expected when it arrives (the model's); the worker may swap
+    in a model of another frame, same axes, before it takes the pose: it went into the new window."""
+    quick = DatabaseConfig(min_node_size=10, max_levels=4)
+    world = HierarchicalDatabase(quick).fit(synthetic_demos(3), human_frame="world").save(tmp_path / "world.hdb")
+    camera = HierarchicalDatabase(quick).fit(synthetic_demos(3), human_frame="camera").save(tmp_path / "camera.hdb")
+    node = RecogniserNode(
+        start_worker=False,
+        context=context,
+        parameter_overrides=[Parameter("model_path", value=str(world)), Parameter("max_cost", value=0.0)],
+    )
+
+    def pose(k: int, frame: str) -> PoseStamped:
+        msg = PoseStamped()
+        msg.header.stamp.sec, msg.header.stamp.nanosec, msg.header.frame_id = 1000, 10_000_000 * k, frame
+        msg.pose.position.x = 0.1 * k
+        return msg
+
+    try:
+        for k in range(6):  # enough for window updates, had they been taken
+            node.on_pose(pose(k, "world"))
+        announce(node, str(camera))
+        wait([node.loading], timeout=30)
+        node.worker.step()  # the camera model swapped in first, then the poses queued for the world one
+        assert node.model_in_use == str(camera) and node.expected_frame() == "camera"
+        assert node.rejected == {"other frame": 6} and node.live.updates == 0
+        for k in range(6, 12):
+            node.on_pose(pose(k, "camera"))
+            node.worker.step()
+        assert node.rejected == {"other frame": 6} and node.counts["published"] > 0
+        assert status_values(node)["poses_rejected_other_frame"] == "6"
+    finally:
+        node.destroy_node()

@@ -3,10 +3,14 @@
 import importlib.metadata
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
+import yaml
 
 from hdb_collab import entry
+
+CONFIG = Path(__file__).parents[1] / "config"
 
 
 def test_a_ctrl_c_while_an_executable_imports_ends_it_with_one_line_and_exit_130(tmp_path, monkeypatch, capsys):
@@ -52,7 +56,8 @@ def test_a_node_prints_its_help_and_refuses_arguments_outside_ros_args(module, c
         node.main([f"hdb_{module}", "--help"])
     out = capsys.readouterr().out
     assert stopped.value.code == 0 and f"config/hdb_{module}.yaml" in out
-    assert all(name in out.replace("\n", " ") for name in node.PARAMETERS)
+    declared = yaml.safe_load((CONFIG / f"hdb_{module}.yaml").read_text())[f"/**/hdb_{module}"]["ros__parameters"]
+    assert all(name in out.replace("\n", " ") for name in declared)  # the yaml has every one (test_config)
     with pytest.raises(SystemExit) as stopped:
         node.main([f"hdb_{module}", "--window", "5", "--ros-args", "-p", "x:=1"])
     assert stopped.value.code == 2 and "unrecognized arguments: --window 5" in capsys.readouterr().err

@@ -202,8 +202,11 @@ def check_timer_rate(name: str, rate: float) -> float:
     return float(rate)
 
 
+REALTIME_PARAMETERS = ("realtime_priority", "cpu_dma_latency")  # a live node's, beside its own
+
+
 def declare_realtime_settings(node: Node) -> None:
-    """Declare ``realtime_priority`` and ``cpu_dma_latency`` (read only: ``spin`` applies them once)."""
+    """Declare ``REALTIME_PARAMETERS`` (read only: ``spin`` applies them once)."""
     priority = declare(
         node,
         "realtime_priority",
@@ -231,7 +234,7 @@ def apply_realtime_settings(node: Node) -> int | None:
     if not node.has_parameter("realtime_priority"):
         return None
     log = node.get_logger()
-    priority, latency = (node.get_parameter(name).value for name in ("realtime_priority", "cpu_dma_latency"))
+    priority, latency = (node.get_parameter(name).value for name in REALTIME_PARAMETERS)
     if priority:
         count, problems = use_realtime_priority(priority)
         if problems:

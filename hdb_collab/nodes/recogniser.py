@@ -70,6 +70,7 @@ from hdb_collab.nodes.common import (
     ERROR,
     MODEL_QOS,
     OK,
+    REALTIME_PARAMETERS,
     SIGNAL_CHECK,
     STREAM_QOS,
     THROTTLE,
@@ -749,7 +750,7 @@ class RecogniserNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    check_node_arguments("hdb_recogniser", __doc__, PARAMETERS, args)
+    check_node_arguments("hdb_recogniser", __doc__, PARAMETERS + REALTIME_PARAMETERS, args)
     return spin(RecogniserNode, args, "hdb_recogniser")
 
 

@@ -18,6 +18,7 @@ from hdb_collab.live.conversions import NS, ConversionError, decode_joint_trajec
 from hdb_collab.live.follower import FollowerError, TrajectoryFollower
 from hdb_collab.nodes.common import (
     COMMAND_QOS,
+    REALTIME_PARAMETERS,
     STATE_QOS,
     THROTTLE,
     check_node_arguments,
@@ -97,7 +98,7 @@ class SimRobotNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    check_node_arguments("hdb_sim_robot", __doc__, PARAMETERS, args)
+    check_node_arguments("hdb_sim_robot", __doc__, PARAMETERS + REALTIME_PARAMETERS, args)
     return spin(SimRobotNode, args, "hdb_sim_robot")
 
 

@@ -69,6 +69,7 @@ from hdb_collab.live.worker import LatestSlot, LatestWorker
 from hdb_collab.nodes.common import (
     DIAGNOSTICS_QOS,
     OK,
+    REALTIME_PARAMETERS,
     STREAM_QOS,
     THROTTLE,
     WARN,
@@ -451,7 +452,7 @@ class SynthesiserNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    check_node_arguments("hdb_synthesiser", __doc__, PARAMETERS, args)
+    check_node_arguments("hdb_synthesiser", __doc__, PARAMETERS + REALTIME_PARAMETERS, args)
     return spin(SynthesiserNode, args, "hdb_synthesiser")
 
 

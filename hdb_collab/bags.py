@@ -19,11 +19,13 @@ from collections.abc import Iterable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from functools import cache
-from pathlib import Path
+from pathlib import Path, PurePath
+from typing import BinaryIO
 
 import numpy as np
+import yaml
 from rosbags.interfaces import Connection, Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
-from rosbags.rosbag2 import CompressionFormat, CompressionMode, Reader, ReaderError, StoragePlugin, Writer, WriterError
+from rosbags.rosbag2 import CompressionFormat, CompressionMode, Reader, StoragePlugin, Writer, WriterError
 from rosbags.typesys import Stores, get_typestore
 from rosbags.typesys.store import Typestore
 
@@ -114,18 +116,21 @@ def find_bag_folders(paths: Iterable[str | Path]) -> tuple[list[Path], dict[str,
     bad: dict[str, str] = {}
     for entry in paths:
         path = Path(entry)
-        if not path.exists():
-            bad[str(path)] = f"{path} does not exist"
-        elif is_bag(path):
-            bags.append(path)
-        elif inner := _bags_in(path, bad):
-            bags.extend(inner)
-        elif by_task := _task_bags(path, bad):
-            bags.extend(by_task)
-        else:
-            bad[str(path)] = (
-                f"{path} is neither a bag folder (with {METADATA}) nor a folder of bag folders, nor of such folders"
-            )
+        try:
+            if not path.exists():
+                bad[str(path)] = f"{path} does not exist"
+            elif is_bag(path):
+                bags.append(path)
+            elif inner := _bags_in(path, bad):
+                bags.extend(inner)
+            elif by_task := _task_bags(path, bad):
+                bags.extend(by_task)
+            else:
+                bad[str(path)] = (
+                    f"{path} is neither a bag folder (with {METADATA}) nor a folder of bag folders, nor of such folders"
+                )
+        except OSError as error:  # a folder the user may not look into: the builder stopped on a traceback
+            bad[str(path)] = f"{path}: cannot read {error.filename}: {_strerror(error)}"
     unique: list[Path] = []
     for bag in bags:
         if bag.resolve() in {b.resolve() for b in unique}:
@@ -212,22 +217,90 @@ def read_messages(bag: str | Path, topics: Sequence[str] | None = None) -> list[
         ]
 
 
-class _open:
-    """``Reader`` as a context manager turning its errors into ``BagError``."""
+@contextmanager
+def _open(bag: str | Path) -> Iterator[Reader]:
+    """rosbags' ``Reader`` of ``bag``, open; what fails opening or reading it is a ``BagError`` naming
+    the file and the real cause (``_failure``): rosbags' own words leave it to guess ("Some database
+    files are missing: [...]", a YAML error over eight lines)."""
+    bag = Path(bag)
+    try:
+        reader = Reader(bag)
+        reader.open()
+    except Exception as error:  # noqa: BLE001 - rosbags' errors vary; _failure looks for the cause
+        raise _failure(bag, f"cannot open bag {bag}: {error}") from None
+    try:
+        yield reader
+    except BagError:
+        raise
+    except Exception as error:  # noqa: BLE001 - rosbags', mcap's and zstd's errors for a damaged file vary
+        raise _failure(bag, f"bag {bag}: MCAP data is truncated or corrupt ({type(error).__name__}: {error})") from None
+    finally:
+        reader.close()
 
-    def __init__(self, bag: str | Path) -> None:
-        self.bag = Path(bag)
 
-    def __enter__(self) -> Reader:
+def _failure(bag: Path, fallback: str) -> BagError:
+    """Why rosbags failed on ``bag``: its metadata or a file it lists cannot be read, is missing, empty
+    or not YAML (``_listed_files``), or an MCAP file is damaged (``_check_mcap``); else ``fallback``
+    (rosbags' own reason), in one line."""
+    if os.path.isdir(bag):
         try:
-            self.reader = Reader(self.bag)
-            self.reader.open()
-        except (ReaderError, FileNotFoundError, OSError, KeyError, ValueError) as error:
-            raise BagError(f"cannot open bag {self.bag}: {error}") from error
-        return self.reader
+            for mcap in _listed_files(bag):
+                _check_mcap(bag, mcap)
+        except BagError as found:
+            return found
+    return BagError(_one_line(fallback))
 
-    def __exit__(self, *exc: object) -> None:
-        self.reader.close()
+
+def _listed_files(bag: Path) -> list[Path]:
+    """The files ``bag``'s metadata lists; a ``BagError`` if it cannot be read (``_opened``), is not
+    YAML, lists no files or one that does not exist."""
+    with _opened(bag, bag / METADATA) as handle:
+        text = handle.read()
+    try:
+        metadata = yaml.safe_load(text)
+    except yaml.YAMLError as error:
+        mark = getattr(error, "problem_mark", None)
+        where = f"{error.problem}, line {mark.line + 1} column {mark.column + 1}" if mark and error.problem else error
+        raise BagError(f"bag {bag}: {METADATA} is not YAML ({_one_line(str(where))})") from None
+    try:
+        files = [bag / PurePath(name).name for name in metadata["rosbag2_bagfile_information"]["relative_file_paths"]]
+    except (TypeError, KeyError):
+        raise BagError(
+            f"bag {bag}: {METADATA} is no rosbag2 metadata: it lists no files "
+            "(rosbag2_bagfile_information: relative_file_paths)"
+        ) from None
+    for path in files:
+        if not path.exists():
+            there = ", ".join(sorted(p.name for p in bag.glob("*.mcap"))) or "no MCAP file"
+            raise BagError(f"bag {bag}: {METADATA} lists {path.name}, which does not exist (the folder has {there})")
+    return files
+
+
+@contextmanager
+def _opened(bag: Path, path: Path) -> Iterator[BinaryIO]:
+    """``path`` of ``bag`` open for reading; a ``BagError`` saying so in one line if it is missing, a
+    folder or empty, or the system refuses to open or read it (permission denied, an I/O error)."""
+    try:
+        with open(path, "rb") as handle:
+            if os.fstat(handle.fileno()).st_size == 0:
+                raise BagError(f"bag {bag}: {path.name} is empty")
+            yield handle
+    except FileNotFoundError:
+        raise BagError(f"bag {bag}: {path.name} does not exist") from None
+    except IsADirectoryError:
+        raise BagError(f"bag {bag}: {path.name} is a folder, not a file") from None
+    except OSError as error:
+        raise BagError(f"bag {bag}: cannot read {path.name}: {_strerror(error)}") from None
+
+
+def _one_line(text: str) -> str:
+    """``text`` with its lines joined: a log line per reason."""
+    return " ".join(line.strip() for line in text.splitlines())
+
+
+def _strerror(error: OSError) -> str:
+    """The system's reason, as a message goes on: ``permission denied``."""
+    return (error.strerror or str(error)).lower()
 
 
 def _topic_of(connection: Connection) -> Topic:
@@ -495,13 +568,21 @@ def check_mcap_crcs(bag: Path) -> None:
 
     rosbags reads without checking them, so a damaged chunk could otherwise pass as garbled messages.
     """
+    for mcap in sorted(bag.glob("*.mcap")):
+        _check_mcap(bag, mcap)
+
+
+def _check_mcap(bag: Path, mcap: Path) -> None:
+    """Read ``mcap`` of ``bag`` through with its CRCs checked; a ``BagError`` if it cannot be read
+    (``_opened``) or is damaged."""
     from mcap.stream_reader import StreamReader
 
-    for mcap in sorted(bag.glob("*.mcap")):
+    with _opened(bag, mcap) as handle:
         try:
-            with open(mcap, "rb") as handle:
-                for _ in StreamReader(handle, validate_crcs=True).records:
-                    pass
+            for _ in StreamReader(handle, validate_crcs=True).records:
+                pass
+        except OSError:
+            raise  # the system's, not the file's: _opened says what
         except Exception as error:  # noqa: BLE001 - mcap's errors for a damaged file vary
             why = str(error) or "the file ends in the middle of a record"
             raise BagError(
@@ -629,12 +710,7 @@ def read_demonstration(
     if not is_bag(bag):
         raise BagError(f"bag {bag} is not a bag folder: no {METADATA}")
     check_mcap_crcs(bag)
-    try:
-        messages = read_messages(bag, [human_topic, robot_topic])
-    except BagError:
-        raise
-    except Exception as error:  # noqa: BLE001 - rosbags' and zstd's errors for a damaged file vary
-        raise BagError(f"bag {bag}: MCAP data is truncated or corrupt ({type(error).__name__}: {error})") from None
+    messages = read_messages(bag, [human_topic, robot_topic])
     humans = [m for m in messages if m.topic == human_topic]
     robots = [m for m in messages if m.topic == robot_topic]
     for topic, found, expected in ((human_topic, humans, POSE), (robot_topic, robots, JOINT_STATE)):

@@ -58,7 +58,10 @@ def model_sha256(path: str | Path) -> str:
     down must not wait for it).
     """
     with open_model(path) as handle:
-        return _sha256(handle)
+        try:
+            return _sha256(handle)
+        except OSError as error:
+            raise _unreadable(path, error) from None
 
 
 def _sha256(handle: typing.BinaryIO) -> str:
@@ -72,11 +75,13 @@ def _sha256(handle: typing.BinaryIO) -> str:
 
 
 class _CancellableReader(io.RawIOBase):
-    """A file whose every read first checks ``cancel`` (numpy reads an array in steps of 256 KiB)."""
+    """A file whose every read first checks ``cancel`` (numpy reads an array in steps of 256 KiB), and
+    whose read failing (an I/O error) is a ``ModelFileError`` saying so: zipfile and numpy turn it
+    into "not a zip file", which read "truncated or corrupt"."""
 
-    def __init__(self, handle: typing.BinaryIO) -> None:
+    def __init__(self, path: str | Path, handle: typing.BinaryIO) -> None:
         super().__init__()
-        self._handle = handle
+        self._path, self._handle = path, handle
 
     def readable(self) -> bool:
         return True
@@ -92,7 +97,10 @@ class _CancellableReader(io.RawIOBase):
 
     def readinto(self, buffer: bytearray | memoryview) -> int:
         cancel.check(READ)
-        return self._handle.readinto(buffer)
+        try:
+            return self._handle.readinto(buffer)
+        except OSError as error:
+            raise _unreadable(self._path, error) from None
 
 
 _KINDS = {
@@ -115,7 +123,7 @@ def open_model(path: str | Path) -> typing.BinaryIO:
     except FileNotFoundError:
         raise ModelFileError(f"model file {path} does not exist") from None
     except OSError as error:
-        raise ModelFileError(f"model file {path} cannot be read: {error.strerror}") from None
+        raise _unreadable(path, error) from None
     mode = os.fstat(fd).st_mode
     if not stat.S_ISREG(mode):
         os.close(fd)
@@ -123,6 +131,11 @@ def open_model(path: str | Path) -> typing.BinaryIO:
         raise ModelFileError(f"model file {path} is {kind}, not a regular file: refusing to read it")
     os.set_blocking(fd, True)
     return os.fdopen(fd, "rb")
+
+
+def _unreadable(path: str | Path, error: OSError) -> ModelFileError:
+    """The system refusing to open or read a model file (permission denied, an I/O error), in its words."""
+    return ModelFileError(f"model file {path} cannot be read: {error.strerror or error}")
 
 
 def arrays_checksum(arrays: dict[str, np.ndarray]) -> str:
@@ -193,7 +206,7 @@ def read_header(path: str | Path) -> dict:
 
 def _read(path: Path) -> tuple[dict, dict[str, np.ndarray]]:
     with open_model(path) as handle:
-        return _read_open(path, _CancellableReader(handle))
+        return _read_open(path, _CancellableReader(path, handle))
 
 
 def _read_open(path: Path, handle: typing.BinaryIO) -> tuple[dict, dict[str, np.ndarray]]:

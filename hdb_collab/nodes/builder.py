@@ -195,7 +195,7 @@ class BuilderNode(Node):
             raise BuildError(str(error)) from error
         demos = found.demonstrations
         for bag, reason in found.bad.items():
-            log.error(f"bad bag {bag}: {reason}")
+            log.error(f"bad bag {bag}: {reason.removeprefix(f'bag {bag}: ')}")  # the reasons name it too
         for bag, (before, after) in found.trimmed.items():
             log.info(
                 f"bag {bag}: {before} pose(s) before the robot's first joint state and {after} after its last left out"

@@ -1,3 +1,4 @@
+import errno
 import hashlib
 import io
 import json
@@ -109,6 +110,37 @@ def test_what_is_no_regular_file_is_refused_before_it_is_read(make, kind, tmp_pa
     for read in (HierarchicalDatabase.load, model_file.model_sha256):
         with pytest.raises(ModelFileError, match=rf"model file {path} is {kind}, not a regular file"):
             read(path)
+
+
+def test_a_model_file_the_system_fails_to_read_is_named_as_such(saved, monkeypatch):
+    """An I/O error reading a model was a bare OSError (at its first bytes: the recogniser's loader
+    caught only ModelFileError), or past them "truncated or corrupt (BadZipFile: File is not a zip
+    file)": zipfile takes any OSError for a file that is no zip."""
+    failing = Path("/proc/self/mem")  # a regular file whose read at offset 0 fails with EIO
+    for read in (HierarchicalDatabase.load, model_file.model_sha256):
+        with pytest.raises(ModelFileError, match=rf"^model file {failing} cannot be read: Input/output error$"):
+            read(failing)
+
+    class FailingDisk(io.BytesIO):
+        """The model's bytes, every read but at the start failing as a failing disk's does."""
+
+        def readinto(self, buffer):
+            if self.tell() > 0:
+                raise OSError(errno.EIO, os.strerror(errno.EIO))
+            return super().readinto(buffer)
+
+    monkeypatch.setattr(model_file, "open_model", lambda path: FailingDisk(Path(path).read_bytes()))
+    with pytest.raises(ModelFileError, match=rf"^model file {saved} cannot be read: Input/output error$"):
+        HierarchicalDatabase.load(saved)
+
+
+def test_a_model_file_the_user_may_not_read_is_named_as_such(saved):
+    saved.chmod(0)
+    if os.access(saved, os.R_OK):
+        pytest.skip(f"chmod 000 does not stop euid {os.geteuid()} reading (root reads anyway)")
+    for read in (HierarchicalDatabase.load, model_file.model_sha256):
+        with pytest.raises(ModelFileError, match=rf"^model file {saved} cannot be read: Permission denied$"):
+            read(saved)
 
 
 def test_the_sha_of_a_model_is_that_of_its_bytes(saved):

@@ -2,6 +2,7 @@
 any rate); committed bags open with rosbags and mcap."""
 
 import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -237,6 +238,26 @@ def test_a_bag_with_nothing_to_play_is_refused_up_front(loop, group, tmp_path):
         assert code == 1, f"{name}: exit {code}\n{log}"
         assert re.search(r"bag .* has no message(s)? (on \[.*\] )?to play", log), f"{name}:\n{log}"
         assert "played" not in log and "Traceback" not in log, f"{name}:\n{log}"
+
+
+def test_a_bag_that_cannot_be_read_is_refused_in_one_line_naming_the_file_and_why(group, tmp_path):
+    """An empty MCAP file was "cannot open bag ...: File '...' seems to be empty.", metadata that is no
+    YAML rosbags' parser error over eight lines, a missing MCAP file "Some database files are missing"."""
+    renamed = "metadata.yaml lists demo_3.mcap, which does not exist (the folder has x.mcap)"
+    cases = {
+        "empty": (lambda bag: (bag / "demo_3.mcap").write_bytes(b""), "demo_3.mcap is empty"),
+        "not_yaml": (lambda bag: (bag / "metadata.yaml").write_text("a: [b\n: {\n"), "metadata.yaml is not YAML ("),
+        "renamed": (lambda bag: (bag / "demo_3.mcap").rename(bag / "x.mcap"), renamed),
+    }
+    for name, (spoil, reason) in cases.items():
+        bag = shutil.copytree(BAGS / "Trapezoid_Worm" / "demo_3", tmp_path / name)
+        spoil(bag)
+        child = group.start(name, node_command("replay", str(bag), "--subscribers", "0"))
+        assert child.wait(30) == 1, group.log(name)
+        lines = group.log(name).splitlines()
+        assert len(lines) == 1, lines
+        said = re.escape(f"bag {bag}: {reason}")
+        assert re.fullmatch(rf"\[FATAL\] \[[\d.]+\] \[hdb_replay\]: {said}.*", lines[0]), lines
 
 
 def test_a_bag_of_one_instant_is_played_once_but_refused_for_a_loop(group, tmp_path):

@@ -180,7 +180,7 @@ def by_rewrite(change: Callable) -> Callable[[Path, Path], Path]:
 
 
 BAD_BAGS: dict[str, tuple[Callable[[Path, Path], Path], str]] = {
-    "missing MCAP file": (without_mcap, r"database files are missing"),
+    "missing MCAP file": (without_mcap, r"metadata.yaml lists .*\.mcap, which does not exist"),
     "no metadata.yaml": (without_metadata, r"has MCAP files but no metadata.yaml"),
     "no human topic": (by_rewrite(only(ROBOT)), r"no topic \['/human/pose'\]"),
     "no robot topic": (by_rewrite(only(HUMAN)), r"no topic \['/joint_states'\]"),

@@ -5,14 +5,17 @@ PY := $(VENV)/bin/python
 PYTHON ?= $(shell command -v python3.11 2>/dev/null || echo python3)
 LINT_PATHS := hdb_collab test bench
 
+# Refuse any Python but 3.11 at once, before a venv is made or a package installed.
+CHECK_PYTHON = @$(PYTHON) -c 'import sys; sys.exit(sys.version_info[:2] != (3, 11))' || { \
+	echo "hdb_collab needs Python 3.11 (the ROS 2 Jazzy wheels hold CPython 3.11 modules);" \
+		"$(PYTHON) is $$($(PYTHON) --version 2>&1): make PYTHON=/path/to/python3.11" >&2; exit 1; }
+
 .PHONY: test demo demo-handover bench bench-core bench-scale bench-live bench-reliability lint lock clean
 
 # One stamp for the whole environment: rebuilt when the pins or the build definition change.
 # constraints.txt pins every package installed, the dependencies' own dependencies too.
 $(VENV)/.installed: requirements.txt constraints.txt setup.py
-	@$(PYTHON) -c 'import sys; sys.exit(sys.version_info[:2] != (3, 11))' || { \
-		echo "hdb_collab needs Python 3.11 (the ROS 2 Jazzy wheels hold CPython 3.11 modules);" \
-			"$(PYTHON) is $$($(PYTHON) --version 2>&1): make PYTHON=/path/to/python3.11" >&2; exit 1; }
+	$(CHECK_PYTHON)
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -r requirements.txt -c constraints.txt
 	$(PY) -m pip install --no-deps -e .
@@ -54,11 +57,14 @@ clean:
 	rm -rf $(VENV) build install log *.egg-info .pytest_cache .hypothesis .ruff_cache
 	find . -name __pycache__ -type d -prune -exec rm -rf {} +
 
-# After changing requirements.txt: every package of a fresh install of it, pinned in constraints.txt.
+# After changing requirements.txt: every package of a fresh install of it, pinned in constraints.txt,
+# with the Python the venv is made with; written whole or not at all.
 lock:
-	rm -rf /tmp/hdb_collab_lock && python3 -m venv /tmp/hdb_collab_lock
+	$(CHECK_PYTHON)
+	rm -rf /tmp/hdb_collab_lock && $(PYTHON) -m venv /tmp/hdb_collab_lock
 	/tmp/hdb_collab_lock/bin/pip install -r requirements.txt
 	{ echo "# Every package of a fresh install of requirements.txt, pinned (make lock writes it): a new release"; \
 	  echo "# of a dependency's own dependency cannot change what a fresh machine installs."; \
-	  /tmp/hdb_collab_lock/bin/pip freeze; } > constraints.txt
+	  /tmp/hdb_collab_lock/bin/pip freeze; } > constraints.txt.new
+	mv constraints.txt.new constraints.txt
 	rm -rf /tmp/hdb_collab_lock

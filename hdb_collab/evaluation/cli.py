@@ -1,4 +1,4 @@
-"""``hdb_evaluate``: the paper's LOOCV comparison on LASA pairs, written to results.json, CSV and figures.
+"""``hdb_evaluate``: the paper's LOOCV comparison on LASA pairs or 3-D handovers, to results.json, CSV, figures.
 
 ``--out`` is made and checked writable before any fold runs. SIGINT (Ctrl-C) or SIGTERM ends the
 evaluation at once, its workers with it: one line says so and what was written, and the exit code
@@ -18,6 +18,8 @@ from hdb_collab.core.atomic import made_folder, remove_empty
 from hdb_collab.core.methods import METHODS, make_method, method_arguments
 from hdb_collab.core.stop_signals import Interrupted, stop_on_signals
 from hdb_collab.datasets import DEFAULT_PAIRS, PAIR_SETS, TIMINGS, load_pair
+from hdb_collab.datasets.handover import ALL, FAMILIES, PREFIX
+from hdb_collab.datasets.lasa import COUPLED
 from hdb_collab.evaluation.runner import DEFAULT_CONDITIONS, DEFAULT_METHODS, PROTOCOLS, EvaluationConfig, evaluate
 
 
@@ -32,8 +34,14 @@ def parser() -> argparse.ArgumentParser:
         "--pairs",
         nargs="+",
         default=list(DEFAULT_PAIRS),
-        metavar="H:R",
-        help=f"LASA pairs HUMAN:ROBOT, or a set of them by name ({', '.join(PAIR_SETS)}; default: the default set)",
+        metavar="SPEC",
+        help=(
+            "what is evaluated, any of: HUMAN:ROBOT, a pair of two LASA shape names (e.g. GShape:JShape); "
+            f"HUMAN:ROBOT@{COUPLED}, that pair with the robot's goal set by the person's movement; "
+            f"{PREFIX}FAMILY ({', '.join(f.name for f in FAMILIES)}) or {PREFIX}{ALL}, the 3-D handovers of one "
+            f"family or of every family in one set; {' or '.join(PAIR_SETS)}, a named set of LASA pairs "
+            f"(default: the {len(DEFAULT_PAIRS)} pairs of the set default)"
+        ),
     )
     p.add_argument(
         "--conditions",
@@ -50,7 +58,13 @@ def parser() -> argparse.ArgumentParser:
         metavar="NAME",
         help=f"registered methods ({', '.join(sorted(METHODS))}) or 'all'",
     )
-    p.add_argument("--out", type=Path, default=Path("results"), help="folder for results.json, results.csv, figures")
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=Path("results"),
+        metavar="FOLDER",
+        help="folder for results.json, results.csv and the figures (default: %(default)s, in the current folder)",
+    )
     p.add_argument("--jobs", type=int, default=1, help="folds evaluated in parallel processes")
     p.add_argument("--timing", choices=TIMINGS, default="recorded")
     p.add_argument("--protocol", choices=PROTOCOLS, default="paper")

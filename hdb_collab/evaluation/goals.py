@@ -37,7 +37,14 @@ from hdb_collab.core.stop_signals import Interrupted, stop_on_signals
 from hdb_collab.datasets import load_pair
 from hdb_collab.datasets.handover import PREFIX, SPECS, HandoverConfig, HandoverDemo, generated
 from hdb_collab.evaluation.cli import check_run
-from hdb_collab.evaluation.runner import PROTOCOLS, EvaluationConfig, run_closed_loop, run_in_workers, run_paper
+from hdb_collab.evaluation.runner import (
+    PROTOCOLS,
+    EvaluationConfig,
+    run_closed_loop,
+    run_in_workers,
+    run_paper,
+    to_strict_json,
+)
 
 TOLERANCE = 0.03  # metres: the handover target's "within 3 cm"
 
@@ -187,8 +194,9 @@ def main(argv: list[str] | None = None) -> int:
             remove_empty(made)
             print(f"goals: interrupted by {stop.name}: nothing written", file=sys.stderr)
             return stop.exit_code
-        document = {"specs": args.specs, "methods": methods, "rows": rows}
-        write_text_atomically(args.out, json.dumps(document, indent=1) + "\n")
+        # strict JSON, as results.json: a diverged answer's NaN error as the string "NaN"
+        document = to_strict_json({"specs": args.specs, "methods": methods, "rows": rows})
+        write_text_atomically(args.out, json.dumps(document, indent=1, allow_nan=False) + "\n")
     print(goal_table(rows, args.scale, args.tolerance))
     return 0
 

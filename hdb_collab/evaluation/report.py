@@ -20,10 +20,11 @@ MULTI_FIELDS = ("task_true", "task_recognised", "mse_oracle")
 
 
 def write_results(results: Results, out: Path) -> tuple[Path, Path]:
-    """results.json (the whole document) and results.csv (one row per run) in ``out``."""
+    """results.json (the whole document, strict JSON: ``Results.to_json``) and results.csv (one row per
+    run) in ``out``."""
     out.mkdir(parents=True, exist_ok=True)
     json_path, csv_path = out / "results.json", out / "results.csv"
-    write_text_atomically(json_path, json.dumps(results.to_json(), indent=1) + "\n")
+    write_text_atomically(json_path, json.dumps(results.to_json(), indent=1, allow_nan=False) + "\n")
     table = io.StringIO(newline="")
     fields = RUN_FIELDS + (MULTI_FIELDS if results.config.multi else ())
     writer = csv.DictWriter(table, fieldnames=fields, lineterminator="\n")
@@ -132,10 +133,17 @@ def markdown_pairs_target(results: Results, first: str, second: str, at_least: i
     return "\n".join(lines)
 
 
-def _check_methods(results: Results, *methods: str) -> None:
+def _not_run(results: Results, *methods: str) -> str | None:
+    """Why ``results`` cannot compare ``methods``: the first of them it lacks, and what it holds; None if it can."""
     missing = [m for m in methods if m not in results.config.methods]
-    if missing:
-        raise ValueError(f"method {missing[0]!r} was not run; the results hold {', '.join(results.config.methods)}")
+    if not missing:
+        return None
+    return f"method {missing[0]!r} was not run; the results hold {', '.join(results.config.methods)}"
+
+
+def _check_methods(results: Results, *methods: str) -> None:
+    if (reason := _not_run(results, *methods)) is not None:
+        raise ValueError(reason)
 
 
 def _fold_errors(results: Results, pair: str, condition: float, method: str) -> np.ndarray:
@@ -200,7 +208,12 @@ def main(argv: list[str] | None = None) -> int:
     """Print the README tables of one or more results.json files, or refill the blocks of documents."""
     parser = argparse.ArgumentParser(prog="python -m hdb_collab.evaluation.report", description=main.__doc__)
     parser.add_argument("results", nargs="*", type=Path)
-    parser.add_argument("--per-pair", nargs=2, metavar=("FIRST", "SECOND"), help="also compare two methods per pair")
+    parser.add_argument(
+        "--per-pair",
+        nargs=2,
+        metavar=("FIRST", "SECOND"),
+        help="also compare two methods per pair (a file lacking one of them: its summary only)",
+    )
     parser.add_argument(
         "--pairs-target",
         type=int,
@@ -231,20 +244,27 @@ def main(argv: list[str] | None = None) -> int:
         except ValueError as error:  # a block malformed, or naming a results file that cannot be read
             parser.error(f"{document}: {error}")
         print(f"{document}: {'refilled' if rendered != text else 'already current'}")
+    documents = []
     for path in args.results:
         try:
-            results = read_results(path)
+            documents.append((path, read_results(path)))
         except ResultsFileError as error:
             parser.error(str(error))
+    compare = " ".join(args.per_pair or ())
+    if args.per_pair and documents and all(_not_run(results, *args.per_pair) for _, results in documents):
+        held = "; ".join(f"{path} holds {', '.join(results.config.methods)}" for path, results in documents)
+        parser.error(f"--per-pair {compare}: no results file holds both methods ({held})")
+    for path, results in documents:
         print(f"### {path} ({results.config.protocol} protocol, {results.config.timing} timing)\n")
         print(markdown_summary(results) + "\n")
-        if args.per_pair:
-            try:
-                print(markdown_per_pair(results, *args.per_pair) + "\n")
-                if args.pairs_target is not None:
-                    print(markdown_pairs_target(results, *args.per_pair, args.pairs_target) + "\n")
-            except ValueError as error:
-                parser.error(f"{path}: {error}")
+        if not args.per_pair:
+            continue
+        if (reason := _not_run(results, *args.per_pair)) is not None:  # a run of other methods: its summary only
+            print(f"--per-pair {compare} left out for {path}: {reason}\n")
+            continue
+        print(markdown_per_pair(results, *args.per_pair) + "\n")
+        if args.pairs_target is not None:
+            print(markdown_pairs_target(results, *args.per_pair, args.pairs_target) + "\n")
     return 0
 
 

@@ -17,6 +17,7 @@ current_joints, t_D, current_velocity)``, from the robot's whole state, timed to
 
 from __future__ import annotations
 
+import math
 import queue
 import signal
 import time
@@ -45,6 +46,34 @@ DEFAULT_METHODS: tuple[str, ...] = ("hdb", "ip", "mean")
 PROTOCOLS: tuple[str, ...] = ("paper", "closed_loop")
 
 MethodFactory = Callable[[], Method]
+
+# Strict JSON (RFC 8259, JavaScript's JSON.parse) has no infinite or NaN numbers; ``json.dumps`` wrote
+# them as these bare tokens, which a strict parser refuses. Written as strings, the same spelling,
+# Python's float() and JavaScript's Number() read them as those numbers again.
+NON_FINITE: dict[str, float] = {"Infinity": math.inf, "-Infinity": -math.inf, "NaN": math.nan}
+
+
+def to_strict_json(value: object) -> object:
+    """``value`` (dicts, lists, tuples, scalars) with its non-finite floats as the strings of ``NON_FINITE``."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return "NaN" if math.isnan(value) else "Infinity" if value > 0 else "-Infinity"
+    if isinstance(value, dict):
+        return {key: to_strict_json(item) for key, item in value.items()}
+    if isinstance(value, list | tuple):
+        return [to_strict_json(item) for item in value]
+    return value
+
+
+def from_strict_json(value: object) -> object:
+    """``to_strict_json`` undone: the strings of ``NON_FINITE`` as floats again, wherever they are (no
+    name in a results document can be one); older files' bare tokens are floats once ``json.loads`` read them."""
+    if isinstance(value, str):
+        return NON_FINITE.get(value, value)
+    if isinstance(value, dict):
+        return {key: from_strict_json(item) for key, item in value.items()}
+    if isinstance(value, list):
+        return [from_strict_json(item) for item in value]
+    return value
 
 
 @dataclass(frozen=True)
@@ -122,7 +151,8 @@ class Results:
 
     @classmethod
     def from_json(cls, document: dict) -> Results:
-        """Results read back from a results.json document."""
+        """Results read back from a results.json document, as ``to_json`` writes it or as older files have it."""
+        document = from_strict_json(document)
         parameters = dict(document["config"])
         method_parameters = parameters.pop("method_parameters")
         return cls(
@@ -133,6 +163,7 @@ class Results:
         )
 
     def to_json(self) -> dict:
+        """The results.json document: strict JSON, non-finite numbers as strings (``to_strict_json``)."""
         config = self.config
         document = {
             "pairs": list(config.pairs),
@@ -146,7 +177,7 @@ class Results:
         }
         if config.protocol == "closed_loop":
             document["executed"] = self.executed
-        return document
+        return to_strict_json(document)
 
 
 def condition_samples(conditions: Sequence[float], length: int) -> list[int]:

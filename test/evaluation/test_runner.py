@@ -126,7 +126,7 @@ def test_the_paper_protocol_writes_results_and_figures(tmp_path, capsys):
         report.render_readme("<!-- results: results.json per-pair hdb_track ip -->\n<!-- /results -->", tmp_path)
     capsys.readouterr()
     for arguments, reason in (
-        (["--per-pair", "ip", "hdb_track"], "method 'hdb_track' was not run"),
+        (["--per-pair", "ip", "hdb_track"], "no results file holds both methods"),
         (["--pairs-target", "8"], "give --per-pair FIRST SECOND"),
     ):
         with pytest.raises(SystemExit):

@@ -9,7 +9,6 @@ the synthesised trajectory at each condition. One PNG per fold.
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 import matplotlib
@@ -17,6 +16,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
+from hdb_collab.core import strict_json  # noqa: E402
 from hdb_collab.core.methods import make_method  # noqa: E402
 from hdb_collab.core.metrics import arc_length_mse  # noqa: E402
 from hdb_collab.datasets import load_pair  # noqa: E402
@@ -85,7 +85,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--conditions", nargs="+", type=float, default=[5, 15, 25, 50, 75])
     parser.add_argument("--out", type=Path, default=Path("docs"))
     args = parser.parse_args(argv)
-    document = json.loads(args.results.read_text())
+    document = strict_json.loads(args.results.read_text())
     args.out.mkdir(parents=True, exist_ok=True)
     what = f"{args.method} MSE" + (f" minus {args.against}'s" if args.against else "")
     what += f" at {args.rank_at:g} %" if args.rank_at is not None else ""

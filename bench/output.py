@@ -2,22 +2,22 @@
 
 from __future__ import annotations
 
-import json
 import os
 import platform
 from pathlib import Path
 
 import numpy as np
 
+from hdb_collab.core import strict_json
 from hdb_collab.core.atomic import write_text_atomically
 
 RESULTS = Path(__file__).parent / "results"
 
 
 def write_json(path: Path, document: dict) -> None:
-    """``document`` as indented JSON at ``path``, its folder made if needed."""
+    """``document`` as indented strict JSON at ``path``, its folder made if needed."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    write_text_atomically(path, json.dumps(document, indent=2) + "\n")
+    write_text_atomically(path, strict_json.dumps(document, indent=2))
 
 
 def machine() -> dict[str, object]:

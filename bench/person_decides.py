@@ -8,7 +8,6 @@ records: those are reproduced by the commands), figures and ``tables.md`` to ``-
 from __future__ import annotations
 
 import argparse
-import json
 import shutil
 from pathlib import Path
 
@@ -18,6 +17,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402 - the backend is chosen first
 import numpy as np  # noqa: E402
 
+from hdb_collab.core import strict_json  # noqa: E402
 from hdb_collab.core.atomic import write_text_atomically  # noqa: E402
 from hdb_collab.evaluation.figures import save_figure  # noqa: E402
 from hdb_collab.evaluation.significance import SIGNIFICANCE, sign_flip_p_value  # noqa: E402
@@ -28,7 +28,7 @@ RUNS = {"coupled": ("",), "handover": ("families_", "all_")}
 
 
 def load(path: Path) -> dict:
-    return json.loads(path.read_text())
+    return strict_json.loads(path.read_text())
 
 
 def pair_folds(doc: dict, key: str) -> dict[str, dict[str, np.ndarray]]:
@@ -221,7 +221,7 @@ def main(argv: list[str] | None = None) -> int:
                     doc = load(folder / "results.json")
                     target = args.out / f"{bench}_{name}"
                     target.mkdir(exist_ok=True)
-                    write_text_atomically(target / "summary.json", json.dumps(rounded(compact(doc))) + "\n")
+                    write_text_atomically(target / "summary.json", strict_json.dumps(rounded(compact(doc))))
                     pair_figures = [p.name for p in folder.glob("fig4_handover*")] if timing == "recorded" else []
                     for figure in ("fig5_mse.png", "fig6_time.png", *pair_figures):
                         shutil.copy(folder / figure, target / figure)
@@ -239,7 +239,7 @@ def main(argv: list[str] | None = None) -> int:
         figure_executed(recorded, methods, args.out / f"{bench}_executed.png", f"{bench}: closed loop, recorded timing")
     for bench, scale, tolerance, unit in (("handover", 100.0, 0.03, "cm"), ("coupled", 1.0, 1.0, "units")):
         rows = load(args.results / bench / "goals.json")["rows"]
-        write_text_atomically(args.out / f"{bench}_goals.json", json.dumps(rounded(rows)) + "\n")
+        write_text_atomically(args.out / f"{bench}_goals.json", strict_json.dumps(rounded(rows)))
         tables.append(f"### {bench}: goal errors\n\n{goal_summary(rows, scale, tolerance, unit)}")
         figure_goals(rows, args.out / f"{bench}_goals.png", scale, tolerance, unit, f"{bench}: goal errors")
     write_text_atomically(args.out / "tables.md", "\n\n".join(tables) + "\n")

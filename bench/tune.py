@@ -12,12 +12,12 @@ from __future__ import annotations
 import argparse
 import functools
 import itertools
-import json
 import time
 from pathlib import Path
 
 import numpy as np
 
+from hdb_collab.core import strict_json
 from hdb_collab.core.atomic import write_text_atomically
 from hdb_collab.core.methods import make_method, method_arguments
 from hdb_collab.evaluation.runner import PROTOCOLS, EvaluationConfig, evaluate
@@ -170,7 +170,7 @@ def main(argv: list[str] | None = None) -> int:
     }
     args.out.mkdir(parents=True, exist_ok=True)
     path = args.out / f"tune_{args.grid}_{args.timing}_{args.protocol}.json"
-    write_text_atomically(path, json.dumps(document, indent=1) + "\n")
+    write_text_atomically(path, strict_json.dumps(document, indent=1))
     print(f"best {document['best']} -> {document['best_score']:.3f}; nested estimate {nested:.3f} -> {path}")
     return 0
 

@@ -21,7 +21,6 @@ shows. Recorded timing only: the handover instants are the generator's.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -29,6 +28,7 @@ from pathlib import Path
 import numpy as np
 from threadpoolctl import threadpool_limits
 
+from hdb_collab.core import strict_json
 from hdb_collab.core.atomic import made_folder, remove_empty, write_text_atomically
 from hdb_collab.core.demonstrations import Demonstration
 from hdb_collab.core.methods import METHODS
@@ -37,14 +37,7 @@ from hdb_collab.core.stop_signals import Interrupted, stop_on_signals
 from hdb_collab.datasets import load_pair
 from hdb_collab.datasets.handover import PREFIX, SPECS, HandoverConfig, HandoverDemo, generated
 from hdb_collab.evaluation.cli import check_run
-from hdb_collab.evaluation.runner import (
-    PROTOCOLS,
-    EvaluationConfig,
-    run_closed_loop,
-    run_in_workers,
-    run_paper,
-    to_strict_json,
-)
+from hdb_collab.evaluation.runner import PROTOCOLS, EvaluationConfig, run_closed_loop, run_in_workers, run_paper
 
 TOLERANCE = 0.03  # metres: the handover target's "within 3 cm"
 
@@ -194,9 +187,8 @@ def main(argv: list[str] | None = None) -> int:
             remove_empty(made)
             print(f"goals: interrupted by {stop.name}: nothing written", file=sys.stderr)
             return stop.exit_code
-        # strict JSON, as results.json: a diverged answer's NaN error as the string "NaN"
-        document = to_strict_json({"specs": args.specs, "methods": methods, "rows": rows})
-        write_text_atomically(args.out, json.dumps(document, indent=1, allow_nan=False) + "\n")
+        document = {"specs": args.specs, "methods": methods, "rows": rows}  # a diverged answer's error: "NaN"
+        write_text_atomically(args.out, strict_json.dumps(document, indent=1))
     print(goal_table(rows, args.scale, args.tolerance))
     return 0
 

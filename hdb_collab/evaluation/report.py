@@ -5,12 +5,12 @@ from __future__ import annotations
 import argparse
 import csv
 import io
-import json
 import re
 from pathlib import Path
 
 import numpy as np
 
+from hdb_collab.core import strict_json
 from hdb_collab.core.atomic import write_text_atomically
 from hdb_collab.evaluation.runner import Results
 from hdb_collab.evaluation.significance import SIGNIFICANCE, chance_lower_on, sign_flip_p_value
@@ -24,7 +24,7 @@ def write_results(results: Results, out: Path) -> tuple[Path, Path]:
     run) in ``out``."""
     out.mkdir(parents=True, exist_ok=True)
     json_path, csv_path = out / "results.json", out / "results.csv"
-    write_text_atomically(json_path, json.dumps(results.to_json(), indent=1, allow_nan=False) + "\n")
+    write_text_atomically(json_path, strict_json.dumps(results.to_json(), indent=1))
     table = io.StringIO(newline="")
     fields = RUN_FIELDS + (MULTI_FIELDS if results.config.multi else ())
     writer = csv.DictWriter(table, fieldnames=fields, lineterminator="\n")
@@ -170,7 +170,7 @@ def read_results(path: Path) -> Results:
     except OSError as error:
         raise ResultsFileError(f"{path}: cannot read it: {error.strerror or error}") from error
     try:
-        document = json.loads(text)
+        document = strict_json.loads(text)
     except ValueError as error:  # JSONDecodeError, or bytes that are not UTF-8
         raise ResultsFileError(f"{path}: not JSON ({error})") from error
     try:

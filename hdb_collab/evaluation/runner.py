@@ -17,7 +17,6 @@ current_joints, t_D, current_velocity)``, from the robot's whole state, timed to
 
 from __future__ import annotations
 
-import math
 import queue
 import signal
 import time
@@ -31,6 +30,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 from tqdm import tqdm
 
+from hdb_collab.core import strict_json
 from hdb_collab.core.demonstrations import Demonstration, first_repeated
 from hdb_collab.core.methods import METHODS, Method, Prediction
 from hdb_collab.core.metrics import arc_length_mse, time_aligned_mse
@@ -46,34 +46,6 @@ DEFAULT_METHODS: tuple[str, ...] = ("hdb", "ip", "mean")
 PROTOCOLS: tuple[str, ...] = ("paper", "closed_loop")
 
 MethodFactory = Callable[[], Method]
-
-# Strict JSON (RFC 8259, JavaScript's JSON.parse) has no infinite or NaN numbers; ``json.dumps`` wrote
-# them as these bare tokens, which a strict parser refuses. Written as strings, the same spelling,
-# Python's float() and JavaScript's Number() read them as those numbers again.
-NON_FINITE: dict[str, float] = {"Infinity": math.inf, "-Infinity": -math.inf, "NaN": math.nan}
-
-
-def to_strict_json(value: object) -> object:
-    """``value`` (dicts, lists, tuples, scalars) with its non-finite floats as the strings of ``NON_FINITE``."""
-    if isinstance(value, float) and not math.isfinite(value):
-        return "NaN" if math.isnan(value) else "Infinity" if value > 0 else "-Infinity"
-    if isinstance(value, dict):
-        return {key: to_strict_json(item) for key, item in value.items()}
-    if isinstance(value, list | tuple):
-        return [to_strict_json(item) for item in value]
-    return value
-
-
-def from_strict_json(value: object) -> object:
-    """``to_strict_json`` undone: the strings of ``NON_FINITE`` as floats again, wherever they are (no
-    name in a results document can be one); older files' bare tokens are floats once ``json.loads`` read them."""
-    if isinstance(value, str):
-        return NON_FINITE.get(value, value)
-    if isinstance(value, dict):
-        return {key: from_strict_json(item) for key, item in value.items()}
-    if isinstance(value, list):
-        return [from_strict_json(item) for item in value]
-    return value
 
 
 @dataclass(frozen=True)
@@ -152,7 +124,7 @@ class Results:
     @classmethod
     def from_json(cls, document: dict) -> Results:
         """Results read back from a results.json document, as ``to_json`` writes it or as older files have it."""
-        document = from_strict_json(document)
+        document = strict_json.decoded(document)
         parameters = dict(document["config"])
         method_parameters = parameters.pop("method_parameters")
         return cls(
@@ -163,7 +135,7 @@ class Results:
         )
 
     def to_json(self) -> dict:
-        """The results.json document: strict JSON, non-finite numbers as strings (``to_strict_json``)."""
+        """The results.json document: strict JSON, non-finite numbers as strings (``strict_json``)."""
         config = self.config
         document = {
             "pairs": list(config.pairs),
@@ -177,7 +149,7 @@ class Results:
         }
         if config.protocol == "closed_loop":
             document["executed"] = self.executed
-        return to_strict_json(document)
+        return strict_json.encoded(document)
 
 
 def condition_samples(conditions: Sequence[float], length: int) -> list[int]:

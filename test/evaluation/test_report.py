@@ -3,6 +3,8 @@ lack a method, and a ``--help`` that names every accepted ``--pairs`` form."""
 
 import json
 import math
+import subprocess
+from pathlib import Path
 
 import pytest
 
@@ -46,6 +48,16 @@ def test_an_infinite_hyper_parameter_is_written_as_strict_json_and_read_back_equ
     older.write_text(json.dumps(dict(document, config=parameters), indent=1))
     assert '"task_beam": Infinity,' in older.read_text()
     assert report.read_results(older) == results
+
+
+def test_every_json_file_of_the_repository_is_strict_json():
+    """The committed results and benchmark figures too (they had bare ``Infinity``: jq and JSON.parse)."""
+    root = Path(__file__).parents[2]
+    listed = subprocess.run(["git", "ls-files", "*.json"], cwd=root, capture_output=True, text=True, check=True)
+    files = listed.stdout.split()
+    assert len(files) > 20
+    for name in files:
+        strict_loads((root / name).read_text())
 
 
 def test_a_nan_goal_error_is_written_as_strict_json(tmp_path, monkeypatch, capsys):

@@ -43,8 +43,12 @@ def first_repeated(values: Iterable[object]) -> object | None:
 
 
 def checked_state(state: object, size: int, what: str) -> np.ndarray:
-    """``state`` as a finite float vector ``(size,)``, else ``ValueError`` naming ``what`` it is."""
-    array = np.asarray(state, dtype=float)
+    """``state`` as a finite float vector ``(size,)`` of its own, else ``ValueError`` naming ``what`` it is.
+
+    A copy: a method keeping the state (IP keeps every observation) must not keep a view of the
+    caller's array, which a caller refilling one buffer per sample changes under it.
+    """
+    array = np.array(state, dtype=float)
     if array.shape != (size,):
         raise ValueError(f"{what} has shape {array.shape}, expected ({size},)")
     if not np.all(np.isfinite(array)):
@@ -64,8 +68,14 @@ def checked_distance(standardised: np.ndarray, what: str) -> np.ndarray:
     return standardised
 
 
+# Beyond this magnitude a squared difference overflows (variances, distances): a demonstration that
+# large was accepted and its model failed later, in words that did not say why.
+MAX_MAGNITUDE = 1e150
+
+
 def _check_states(name: str, field: str, states: object, names: Sequence[str]) -> np.ndarray:
-    array = np.asarray(states, dtype=float)
+    """``states`` as a read-only float array of the demonstration's own (the caller's stays writable)."""
+    array = np.array(states, dtype=float)
     if array.ndim != 2:
         raise DemonstrationError(f"demonstration {name!r}: {field} must be 2-D (T, d), got shape {array.shape}")
     if array.shape[1] != 2 * len(names):
@@ -76,6 +86,12 @@ def _check_states(name: str, field: str, states: object, names: Sequence[str]) -
     if array.shape[0] < 2:
         raise DemonstrationError(f"demonstration {name!r}: {field} has {array.shape[0]} sample(s), needs at least 2")
     _check_finite(name, field, array)
+    if (largest := float(np.abs(array).max())) > MAX_MAGNITUDE:
+        row, col = np.unravel_index(int(np.abs(array).argmax()), array.shape)
+        raise DemonstrationError(
+            f"demonstration {name!r}: {field} has a value of magnitude {largest:.3g} (sample {row}, column "
+            f"{col}), above {MAX_MAGNITUDE:g}: its squared differences overflow"
+        )
     array.setflags(write=False)
     return array
 

@@ -229,6 +229,40 @@ def test_fitting_again_forgets_what_was_observed(name, demos):
     np.testing.assert_array_equal(answers[0], answers[1])
 
 
+@pytest.mark.parametrize("name", sorted(METHODS))
+def test_a_method_keeps_no_view_of_the_callers_state(name, demos):
+    """ip and ip_mixture kept a view of each observed array: a caller refilling one buffer per sample
+    left every stored observation equal to the last (on LASA-like data, a goal 0.14 off)."""
+    answers = []
+    for refill in (False, True):
+        method = make_method(name).fit(demos[:-1])
+        buffer = np.empty(demos[-1].human.shape[1])
+        for state in demos[-1].human[:60]:
+            buffer[:] = state
+            method.observe(buffer if refill else state.copy())
+        answers.append(method.predict(demos[-1].robot[59]).robot_path.points)
+    np.testing.assert_array_equal(answers[0], answers[1])
+
+
+def test_a_demonstration_keeps_arrays_of_its_own_and_leaves_the_callers_writable(demos):
+    human, robot = demos[0].human.copy(), demos[0].robot.copy()
+    demo = Demonstration("d", human, robot, demos[0].period, demos[0].human_axes, demos[0].joint_names)
+    human[0, 0] = 1e6  # the caller's array: still writable, and the demonstration's is not it
+    assert demo.human[0, 0] == demos[0].human[0, 0] and not demo.human.flags.writeable
+
+
+@pytest.mark.parametrize("magnitude", [1e151, -1e160])
+def test_a_demonstration_too_large_to_square_is_refused_by_name(magnitude, demos):
+    """Values above 1e154 were taken: the scaler's std was inf, the model written and then refused on
+    load, hdb_track's fit failed with 'attempt to get argmax of an empty sequence'."""
+    robot = demos[0].robot.copy()
+    robot[3, 2] = magnitude
+    with pytest.raises(
+        DemonstrationError, match=r"'d': robot states has a value of magnitude .* \(sample 3, column 2\), above 1e\+150"
+    ):
+        Demonstration("d", demos[0].human, robot, demos[0].period, demos[0].human_axes, demos[0].joint_names)
+
+
 def _edge_demos(seed: int, n_demos: int, kind: str, magnitude: int) -> list[Demonstration]:
     """A few short demonstrations of one kind, at ``10**magnitude`` units: smooth, noisy, motionless (each
     robot holding its own position), stepwise (many ties), or with samples repeated."""

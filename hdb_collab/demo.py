@@ -5,9 +5,11 @@ hdb_sim_robot start; hdb_replay plays the 7th demonstration's human poses (resta
 hdb_record records what the graph did. The robot starts at the true robot's first position and
 moves only as the trajectories make it. Writes ``demo.png`` (human input, predicted human paths,
 executed and true robot paths), ``demo.json`` (MSE, latency) and the run bag under ``--out``.
-The same run without ROS (``closed_loop``) gives the offline MSE it is compared with. The model
-and the recording go to a hidden folder in ``--out`` first and replace the previous run's only
-once the run has results: a failed run leaves the previous results as they were.
+The same run without ROS (``closed_loop``) gives the offline MSE it is compared with. The model,
+the recording, the figure and the JSON are made in a hidden folder in ``--out`` and replace the
+previous run's all together once written: a failed or interrupted run leaves the previous results
+as they were. SIGINT (Ctrl-C) or SIGTERM ends it at any point with one line, its nodes stopped,
+exit 130 or 143 (128 + the signal's number, as a shell reports a command the signal killed).
 """
 
 from __future__ import annotations
@@ -17,7 +19,8 @@ import json
 import re
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -35,6 +38,7 @@ from hdb_collab.core import HierarchicalDatabase, RecognitionConfig
 from hdb_collab.core.atomic import made_folder, write_text_atomically
 from hdb_collab.core.methods import METHODS
 from hdb_collab.core.metrics import arc_length_mse
+from hdb_collab.core.stop_signals import Interrupted, held_signals, stop_on_signals
 from hdb_collab.live.accounting import recogniser_counts, synthesiser_counts, unaccounted
 from hdb_collab.live.closed_loop import run_closed_loop
 from hdb_collab.live.conversions import NS
@@ -82,6 +86,7 @@ class LiveRun:
     db: HierarchicalDatabase
 
 
+@contextmanager
 def run_live(
     training: Sequence[Path],
     test_bag: Path,
@@ -94,11 +99,15 @@ def run_live(
     label: str = "",
     left_out: int = -1,
     timeout: float = 120.0,
-) -> LiveRun:
-    """Build from ``training`` bags, run the graph on ``test_bag``'s human, analyse the recording.
+) -> Iterator[tuple[LiveRun, Path]]:
+    """Build from ``training`` bags, run the graph on ``test_bag``'s human, analyse the recording;
+    yields the run and the hidden folder in ``out`` holding its model and recording, for the
+    caller's figure and summary.
 
-    Model and recording are made in a hidden folder in ``out`` and replace ``out/model.hdb`` and
-    the run bag ``out/run`` once analysed; a failure anywhere before leaves both as they were."""
+    Once the block ends, everything in that folder replaces what has its name in ``out``
+    (``model.hdb``, the run bag ``run``, the caller's files) all together: a stop signal waits until
+    the last is in place. A failure or a stop anywhere before leaves the previous run's as they were
+    (the figure written after the model and the bag were in place left a new bag beside an old figure)."""
     started = time.monotonic()
     out.mkdir(parents=True, exist_ok=True)
     truth = read_demonstration(test_bag, human_axes=tuple(human_axes))
@@ -193,9 +202,10 @@ def run_live(
             tasks_announced=run.tasks,
             seconds=time.monotonic() - started,
         )
-        put_in_place(recording, out / "run", replace=True)
-        put_in_place(model_path, out / "model.hdb", replace=True)
-    return LiveRun(result, run, truth, executed, offline.positions, db)
+        yield LiveRun(result, run, truth, executed, offline.positions, db), stage
+        with held_signals():
+            for made in sorted(stage.iterdir()):
+                put_in_place(made, out / made.name, replace=True)
 
 
 def run_pipeline(
@@ -215,7 +225,7 @@ def run_pipeline(
             f"left_out must index one of the {len(bags)} bags of {pair_bags} (0-{len(bags) - 1}), got {left_out}"
         )
     training = [b for i, b in enumerate(bags) if i != left_out]
-    live = run_live(
+    with run_live(
         training,
         bags[left_out],
         out,
@@ -225,9 +235,9 @@ def run_pipeline(
         label=pair_bags.name,
         left_out=left_out,
         timeout=timeout,
-    )
-    _figure(live, out / "demo.png")
-    write_text_atomically(out / "demo.json", json.dumps(asdict(live.result), indent=2) + "\n")
+    ) as (live, stage):
+        _figure(live, stage / "demo.png")
+        write_text_atomically(stage / "demo.json", json.dumps(asdict(live.result), indent=2) + "\n")
     return live.result, live.run
 
 
@@ -251,6 +261,17 @@ def process_failure(error: ProcessError) -> str:
     errors = [line for line in lines if _ERROR_LINE.search(line)]
     last = (errors or lines or [""])[-1]
     return f"{head.rstrip(':')}: {last}" if last else head.rstrip(":")
+
+
+def interrupted(prog: str, stop: Interrupted, out: Path) -> int:
+    """A demo ended by a stop signal: one line naming it, and its exit code. Its nodes are stopped
+    and its hidden folder removed by then; ``out`` holds the last finished run's results (``run_live``
+    puts a run's in place all at once)."""
+    print(
+        f"{prog}: interrupted by {stop.name}: the nodes are stopped, {out} keeps the last finished run's results",
+        file=sys.stderr,
+    )
+    return stop.exit_code
 
 
 def check_out(parser: argparse.ArgumentParser, out: Path) -> None:
@@ -354,6 +375,17 @@ def _figure(live: LiveRun, png: Path) -> None:
     save_figure(figure, png, dpi=110)
 
 
+def _print_summary(args: argparse.Namespace, result: PipelineResult) -> None:
+    print(f"{result.pair}, demonstration {result.left_out} replayed as {result.poses} poses, {method_label(result)}")
+    print("\n".join(accounting_lines(result)))
+    print(f"  executed robot path MSE {result.live_mse:.3f} (offline closed loop {result.offline_mse:.3f})")
+    print(
+        f"  pose-to-trajectory latency median {result.latency_median_ms:.1f} ms, p99 {result.latency_p99_ms:.1f} ms,"
+        f" max {result.latency_max_ms:.1f} ms"
+    )
+    print(f"wrote {args.out / 'demo.png'}, {args.out / 'demo.json'} and the run bag {args.out / 'run'}")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m hdb_collab.demo", description=__doc__.splitlines()[0])
     parser.add_argument("--bags", type=Path, default=Path("bags/GShape_JShape"), help="a pair's bag folder")
@@ -363,23 +395,20 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     check_method_arguments(parser, args)
     check_out(parser, args.out)
-    try:
-        with ros_domain() as domain:
-            result, _ = run_pipeline(
-                args.bags, args.left_out, args.out, domain, method=args.method, method_options=args.option
-            )
-    except (ValueError, BagError) as error:
-        parser.error(str(error))
-    except ProcessError as error:
-        parser.error(process_failure(error))
-    print(f"{result.pair}, demonstration {result.left_out} replayed as {result.poses} poses, {method_label(result)}")
-    print("\n".join(accounting_lines(result)))
-    print(f"  executed robot path MSE {result.live_mse:.3f} (offline closed loop {result.offline_mse:.3f})")
-    print(
-        f"  pose-to-trajectory latency median {result.latency_median_ms:.1f} ms, p99 {result.latency_p99_ms:.1f} ms,"
-        f" max {result.latency_max_ms:.1f} ms"
-    )
-    print(f"wrote {args.out / 'demo.png'}, {args.out / 'demo.json'} and the run bag {args.out / 'run'}")
+    with stop_on_signals() as requested:
+        try:
+            with requested.raising(Interrupted):  # the nodes are stopped and the hidden folder removed on the way out
+                with ros_domain() as domain:
+                    result, _ = run_pipeline(
+                        args.bags, args.left_out, args.out, domain, method=args.method, method_options=args.option
+                    )
+                _print_summary(args, result)
+        except (ValueError, BagError) as error:
+            parser.error(str(error))
+        except ProcessError as error:
+            parser.error(process_failure(error))
+        except Interrupted as stop:
+            return interrupted(parser.prog, stop, args.out)
     return 0
 
 

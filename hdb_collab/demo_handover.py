@@ -6,7 +6,9 @@ handover point nor its timing is in the database. The nodes run as in ``make dem
 (``demo.run_live``). Writes ``handover.png`` (3-D: hand path, predicted hand paths, the tool path
 by forward kinematics of the executed joints, the true tool path and handover point; and the
 joints over time), ``handover.json`` (MSE, latency, the tool's final distance to the handover
-point, live and offline) and the run bag under ``--out``.
+point, live and offline) and the run bag under ``--out``; a failed or interrupted run leaves the
+previous ones as they were. SIGINT (Ctrl-C) or SIGTERM ends it at any point with one line, its
+nodes stopped, exit 130 or 143.
 """
 
 from __future__ import annotations
@@ -22,13 +24,16 @@ import numpy as np
 
 from hdb_collab.bags import BagError, bag_folders, put_in_place, staging_folder, write_demonstration_bag
 from hdb_collab.core.atomic import write_text_atomically
+from hdb_collab.core.stop_signals import Interrupted, stop_on_signals
 from hdb_collab.datasets.handover import DEFAULT_SEED, FAMILIES, HUMAN_AXES, HandoverConfig, HandoverDemo, generate
 from hdb_collab.demo import (
     LiveRun,
+    PipelineResult,
     accounting_lines,
     add_method_arguments,
     check_method_arguments,
     check_out,
+    interrupted,
     method_label,
     process_failure,
     run_live,
@@ -137,7 +142,7 @@ def run_handover(
     with staging_folder(test_bag) as stage:
         write_demonstration_bag(stage / test_bag.name, demo.demonstration, START * NS)
         put_in_place(stage / test_bag.name, test_bag, replace=True)
-    live = run_live(
+    with run_live(
         training,
         test_bag,
         out,
@@ -146,18 +151,32 @@ def run_handover(
         method=method,
         method_options=method_options,
         label=f"handover:{family}",
-    )
-    errors = tool_errors(live, demo)
-    summary = {
-        **asdict(live.result),
-        **errors,
-        "seed": seed,
-        "handover_point": demo.handover_point.tolist(),
-        "training_bags": len(training),
-    }
-    _figure(live, demo, errors, out / "handover.png")
-    write_text_atomically(out / "handover.json", json.dumps(summary, indent=2) + "\n")
+    ) as (live, stage):
+        errors = tool_errors(live, demo)
+        summary = {
+            **asdict(live.result),
+            **errors,
+            "seed": seed,
+            "handover_point": demo.handover_point.tolist(),
+            "training_bags": len(training),
+        }
+        _figure(live, demo, errors, stage / "handover.png")
+        write_text_atomically(stage / "handover.json", json.dumps(summary, indent=2) + "\n")
     return live, summary
+
+
+def _print_summary(args: argparse.Namespace, result: PipelineResult, summary: dict) -> None:
+    print(f"unseen {args.family} handover (seed {args.seed}) replayed as {result.poses} poses, {method_label(result)}")
+    print("\n".join(accounting_lines(result)))
+    print(f"  executed joint MSE {result.live_mse:.4f} (offline closed loop {result.offline_mse:.4f})")
+    print(
+        f"  tool ends {100 * summary['live_final_tool_error_m']:.1f} cm from the handover point"
+        f" (offline {100 * summary['offline_final_tool_error_m']:.1f} cm)"
+    )
+    if result.tasks_announced:
+        print(f"  recognised task {result.tasks_announced[-1]!r} (announced on hdb/task: {result.tasks_announced})")
+    print(f"  pose-to-trajectory latency median {result.latency_median_ms:.1f} ms, p99 {result.latency_p99_ms:.1f} ms")
+    print(f"wrote {args.out / 'handover.png'}, {args.out / 'handover.json'} and the run bag {args.out / 'run'}")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -180,25 +199,20 @@ def main(argv: list[str] | None = None) -> int:
     except BagError as error:
         parser.error(f"--bags: {error}")
     check_out(parser, args.out)
-    try:
-        with ros_domain() as domain:
-            live, summary = run_handover(args.bags, args.family, args.method, args.out, domain, args.seed, args.option)
-    except (ValueError, BagError) as error:
-        parser.error(str(error))
-    except ProcessError as error:
-        parser.error(process_failure(error))
-    result = live.result
-    print(f"unseen {args.family} handover (seed {args.seed}) replayed as {result.poses} poses, {method_label(result)}")
-    print("\n".join(accounting_lines(result)))
-    print(f"  executed joint MSE {result.live_mse:.4f} (offline closed loop {result.offline_mse:.4f})")
-    print(
-        f"  tool ends {100 * summary['live_final_tool_error_m']:.1f} cm from the handover point"
-        f" (offline {100 * summary['offline_final_tool_error_m']:.1f} cm)"
-    )
-    if result.tasks_announced:
-        print(f"  recognised task {result.tasks_announced[-1]!r} (announced on hdb/task: {result.tasks_announced})")
-    print(f"  pose-to-trajectory latency median {result.latency_median_ms:.1f} ms, p99 {result.latency_p99_ms:.1f} ms")
-    print(f"wrote {args.out / 'handover.png'}, {args.out / 'handover.json'} and the run bag {args.out / 'run'}")
+    with stop_on_signals() as requested:
+        try:
+            with requested.raising(Interrupted):  # the nodes are stopped and the hidden folders removed on the way out
+                with ros_domain() as domain:
+                    live, summary = run_handover(
+                        args.bags, args.family, args.method, args.out, domain, args.seed, args.option
+                    )
+                _print_summary(args, live.result, summary)
+        except (ValueError, BagError) as error:
+            parser.error(str(error))
+        except ProcessError as error:
+            parser.error(process_failure(error))
+        except Interrupted as stop:
+            return interrupted(parser.prog, stop, args.out)
     return 0
 
 

@@ -1,17 +1,30 @@
-"""``make demo``'s command line and summary, without running the pipeline (test/nodes/test_pipeline.py runs it)."""
+"""``make demo``'s command line, summary and stop signals, without running the whole pipeline
+(test/nodes/test_pipeline.py runs it)."""
 
+import json
+import os
 import shutil
+import signal
+import subprocess
+import sys
+import time
+import uuid
+from collections.abc import Sequence
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
 from hdb_collab import demo
 from hdb_collab.bags import read_demonstration
+from hdb_collab.core.stop_signals import Interrupted, stop_on_signals
 from hdb_collab.datasets.handover import DEFAULT_SEED, HandoverConfig, generate, load_handover
 from hdb_collab.demo import PipelineResult, accounting_lines
+from hdb_collab.live import processes
 from hdb_collab.live.accounting import recogniser_counts, recogniser_line, synthesiser_counts, synthesiser_line
-from hdb_collab.live.processes import ProcessError
+from hdb_collab.live.processes import ProcessError, ProcessGroup
+from hdb_collab.live.recorded_run import RecordedRun
 
 
 def _result(method: str = "hdb", options: tuple[str, ...] = ()) -> PipelineResult:
@@ -207,3 +220,189 @@ def test_a_failed_demo_leaves_the_previous_results_untouched(failure, monkeypatc
     error = _usage_error(demo.main, ["--bags", str(bags), "--out", str(out), *argv], capsys)
     assert "Traceback" not in error and reason in error, error
     assert _contents(out) == previous  # and nothing else: no temporary folder either
+
+
+STOPS_ITS_PARENT = (  # a child that answers its SIGINT by sending its parent SIGTERM, then exits
+    "import os, signal\n"
+    "signal.signal(signal.SIGINT, lambda *_: (os.kill(os.getppid(), signal.SIGTERM), os._exit(0)))\n"
+    "print('ready', flush=True)\n"
+    "signal.pause()\n"
+)
+
+
+@pytest.mark.parametrize("when", ["starting", "stopping"])
+def test_a_stop_signal_as_children_start_or_stop_leaves_none_running(when, domain, monkeypatch, tmp_path):
+    """Raised in ``Popen`` after the fork, a stop left that child unknown to its group, running;
+    raised while ``close`` stopped one child, it left the others running."""
+    started: list[subprocess.Popen] = []
+
+    class SignalledAfterFork(subprocess.Popen):
+        def __init__(self, *arguments, **options) -> None:
+            super().__init__(*arguments, **options)
+            started.append(self)
+            signal.raise_signal(signal.SIGTERM)
+
+    try:
+        with stop_on_signals() as requested, pytest.raises(Interrupted):
+            with requested.raising(Interrupted), ProcessGroup(domain, tmp_path / "logs") as group:
+                if when == "starting":
+                    monkeypatch.setattr(processes.subprocess, "Popen", SignalledAfterFork)
+                    group.start("sleeper", ["sleep", "60"])
+                else:
+                    started.append(group.start("sleeper", ["sleep", "60"]))
+                    started.append(group.start("stopper", [sys.executable, "-c", STOPS_ITS_PARENT]))
+                    group.wait_for_log("stopper", "ready", 30)
+        assert [child.args for child in started if child.poll() is None] == []
+    finally:
+        for child in started:
+            child.kill()
+            child.wait()
+
+
+class _Nodes:
+    """A ``ProcessGroup`` without processes: the builder saves ``db``, the recorder leaves a bag folder."""
+
+    def __init__(self, logs: Path, db) -> None:
+        logs.mkdir(parents=True, exist_ok=True)
+        self.db = db
+
+    def __enter__(self) -> "_Nodes":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        return None
+
+    def run(self, name: str, command: list[str], timeout: float) -> int:
+        if name == "hdb_builder":
+            self.db.save(next(a.removeprefix("output:=") for a in command if a.startswith("output:=")))
+        return 0
+
+    def start(self, name: str, command: list[str]) -> None:
+        if name == "hdb_record":
+            Path(command[3]).mkdir()
+            (Path(command[3]) / "metadata.yaml").write_text("new bag")
+
+    def wait_for_log(self, *arguments: object) -> None:
+        return None
+
+    def stop(self, name: str) -> None:
+        return None
+
+    def alive(self, name: str) -> bool:
+        return True
+
+
+@pytest.mark.parametrize("step", ["drawing the figure", "putting the results in place"])
+def test_a_stop_signal_as_the_results_are_written_leaves_the_previous_or_all_the_new(
+    step, database, monkeypatch, capsys, tmp_path
+):
+    """The model and the bag were put in place before the figure and the JSON were written: a stop
+    meanwhile left a new bag beside the previous run's figure and summary. Here the nodes are stand-ins;
+    the run's analysis, its staging and putting in place are the demo's own."""
+    bags, out = REPO / "bags" / "GShape_JShape", tmp_path / "out"
+    truth = read_demonstration(bags / "demo_6")
+    none = np.zeros(0, dtype=np.int64)
+    recorded = RecordedRun(
+        truth.stamps, truth.stamps, truth.human, none, [], none, none, [], truth.stamps, truth.robot, []
+    )
+    monkeypatch.setattr(demo, "ProcessGroup", lambda domain, logs: _Nodes(logs, database))
+    monkeypatch.setattr(demo, "RecordedRun", SimpleNamespace(read=lambda bag, axes, joints: recorded))
+    monkeypatch.setattr(demo, "run_closed_loop", lambda *arguments: SimpleNamespace(positions=truth.robot))
+    counts = {recogniser_counts: _result().recogniser, synthesiser_counts: _result().synthesiser}
+    monkeypatch.setattr(demo, "_closing_counts", lambda read, log: counts[read])
+    monkeypatch.setattr(demo, "_wait_for_graph", lambda domain, timeout: None)
+    monkeypatch.setattr(demo, "SETTLE", 0.0)
+    monkeypatch.setattr(demo, "ros_domain", lambda: _Domain())
+    put_in_place = demo.put_in_place
+
+    def figure(live, png: Path) -> None:
+        if step == "drawing the figure":
+            signal.raise_signal(signal.SIGINT)
+        png.write_text("new png")
+
+    def first_put_in_place(*arguments, **options) -> None:
+        put_in_place(*arguments, **options)
+        monkeypatch.setattr(demo, "put_in_place", put_in_place)
+        os.kill(os.getpid(), signal.SIGINT)  # to the process, as Ctrl-C: any thread (numpy's) may take it
+
+    monkeypatch.setattr(demo, "_figure", figure)
+    if step == "putting the results in place":
+        monkeypatch.setattr(demo, "put_in_place", first_put_in_place)
+    out.mkdir()
+    previous = _previous_run(out)
+    with stop_on_signals():  # a signal the demo does not take is only recorded here: pytest's Ctrl-C it is not
+        code = demo.main(["--bags", str(bags), "--out", str(out)])
+    err = capsys.readouterr().err
+    assert code == 130 and err == f"{INTERRUPTED.format('demo', 'SIGINT', out)}\n", (code, err)
+    assert not [p.name for p in out.iterdir() if p.name.startswith(".")]
+    if step == "drawing the figure":
+        assert _contents(out) == previous
+    else:  # the signal waits until all the new results are in place
+        new = {name: (out / name).read_bytes() for name in previous}
+        assert (new["demo.png"], new["run/metadata.yaml"]) == (b"new png", b"new bag")
+        assert json.loads(new["demo.json"])["pair"] == "GShape_JShape"
+        assert demo.HierarchicalDatabase.load(out / "model.hdb").joint_names == database.joint_names
+
+
+INTERRUPTED = (
+    "python -m hdb_collab.{}: interrupted by {}: the nodes are stopped, {} keeps the last finished run's results"
+)
+
+
+def _processes_marked(marker: str) -> dict[int, str]:
+    """The living processes whose environment holds ``marker`` (a demo and its children), with their command."""
+    found = {}
+    for pid in filter(str.isdigit, os.listdir("/proc")):
+        try:
+            if marker.encode() in Path(f"/proc/{pid}/environ").read_bytes():
+                found[int(pid)] = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
+        except OSError:  # gone meanwhile
+            pass
+    return found
+
+
+def interrupt_demo(module: str, out: Path, signum: int, whole_group: bool, nodes: Sequence[str]) -> tuple[int, str]:
+    """Run ``python -m hdb_collab.<module> --out <out>`` until its ``nodes`` (``hdb_collab.nodes`` modules)
+    run, then send ``signum`` to its whole process group (a terminal's Ctrl-C) or to it alone. Returns its
+    exit code and stderr, once it has ended; asserts that none of its node processes outlived it."""
+    token = uuid.uuid4().hex
+    marker = f"HDB_DEMO_TEST={token}"  # in the environment of the demo and of every child it starts
+    process = subprocess.Popen(
+        [sys.executable, "-m", f"hdb_collab.{module}", "--out", str(out)],
+        cwd=REPO,
+        env={**os.environ, "HDB_DEMO_TEST": token},
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        start_new_session=True,
+    )
+    try:
+        deadline = time.monotonic() + 120
+        while not all(
+            any(f"hdb_collab.nodes.{node} " in c for c in _processes_marked(marker).values()) for node in nodes
+        ):
+            if process.poll() is not None or time.monotonic() > deadline:
+                process.kill()
+                pytest.fail(f"{module}: not all of {nodes} ran:\n{process.communicate()[1].decode()}")
+            time.sleep(0.02)
+        (os.killpg if whole_group else os.kill)(process.pid, signum)
+        _, err = process.communicate(timeout=60)
+        left = _processes_marked(marker)
+        assert left == {}, f"processes outlived the demo: {left}"
+    finally:
+        for pid in _processes_marked(marker):
+            os.kill(pid, signal.SIGKILL)
+        process.kill()
+        process.wait()
+    return process.returncode, err.decode()
+
+
+def test_ctrl_c_ends_the_demo_in_one_line_its_nodes_stopped_and_the_previous_results_kept(tmp_path):
+    """Ctrl-C once the nodes ran was a KeyboardInterrupt traceback (exit -2, as Python re-raises it);
+    SIGTERM (test_demo_handover.py) killed the demo at once and left its nodes running."""
+    out = tmp_path / "out"
+    out.mkdir()
+    previous = _previous_run(out)
+    code, err = interrupt_demo("demo", out, signal.SIGINT, True, ("recogniser", "synthesiser", "sim_robot", "record"))
+    assert code == 130 and err == f"{INTERRUPTED.format('demo', 'SIGINT', out)}\n", (code, err)
+    assert _contents(out) == previous  # and nothing else: no hidden staging folder either
+    assert not [p for p in out.rglob(".*")]

@@ -1,8 +1,9 @@
-"""``make demo-handover``'s unseen bag and command line, without running the pipeline
-(test/nodes/test_handover_pipeline.py runs it)."""
+"""``make demo-handover``'s unseen bag, command line and stop signals, without running the whole
+pipeline (test/nodes/test_handover_pipeline.py runs it)."""
 
 from __future__ import annotations
 
+import signal
 from pathlib import Path
 
 import numpy as np
@@ -11,6 +12,7 @@ import pytest
 from hdb_collab import demo_handover
 from hdb_collab.bags import read_demonstration
 from hdb_collab.live.processes import ProcessError
+from test.test_demo import INTERRUPTED, interrupt_demo
 
 REPO = Path(__file__).parents[1]
 HANDOVER = REPO / "bags" / "handover"
@@ -135,3 +137,17 @@ def test_a_node_that_fails_is_one_line_naming_it_and_its_last_error(monkeypatch,
     monkeypatch.setattr(demo_handover, "ros_domain", _Domain)
     line = _usage_error(["--bags", str(HANDOVER), "--out", str(tmp_path)], capsys)
     assert line.endswith("error: hdb_builder exited with 1: hdb_collab.bags.BagError: no demonstration bags given")
+
+
+def test_sigterm_while_building_ends_the_handover_demo_in_one_line_and_stops_the_builder(tmp_path):
+    """SIGTERM killed the demo at once (exit -15): its builder ran on, its hidden folder stayed in --out."""
+    out = tmp_path / "out"
+    previous = {"handover.json": '{"live_mse": 1.0}\n', "handover.png": "png", "model.hdb": "model"}
+    previous["run/metadata.yaml"] = "bag"
+    for name, text in previous.items():
+        (out / name).parent.mkdir(parents=True, exist_ok=True)
+        (out / name).write_text(text)
+    code, err = interrupt_demo("demo_handover", out, signal.SIGTERM, False, ("builder",))
+    assert code == 143 and err == f"{INTERRUPTED.format('demo_handover', 'SIGTERM', out)}\n", (code, err)
+    assert {name: (out / name).read_text() for name in previous} == previous
+    assert not [p for p in out.rglob(".*")]  # no hidden staging folder, of the model or of the unseen bag

@@ -117,10 +117,18 @@ def stop_on_signals() -> Iterator[StopRequest]:
 
 @contextmanager
 def held_signals() -> Iterator[None]:
-    """SIGINT and SIGTERM held back for the block, in this thread and the processes it forks
-    meanwhile (which inherit the mask); one sent meanwhile is delivered after it."""
-    held = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
+    """SIGINT and SIGTERM only recorded over the block, and the first sent again after it, to the
+    handlers before: for a step a stop must not cut in two (``StopRequest.raising`` raises wherever
+    the main thread is).
+
+    Not a signal mask: blocking them in this thread held nothing once numpy's OpenBLAS threads ran,
+    since one sent to the process (Ctrl-C, ``kill``) is taken by another thread and its Python
+    handler runs in the main thread all the same; and a child started meanwhile kept the blocked
+    mask across exec.
+    """
     try:
-        yield
+        with stop_on_signals() as deferred:
+            yield
     finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, held)
+        if deferred.is_set():  # the handlers before are back: theirs to act on it
+            signal.raise_signal(deferred.signum)

@@ -34,7 +34,7 @@ from hdb_collab.core import strict_json
 from hdb_collab.core.demonstrations import Demonstration, first_repeated
 from hdb_collab.core.methods import METHODS, Method, Prediction
 from hdb_collab.core.metrics import arc_length_mse, time_aligned_mse
-from hdb_collab.core.stop_signals import STOP_SIGNALS, held_signals
+from hdb_collab.core.stop_signals import held_signals
 from hdb_collab.core.stream import HumanStream
 from hdb_collab.core.synthesis import synthesise
 from hdb_collab.core.trajectory import Trajectory
@@ -445,10 +445,9 @@ def run_in_workers(
 
 def _start_worker() -> None:
     """A worker's stop signals: SIGINT ignored (the parent acts on it), SIGTERM ends it (the default,
-    not the parent's handler a fork inherits), then unblocked."""
+    not the parent's handler a fork inherits)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
-    signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)
 
 
 def _abandon(pool: ProcessPoolExecutor) -> None:

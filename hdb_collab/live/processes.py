@@ -17,6 +17,8 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
+from hdb_collab.core.stop_signals import held_signals
+
 ROS_ENVIRONMENT = {
     "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
     "FASTDDS_BUILTIN_TRANSPORTS": "UDPv4",
@@ -97,10 +99,12 @@ class ProcessGroup:
         return "\n".join(path.read_text(errors="replace").splitlines()[-lines:]) if path.exists() else ""
 
     def start(self, name: str, command: list[str], environment: dict[str, str] | None = None) -> subprocess.Popen:
+        """Start a child; a stop signal meanwhile waits until it is among ``children``: raised inside
+        ``Popen`` after the fork, it left a child nobody stopped."""
         if name in self.children and self.children[name].poll() is None:
             raise ProcessError(f"{name} is already running")
-        with open(self.log_path(name), "w") as log:
-            child = subprocess.Popen(
+        with held_signals(), open(self.log_path(name), "w") as log:
+            self.children[name] = subprocess.Popen(
                 command,
                 stdout=log,
                 stderr=subprocess.STDOUT,
@@ -108,8 +112,7 @@ class ProcessGroup:
                 env={**self.environment, **(environment or {})},
                 start_new_session=True,
             )
-        self.children[name] = child
-        return child
+        return self.children[name]
 
     def wait(self, name: str, timeout: float) -> int:
         """Wait for a child to exit; raises ``ProcessError`` if it fails or overruns."""
@@ -159,5 +162,8 @@ class ProcessGroup:
         return child.poll()
 
     def close(self) -> None:
-        for name in reversed(list(self.children)):
-            self.stop(name)
+        """Stop every child, the last started first; a stop signal meanwhile waits until all are:
+        raised while one was being stopped, it left the rest running."""
+        with held_signals():
+            for name in reversed(list(self.children)):
+                self.stop(name)

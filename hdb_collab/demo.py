@@ -35,7 +35,7 @@ from hdb_collab.bags import (
     staging_folder,
 )
 from hdb_collab.core import HierarchicalDatabase, RecognitionConfig
-from hdb_collab.core.atomic import made_folder, write_text_atomically
+from hdb_collab.core.atomic import made_folder, remove_empty, write_text_atomically
 from hdb_collab.core.methods import METHODS
 from hdb_collab.core.metrics import arc_length_mse
 from hdb_collab.core.stop_signals import Interrupted, held_signals, stop_on_signals
@@ -48,6 +48,7 @@ from hdb_collab.live.recognition import LiveModel, check_method_options, expecte
 from hdb_collab.live.recorded_run import TOPICS, RecordedRun
 
 SETTLE = 2.0  # seconds the robot is given after the last pose to finish its last trajectory
+BAGS = Path("bags/GShape_JShape")  # the committed pair, from the repository's root
 
 
 @dataclass
@@ -274,12 +275,19 @@ def interrupted(prog: str, stop: Interrupted, out: Path) -> int:
     return stop.exit_code
 
 
-def check_out(parser: argparse.ArgumentParser, out: Path) -> None:
-    """A usage error unless ``out`` is a folder this process can write in (made if missing), before anything runs."""
+@contextmanager
+def prepared_out(parser: argparse.ArgumentParser, out: Path) -> Iterator[None]:
+    """A usage error unless ``out`` is a folder this process can write in (made if missing), before
+    anything runs; the folders made are taken away again if the run leaves them empty (a usage
+    error found later, a failure, a stop: a bad ``--left-out`` left an empty ``--out``)."""
     try:
-        made_folder(out)
+        made = made_folder(out)
     except ValueError as error:
         parser.error(f"--out {out}: {error}")
+    try:
+        yield
+    finally:
+        remove_empty(made)
 
 
 def add_method_arguments(parser: argparse.ArgumentParser, default: str, note: str) -> None:
@@ -388,14 +396,17 @@ def _print_summary(args: argparse.Namespace, result: PipelineResult) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m hdb_collab.demo", description=__doc__.splitlines()[0])
-    parser.add_argument("--bags", type=Path, default=Path("bags/GShape_JShape"), help="a pair's bag folder")
+    parser.add_argument(
+        "--bags", type=Path, default=BAGS, help=f"a pair's bag folder (default: {BAGS}, from the repository's root)"
+    )
     parser.add_argument("--left-out", type=int, default=6, help="index of the demonstration to replay")
     add_method_arguments(parser, "hdb", "hdb: the paper's")
     parser.add_argument("--out", type=Path, default=Path("results/demo"))
     args = parser.parse_args(argv)
     check_method_arguments(parser, args)
-    check_out(parser, args.out)
-    with stop_on_signals() as requested:
+    if args.bags == BAGS and not BAGS.exists():
+        parser.error(f"--bags: there is no {BAGS} here: run from the repository's root or give --bags")
+    with prepared_out(parser, args.out), stop_on_signals() as requested:
         try:
             with requested.raising(Interrupted):  # the nodes are stopped and the hidden folder removed on the way out
                 with ros_domain() as domain:

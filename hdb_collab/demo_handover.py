@@ -32,9 +32,9 @@ from hdb_collab.demo import (
     accounting_lines,
     add_method_arguments,
     check_method_arguments,
-    check_out,
     interrupted,
     method_label,
+    prepared_out,
     process_failure,
     run_live,
 )
@@ -198,8 +198,7 @@ def main(argv: list[str] | None = None) -> int:
         bag_folders([args.bags])
     except BagError as error:
         parser.error(f"--bags: {error}")
-    check_out(parser, args.out)
-    with stop_on_signals() as requested:
+    with prepared_out(parser, args.out), stop_on_signals() as requested:
         try:
             with requested.raising(Interrupted):  # the nodes are stopped and the hidden folders removed on the way out
                 with ros_domain() as domain:

@@ -102,6 +102,20 @@ def test_the_demo_refuses_an_unusable_command_line_before_it_builds_anything(cap
     assert not any(tmp_path.iterdir())
 
 
+def test_a_usage_error_found_once_out_is_made_leaves_no_out_behind(capsys, tmp_path):
+    """A bad ``--left-out`` is found once ``--out`` is made: it left an empty ``--out`` (and the folders above)."""
+    out = tmp_path / "new" / "demo"
+    assert "got 7" in _usage_error(demo.main, ["--left-out", "7", "--out", str(out)], capsys)
+    assert not any(tmp_path.iterdir())
+
+
+def test_the_demo_run_from_elsewhere_says_where_its_bags_are(monkeypatch, capsys, tmp_path):
+    monkeypatch.chdir(tmp_path)
+    error = _usage_error(demo.main, ["--out", "out"], capsys)
+    assert "--bags: there is no bags/GShape_JShape here: run from the repository's root or give --bags" in error
+    assert not any(tmp_path.iterdir())
+
+
 def test_the_handover_demo_refuses_unusable_options_before_it_builds_anything(capsys, tmp_path):
     from hdb_collab import demo_handover
 

@@ -6,7 +6,6 @@ human (Cartesian axes) and for the robot (joints) alike.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
@@ -56,14 +55,21 @@ def checked_state(state: object, size: int, what: str) -> np.ndarray:
     return array
 
 
+# A squared distance a method may take: sums of up to 1e8 of them (IP's time warping adds one per
+# observed sample and phase) stay finite.
+MAX_SQUARED_DISTANCE = 1e300
+
+
 def checked_distance(standardised: np.ndarray, what: str) -> np.ndarray:
-    """``standardised`` unless its squared norm overflows, else ``ValueError`` naming ``what``.
+    """``standardised`` unless its squared norm is over ``MAX_SQUARED_DISTANCE``, else ``ValueError``
+    naming ``what``.
 
     A state some 1e154 standard deviations from the data is finite, but no squared distance to it
-    is: every distance would be inf, and the methods' beliefs NaN.
+    is: every distance would be inf, and the methods' beliefs NaN. Somewhat nearer, IP's warping
+    costs overflowed all the same (4e153 away: a phase of 0, and a ZeroDivisionError at every answer).
     """
     # Python floats overflow to inf without a warning; np.errstate would cost ten times as much per sample.
-    if not math.isfinite(sum(value * value for value in standardised.tolist())):
+    if not sum(value * value for value in standardised.tolist()) <= MAX_SQUARED_DISTANCE:
         raise ValueError(f"{what} is too far from the demonstrations to compare (its squared distance overflows)")
     return standardised
 

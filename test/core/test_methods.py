@@ -200,17 +200,19 @@ def test_every_method_used_before_fit_says_so(name, demos):
         method.predict(demos[0].robot[0])
 
 
+@pytest.mark.parametrize("far", [np.full(4, 1e155), np.array([4e153, 0.0, 0.0, 0.0])])
 @pytest.mark.parametrize("name", ["hdb", "hdb_track", "ip", "ip_mixture"])
-def test_a_human_state_too_far_to_compare_is_refused_and_the_state_kept(name, demos):
+def test_a_human_state_too_far_to_compare_is_refused_and_the_state_kept(name, far, demos):
     """Finite, but its squared distance to everything overflows: hdb answered 'no allowed node sequence',
-    hdb_track lost every alignment state (IndexError from then on) and ip divided by a phase of 0."""
+    hdb_track lost every alignment state (IndexError from then on) and ip divided by a phase of 0; a
+    little nearer (4e153), ip's warping costs still overflowed, to the same ZeroDivisionError."""
     method = make_method(name).fit(demos[:-1])
     test = demos[-1]
     for state in test.human[:40]:
         method.observe(state)
     before = method.predict(test.robot[39]).robot_path.points
     with pytest.raises(ValueError, match="human state is too far from the demonstrations to compare"):
-        method.observe(np.full(4, 1e155))
+        method.observe(far)
     np.testing.assert_array_equal(method.predict(test.robot[39]).robot_path.points, before)
 
 

@@ -53,7 +53,7 @@ def test_inconsistent_sets_are_refused_naming_the_demo():
 
 def test_demonstration_arrays_are_read_only():
     demo = make()
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="read-only"):
         demo.human[0, 0] = 1.0
 
 

@@ -142,9 +142,9 @@ def test_synthesis_refuses_bad_input():
         synthesise(path, np.zeros(2), 0.01, current_velocity=np.array([np.nan, 0.0]))
     with pytest.raises(ValueError, match=r"current joint velocity vector has shape \(3,\)"):
         synthesise(path, np.zeros(2), 0.01, current_velocity=np.zeros(3))
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="times must start at 0 and rise strictly"):
         TimedPath(times=[0.0, 0.0], points=[[0.0], [1.0]], duration=1.0)
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="n_basis must be at least 1, got 0"):
         DMPConfig(n_basis=0)
 
 

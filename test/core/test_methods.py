@@ -19,7 +19,7 @@ def test_hdb_method_answers_with_the_recognised_robot_path(database, demos):
     np.testing.assert_array_equal(prediction.robot_path.points, result.robot_path.points)
     np.testing.assert_array_equal(prediction.human_path, result.human_path_states[:, 0::2])
     method.reset()
-    with pytest.raises(RuntimeError):
+    with pytest.raises(RuntimeError, match="no human state observed yet"):
         method.predict(demos[2].robot[0])
 
 

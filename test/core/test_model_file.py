@@ -143,8 +143,13 @@ def test_a_model_file_the_user_may_not_read_is_named_as_such(saved):
             read(saved)
 
 
-def test_the_sha_of_a_model_is_that_of_its_bytes(saved):
-    assert model_file.model_sha256(saved) == model_file.file_sha256(saved)
+def test_the_sha_of_a_model_is_that_of_its_bytes(saved, tmp_path):
+    """Both read in blocks of ``BLOCK`` bytes: a file of two and a half blocks checks the last, partial one."""
+    large = tmp_path / "large.hdb"
+    large.write_bytes(np.random.default_rng(0).bytes(5 * model_file.BLOCK // 2))
+    for path in (saved, large):
+        expected = hashlib.sha256(path.read_bytes()).hexdigest()
+        assert model_file.model_sha256(path) == expected and model_file.file_sha256(path) == expected
 
 
 def counting_stop(after: int | None):

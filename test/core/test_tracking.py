@@ -171,7 +171,7 @@ def test_a_setting_that_is_not_finite_is_refused(field, value):
     ],
 )
 def test_a_beam_or_noise_level_that_is_nan_is_refused(setting):
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match=r"^(beams must be positive|invalid conditioning parameters)"):
         TrackingConfig(**setting)
 
 

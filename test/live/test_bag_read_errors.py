@@ -2,6 +2,7 @@
 or read an MCAP file or ``metadata.yaml`` was "truncated or corrupt", or rosbags' words (a YAML
 error over eight lines, "Some database files are missing: [...]", "File ... seems to be empty.")."""
 
+import errno
 import os
 from pathlib import Path
 
@@ -122,6 +123,22 @@ def test_a_file_the_user_may_not_read_is_named_as_such(bag, unreadable, name):
     readers = (*READERS, bags.check_mcap_crcs) if name.endswith(".mcap") else READERS
     said = refusals(bag, readers)
     assert said == dict.fromkeys(said, f"bag {bag}: cannot read {name}: permission denied")
+
+
+@pytest.mark.parametrize("code", [errno.EACCES, errno.EIO])
+def test_a_file_the_system_refuses_to_read_is_named_with_its_reason_also_as_root(bag, monkeypatch, code):
+    """The permission tests above skip as root, who reads anyway: the system's refusal injected at
+    our opener (which the builder's reading and the CRC check go through) is said in its words."""
+    real_open = open
+
+    def refusing_open(path, *args, **kwargs):
+        if Path(path) == bag / "bag.mcap":
+            raise OSError(code, os.strerror(code), str(path))
+        return real_open(path, *args, **kwargs)
+
+    monkeypatch.setattr(bags, "open", refusing_open, raising=False)
+    said = refusals(bag, (bags.read_demonstration, bags.check_mcap_crcs))
+    assert said == dict.fromkeys(said, f"bag {bag}: cannot read bag.mcap: {os.strerror(code).lower()}")
 
 
 def test_a_bag_folder_the_user_may_not_look_into_is_a_bad_bag_not_a_traceback(bag, unreadable):

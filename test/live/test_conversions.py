@@ -29,7 +29,7 @@ def test_pose_positions_are_read_along_the_axes():
     np.testing.assert_array_equal(pose_position(pose, ("y", "x")), [2.0, 1.0])
     with pytest.raises(ConversionError, match="distinct names"):
         check_axes(["x", "w"])
-    with pytest.raises(ConversionError):
+    with pytest.raises(ConversionError, match="'x' twice"):
         check_axes(["x", "x"])
 
 

@@ -23,12 +23,17 @@ def test_answers_added_from_a_worker_thread_while_diagnostics_read_them_are_all_
     times = StageTimes(("in_node",), capacity=10_000)
 
     def add():
-        for _ in range(5000):
-            times.add(in_node=0.001)
+        for k in range(5001):
+            times.add(in_node=k * 1e-6)  # k microseconds: every answer distinct, a lost one moves the figures
 
     worker = threading.Thread(target=add)
     worker.start()
     while worker.is_alive():
         times.summary()
     worker.join()
-    assert float(times.summary()["in_node_ms_max"]) == 1.0
+    summary = times.summary()  # of 0, 1, ..., 5000 us: median 2500, 99th percentile 4950, max 5000
+    assert (summary["in_node_ms_median"], summary["in_node_ms_p99"], summary["in_node_ms_max"]) == (
+        "2.500",
+        "4.950",
+        "5.000",
+    )

@@ -121,7 +121,8 @@ def test_a_trajectory_held_until_later_ends_then_at_rest_on_its_goal_and_stays_s
     np.testing.assert_array_equal(held.positions[: len(trajectory.times)], trajectory.positions)
     try:
         safe = make_safe(held, NAMES, current, config)
-    except UnsafeTrajectory:
+    except UnsafeTrajectory as error:
+        assert not (config.mode == "clamp" and inside), f"clamp refused a held start inside the limits: {error}"
         return
     assert_safe(safe, current, config)
     assert safe.times[-1] >= held.times[-1]  # time scaling only ever ends later

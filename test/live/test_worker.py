@@ -344,7 +344,7 @@ def test_the_cost_scale_skips_windows_the_method_refuses(database, demos):
 
     class RefusesEveryOther:
         def __init__(self, method):
-            self.method, self.calls = method, 0
+            self.method, self.calls, self.costs = method, 0, []
 
         def __getattr__(self, name):
             return getattr(self.method, name)
@@ -353,9 +353,13 @@ def test_the_cost_scale_skips_windows_the_method_refuses(database, demos):
             self.calls += 1
             if self.calls % 2:
                 raise ValueError("exhaustive search over too many sequences")
-            return self.method.predict(robot_state)
+            prediction = self.method.predict(robot_state)
+            self.costs.append(prediction.cost)
+            return prediction
 
     refusing = replace(model, method=RefusesEveryOther(model.method))
     scale = refusing.calibrate(database.demonstrations())
-    assert np.isfinite(scale) and scale > 0
-    assert 0.5 < scale / model.cost_scale < 2.0
+    answered = refusing.method.costs
+    assert refusing.method.calls > 100 and len(answered) == refusing.method.calls // 2
+    # The answered windows' cost per state, not the fallback of no evidence (1.0, within 2 x here).
+    assert scale == pytest.approx(np.percentile(np.array(answered) / model.window, 99), rel=1e-12) and scale != 1.0

@@ -184,7 +184,7 @@ def test_a_good_announcement_is_used_and_bad_ones_after_it_keep_it(rig, bad_mode
     group, driver = rig
     driver.announce(str(gshape.model))
     wait_for_log(group, "hdb_recogniser", f"using model {gshape.model}")
-    sha = file_sha256(gshape.model)
+    sha, changed = file_sha256(gshape.model), 0
     for kind, (path, pattern) in bad_models.items():
         line = announce_and_expect_refusal(group, driver, path, pattern)
         assert f"keeping {gshape.model}" in line, line
@@ -195,11 +195,12 @@ def test_a_good_announcement_is_used_and_bad_ones_after_it_keep_it(rig, bad_mode
             10,
             f"answers from the kept model after the {kind} announcement",
         )
-        values = driver.status_values("hdb_recogniser", since)
-        assert values.get("model_sha256", sha) == sha
+        # A status sent after the answers: an empty one (none yet) had passed for the model kept.
+        _, values = driver.wait_for_status("hdb_recogniser", lambda v: "model_sha256" in v, since, what="diagnostics")
+        changed += values["model_sha256"] != sha
         tally.bad_input(f"model file: {kind} (model in use kept)")
-    assert file_sha256(gshape.model) == sha
-    tally.lost("the model in use changed by a refused announcement", 0)
+    tally.lost("the model in use changed by a refused announcement", changed)
+    assert changed == 0
 
 
 def test_a_model_path_that_is_no_regular_file_is_refused_at_start_and_at_runtime(bad_models, gshape, tmp_path, tally):

@@ -49,14 +49,15 @@ def parser() -> argparse.ArgumentParser:
         type=_percent,
         default=list(DEFAULT_CONDITIONS),
         metavar="PERCENT",
-        help="observed percentages of the left-out human demonstration",
+        help="observed percentages of the left-out human demonstration (default: "
+        f"{' '.join(map(str, DEFAULT_CONDITIONS))})",
     )
     p.add_argument(
         "--methods",
         nargs="+",
         default=list(DEFAULT_METHODS),
         metavar="NAME",
-        help=f"registered methods ({', '.join(sorted(METHODS))}) or 'all'",
+        help=f"registered methods ({', '.join(sorted(METHODS))}) or 'all' (default: {' '.join(DEFAULT_METHODS)})",
     )
     p.add_argument(
         "--out",
@@ -65,11 +66,20 @@ def parser() -> argparse.ArgumentParser:
         metavar="FOLDER",
         help="folder for results.json, results.csv and the figures (default: %(default)s, in the current folder)",
     )
-    p.add_argument("--jobs", type=int, default=1, help="folds evaluated in parallel processes")
-    p.add_argument("--timing", choices=TIMINGS, default="recorded")
-    p.add_argument("--protocol", choices=PROTOCOLS, default="paper")
+    p.add_argument("--jobs", type=int, default=1, help="folds evaluated in parallel processes (default: %(default)s)")
+    p.add_argument("--timing", choices=TIMINGS, default="recorded", help="the pairs' timing (default: %(default)s)")
     p.add_argument(
-        "--update-every", type=int, default=10, metavar="N", help="closed loop: the method answers every N samples"
+        "--protocol",
+        choices=PROTOCOLS,
+        default="paper",
+        help="paper: the robot at the reference's state; closed_loop: where its answers took it (default: %(default)s)",
+    )
+    p.add_argument(
+        "--update-every",
+        type=int,
+        default=10,
+        metavar="N",
+        help="closed loop: the method answers every N samples (default: %(default)s)",
     )
     p.add_argument(
         "--option",

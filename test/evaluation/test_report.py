@@ -104,3 +104,5 @@ def test_the_help_names_every_form_of_pairs_and_the_default_out(capsys):
     for form in [*forms, *(family.name for family in FAMILIES)]:
         assert form in pairs, form
     assert "(default: results, in the current folder)" in text
+    for default in ("5 10 15 20 25 35 50 75 90", "hdb ip mean", "1", "recorded", "paper", "10"):
+        assert f"(default: {default})" in options, default

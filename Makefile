@@ -24,11 +24,12 @@ $(VENV)/.installed: requirements.txt constraints.txt setup.py
 test: $(VENV)/.installed
 	$(PY) -m pytest
 
+# Through hdb_collab.entry: a Ctrl-C while the demo imports (a second or two) is one line, not a traceback.
 demo: $(VENV)/.installed
-	$(PY) -m hdb_collab.demo
+	$(PY) -m hdb_collab.entry hdb_collab.demo
 
 demo-handover: $(VENV)/.installed
-	$(PY) -m hdb_collab.demo_handover
+	$(PY) -m hdb_collab.entry hdb_collab.demo_handover
 
 # Every benchmark: bench/results/{core,scale,live}.json and bench/results/scaling.png (not tests:
 # the figures depend on the machine and its load; nothing here fails because the machine is slow).

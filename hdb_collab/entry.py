@@ -29,3 +29,15 @@ hdb_record = partial(run, "hdb_record", "hdb_collab.nodes.record")
 hdb_sim_robot = partial(run, "hdb_sim_robot", "hdb_collab.nodes.sim_robot")
 hdb_make_bags = partial(run, "hdb_make_bags", "hdb_collab.nodes.make_bags")
 hdb_evaluate = partial(run, "hdb_evaluate", "hdb_collab.evaluation.cli")
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m hdb_collab.entry MODULE [ARG ...]``: ``python -m MODULE [ARG ...]`` with its imports
+    guarded, for what has no executable (``make demo`` runs ``hdb_collab.demo`` so)."""
+    module, *args = sys.argv[1:] if argv is None else argv
+    sys.argv = [module, *args]
+    return run(f"python -m {module}", module)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

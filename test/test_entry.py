@@ -20,6 +20,19 @@ def test_a_ctrl_c_while_an_executable_imports_ends_it_with_one_line_and_exit_130
     assert capsys.readouterr().err == "hdb_tool: interrupted while starting\n"
 
 
+def test_a_module_run_through_the_entry_gets_its_arguments_and_the_same_guard(tmp_path, monkeypatch, capsys):
+    """``make demo`` runs ``python -m hdb_collab.entry hdb_collab.demo``: a Ctrl-C in its imports was a traceback."""
+    (tmp_path / "interrupted_import.py").write_text("raise KeyboardInterrupt\n")
+    (tmp_path / "a_demo.py").write_text(
+        "import sys\ndef main():\n    return len(sys.argv) if sys.argv[0] == 'a_demo' else 99\n"
+    )
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.setattr(sys, "argv", ["entry"])
+    assert entry.main(["interrupted_import"]) == 130
+    assert capsys.readouterr().err == "python -m interrupted_import: interrupted while starting\n"
+    assert entry.main(["a_demo", "--out", "x"]) == 3
+
+
 def test_an_executable_returns_what_its_main_returns(tmp_path, monkeypatch):
     (tmp_path / "a_tool.py").write_text("def main():\n    return 7\n")
     monkeypatch.syspath_prepend(str(tmp_path))

@@ -19,7 +19,7 @@ import json
 import re
 import sys
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -264,15 +264,33 @@ def process_failure(error: ProcessError) -> str:
     return f"{head.rstrip(':')}: {last}" if last else head.rstrip(":")
 
 
-def interrupted(prog: str, stop: Interrupted, out: Path) -> int:
-    """A demo ended by a stop signal: one line naming it, and its exit code. Its nodes are stopped
-    and its hidden folder removed by then; ``out`` holds the last finished run's results (``run_live``
-    puts a run's in place all at once)."""
-    print(
-        f"{prog}: interrupted by {stop.name}: the nodes are stopped, {out} keeps the last finished run's results",
-        file=sys.stderr,
-    )
-    return stop.exit_code
+def check_default_bags(parser: argparse.ArgumentParser, bags: Path, default: Path) -> None:
+    """The default ``--bags`` are the repository's: away from its root, a usage error that says so."""
+    if bags == default and not default.exists():
+        parser.error(f"--bags: there is no {default} here: run from the repository's root or give --bags")
+
+
+def run_demo(parser: argparse.ArgumentParser, out: Path, run: Callable[[int], None]) -> int:
+    """A demo's main once its arguments are checked: ``run(domain)`` on a ROS domain of its own, into
+    ``out`` (``prepared_out``). What the data or a node refuses is a usage error; a stop signal ends
+    it with one line and 130 or 143, its nodes stopped and its hidden folders removed by then, ``out``
+    holding the last finished run's results (``run_live`` puts a run's in place all at once)."""
+    with prepared_out(parser, out), stop_on_signals() as requested:
+        try:
+            with requested.raising(Interrupted), ros_domain() as domain:
+                run(domain)
+        except (ValueError, BagError) as error:
+            parser.error(str(error))
+        except ProcessError as error:
+            parser.error(process_failure(error))
+        except Interrupted as stop:
+            print(
+                f"{parser.prog}: interrupted by {stop.name}: the nodes are stopped, {out} keeps the last finished "
+                "run's results",
+                file=sys.stderr,
+            )
+            return stop.exit_code
+    return 0
 
 
 @contextmanager
@@ -404,23 +422,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=Path("results/demo"))
     args = parser.parse_args(argv)
     check_method_arguments(parser, args)
-    if args.bags == BAGS and not BAGS.exists():
-        parser.error(f"--bags: there is no {BAGS} here: run from the repository's root or give --bags")
-    with prepared_out(parser, args.out), stop_on_signals() as requested:
-        try:
-            with requested.raising(Interrupted):  # the nodes are stopped and the hidden folder removed on the way out
-                with ros_domain() as domain:
-                    result, _ = run_pipeline(
-                        args.bags, args.left_out, args.out, domain, method=args.method, method_options=args.option
-                    )
-                _print_summary(args, result)
-        except (ValueError, BagError) as error:
-            parser.error(str(error))
-        except ProcessError as error:
-            parser.error(process_failure(error))
-        except Interrupted as stop:
-            return interrupted(parser.prog, stop, args.out)
-    return 0
+    check_default_bags(parser, args.bags, BAGS)
+
+    def run(domain: int) -> None:
+        result, _ = run_pipeline(
+            args.bags, args.left_out, args.out, domain, method=args.method, method_options=args.option
+        )
+        _print_summary(args, result)
+
+    return run_demo(parser, args.out, run)
 
 
 if __name__ == "__main__":

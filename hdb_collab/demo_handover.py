@@ -24,22 +24,19 @@ import numpy as np
 
 from hdb_collab.bags import BagError, bag_folders, put_in_place, staging_folder, write_demonstration_bag
 from hdb_collab.core.atomic import write_text_atomically
-from hdb_collab.core.stop_signals import Interrupted, stop_on_signals
 from hdb_collab.datasets.handover import DEFAULT_SEED, FAMILIES, HUMAN_AXES, HandoverConfig, HandoverDemo, generate
 from hdb_collab.demo import (
     LiveRun,
     PipelineResult,
     accounting_lines,
     add_method_arguments,
+    check_default_bags,
     check_method_arguments,
-    interrupted,
     method_label,
-    prepared_out,
-    process_failure,
+    run_demo,
     run_live,
 )
 from hdb_collab.live.conversions import NS
-from hdb_collab.live.processes import ProcessError, ros_domain
 
 UNSEEN_SEED = DEFAULT_SEED + 1000
 BAGS = Path("bags/handover")  # the committed families, from the repository's root
@@ -192,27 +189,17 @@ def main(argv: list[str] | None = None) -> int:
         check_unseen_seed(args.seed)
     except ValueError as error:
         parser.error(f"--{error}")
-    if args.bags == BAGS and not BAGS.exists():
-        parser.error(f"--bags: there is no {BAGS} here: run from the repository's root or give --bags")
+    check_default_bags(parser, args.bags, BAGS)
     try:
         bag_folders([args.bags])
     except BagError as error:
         parser.error(f"--bags: {error}")
-    with prepared_out(parser, args.out), stop_on_signals() as requested:
-        try:
-            with requested.raising(Interrupted):  # the nodes are stopped and the hidden folders removed on the way out
-                with ros_domain() as domain:
-                    live, summary = run_handover(
-                        args.bags, args.family, args.method, args.out, domain, args.seed, args.option
-                    )
-                _print_summary(args, live.result, summary)
-        except (ValueError, BagError) as error:
-            parser.error(str(error))
-        except ProcessError as error:
-            parser.error(process_failure(error))
-        except Interrupted as stop:
-            return interrupted(parser.prog, stop, args.out)
-    return 0
+
+    def run(domain: int) -> None:
+        live, summary = run_handover(args.bags, args.family, args.method, args.out, domain, args.seed, args.option)
+        _print_summary(args, live.result, summary)
+
+    return run_demo(parser, args.out, run)
 
 
 if __name__ == "__main__":

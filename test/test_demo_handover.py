@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hdb_collab import demo_handover
+from hdb_collab import demo, demo_handover
 from hdb_collab.bags import read_demonstration
 from hdb_collab.live.processes import ProcessError
 from test.test_demo import INTERRUPTED, interrupt_demo
@@ -101,7 +101,7 @@ def test_the_handover_demo_says_in_one_line_what_is_wrong_with_its_command_line(
         raise AssertionError("the pipeline was started")
 
     monkeypatch.setattr(demo_handover, "run_live", run_live)
-    monkeypatch.setattr(demo_handover, "ros_domain", _Domain)
+    monkeypatch.setattr(demo, "ros_domain", _Domain)  # run_demo's
     empty, a_file, elsewhere = tmp_path / "empty", tmp_path / "a_file", tmp_path / "elsewhere"
     empty.mkdir()
     elsewhere.mkdir()
@@ -134,7 +134,7 @@ def test_a_node_that_fails_is_one_line_naming_it_and_its_last_error(monkeypatch,
         raise ProcessError(f"hdb_builder exited with 1:\n{log}")
 
     monkeypatch.setattr(demo_handover, "run_handover", run_handover)
-    monkeypatch.setattr(demo_handover, "ros_domain", _Domain)
+    monkeypatch.setattr(demo, "ros_domain", _Domain)  # run_demo's
     line = _usage_error(["--bags", str(HANDOVER), "--out", str(tmp_path)], capsys)
     assert line.endswith("error: hdb_builder exited with 1: hdb_collab.bags.BagError: no demonstration bags given")
 

@@ -29,7 +29,9 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from hdb_collab.live.conversions import NS, joint_trajectory_arrays, split_ns
 from hdb_collab.nodes.common import DIAGNOSTICS_QOS, MODEL_QOS, STREAM_QOS, sensor_qos
-from test.nodes.conftest import wait_for
+from test.nodes.conftest import until, wait_for
+
+ANSWER_WAIT = 5.0  # seconds a parameter service's answer is waited for before the request goes again
 
 
 @dataclass(frozen=True)
@@ -340,8 +342,16 @@ class Driver:
         return met[0]
 
     def set_parameters(self, node: str, values: dict[str, object], timeout: float = 30.0) -> list[SetParametersResult]:
-        """Set parameters of another node through its parameter service (as ``ros2 param set`` does)."""
+        """Set parameters of another node through its parameter service (as ``ros2 param set`` does).
+
+        A request unanswered after ``ANSWER_WAIT`` is sent again: ``wait_for_service`` sees the
+        service's request reader, but the service drops its answer when it has not matched our
+        response reader within 100 ms (rmw_fastrtps #390, #467), which a loaded machine's discovery
+        can take (once in a CI run: no answer in 30 s). Setting the same values again is harmless: a
+        parameter set to the value it has is accepted as no change.
+        """
         client = self.node.create_client(SetParameters, f"/{node}/set_parameters")
+        deadline = time.monotonic() + timeout
         try:
             if not client.wait_for_service(timeout_sec=timeout):
                 raise AssertionError(f"/{node}/set_parameters not available within {timeout} s")
@@ -350,8 +360,11 @@ class Driver:
                 ParameterMsg(name=name, value=Parameter(name, value=value).get_parameter_value())
                 for name, value in values.items()
             ]
-            future = client.call_async(request)
-            self.wait_for(future.done, timeout, f"an answer from /{node}/set_parameters")
-            return list(future.result().results)
+            while True:
+                future = client.call_async(request)
+                if until(future.done, min(ANSWER_WAIT, max(deadline - time.monotonic(), 0.0))):
+                    return list(future.result().results)
+                if time.monotonic() >= deadline:
+                    raise AssertionError(f"no answer from /{node}/set_parameters within {timeout} s")
         finally:
             self.node.destroy_client(client)

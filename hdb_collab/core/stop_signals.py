@@ -121,10 +121,10 @@ def held_signals() -> Iterator[None]:
     handlers before: for a step a stop must not cut in two (``StopRequest.raising`` raises wherever
     the main thread is).
 
-    Not a signal mask: blocking them in this thread held nothing once numpy's OpenBLAS threads ran,
-    since one sent to the process (Ctrl-C, ``kill``) is taken by another thread and its Python
-    handler runs in the main thread all the same; and a child started meanwhile kept the blocked
-    mask across exec.
+    Not a signal mask: blocking them in this thread held nothing once the process had another thread
+    that does not block them (any Python thread), since one sent to the process (Ctrl-C, ``kill``)
+    is then taken by that thread and its Python handler runs in the main thread all the same; and a
+    child started meanwhile kept the blocked mask across exec.
     """
     try:
         with stop_on_signals() as deferred:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import csv
 import io
+import json
 import re
 from pathlib import Path
 
@@ -20,8 +21,7 @@ MULTI_FIELDS = ("task_true", "task_recognised", "mse_oracle")
 
 
 def write_results(results: Results, out: Path) -> tuple[Path, Path]:
-    """results.json (the whole document, strict JSON: ``Results.to_json``) and results.csv (one row per
-    run) in ``out``."""
+    """results.json (``Results.to_json``, as strict JSON) and results.csv (one row per run) in ``out``."""
     out.mkdir(parents=True, exist_ok=True)
     json_path, csv_path = out / "results.json", out / "results.csv"
     write_text_atomically(json_path, strict_json.dumps(results.to_json(), indent=1))
@@ -170,7 +170,7 @@ def read_results(path: Path) -> Results:
     except OSError as error:
         raise ResultsFileError(f"{path}: cannot read it: {error.strerror or error}") from error
     try:
-        document = strict_json.loads(text)
+        document = json.loads(text)  # from_json turns the strings of non-finite numbers back
     except ValueError as error:  # JSONDecodeError, or bytes that are not UTF-8
         raise ResultsFileError(f"{path}: not JSON ({error})") from error
     try:

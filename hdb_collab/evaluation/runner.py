@@ -123,7 +123,8 @@ class Results:
 
     @classmethod
     def from_json(cls, document: dict) -> Results:
-        """Results read back from a results.json document, as ``to_json`` writes it or as older files have it."""
+        """Results read back from a results.json document, its non-finite numbers written as strings
+        (``strict_json``) or, in older files, as the bare tokens ``json.loads`` reads."""
         document = strict_json.decoded(document)
         parameters = dict(document["config"])
         method_parameters = parameters.pop("method_parameters")
@@ -135,7 +136,7 @@ class Results:
         )
 
     def to_json(self) -> dict:
-        """The results.json document: strict JSON, non-finite numbers as strings (``strict_json``)."""
+        """The results.json document (``strict_json.dumps`` writes its non-finite numbers as strings)."""
         config = self.config
         document = {
             "pairs": list(config.pairs),
@@ -149,7 +150,7 @@ class Results:
         }
         if config.protocol == "closed_loop":
             document["executed"] = self.executed
-        return strict_json.encoded(document)
+        return document
 
 
 def condition_samples(conditions: Sequence[float], length: int) -> list[int]:

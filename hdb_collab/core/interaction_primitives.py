@@ -81,6 +81,22 @@ def sample_stride(mean_duration: float, period: float, dtw_points: int) -> int:
     return max(1, int(round(mean_duration / (dtw_points - 1) / period)))
 
 
+def _spread_per_dimension(variance: np.ndarray, mean: np.ndarray, dimensions: int) -> np.ndarray:
+    """The scale of every parameter ``(p,)`` from its own dimension's ``[w, g, y0]`` block: the
+    block's mean variance, or where it varies in nothing (one demonstration, identical ones, a joint
+    that never moves) its parameters' mean square, or 1 (a floor of 1e-300 gave a precision of
+    1e309, inf, and NaN answers).
+
+    One number for all parameters made the jitter, and with it the answers, depend on units: a
+    robot in degrees instead of radians moved the LASA paths by up to 5 % of their span, through
+    the start positions, which every reversed LASA demonstration shares (variance 0).
+    """
+    by_dimension = variance.reshape(dimensions, -1).mean(axis=1)
+    squares = (mean**2).reshape(dimensions, -1).mean(axis=1)
+    spread = np.where(by_dimension > 0, by_dimension, np.where(squares > 0, squares, 1.0))
+    return np.repeat(spread, variance.shape[0] // dimensions)
+
+
 def dtw_costs(observed: np.ndarray, reference: np.ndarray, low: np.ndarray, high: np.ndarray) -> np.ndarray:
     """Open-end DTW: cost ``(M,)`` of warping all of ``observed (k, d)`` onto each prefix of ``reference (M, d)``.
 
@@ -141,13 +157,16 @@ class InteractionPrimitives:
         centred = parameters - self.mean
         covariance = centred.T @ centred / max(len(demos) - 1, 1)
         variance = np.diag(covariance)
-        # One demonstration, or identical ones, vary in nothing: the jitter is then scaled by the
-        # parameters themselves (a floor of 1e-300 gave a precision of 1e309, inf, and NaN answers).
-        spread = float(variance.mean()) or float(np.mean(self.mean**2)) or 1.0
-        jitter = 1e-9 * spread
-        precision = np.linalg.inv(covariance + np.diag(cfg.ridge * variance + jitter))
+        jitter = 1e-9 * _spread_per_dimension(variance, self.mean, self.d_h + self.d_r)
+        regularised = covariance + np.diag(cfg.ridge * variance + jitter)
+        # Inverted as a correlation matrix: the parameters' scales span many orders of magnitude (a
+        # still start position's jitter against a weight's variance), which a plain inverse loses.
+        scale = np.sqrt(np.diag(regularised))
+        correlation = regularised / np.outer(scale, scale)
+        factor = np.linalg.cholesky(correlation)
+        precision = np.linalg.inv(correlation) / np.outer(scale, scale)
         self.precision = (precision + precision.T) / 2  # exactly symmetric, for the Cholesky factors
-        self.log_det_precision = 2.0 * float(np.sum(np.log(np.diag(np.linalg.cholesky(self.precision)))))
+        self.log_det_precision = -2.0 * float(np.sum(np.log(np.diag(factor))) + np.sum(np.log(scale)))
         self.responses = position_responses(self.dmp_config, cfg.phase_grid)
 
         human = np.concatenate([d.human_positions for d in demos])

@@ -1,6 +1,6 @@
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from hdb_collab.core.demonstrations import Demonstration, DemonstrationError, state_vectors
@@ -112,6 +112,7 @@ def test_predictions_start_at_the_robot_and_end_near_the_true_goal(lasa):
 
 @settings(max_examples=25, deadline=None)
 @given(st.integers(3, 400), st.sampled_from([0.0, 0.2]), st.integers(0, 2**32 - 1))
+@example(3, 0.0, 2)  # per-dimension jitters inverted plainly: a covariance numpy's Cholesky refused
 def test_the_phase_is_found_on_short_demonstrations_too(length, margin, seed):
     """Fewer samples than DTW reference points: the warp still exists, the phase is in (0, 1]."""
     rng = np.random.default_rng(seed)
@@ -179,3 +180,29 @@ def test_one_demonstration_or_identical_ones_are_answered_with_that_demonstratio
         trajectory = synthesise(method.predict(demo.robot[k - 1]).robot_path, demo.robot_positions[k - 1], demo.period)
         span = np.ptp(demo.robot_positions, axis=0).max()
         assert np.sqrt(arc_length_mse(trajectory.positions, demo.robot_positions[k - 1 :])) < 0.01 * span
+
+
+def test_the_answer_does_not_depend_on_the_units_of_any_one_dimension(lasa):
+    """One jitter for every parameter, from their mean variance, made the answer depend on units: the
+    reversed LASA demonstrations all start at the origin, so the start positions vary in nothing and
+    the jitter set their precision; a robot in degrees moved the path by up to 5 % of its span."""
+    training, left_out = lasa
+    k = len(left_out) // 2
+
+    def answer(human_units, robot_units):
+        def scaled(demo):
+            human, robot = demo.human * np.repeat(human_units, 2), demo.robot * np.repeat(robot_units, 2)
+            return Demonstration(demo.name, human, robot, demo.period, demo.human_axes, demo.joint_names)
+
+        ip = InteractionPrimitives().fit([scaled(demo) for demo in training])
+        for state in scaled(left_out).human[:k]:
+            ip.observe(state)
+        return ip.predict(scaled(left_out).robot[k - 1]).robot_path.points / robot_units
+
+    plain = answer(np.ones(2), np.ones(2))
+    span = np.ptp(plain, axis=0).max()
+    units = (([1.0, 1.0], [57.3, 57.3]), ([1.0, 1.0], [1.0, 1000.0]), ([0.001, 1.0], [1.0, 1.0]))  # (human, robot)
+    for human_units, robot_units in units:
+        rescaled = answer(np.array(human_units), np.array(robot_units))
+        assert rescaled.shape == plain.shape
+        np.testing.assert_allclose(rescaled, plain, rtol=0, atol=1e-9 * span)

@@ -705,10 +705,15 @@ def read_demonstration(
     check_max_stream_gap(max_stream_gap)
     bag = Path(bag)
     axes = check_axes(human_axes)
-    if not bag.exists():
-        raise BagError(f"bag {bag} does not exist")
-    if not is_bag(bag):
-        raise BagError(f"bag {bag} is not a bag folder: no {METADATA}")
+    try:
+        if not bag.exists():
+            raise BagError(f"bag {bag} does not exist")
+        if not is_bag(bag):
+            raise BagError(f"bag {bag} is not a bag folder: no {METADATA}")
+    except OSError as error:  # a folder the user may not look into (chmod 000): as ``_opened`` says it
+        raise BagError(
+            f"bag {bag}: cannot read {PurePath(error.filename or METADATA).name}: {_strerror(error)}"
+        ) from None
     check_mcap_crcs(bag)
     messages = read_messages(bag, [human_topic, robot_topic])
     humans = [m for m in messages if m.topic == human_topic]
@@ -1015,14 +1020,15 @@ def staging_folder(target: str | Path) -> Iterator[Path]:
     passes over hidden folders); the folders made to hold it go again if they end up empty."""
     target = Path(target)
     made = [folder for folder in target.parents if not folder.exists()]  # the deepest first
+    stage = None
     try:
         target.parent.mkdir(parents=True, exist_ok=True)
-        stage = _unused_sibling(target, "tmp", Path.mkdir)
-        try:
-            yield stage
-        finally:
-            shutil.rmtree(stage, ignore_errors=True)
+        with held_signals():  # a stop as the stage is made raises once ``stage`` names it, for the removal
+            stage = _unused_sibling(target, "tmp", Path.mkdir)
+        yield stage
     finally:
+        if stage is not None:
+            shutil.rmtree(stage, ignore_errors=True)
         remove_empty(made)  # those holding ``target`` now are not empty
 
 

@@ -147,3 +147,37 @@ def test_a_bag_folder_the_user_may_not_look_into_is_a_bad_bag_not_a_traceback(ba
     found, bad = bags.find_bag_folders([bag])
     assert found == [] and bad == {str(bag): f"{bag}: cannot read {bag / 'metadata.yaml'}: permission denied"}
     assert bags.read_demonstration_bags([bag]).bad == bad
+
+
+def test_reading_a_bag_folder_the_user_may_not_look_into_says_so_in_one_line(bag, unreadable):
+    """``read_demonstration`` raised PermissionError (checking for ``metadata.yaml``), the others said why."""
+    unreadable(bag)
+    said = refusals(bag)
+    assert said == dict.fromkeys(said, f"bag {bag}: cannot read metadata.yaml: permission denied")
+
+
+def test_reading_a_bag_folder_the_system_refuses_to_look_into_says_so_also_as_root(bag, monkeypatch):
+    """The test above skips as root, who reads anyway: a folder that may not be looked into, injected
+    (whatever is in it refused, to look at or to open), is said as there."""
+    real_stat, real_open = os.stat, open
+
+    def inside(path) -> bool:
+        return isinstance(path, str | os.PathLike) and Path(path).parent == bag
+
+    def refused(path):
+        return PermissionError(errno.EACCES, os.strerror(errno.EACCES), str(path))
+
+    def refusing_stat(path, *args, **kwargs):
+        if inside(path):
+            raise refused(path)
+        return real_stat(path, *args, **kwargs)
+
+    def refusing_open(path, *args, **kwargs):
+        if inside(path):
+            raise refused(path)
+        return real_open(path, *args, **kwargs)
+
+    monkeypatch.setattr(os, "stat", refusing_stat)
+    monkeypatch.setattr(bags, "open", refusing_open, raising=False)
+    said = refusals(bag)
+    assert said == dict.fromkeys(said, f"bag {bag}: cannot read metadata.yaml: permission denied")

@@ -1,4 +1,6 @@
+import os
 import re
+import signal
 import tempfile
 from pathlib import Path
 
@@ -11,6 +13,7 @@ from mcap.reader import make_reader
 from hdb_collab import bags
 from hdb_collab.bags import BagError, BagWriter, Topic, make_qos
 from hdb_collab.core.model_file import file_sha256
+from hdb_collab.core.stop_signals import Interrupted, stop_on_signals
 from test.conftest import synthetic_demos
 
 START = 1_700_000_000 * 10**9
@@ -686,3 +689,22 @@ def test_a_hidden_folder_beside_task_folders_is_no_task(demo_bags, tmp_path):
     (tmp_path / "tasks" / ".git" / "objects").mkdir(parents=True)
     found, bad = bags.find_bag_folders([tmp_path / "tasks"])
     assert [b.parent.name for b in found] == ["reach", "wave"] and bad == {}
+
+
+def test_a_stop_as_the_stage_is_made_leaves_no_stage_behind(tmp_path, monkeypatch):
+    """A stop landing once the stage was made but before the block that removes it began left it
+    behind (``.bags.<random>.tmp``), and so the folder made to hold it: the stop now raises once the
+    stage is in that block's hands. The making itself delivers it, as ``hdb_make_bags`` runs
+    (``raising``: the stop raises where the main thread is)."""
+    make = Path.mkdir
+
+    def make_then_stop(path, *args, **kwargs):
+        make(path, *args, **kwargs)
+        if path.name.endswith(".tmp"):
+            os.kill(os.getpid(), signal.SIGTERM)  # its handler runs before kill returns
+
+    monkeypatch.setattr(Path, "mkdir", make_then_stop)
+    with stop_on_signals() as requested, pytest.raises(Interrupted) as raised:
+        with requested.raising(Interrupted), bags.staging_folder(tmp_path / "out" / "bags"):
+            pytest.fail("the block ran after the stop")
+    assert raised.value.signum == signal.SIGTERM and list(tmp_path.iterdir()) == []

@@ -16,13 +16,15 @@ the hand is going decides a handover's goal), and then on the robot's current po
 strongly is chosen per phase the same way), so it starts where the robot is and carries the
 deviations that the demonstrations show persisting to the end. The answer is a combination of
 the demonstrations' remainders whose coefficients sum to one: it lies in their range, but for
-what the conditioning extrapolates where the robot is where no demonstration was. In a database
+what the conditioning extrapolates where the robot is where no demonstration was, and that is
+scaled back where it would take the answer more than ``REACH`` of that range outside it. In a database
 of several tasks each of the most probable tasks answers so, and the answers are blended by the
 task posterior.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import lru_cache
@@ -36,6 +38,18 @@ from hdb_collab.core.methods import Prediction
 from hdb_collab.core.trajectory import TimedPath
 
 _NEGLIGIBLE = 1e-3  # posterior, relative to the best task's, below which a task's answer is not blended
+# How far outside its task's demonstrated range of robot positions (per joint, in widths of that
+# range) an answer may reach: the conditioning extrapolates linearly, and a robot 1e17 away got an
+# answer ending 9e16 away. The LASA answers reach at most 0.08 of the range outside (paper and closed
+# loop protocols), which the bound leaves as they are.
+REACH = 1.0
+# The largest ratio of the robot's along-path variance to its position noise. The conditioning solves
+# with their sum, which loses about this ratio times double precision's epsilon: a robot moving at
+# 1e8 got an answer that had lost two thirds of what its position across the motion tells, at 1e9 the
+# sum was singular (numpy's LinAlgError).
+# At this ratio half of the digits are left, and the position along the path is as good as unobserved
+# (the answer's limit for a spread without end, to about the same). LASA's ratio is 4e3 at most.
+MAX_NOISE_RATIO = 1.0 / math.sqrt(np.finfo(float).eps)
 
 
 @dataclass(frozen=True)
@@ -257,6 +271,7 @@ class HDBTrackMethod:
         self._human_noise = self.config.human_noise * self._human_variance
         task_of_demo = self._tracker.task_of_demo
         tasks = [np.flatnonzero(task_of_demo == t) for t in range(len(db.tasks))]
+        self._reach = [self._demonstrated_reach(demos) for demos in tasks]
         # Positions no demonstration moves tell nothing, and their variance (0) would scale every
         # noise level to 0 and make the conditioning on them singular: they are not conditioned on.
         self._robot_moves = not constant_columns(self._robot_positions).all()
@@ -336,7 +351,7 @@ class HDBTrackMethod:
         pace = np.clip((index + 1 + cfg.pace_prior) / (n + cfg.pace_prior), low, high)
         duration = max(float(weights @ ((lengths - 1 - index) * self.db.period / pace)), 2 * self.db.period)
         flat = remainders.reshape(demos.shape[0], -1)
-        blend = weights @ flat  # (M * d_r,)
+        convex = blend = weights @ flat  # (M * d_r,)
 
         phase = float(weights @ (index / (lengths - 1)))
         if self._human_moves:
@@ -348,10 +363,11 @@ class HDBTrackMethod:
 
         d_r = state.shape[0] // 2
         if self._robot_moves:
-            along = state[1::2] * cfg.phase_uncertainty * duration
             level = _at_phase(self._robot_noise[task], phase)
+            along = _along_path(state[1::2], cfg.phase_uncertainty, duration, level)
             noise = level * np.eye(d_r) + np.outer(along, along)
             blend = blend + _correction(flat[:, :d_r], flat, state[0::2] - blend[:d_r], noise, cfg.condition_ridge)
+        blend = _within(*self._reach[task], convex, blend)
         made_of = {
             "demonstrations": demos.tolist(),
             "weights": weights.tolist(),
@@ -359,6 +375,14 @@ class HDBTrackMethod:
             "phase": phase,
         }
         return blend.reshape(cfg.path_points, d_r), duration, made_of
+
+    def _demonstrated_reach(self, demos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The bounds ``(path_points * d_r,)`` of an answer of the task of ``demos``: their range of
+        robot positions, widened by ``REACH`` of it on either side, at every point of the path."""
+        rows = np.concatenate([np.arange(self.db.offsets[d], self.db.offsets[d + 1]) for d in demos])
+        low, high = self._robot_positions[rows].min(axis=0), self._robot_positions[rows].max(axis=0)
+        margin = REACH * (high - low)
+        return np.tile(low - margin, self.config.path_points), np.tile(high + margin, self.config.path_points)
 
     def _resampled(
         self, series: np.ndarray, demos: np.ndarray, first: np.ndarray, last: np.ndarray, points: int
@@ -467,6 +491,30 @@ class HDBTrackMethod:
 def _at_phase(by_phase: np.ndarray, phase: float) -> float:
     """The value of a per-phase table ``(G,)`` (phases evenly over [0, 1]) nearest ``phase``."""
     return float(by_phase[int(round(phase * (by_phase.shape[0] - 1)))])
+
+
+def _along_path(velocity: np.ndarray, uncertainty: float, seconds: float, level: float) -> np.ndarray:
+    """The robot's along-path spread ``velocity * uncertainty * seconds`` ``(d_r,)``, shortened to
+    ``sqrt(MAX_NOISE_RATIO * level)`` where it is longer (``level``: the robot's position noise)."""
+    spread = math.hypot(*(v * uncertainty * seconds for v in velocity.tolist()))  # Python floats: inf, no warning
+    most = math.sqrt(MAX_NOISE_RATIO * level)
+    if spread <= most:
+        return velocity * uncertainty * seconds
+    direction = velocity / np.abs(velocity).max()  # a velocity of 1e308 has no norm in floats
+    return direction * (most / np.linalg.norm(direction))
+
+
+def _within(low: np.ndarray, high: np.ndarray, convex: np.ndarray, answer: np.ndarray) -> np.ndarray:
+    """``answer`` unless the conditioning's corrections ``answer - convex`` take it beyond ``low`` or
+    ``high``; then the ``convex`` blend (within them, to rounding) plus the corrections scaled back
+    until they do not."""
+    correction = answer - convex
+    out = ((answer > high) & (correction > 0)) | ((answer < low) & (correction < 0))
+    if not out.any():
+        return answer
+    bound = np.where(correction[out] > 0, high[out], low[out])
+    scale = max(0.0, float(np.min((bound - convex[out]) / correction[out])))
+    return np.clip(convex + scale * correction, low, high)
 
 
 def _correction(

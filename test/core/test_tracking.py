@@ -77,6 +77,54 @@ def test_the_answer_moves_with_the_robot_and_ends_near_the_demonstrated_goals(me
     assert np.all(path.goal >= goals.min(axis=0) - 0.05) and np.all(path.goal <= goals.max(axis=0) + 0.05)
 
 
+@pytest.mark.parametrize("speed", [1e8, 1e9, 1e149])
+def test_a_robot_moving_implausibly_fast_is_answered_as_if_its_position_along_its_motion_were_unknown(
+    method, demos, speed
+):
+    """The along-path noise's variance swamped the position noise in the sum the conditioning solves:
+    at 1e8 the answer lost most of what the robot's position across its motion tells, at 1e9 the sum
+    was singular (numpy's LinAlgError). 1e4 is far past any robot's speed: faster, nothing changes."""
+    demo = demos[1]
+    observe(method, demo, 60)
+
+    def answers(robot_speed: float) -> tuple[np.ndarray, float, float]:
+        """The answer, and how far it moves as the robot is moved along and across its motion."""
+        state = demo.robot[59].copy()
+        state[1::2] = robot_speed  # both joints: along the diagonal
+
+        def answer(shift: list[float]) -> np.ndarray:
+            moved = state.copy()
+            moved[0::2] += shift
+            return method.predict(moved).robot_path.points
+
+        here = answer([0.0, 0.0])
+        return here, np.abs(answer([0.05, 0.05]) - here).max(), np.abs(answer([0.05, -0.05]) - here).max()
+
+    here, along, across = answers(speed)
+    slower, _, across_slower = answers(1e4)
+    np.testing.assert_allclose(here, slower, rtol=0, atol=1e-9)
+    assert along < 1e-6 * across and across == pytest.approx(across_slower, rel=1e-6)
+
+
+@pytest.mark.parametrize("offset", [10.0, -10.0, 1e17])
+def test_a_robot_far_outside_the_demonstrations_gets_an_answer_near_their_range(method, demos, offset):
+    """The conditioning on the robot's position extrapolates linearly: a robot 1e17 out got an answer
+    ending 9e16 out. Now no point lies more than ``REACH`` of the demonstrated range outside it; the
+    answer still leans to the robot's side, and the trajectory made of it starts at the robot."""
+    demo = demos[1]
+    observe(method, demo, 60)
+    positions = np.vstack([d.robot_positions for d in demos])
+    low, high = positions.min(axis=0), positions.max(axis=0)
+    margin = tracking.REACH * (high - low)
+    state = demo.robot[59].copy()
+    state[0] += offset
+    path = method.predict(state).robot_path
+    assert np.all(path.points >= low - margin) and np.all(path.points <= high + margin)
+    assert path.points[0, 0] > high[0] if offset > 0 else path.points[0, 0] < low[0]
+    trajectory = synthesise(path, state[0::2], demo.period, current_velocity=state[1::2])
+    np.testing.assert_array_equal(trajectory.positions[0], state[0::2])
+
+
 def test_the_pace_of_the_person_sets_the_remaining_duration(database, demos):
     """With a weak pace prior (the default is strong: LASA is best served by the demonstrated pace)."""
     method = HDBTrackMethod(TrackingConfig(pace_prior=20.0)).use(database)

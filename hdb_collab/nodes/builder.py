@@ -50,6 +50,7 @@ from hdb_collab.nodes.common import (
     check_node_arguments,
     declare,
     init,
+    parameter_refusal,
     warn_unknown_parameters,
 )
 
@@ -305,7 +306,7 @@ def main(args: list[str] | None = None) -> int:
             warn_unknown_parameters(node, args)
             return run(node, requested)
         except (ValueError, ParameterException) as error:
-            rclpy.logging.get_logger("hdb_builder").fatal(f"invalid parameter: {error}")
+            rclpy.logging.get_logger("hdb_builder").fatal(f"invalid parameter: {parameter_refusal(error)}")
             return 1
         finally:
             if node is not None:

@@ -16,7 +16,7 @@ import yaml
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.clock import Clock, ClockType
-from rclpy.exceptions import ParameterException
+from rclpy.exceptions import ParameterException, ParameterUninitializedException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -28,6 +28,8 @@ from rclpy.qos import (
     qos_profile_sensor_data,
 )
 from rclpy.signals import SignalHandlerOptions
+from rclpy.time_source import USE_SIM_TIME_NAME
+from rclpy.type_description_service import START_TYPE_DESCRIPTION_SERVICE_PARAM
 from rclpy.utilities import remove_ros_args
 from sensor_msgs.msg import JointState
 
@@ -99,7 +101,9 @@ def declare(node: Node, name: str, default: object, description: str, read_only:
     type (rclpy sends ``[]`` as a byte array) is the parameter's. ``[]`` for any other parameter is
     refused with a reason naming the type it takes: at start ``ValueError`` (the same "not
     initialized" before), at runtime the set (rclpy's "Wrong parameter type, expected
-    'Type.INTEGER' got 'Type.BYTE_ARRAY'" before, naming neither the parameter nor the value).
+    'Type.INTEGER' got 'Type.BYTE_ARRAY'" before, naming neither the parameter nor the value). The
+    same holds for the parameters rclpy declares itself (``use_sim_time``): at runtime through the
+    callbacks added here, at start through ``spin`` (``parameter_refusal``).
     """
     descriptor = ParameterDescriptor(description=description, read_only=read_only)
     if not hasattr(node, "_hdb_widens_integers"):
@@ -135,6 +139,21 @@ _SCALARS = {
 
 def _not_a_list(name: str, kind: Parameter.Type, example: object) -> str:
     return f"{name} takes {_SCALARS[kind]} (like {example!r}), not a list: got []"
+
+
+# The parameters rclpy declares itself as it makes a node, before the node's first line (and so before
+# ``declare``), with their defaults.
+_RCLPY_PARAMETERS = {USE_SIM_TIME_NAME: False, START_TYPE_DESCRIPTION_SERVICE_PARAM: True}
+
+
+def parameter_refusal(error: Exception) -> str:
+    """What to say of ``error``, which ended the making of a node: for ``[]`` given to a parameter rclpy
+    declares itself (``-p use_sim_time:=[]``), the refusal ``declare`` gives for the node's own; rclpy
+    reads it as a parameter of no type and raised "The parameter 'use_sim_time' is not initialized"."""
+    for name, default in _RCLPY_PARAMETERS.items():
+        if str(error) == str(ParameterUninitializedException(name)):
+            return _not_a_list(name, Parameter.Type.from_parameter_value(default), default)
+    return str(error)
 
 
 class _EmptyListRefused(Parameter):
@@ -539,7 +558,7 @@ def spin(make_node: Callable[[], Node], args: list[str] | None = None, name: str
         except (KeyboardInterrupt, ExternalShutdownException, StartupStopped):
             pass
         except (ValueError, ParameterException) as error:  # a bad parameter: said once, clearly
-            rclpy.logging.get_logger(name).fatal(str(error))  # the node's name: it may not exist yet
+            rclpy.logging.get_logger(name).fatal(parameter_refusal(error))  # the node's name: it may not exist yet
             return 1
         except Exception:
             if rclpy.ok():

@@ -5,7 +5,8 @@ is the one the node is moving to: the newest announcement wins). A model is load
 thread and swapped in between two updates, the window carried over (``LiveRecognition.swap``), so
 no update is lost. A model that cannot be read, or is built for joints the robot does not have, is
 refused and the model in use kept; without any usable model the node stays up and waits for an
-announcement.
+announcement. One refused for the configuration (a window too long for it) is tried again at the next
+change of the configuration, and a change whose model refuses it is set back.
 
 Newest wins (``live.worker``): the pose subscription only queues poses; the recognition thread
 observes every one and predicts for the newest window update, so a busy machine answers late
@@ -32,6 +33,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory
@@ -220,6 +222,7 @@ class RecogniserNode(Node):
         self.model_in_use: str | None = None
         self.sha: str | None = None
         self.settings_in_use: tuple | None = None  # what the model in use was loaded with (``settings``)
+        self.parameters_in_use: dict[str, object] | None = None  # and as parameters (``load_parameters``)
         self.joint_states = JointStates()  # each joint's newest value, from every publisher
         self.loader = ThreadPoolExecutor(max_workers=1, thread_name_prefix="model_loader")
         # Held to change or read what the node is moving to (a load, a swap); re-entered: announced and
@@ -232,6 +235,14 @@ class RecogniserNode(Node):
         self.loading_path: str | None = None
         self.loading_sha: str | None = None  # the load under way's hash, when an announcement took it
         self.loading_settings: tuple | None = None
+        self.loading_parameters: dict[str, object] | None = None
+        # Who asked for the load under way: a parameter change (refused, it is set back, ``refuse_load``),
+        # and whether it is of an announced model, not the model in use nor model_path's.
+        self.loading_changed = self.loading_announced = False
+        # The newest announcement, when it was refused for the configuration: the next change of that tries
+        # it again (it was never loaded again, and with no model in use the node stayed without one).
+        self.refused_announcement: str | None = None
+        self._setting_back = False  # set_back's change of the parameters: it loads nothing
         self._superseded = threading.Event()  # the load under way's: a newer request stops it
         # The newest announcement the loader thread has not read yet: newest wins, so a burst of them
         # costs one hash (each queued its own, and a model announced after 2000 waited for all).
@@ -298,31 +309,56 @@ class RecogniserNode(Node):
     # --- parameters ---------------------------------------------------------------------------
 
     def check_parameters(self, values: dict[str, object]) -> RecognitionConfig:
-        """``check_parameters``, and a window and a search configuration the model in use can run
-        (the search: HDB's); a model loaded later is checked as it is loaded (``LiveModel.of``)."""
+        """``check_parameters``, and a window and a search configuration (HDB's) the model the change runs on
+        can run, when that is the model in use. Any other (a new model_path's, an announced one loading or
+        refused before) checks them as it is loaded (``LiveModel.of``), off this callback: against the model
+        in use, a window fitting only the new model_path's was refused, and one too long for it taken."""
         config = check_parameters(values)
-        if self.live is not None:
-            check_window(config.window, self.live.model.longest_demonstration, self.live.model.period)
+        if self.live is None or values["model_path"] not in ("", self.get_parameter("model_path").value):
+            return config  # nothing loaded yet (nor the lock made), or a new model_path: its model checks
+        with self._load_lock:  # the model in use and the one the change goes to, as one
+            model = self.live.model if self.reload_target() == (self.model_in_use, False) else None
+        if model is not None:
+            check_window(config.window, model.longest_demonstration, model.period)
             if values["method"] == "hdb":
-                check_search(self.live.model.level_sizes, config)
+                check_search(model.level_sizes, config)
         return config
 
     def apply_parameters(self, config: RecognitionConfig, changed: set[str]) -> None:
-        """An accepted change: a new recognition configuration reloads the model in use with it."""
+        """An accepted change: a new model_path is loaded, a new recognition configuration reloads the model
+        the node is moving to with it (``reload_target``); one setting back a refused change loads nothing."""
         self.config = config
+        self.model_path = self.get_parameter("model_path").value
         self.method = self.get_parameter("method").value
         self.method_options = self.get_parameter("method_options").value
         self.max_pose_gap = self.get_parameter("max_pose_gap").value
         self.gate.max_cost = float(self.get_parameter("max_cost").value)
-        # A reload takes the model the node is moving to: reloading the one in use dropped a model
-        # announced just before (latched: never sent again), and during the first load nothing
-        # reloaded it, so it ran with the configuration it was asked for.
         with self._load_lock:  # an announcement handled between the look and the request would be undone
-            if "model_path" in changed and self.get_parameter("model_path").value:
-                self.request(self.get_parameter("model_path").value)
-            elif changed & RELOAD and (path := self.newest_requested()) is not None:
-                self.request(path)
+            if not self._setting_back:  # set back: the model in use runs them already
+                self.reload(changed)
         self.get_logger().info(f"parameters {sorted(changed)} changed")
+
+    def reload(self, changed: set[str]) -> None:
+        """Load what a change of ``changed`` asks for (the caller holds ``_load_lock``)."""
+        if "model_path" in changed and self.model_path:
+            self.refused_announcement = None  # the model named is newer
+            self.request(self.model_path, changed=True)
+        elif changed & RELOAD and (target := self.reload_target()) is not None:
+            self.refused_announcement = None  # refused again, it is kept again
+            self.request(target[0], changed=True, announced=target[1])
+
+    def reload_target(self) -> tuple[str, bool] | None:
+        """The model a new configuration goes to, and whether it is an announced one (not the model in use
+        nor model_path's): the newest announcement if it was refused for the configuration (the change may
+        be what it needs), else the model the node is moving to, the one loading, else the one in use.
+        Reloading the one in use dropped a model announced just before (latched: never sent again), and
+        during the first load nothing reloaded it, so it ran with the configuration it was asked for. The
+        caller holds ``_load_lock``."""
+        if self.refused_announcement is not None:
+            return self.refused_announcement, True
+        if self.loading is not None:
+            return self.loading_path, self.loading_announced
+        return None if self.model_in_use is None else (self.model_in_use, False)
 
     def robot_joints(self) -> list[str] | None:
         """The robot's joint names: the parameter, else those of the newest joint state, else unknown."""
@@ -342,8 +378,25 @@ class RecogniserNode(Node):
         """What a model is loaded with besides its file: the same file loaded otherwise is another model."""
         return self.method, self.config, tuple(self.method_options), self.max_pose_gap
 
-    def request(self, path: str, sha: str | None = None) -> None:
-        """Load ``path`` with the configuration as it is now; a load still under way is superseded."""
+    def load_parameters(self) -> dict[str, object]:
+        """``settings`` and model_path, as the parameters they come from: what a change whose load is
+        refused is set back to, once they are the model in use's (``set_back``)."""
+        method, config, options, max_pose_gap = self.settings()
+        return {
+            "model_path": self.model_path,
+            "method": method,
+            "method_options": list(options),
+            "window": config.window,
+            "start_level": config.start_level,
+            "cut_off": config.cut_off,
+            "transition_weight": config.transition_weight,
+            "solver": config.solver,
+            "max_pose_gap": max_pose_gap,
+        }
+
+    def request(self, path: str, sha: str | None = None, changed: bool = False, announced: bool = False) -> None:
+        """Load ``path`` with the configuration as it is now; a load still under way is superseded.
+        ``changed``: a parameter change asks for it; ``announced``: it is an announced model."""
         with self._load_lock:
             if self._stopping.is_set():
                 return  # the node is being destroyed
@@ -351,6 +404,8 @@ class RecogniserNode(Node):
             self.drop_load()
             superseded = self._superseded = threading.Event()
             self.loading_sha, self.loading_settings = sha, self.settings()
+            self.loading_parameters = self.load_parameters()
+            self.loading_changed, self.loading_announced = changed, announced
             self.loading = self.loader.submit(
                 load_model,
                 path,
@@ -370,11 +425,6 @@ class RecogniserNode(Node):
             self.loading.cancel()
             self.loading = None
 
-    def newest_requested(self) -> str | None:
-        """The model the node is moving to: the one loading, else the one in use."""
-        with self._load_lock:
-            return self.loading_path if self.loading is not None else self.model_in_use
-
     def on_model(self, msg: String) -> None:
         """Leave the announcement to the loader thread: hashing a large file takes long, and this thread
         must stay free for the poses and for Ctrl-C. One waits at most, the newest."""
@@ -389,6 +439,8 @@ class RecogniserNode(Node):
         with the model in use alone it was ignored, and the other model swapped in for good, latched)."""
         with self._announcement_lock:
             path, self._announcement = self._announcement, None
+        with self._load_lock:
+            self.refused_announcement = None  # newest wins: an older one is no longer tried again
         try:
             with cancellable(self._stopping.is_set):
                 sha = model_sha256(path)
@@ -408,7 +460,7 @@ class RecogniserNode(Node):
                 )
                 self.drop_load()
                 return
-            self.request(path, sha)  # hashed once: a model file is read in full for it
+            self.request(path, sha, announced=True)  # hashed once: a model file is read in full for it
 
     def moving_to(self) -> tuple[str | None, tuple | None]:
         """The hash (None: not known until it is loaded) and settings of the model the node will be using
@@ -422,6 +474,45 @@ class RecogniserNode(Node):
         self.last_refusal = reason
         self.get_logger().error(f"model refused ({kept}): {reason}")
 
+    def refuse_load(self, reason: str, for_configuration: bool = False) -> None:
+        """Refuse the model just loaded (the caller holds ``_load_lock``). An announced one refused for the
+        configuration is tried again at its next change (``refused_announcement``). A change's load leaves
+        no parameter naming what does not run: the change of an announced model goes to the model in use
+        instead, any other (model_path's model, the model in use, a file of its path rewritten since) is
+        set back."""
+        self.refuse(reason)
+        if self.loading_announced and for_configuration:
+            self.refused_announcement = self.loading_path
+        if not self.loading_changed or self.model_in_use is None:
+            return
+        if self.loading_announced and self.loading_path != self.model_in_use:  # else a reload reads the file refused
+            self.get_logger().info(f"the parameter change goes to {self.model_in_use}, the model in use, instead")
+            self.request(self.model_in_use, changed=True)
+        else:
+            self.set_back(reason)
+
+    def set_back(self, reason: str) -> None:
+        """Set the parameters back to the model in use's (``parameters_in_use``): a change whose model
+        refused it is refused as a whole, the model in use and its window kept, and neither ``ros2 param
+        get`` nor a later load (an announcement, a reload) takes the values refused (the caller holds
+        ``_load_lock``)."""
+        current = {name: self.get_parameter(name).value for name in self.parameters_in_use}
+        back = {name: value for name, value in self.parameters_in_use.items() if value != current[name]}
+        if not back:
+            return
+        said = ", ".join(f"{name} {value!r}" for name, value in back.items())
+        self._setting_back = True
+        try:
+            result = self.set_parameters_atomically([Parameter(name, value=value) for name, value in back.items()])
+        finally:
+            self._setting_back = False
+        if result.successful:
+            self.get_logger().warning(
+                f"parameter change set back to {said} (those of {self.model_in_use}, in use): {reason}"
+            )
+        else:
+            self.get_logger().error(f"parameter change not set back to {said}: {result.reason}")
+
     def take_loaded(self) -> None:
         """Swap in a model the loader finished (the worker calls this between batches only), all under
         ``_load_lock``: an announcement compared meanwhile sees the model loading or the one in use."""
@@ -433,13 +524,16 @@ class RecogniserNode(Node):
                 model, sha = future.result()
             except Cancelled:
                 return  # stopped half-way (a read or a fit): nothing of it is used
+            except SearchConfigError as error:  # named: the message says "the model"
+                self.refuse_load(f"{self.loading_path}: {error}", for_configuration=True)
+                return
             except (ModelFileError, OSError, ValueError) as error:
-                self.refuse(str(error))
+                self.refuse_load(str(error))
                 return
             robot = self.robot_joints()
             if robot is not None and not set(model.joint_names) <= set(robot):
                 missing = sorted(set(model.joint_names) - set(robot))
-                self.refuse(
+                self.refuse_load(
                     f"model {model.label} is built for joints {list(model.joint_names)}, the robot has {robot} "
                     f"(no {missing})"
                 )
@@ -453,7 +547,9 @@ class RecogniserNode(Node):
             self.gate.reset()
             self.failures_in_a_row = 0  # the failures were the previous model's or configuration's
             self.sha, self.settings_in_use = sha, self.loading_settings
-            self.model_in_use, self.last_refusal = model.label, ""
+            self.parameters_in_use, self.model_in_use = self.loading_parameters, model.label
+            if self.refused_announcement is None:  # else its refusal stays on /diagnostics: it is newer
+                self.last_refusal = ""
             method, config = self.settings_in_use[:2]
         options = "".join(f", {o.strip()}" for o in self.method_options if o.strip())
         self.get_logger().info(

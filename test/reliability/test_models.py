@@ -218,5 +218,7 @@ def test_a_model_path_that_is_no_regular_file_is_refused_at_start_and_at_runtime
         (result,) = driver.set_parameters("hdb_recogniser", {"model_path": str(path)})
         assert result.successful, result.reason
         wait_for_log(group, "hdb_recogniser", rf"model refused \(keeping {re.escape(str(gshape.model))}\): .*{pattern}")
+        # refused as a whole: model_path names the model in use again (it had been left naming the FIFO)
+        wait_for_log(group, "hdb_recogniser", re.escape(f"parameter change set back to model_path '{gshape.model}'"))
         assert group.alive("hdb_recogniser")
     tally.bad_input("model file: a FIFO as model_path (at start and at runtime)")

@@ -1,0 +1,195 @@
+"""Which model a recogniser's window must fit: the one it will run on once a change takes effect.
+
+Two models of the same reaches, one sampled four times more coarsely: its demonstrations have a
+quarter of the states, so a window between the two lengths fits the long model only.
+"""
+
+from __future__ import annotations
+
+import re
+import threading
+from pathlib import Path
+
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticStatus
+from rcl_interfaces.msg import ParameterEvent
+from rclpy.parameter import parameter_value_to_python
+from rclpy.qos import qos_profile_parameter_events
+
+from hdb_collab.core import DatabaseConfig, Demonstration, HierarchicalDatabase
+from hdb_collab.live.processes import ProcessGroup, node_command
+from test.conftest import synthetic_demos
+from test.nodes.conftest import log_count, wait_for_log
+from test.reliability.driver import Driver
+
+
+def reaches(path: Path, step: int) -> tuple[str, int]:
+    """A small model of the synthetic reaches with every ``step``-th sample kept, saved at ``path``,
+    and its longest demonstration in states."""
+    demos = [
+        Demonstration.from_positions(
+            d.name, d.human_positions[::step], d.robot_positions[::step], d.period * step, d.human_axes, d.joint_names
+        )
+        for d in synthetic_demos(3)
+    ]
+    database = HierarchicalDatabase(DatabaseConfig(min_node_size=10, max_levels=4)).fit(demos)
+    return str(database.save(path)), int(np.diff(database.offsets).max())
+
+
+@pytest.fixture(scope="module")
+def models(tmp_path_factory) -> dict[str, tuple[str, int]]:
+    folder = tmp_path_factory.mktemp("models")
+    made = {"long": reaches(folder / "long.hdb", 1), "short": reaches(folder / "short.hdb", 4)}
+    assert made["short"][1] + 10 < made["long"][1], made
+    return made
+
+
+class ParameterEvents:
+    """The recogniser's parameter changes as published on ``/parameter_events`` (what ``ros2 param``
+    and every other client sees), newest last."""
+
+    def __init__(self, driver: Driver) -> None:
+        self.driver, self.lock, self.changes = driver, threading.Lock(), []
+        self.subscription = driver.node.create_subscription(
+            ParameterEvent, "/parameter_events", self.on_event, qos_profile_parameter_events
+        )
+
+    def on_event(self, event: ParameterEvent) -> None:
+        if event.node == "/hdb_recogniser" and event.changed_parameters:
+            with self.lock:
+                self.changes.append({p.name: parameter_value_to_python(p.value) for p in event.changed_parameters})
+
+    def wait_for(self, values: dict[str, object], what: str) -> None:
+        def seen() -> bool:
+            with self.lock:
+                return any(values.items() <= change.items() for change in self.changes)
+
+        self.driver.wait_for(seen, 30, what)
+
+    def wait_for_publisher(self) -> None:
+        self.driver.wait_for(lambda: self.subscription.get_publisher_count() > 0, 30, "the recogniser's events")
+
+
+def start(group: ProcessGroup, *values: str) -> None:
+    arguments = [a for value in values for a in ("-p", value)]
+    group.start("hdb_recogniser", node_command("recogniser", "--ros-args", *arguments))
+    wait_for_log(group, "hdb_recogniser", "ready: model")
+
+
+def level(driver: Driver, since: int) -> tuple[bytes, str] | None:
+    """The recogniser's newest diagnostics level since ``since``, and the model its message names last."""
+    status = driver.status("hdb_recogniser", since)
+    return None if status is None else (status.level, re.findall(r"/\S+\.hdb", status.message)[-1])
+
+
+def too_long(window: int, longest: int) -> str:
+    return re.escape(f"window {window} is longer than the model's longest demonstration, {longest} states")
+
+
+# --- a model_path and a window changed together ------------------------------------------------
+
+
+def test_a_window_too_long_for_the_model_in_use_is_taken_with_the_model_path_it_fits(models, group, domain):
+    """The window was checked against the model in use: refused, though the model it came with takes it."""
+    (short, _), (long, longest) = models["short"], models["long"]
+    start(group, f"model_path:={short}")
+    with Driver(domain) as driver:
+        results = driver.set_parameters("hdb_recogniser", {"model_path": long, "window": longest})
+        assert all(result.successful for result in results), [result.reason for result in results]
+        wait_for_log(group, "hdb_recogniser", f"using model {re.escape(long)} ")
+        assert "model refused" not in group.log("hdb_recogniser")
+
+
+def test_a_window_too_long_for_the_new_model_path_is_refused_once_it_is_loaded_and_both_set_back(models, group, domain):
+    """The window was checked against the model in use and taken: the new model refused it as it was
+    loaded, the old one stayed in use with its window, and the parameters named the refused pair."""
+    (short, shortest), (long, _) = models["short"], models["long"]
+    window = shortest + 5
+    start(group, f"model_path:={long}")
+    with Driver(domain) as driver:
+        events = ParameterEvents(driver)
+        events.wait_for_publisher()
+        results = driver.set_parameters("hdb_recogniser", {"model_path": short, "window": window})
+        assert all(result.successful for result in results), [result.reason for result in results]  # the load decides
+        wait_for_log(
+            group, "hdb_recogniser", rf"model refused \(keeping {re.escape(long)}\): .*{too_long(window, shortest)}"
+        )
+        events.wait_for({"model_path": long, "window": 4}, "the parameters set back")
+        wait_for_log(
+            group,
+            "hdb_recogniser",
+            re.escape(f"parameter change set back to model_path '{long}', window 4 (those of {long}, in use):"),
+        )
+        _, values = driver.wait_for_status("hdb_recogniser", lambda v: "model" in v, driver.now_ns())
+        assert values["model"] == long, values
+        assert log_count(group, "hdb_recogniser", "using model") == 1  # the old model was not reloaded
+        named = rf"\(keeping {re.escape(long)}\): {re.escape(short)}: {too_long(window, shortest)}"
+        assert log_count(group, "hdb_recogniser", named) == 1  # the refusal names the model that refused
+        # The window set back is in force: model_path alone now loads the short model with it.
+        (result,) = driver.set_parameters("hdb_recogniser", {"model_path": short})
+        assert result.successful, result.reason
+        wait_for_log(group, "hdb_recogniser", f"using model {re.escape(short)} ")
+
+
+# --- an announced model refused for the window --------------------------------------------------
+
+
+def test_an_announced_model_refused_for_the_window_is_loaded_once_the_window_fits_it(models, group, domain):
+    """It was never tried again: lowering the window reloaded the model in use only."""
+    (short, shortest), (long, _) = models["short"], models["long"]
+    window = shortest + 10
+    start(group, f"model_path:={long}", f"window:={window}")
+    with Driver(domain) as driver:
+        driver.wait_for_subscribers(driver.model_pub)
+        driver.announce(short)
+        keeping = rf"model refused \(keeping {re.escape(long)}\): .*"
+        wait_for_log(group, "hdb_recogniser", keeping + too_long(window, shortest))
+        # Still too long for it: tried, refused again, and the model in use takes the window instead.
+        (result,) = driver.set_parameters("hdb_recogniser", {"window": window - 5})
+        assert result.successful, result.reason
+        wait_for_log(group, "hdb_recogniser", keeping + too_long(window - 5, shortest))
+        wait_for_log(group, "hdb_recogniser", f"using model {re.escape(long)} ", count=2)
+        assert log_count(group, "hdb_recogniser", re.escape("the parameter change goes to")) == 1
+        since = driver.now_ns()
+        driver.wait_for(lambda: level(driver, since) == (DiagnosticStatus.WARN, short), 10, "WARN: the newer refused")
+        (result,) = driver.set_parameters("hdb_recogniser", {"window": shortest})
+        assert result.successful, result.reason
+        wait_for_log(group, "hdb_recogniser", f"using model {re.escape(short)} ")
+        since = driver.now_ns()
+        driver.wait_for(lambda: level(driver, since) == (DiagnosticStatus.OK, short), 10, "OK: the newest in use")
+
+
+def test_without_a_model_an_announced_one_refused_for_the_window_is_loaded_once_the_window_fits_it(
+    models, group, domain
+):
+    """With no model in use nothing was reloaded at all: the node stayed without a model."""
+    short, shortest = models["short"]
+    start(group, f"window:={shortest + 10}")
+    with Driver(domain) as driver:
+        driver.wait_for_subscribers(driver.model_pub)
+        driver.announce(short)
+        waiting = r"model refused \(no model in use, waiting for an announcement\): .*"
+        wait_for_log(group, "hdb_recogniser", waiting + too_long(shortest + 10, shortest))
+        (result,) = driver.set_parameters("hdb_recogniser", {"window": shortest})
+        assert result.successful, result.reason
+        wait_for_log(group, "hdb_recogniser", f"using model {re.escape(short)} ")
+
+
+def test_an_announced_model_refused_as_corrupt_is_loaded_when_announced_again_once_fixed(
+    models, group, domain, tmp_path
+):
+    """Not a defect before: the announcement is hashed again, and the fixed file differs from both the
+    refused one and the model in use (checked so that it stays so)."""
+    (short, _), (long, _) = models["short"], models["long"]
+    announced = tmp_path / "announced.hdb"
+    good = Path(short).read_bytes()
+    announced.write_bytes(good[: len(good) // 2])
+    start(group, f"model_path:={long}")
+    with Driver(domain) as driver:
+        driver.wait_for_subscribers(driver.model_pub)
+        driver.announce(str(announced))
+        wait_for_log(group, "hdb_recogniser", rf"model refused \(keeping {re.escape(long)}\): .*truncated or corrupt")
+        announced.write_bytes(good)
+        driver.announce(str(announced))
+        wait_for_log(group, "hdb_recogniser", f"using model {re.escape(str(announced))} ")

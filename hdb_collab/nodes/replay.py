@@ -1,7 +1,8 @@
 """hdb_replay BAG: plays a bag into the graph at its recorded timing (there is no ``ros2 bag play``).
 
 Each topic is published with the QoS recorded in the bag (adapted as ``ros2 bag play`` does),
-after waiting up to ``--wait`` seconds until it has ``--subscribers`` subscribers. ``--restamp``
+after waiting up to ``--wait`` seconds until it has ``--subscribers`` subscribers (each change of a
+topic's subscribers meanwhile is logged: ``/human/pose: 1 of 2 subscriber(s)``). ``--restamp``
 moves each message's header stamp by (its publish time - its recorded time), so stamps read as
 "now" at any ``--rate`` and a trajectory stamped from them is not in the past for a controller.
 The publish time is the one scheduled (the playback start plus the recorded time since the bag's
@@ -68,11 +69,17 @@ class ReplayNode(Node):
             self.publishers_[CLOCK_TOPIC] = self.create_publisher(Clock, CLOCK_TOPIC, CLOCK_QOS)
 
     def wait_for_subscribers(self, count: int, timeout: float, stopped: Callable[[], bool] = lambda: False) -> bool:
-        """Wait until every topic has ``count`` subscribers (graph events only: no spinning needed)."""
+        """Wait until every topic has ``count`` subscribers (graph events only: no spinning needed).
+
+        Says once what it waits for, then each change of a topic's subscribers while it waits (once a
+        change, not once a poll): a wait that stays short shows on which topic, and by how many.
+        """
         deadline = time.monotonic() + timeout
         told = False
+        seen = {name: 0 for name in self.publishers_}
         while not stopped():
-            waiting = [n for n, p in self.publishers_.items() if p.get_subscription_count() < count]
+            now = {name: p.get_subscription_count() for name, p in self.publishers_.items()}
+            waiting = [name for name, matched in now.items() if matched < count]
             if not waiting:
                 return True
             if not told:  # else a wait, 10 s by default, printed nothing until it gave up
@@ -80,6 +87,10 @@ class ReplayNode(Node):
                 self.get_logger().info(
                     f"waiting up to {timeout:g} s for {count} subscriber(s) on each of {', '.join(self.publishers_)}"
                 )
+            for name, matched in now.items():
+                if matched != seen[name]:
+                    self.get_logger().info(f"{name}: {matched} of {count} subscriber(s)")
+            seen = now
             if time.monotonic() > deadline:
                 self.get_logger().warning(f"playing although {waiting} have fewer than {count} subscriber(s)")
                 return False

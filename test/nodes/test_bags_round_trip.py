@@ -6,7 +6,6 @@ import shutil
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -296,19 +295,23 @@ def test_hdb_replay_refuses_a_wait_that_is_no_finite_number_of_seconds(wait, cap
 
 
 def test_hdb_replay_says_once_what_it_waits_for(group, domain):
-    """The wait for subscribers (10 s by default) printed nothing until it gave up."""
+    """The wait for subscribers (10 s by default) printed nothing until it gave up. It says so once,
+    however often it looks again, and each change of a topic's subscribers once."""
     bag = str(BAGS / "GShape_JShape" / "demo_1")
     group.start("hdb_replay", node_command("replay", bag, "--wait", "60", "--subscribers", "2"))
     waiting = re.escape("waiting up to 60 s for 2 subscriber(s) on each of /human/pose, /joint_states")
+    one_short = re.escape("/joint_states: 1 of 2 subscriber(s)")
     wait_for_log(group, "hdb_replay", waiting)
     with GraphProbe(domain) as probe:
         probe.wait_for_publishers("/joint_states", 1)
         subscription = probe.node.create_subscription(JointState, "/joint_states", lambda msg: None, 10)
-        probe.wait_for_subscribers("/joint_states", 1)
-        time.sleep(1.0)  # the replay has seen the subscriber; still one short
+        wait_for_log(group, "hdb_replay", one_short)  # the replay has seen the subscriber; still one short
         probe.node.destroy_subscription(subscription)
+        wait_for_log(group, "hdb_replay", re.escape("/joint_states: 0 of 2 subscriber(s)"))
     group.stop("hdb_replay")
-    assert len(re.findall(waiting, group.log("hdb_replay", 100))) == 1, group.log("hdb_replay", 100)
+    log = group.log_path("hdb_replay").read_text()
+    assert len(re.findall(waiting, log)) == 1, log
+    assert len(re.findall(one_short, log)) == 1, log  # once a change, not once a look
 
 
 def test_a_recording_names_the_topics_it_never_heard(group, domain, tmp_path):

@@ -4,9 +4,10 @@ A topic is subscribed when its first publisher appears, with the QoS its publish
 (reliable / transient local only if all are), and the offered profiles go into the bag
 (metadata version 9). Messages are stored as received (serialised CDR), stamped with the
 receive time; under ``use_sim_time`` what arrives before the first ``/clock`` is not recorded
-(``RecordNode.on_message``). Stops after ``--duration`` seconds or on Ctrl-C / SIGTERM, closing
-the bag: as every node, between two callbacks (``common.spin``), never in the middle of writing a
-message.
+(``RecordNode.on_message``), and the first ``/clock`` is said when it comes. What was recorded (and
+not) so far is said when it changed, every few seconds at most (``RecordNode.say_progress``). Stops
+after ``--duration`` seconds or on Ctrl-C / SIGTERM, closing the bag: as every node, between two
+callbacks (``common.spin``), never in the middle of writing a message.
 """
 
 from __future__ import annotations
@@ -37,6 +38,8 @@ class RecordNode(Node):
         self.heard: set[str] = set()  # topics with a message recorded
         self.early: set[str] = set()  # topics with a message dropped as before the first /clock
         self.dropped = 0  # messages that came before the first /clock, not recorded
+        self.clock_started = False  # under use_sim_time: the first /clock came (and was said)
+        self.said, self.said_at = (0, 0), -THROTTLE  # the counts last said (recorded, dropped), and when
         self.deadline = None if duration is None else time.monotonic() + duration
         # On the steady clock, as --duration is: on the node's, under use_sim_time with no /clock, it
         # never fired, so no topic was subscribed and --duration never ended the recording.
@@ -47,7 +50,20 @@ class RecordNode(Node):
         """Subscribe to every wanted topic that now has publishers; stop at the deadline."""
         if self.deadline is not None and time.monotonic() >= self.deadline:
             raise SystemExit(0)
+        self.say_progress()
         self.subscribe()
+
+    def say_progress(self) -> None:
+        """Say when the first /clock came (under use_sim_time recording starts then), and the counts when
+        they changed, at most every ``THROTTLE`` s: before, nothing said what was recorded until the
+        closing line, and the throttled warning's count of messages not recorded was the first one's."""
+        if not self.clock_started and self.get_clock().ros_time_is_active and (now := now_ns(self)) > 0:
+            self.clock_started = True
+            self.get_logger().info(f"the first /clock came ({now / 1e9:.3f} s): recording on it")
+        counts = (self.count, self.dropped)
+        if counts != self.said and time.monotonic() >= self.said_at + THROTTLE:
+            self.said, self.said_at = counts, time.monotonic()
+            self.get_logger().info(f"recorded {self.count} messages so far{self.not_recorded()}")
 
     def subscribe(self) -> None:
         """Subscribe to every wanted topic that now has publishers."""
@@ -95,11 +111,16 @@ class RecordNode(Node):
 
     def destroy_node(self) -> None:
         self.writer.close()
-        before = f" ({self.dropped} before the first /clock not recorded)" if self.dropped else ""
-        self.get_logger().info(f"wrote {self.count} messages on {self.subscribed()} to {self.writer.path}{before}")
+        self.get_logger().info(
+            f"wrote {self.count} messages on {self.subscribed()} to {self.writer.path}{self.not_recorded()}"
+        )
         if unheard := self.unheard():  # an INFO line alone said so, of a bag holding nothing
             self.get_logger().warning(f"nothing recorded on {', '.join(unheard)}")
         super().destroy_node()
+
+    def not_recorded(self) -> str:
+        """What came before the first /clock and was not recorded, for a line of counts ("" for nothing)."""
+        return f" ({self.dropped} before the first /clock not recorded)" if self.dropped else ""
 
     def unheard(self) -> list[str]:
         """Each wanted topic without a message recorded, and why."""

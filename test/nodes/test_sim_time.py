@@ -2,7 +2,6 @@
 
 import re
 import signal
-import time
 
 import numpy as np
 import pytest
@@ -15,7 +14,7 @@ from hdb_collab.live.conversions import NS
 from hdb_collab.live.processes import node_command
 from hdb_collab.nodes.probe import GraphProbe
 from hdb_collab.nodes.replay import CLOCK_QOS, CLOCK_TOPIC
-from test.nodes.conftest import BAGS, wait_for_log
+from test.nodes.conftest import BAGS, log_count, wait_for_log
 from test.reliability.driver import Driver, header_stamp
 
 SIM_TIME = ("--ros-args", "-p", "use_sim_time:=true")
@@ -82,37 +81,37 @@ def test_a_recording_on_sim_time_with_no_clock_ends_after_its_duration(group, tm
 
 def test_a_recording_on_sim_time_does_not_record_what_came_before_the_first_clock(group, domain, tmp_path):
     """Before the first /clock the node's clock reads 0: a message recorded so was stamped 0, and a
-    replay then waited 1.7e9 s for the next one. It is dropped, and counted in the closing line."""
+    replay then waited 1.7e9 s for the next one. It is dropped, and counted in the closing line: of
+    five poses taken before the first /clock and five after it, the five after are recorded, at its time."""
     out = tmp_path / "run"
     group.start("hdb_record", node_command("record", str(out), "--topics", "/human/pose", *SIM_TIME))
     tick = Clock()
     tick.clock.sec = 1_700_000_000
+
+    def said(recorded: int) -> str:  # the recorder's counts line, with the five before the clock
+        return re.escape(f"recorded {recorded} messages so far (5 before the first /clock not recorded)")
+
     with Driver(domain) as driver:
         clock = driver.node.create_publisher(Clock, CLOCK_TOPIC, CLOCK_QOS)
         driver.wait_for_subscribers(driver.pose_pub)  # the recorder has found the pose publisher
         driver.wait_for_subscribers(clock)
         for k in range(5):
             driver.pose(k, 0.0, 0.0)
-        assert driver.pose_pub.wait_for_all_acked(Duration(seconds=10))
-        wait_for_log(group, "hdb_record", "no /clock came yet")
-        time.sleep(0.5)  # the recorder takes the five on its clock at 0
-        for _ in range(20):  # best effort: some tick gets through
-            clock.publish(tick)
-            time.sleep(0.05)
+        wait_for_log(group, "hdb_record", said(0))  # all five taken on its clock at 0
+        driver.wait_for(  # best effort: a tick sent until one got through
+            lambda: clock.publish(tick) or log_count(group, "hdb_record", "the first /clock came"),
+            30,
+            "the recorder's first /clock",
+        )
         for k in range(5, 10):
-            clock.publish(tick)
             driver.pose(k, 0.0, 0.0)
-        assert driver.pose_pub.wait_for_all_acked(Duration(seconds=10))
-        time.sleep(0.5)
+        wait_for_log(group, "hdb_record", said(5))
     assert group.stop("hdb_record") == 0, group.log("hdb_record")
-    stamps = [m.timestamp for m in read_messages(out)]
-    assert stamps and set(stamps) == {tick.clock.sec * NS}, stamps  # on the /clock time, none at 0
-    closing = re.search(r"wrote (\d+) messages .*\((\d+) before the first /clock not", group.log("hdb_record"))
-    assert closing is not None, group.log("hdb_record")
-    wrote, dropped = int(closing.group(1)), int(closing.group(2))
-    # The sleeps let the recorder take each batch in time; under load some may come late (the first
-    # batch after the clock, the second after the stop): what it took is each recorded or counted.
-    assert wrote == len(stamps) and dropped >= 1 and wrote + dropped <= 10, (wrote, dropped)
+    recorded = read_messages(out)
+    assert [header_stamp(m.data) for m in recorded] == [5, 6, 7, 8, 9], group.log("hdb_record")
+    assert {m.timestamp for m in recorded} == {tick.clock.sec * NS}  # on the /clock time, none at 0
+    closing = r"wrote 5 messages on \['/human/pose'\] to .* \(5 before the first /clock not recorded\)"
+    assert re.search(closing, group.log("hdb_record")), group.log("hdb_record")
 
 
 def test_a_path_before_the_first_clock_is_judged_on_the_clock_once_it_starts(group, domain):

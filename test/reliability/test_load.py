@@ -11,6 +11,7 @@ debugging (the suite runs the full 60 s).
 from __future__ import annotations
 
 import json
+import math
 import os
 import platform
 import threading
@@ -19,10 +20,12 @@ from pathlib import Path
 
 import numpy as np
 
-from hdb_collab.core import DatabaseConfig, HierarchicalDatabase
+from hdb_collab.core import DatabaseConfig, HierarchicalDatabase, RecognitionConfig
+from hdb_collab.core.stream import HumanStream
 from hdb_collab.live.accounting import recogniser_counts, synthesiser_counts, unaccounted
 from hdb_collab.live.controller import check_joint_trajectory
 from hdb_collab.live.processes import ProcessGroup, node_command, ros_domain
+from hdb_collab.live.recognition import method_for
 from test.nodes.conftest import gshape_training, wait_for_log
 from test.reliability.driver import Driver, recogniser_idle
 
@@ -185,14 +188,50 @@ def test_1khz_poses_for_60_seconds(gshape, tmp_path, tally):
 SLOW_SECONDS = float(os.environ.get("HDB_SLOW_SECONDS", "15"))
 
 
+def fastest_update(db: HierarchicalDatabase, human: np.ndarray, config: RecognitionConfig, updates: int = 50) -> float:
+    """The fastest of ``updates`` window updates of HDB's search with ``config`` (s, timed here), spread
+    over the demonstration ``human`` ``(N, d)`` streamed on the model's period."""
+    method = method_for(db, "hdb", config)
+    stream = HumanStream(db.t_D, human.shape[1])
+    states = [state for k, position in enumerate(human) for state in stream.push(k * db.t_D, position).states]
+    timed = set(np.linspace(config.window - 1, len(states) - 1, updates).astype(int).tolist())
+    fastest = float("inf")
+    for k, state in enumerate(states):
+        method.observe(state)
+        if k in timed:
+            began = time.perf_counter()
+            method.predict(db.robot[0])
+            fastest = min(fastest, time.perf_counter() - began)
+    return fastest
+
+
+def saturating_search(db: HierarchicalDatabase, human: np.ndarray) -> tuple[RecognitionConfig, float]:
+    """The search with the shortest window at which every update of ``human`` takes longer than two
+    database periods on this machine, and that fastest update (s).
+
+    The search starts at the deepest level: every update compares each state of the window with all
+    its nodes, wherever the person is, so the time grows with the window alone, and the window is
+    scaled by what is still missing until it is enough. Two periods: every batch then spans two
+    updates or more, and newest wins must supersede half of them or more; not much more, as every
+    answer waits for the batch before it and its own."""
+    window, longest = RecognitionConfig().window, min(int(np.diff(db.offsets).max()), len(human))
+    while window <= longest:
+        config = RecognitionConfig(window=window, start_level=db.depth)
+        if (fastest := fastest_update(db, human, config)) > 2 * db.t_D:
+            return config, fastest
+        window = max(window + 1, math.ceil(window * 2 * db.t_D / fastest))
+    raise AssertionError(f"no window of at most {longest} states makes an update take two periods")
+
+
 def test_a_recogniser_slower_than_the_stream_answers_the_newest_pose(gshape, tmp_path, tally):
-    """A fine tree searched exhaustively with a wide cut-off takes about a database period or more per
-    update: the recogniser falls behind a 1 kHz stream, as on a starved CPU. Newest wins keeps its
-    answers fresh; how busy it was is read from its diagnostics."""
+    """A window long enough that every update takes more than two database periods (timed in this run,
+    ``saturating_search``): the recogniser falls behind a 1 kHz stream, as on a starved CPU. Newest
+    wins keeps its answers fresh and supersedes the updates it cannot answer."""
     fine = DatabaseConfig(min_node_size=20, variability_threshold=0.05, max_levels=8)
-    demos = gshape_training().demonstrations
-    model = HierarchicalDatabase(fine).fit(demos, human_frame="world").save(tmp_path / "fine.hdb")
-    slow = ["-p", f"model_path:={model}", "-p", "solver:=exhaustive", "-p", "cut_off:=6.0"]
+    db = HierarchicalDatabase(fine).fit(gshape_training().demonstrations, human_frame="world")
+    model = db.save(tmp_path / "fine.hdb")
+    config, fastest = saturating_search(db, gshape.human)
+    slow = ["-p", f"model_path:={model}", "-p", f"window:={config.window}", "-p", f"start_level:={config.start_level}"]
     with ros_domain() as domain, ProcessGroup(domain, tmp_path / "logs") as group, Driver(domain) as driver:
         group.start("hdb_recogniser", node_command("recogniser", "--ros-args", *slow))
         wait_for_log(group, "hdb_recogniser", "ready")
@@ -213,18 +252,29 @@ def test_a_recogniser_slower_than_the_stream_answers_the_newest_pose(gshape, tmp
         counts = recogniser_counts(group.log("hdb_recogniser", 40))
         sent_at = set(sent)
         ages = [(r.received_ns - r.stamp_ns) / 1e9 for r in driver.since("/hdb/robot_path", 0) if r.stamp_ns in sent_at]
+    # Timed again, the faster kept: a load on the machine as it was first timed made it look slower
+    # than the recogniser may have been, and the bound below too tight.
+    fastest = min(fastest, fastest_update(db, gshape.human, config))
     latency = percentiles(ages)
     busy = (float(diagnostics["busy_seconds"]) - busy_before) / wall
+    # The one recognition thread answers one update a batch, and each answer's search took at least
+    # ``fastest``; none before the window was first full, window - 1 periods into the stream. So
+    # while the poses came it could answer at most this many, and two more once they stopped (the
+    # batch under way, and the one taking what queued meanwhile). The rest of the updates it must
+    # have superseded, not queued (a queue answers them all, late).
+    answerable = (wall - (config.window - 1) * db.t_D) / fastest + 2
     tally.figure(
         "slow recogniser at 1 kHz",
-        f"busy {busy:.0%} of the run; {counts['updates']} window updates: {counts['published']} paths,"
-        f" {counts['superseded']} superseded; inbox at most {diagnostics.get('inbox_largest')};"
-        f" pose-to-path median {latency['median']:.1f} ms, p99 {latency['p99']:.1f} ms, max {latency['max']:.1f} ms",
+        f"window {config.window}, updates of {fastest * 1e3:.1f} ms or more ({db.t_D * 1e3:.1f} ms apart);"
+        f" busy {busy:.0%} of the run; {counts['updates']} window updates: {counts['published']} paths,"
+        f" {counts['superseded']} superseded (at most {answerable:.0f} answerable);"
+        f" inbox at most {diagnostics.get('inbox_largest')}; pose-to-path median {latency['median']:.1f} ms,"
+        f" p99 {latency['p99']:.1f} ms, max {latency['max']:.1f} ms",
     )
     lost = unaccounted(counts)
     tally.lost("window updates of a recogniser slower than the stream, unaccounted", lost)
-    if busy > 0.7:  # saturated: it must have answered only the newest poses
-        assert counts["superseded"] > 0.1 * counts["updates"], counts
+    assert counts["updates"] > answerable, (counts, answerable)  # saturated, as the window was chosen to
+    assert counts["superseded"] >= counts["updates"] - answerable, (counts, answerable)
     assert latency["p99"] < 1000.0, latency  # its answers stay fresh: no queue builds up
     assert int(diagnostics["inbox_overflowed"]) == 0
     tally.fault("recogniser slower than a 1 kHz stream (newest wins)")

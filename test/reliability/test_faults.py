@@ -58,6 +58,23 @@ class CreationWatch:
         os.close(self.fd)
 
 
+def is_temporary(name: str, target: Path) -> bool:
+    """Whether ``name`` is that of a temporary file ``write_atomically`` makes beside ``target``."""
+    return name.startswith(f".{target.name}.") and name.endswith(".tmp")
+
+
+def all_stopped(pid: int) -> bool:
+    """Every thread of process ``pid`` is stopped: SIGSTOP takes effect in each as it next enters the
+    kernel, not yet when ``kill`` returns (Linux)."""
+    states = []
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        try:
+            states.append((task / "stat").read_text().rsplit(")", 1)[1].split()[0])
+        except OSError:  # a thread that ended meanwhile
+            continue
+    return all(state == "T" for state in states)
+
+
 def build_command(output: Path) -> list[str]:
     bags = [str(b) for b in bag_folders([BAGS / "GShape_JShape", BAGS / "Trapezoid_Worm"])]
     return node_command(
@@ -89,28 +106,31 @@ def test_the_builder_killed_while_writing_leaves_the_previous_model_intact(group
     assert out.read_bytes() == before
     HierarchicalDatabase.load(out)
     tally.fault("builder SIGKILL while building")
-    # Killed while writing: stopped (SIGSTOP) the moment its temporary file appears, checked to be
-    # still writing (the temporary file not yet renamed over the model), then SIGKILLed.
+    # Killed while writing: stopped (SIGSTOP) the moment its temporary file appears. Still writing if
+    # that file is there once every thread has stopped (the rename over the model takes its name
+    # away): then SIGKILLed, and the previous model must be intact, so a writer over the model in
+    # place fails here.
     hits = 0
     for _attempt in range(6):
         watch = CreationWatch(tmp_path)
         try:
             child = group.start("hdb_builder", build_command(out))
-            stopped = False
+            created: list[str] = []  # this build's temporary file (a killed one's stays behind)
             deadline = time.monotonic() + 180
             while time.monotonic() < deadline and child.poll() is None:
-                names = [n for n in watch.wait(0.5) if n.startswith(".model.hdb.") and n.endswith(".tmp")]
-                if names:
+                if created := [n for n in watch.wait(0.5) if is_temporary(n, out)]:
                     child.send_signal(signal.SIGSTOP)
-                    stopped = True
                     break
         finally:
             watch.close()
-        if stopped:
-            temporary = [p for p in tmp_path.iterdir() if p.name.startswith(".model.hdb.")]
+        if created:
+            # Done and gone before the signal came, the builder is no longer writing either.
+            done = until(lambda c=child: all_stopped(c.pid) or c.poll() is not None, 10)
+            assert done, f"the builder {child.pid} did not stop"
+            writing = (tmp_path / created[0]).exists()
             child.send_signal(signal.SIGKILL)
             child.wait(30)
-            if temporary and file_sha256(out) == sha:
+            if writing:
                 hits += 1
                 tally.lost("previous model after the builder was killed while writing", int(out.read_bytes() != before))
                 HierarchicalDatabase.load(out)
@@ -122,7 +142,7 @@ def test_the_builder_killed_while_writing_leaves_the_previous_model_intact(group
         # Too late (the rename had happened): that build is complete; start again from the previous model.
         out.write_bytes(before)
     assert hits >= 1, "no attempt stopped the builder while it was writing"
-    leftovers = [p for p in tmp_path.iterdir() if p.name.startswith(".model.hdb.")]
+    leftovers = [p for p in tmp_path.iterdir() if is_temporary(p.name, out)]
     tally.figure("builder kills while writing", f"{hits}, temporary files left behind: {len(leftovers)}")
     # The next build runs normally and replaces the model.
     group.run("hdb_builder", build_command(out), 300)

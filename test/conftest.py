@@ -7,6 +7,7 @@ from contextlib import contextmanager
 
 import numpy as np
 import pytest
+from scipy.sparse import csr_array
 
 from hdb_collab.core import DatabaseConfig, Demonstration, HierarchicalDatabase
 from hdb_collab.live.processes import ProcessGroup, ros_domain, use_discovery_profile
@@ -26,6 +27,19 @@ def synthetic_demos(n_demos: int = 5, seed: int = 0, period: float = 0.01) -> li
         robot = np.stack([0.5 * np.cos(2.0 * smooth) + 0.1 * i, -1.2 * smooth**2], axis=1)
         demos.append(Demonstration.from_positions(f"demo{i}", human, robot, period, ("x", "y"), ("j1", "j2")))
     return demos
+
+
+def assert_same_levels(a: HierarchicalDatabase, b: HierarchicalDatabase) -> None:
+    """Every level of ``a`` equals ``b``'s, field for field: the arrays and the sparse transition graphs."""
+    assert a.depth == b.depth
+    for la, lb in zip(a.levels, b.levels, strict=True):
+        for field, value in vars(la).items():
+            other = getattr(lb, field)
+            if isinstance(value, csr_array):
+                for part in ("data", "indices", "indptr"):
+                    np.testing.assert_array_equal(getattr(value, part), getattr(other, part), f"{field}.{part}")
+            else:
+                np.testing.assert_array_equal(value, other, err_msg=field)
 
 
 @pytest.fixture(scope="session")

@@ -9,10 +9,10 @@ from __future__ import annotations
 import warnings
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass
-from functools import cached_property
 from pathlib import Path
 
 import numpy as np
+from scipy.sparse import csr_array
 from sklearn.cluster import KMeans
 from threadpoolctl import threadpool_limits
 
@@ -95,6 +95,8 @@ class Level:
 
     ``parent[k]`` is node k's parent at the level above (-1 at the root); ``transitions`` rows sum
     to 1 (a node no demonstration leaves is absorbing); ``passes`` is ``m_v``, ``count`` is ``n_v``.
+    The transition graphs are sparse, the transitions seen alone (at most ``N`` entries): dense
+    ``(K, K)`` arrays took 5.9 GB building a tree of 7000 samples split down to single ones.
     """
 
     labels: np.ndarray  # (N,) node of every sample
@@ -105,20 +107,14 @@ class Level:
     human_mean: np.ndarray  # (K, d_h) raw units
     human_mean_std: np.ndarray  # (K, d_h) standardised
     robot_mean: np.ndarray  # (K, d_r)
-    transition_counts: np.ndarray  # (K, K) consecutive sample pairs within demonstrations
-    transitions: np.ndarray  # (K, K) row-normalised
+    transition_counts: csr_array  # (K, K) consecutive sample pairs within demonstrations, the pairs seen
+    transitions: csr_array  # (K, K) row-normalised: the transitions seen, and an absorbing node's to itself
     start_count: np.ndarray  # (K,) demonstrations starting in the node
     end_count: np.ndarray  # (K,) demonstrations ending in the node
 
     @property
     def size(self) -> int:
         return self.parent.shape[0]
-
-    @cached_property
-    def log_transitions(self) -> np.ndarray:
-        """``log P`` with ``-inf`` where a transition was never seen."""
-        with np.errstate(divide="ignore"):
-            return np.log(self.transitions)
 
 
 def _summarise_level(
@@ -149,11 +145,13 @@ def _summarise_level(
     passes = np.bincount(labels[pass_start], minlength=k)
 
     within = ~last[:-1]  # pair (s, s+1) lies inside one demonstration
-    pair = labels[:-1][within] * k + labels[1:][within]
-    transition_counts = np.bincount(pair, minlength=k * k).reshape(k, k)
-    row = transition_counts.sum(axis=1)
-    transitions = np.where(row[:, None] > 0, transition_counts / np.maximum(row, 1)[:, None], 0.0)
-    transitions[row == 0, np.flatnonzero(row == 0)] = 1.0
+    source = labels[:-1][within]
+    pair, pair_count = np.unique(source * k + labels[1:][within], return_counts=True)  # keys i * K + j
+    row = np.bincount(source, minlength=k)
+    absorbing = np.flatnonzero(row == 0) * (k + 1)  # (v, v) of a node no pair leaves
+    keys = np.concatenate([pair, absorbing])
+    order = np.argsort(keys)
+    probabilities = np.concatenate([pair_count / row[pair // k], np.ones(absorbing.shape[0])])
 
     return Level(
         labels=labels,
@@ -164,11 +162,20 @@ def _summarise_level(
         human_mean=means(human),
         human_mean_std=means(human_std),
         robot_mean=means(robot),
-        transition_counts=transition_counts,
-        transitions=transitions,
+        transition_counts=_sparse(pair, pair_count, k),
+        transitions=_sparse(keys[order], probabilities[order], k),
         start_count=np.bincount(labels[first], minlength=k),
         end_count=np.bincount(labels[last], minlength=k),
     )
+
+
+def _sparse(keys: np.ndarray, values: np.ndarray, k: int) -> csr_array:
+    """The read-only ``(k, k)`` array holding ``values`` at the ascending keys ``i * k + j`` (CSR: row i's
+    entries lie between its first key at or above ``i * k`` and the next row's)."""
+    matrix = csr_array((values, keys % k, np.searchsorted(keys, np.arange(k + 1) * k)), shape=(k, k))
+    for array in (matrix.data, matrix.indices, matrix.indptr):
+        array.setflags(write=False)
+    return matrix
 
 
 def _freeze(array: np.ndarray) -> np.ndarray:

@@ -15,9 +15,11 @@ import math
 from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from functools import cached_property
 from operator import add
 
 import numpy as np
+from scipy.sparse import csr_array
 
 from hdb_collab.core.database import HierarchicalDatabase
 from hdb_collab.core.demonstrations import checked_distance, checked_state, positions_of
@@ -338,11 +340,65 @@ def transition_weights(log_p: np.ndarray, weight: float) -> np.ndarray:
     return np.where(seen, -weight * np.where(seen, log_p, 0.0), np.inf)
 
 
+# Considered nodes up to which their transition costs are looked up pair by pair (one binary search
+# each), above which row by row (the transitions seen from each node, placed among the nodes): on the
+# host of 2026-12-25, pair by pair took 3.0 us for 8 nodes, 13 for 32 and 41 for 64; row by row 11.5,
+# 12.3 and 13.4 us, and 65 us for 512 nodes (the dense (K, K) index before took 1.3, 4.0, 12 and 720).
+PAIRWISE_NODES = 32
+
+
+@dataclass(frozen=True, eq=False)
+class TransitionCosts:
+    """One level's transition costs ``-lambda log P`` for the transitions seen alone (``O(N)``, not
+    ``(K, K)``): by rows (CSR, ``indptr``, ``successors`` ascending in a row, ``seen``), and as a step
+    function of the key ``i * K + j``: ``bounds`` holds ``key, key + 1`` of each transition seen,
+    ascending, and ``costs[b]`` (``b`` the number of bounds at or below a key) is that transition's
+    cost for an odd b and ``inf`` for an even one, between two transitions seen. A missing transition
+    is never taken for a cost of 0 (``P = 1``)."""
+
+    size: int
+    indptr: np.ndarray  # (K + 1,)
+    successors: np.ndarray  # (E,)
+    seen: np.ndarray  # (E,)
+    bounds: np.ndarray  # (2 E,)
+    costs: np.ndarray  # (2 E + 1,)
+
+    @classmethod
+    def of(cls, transitions: csr_array, weight: float) -> TransitionCosts:
+        """The costs of a level's ``transitions`` (``Level.transitions``) for ``lambda = weight``."""
+        k, indptr, successors = transitions.shape[0], transitions.indptr, transitions.indices
+        seen = transition_weights(np.log(transitions.data), weight)
+        keys = np.repeat(np.arange(k, dtype=np.int64) * k, np.diff(indptr)) + successors
+        bounds = np.stack([keys, keys + 1], axis=1).ravel()
+        costs = np.full(bounds.shape[0] + 1, np.inf)
+        costs[1::2] = seen
+        for array in (seen, bounds, costs):
+            array.setflags(write=False)
+        return cls(k, indptr, successors, seen, bounds, costs)
+
+    def among(self, nodes: np.ndarray) -> np.ndarray:
+        """``(n, n)`` costs between ``nodes`` (ascending ids ``(n,)``), ``inf`` where a transition was
+        never seen: up to ``PAIRWISE_NODES`` nodes a binary search a pair, above them row by row."""
+        n = nodes.shape[0]
+        if n <= PAIRWISE_NODES:
+            return self.costs[self.bounds.searchsorted(nodes[:, None] * self.size + nodes, side="right")]
+        first = self.indptr[nodes]
+        counts = self.indptr[nodes + 1] - first
+        ends = np.cumsum(counts)
+        entries = np.arange(ends[-1]) + np.repeat(first - ends + counts, counts)  # the nodes' rows, in turn
+        successors = self.successors[entries]
+        at = nodes.searchsorted(successors).clip(max=n - 1)
+        into = nodes[at] == successors
+        found = np.full((n, n), np.inf)
+        found[np.repeat(np.arange(n), counts)[into], at[into]] = self.seen[entries[into]]
+        return found
+
+
 class SearchTables:
     """What the search reads from the model for one configuration, prepared once (a ``Recogniser``
-    holds one): transition costs per level, each level's children, and the standardised means of
-    every level searched stacked in one array, so one window's distances to all of them are a
-    single vectorised expression instead of one per level.
+    holds one): transition costs per level (``TransitionCosts``), each level's children, and the
+    standardised means of every level searched stacked in one array, so one window's distances to
+    all of them are a single vectorised expression instead of one per level.
 
     ``max_stacked`` bounds the stacked nodes: a deeper tree than that computes distances per level,
     for the considered nodes only. Small sets of considered nodes (at most ``SMALL_DP_NODES``, those
@@ -355,7 +411,7 @@ class SearchTables:
         self,
         db: HierarchicalDatabase,
         config: RecognitionConfig,
-        weights: Sequence[np.ndarray] | None = None,
+        weights: Sequence[TransitionCosts] | None = None,
         max_stacked: int = 4096,
         max_cached: int = 1024,
     ) -> None:
@@ -363,7 +419,7 @@ class SearchTables:
         levels = db.levels
         check_search([level.size for level in levels], config)
         if weights is None:
-            weights = [transition_weights(level.log_transitions, config.transition_weight) for level in levels]
+            weights = [TransitionCosts.of(level.transitions, config.transition_weight) for level in levels]
         self.weights = tuple(weights)
         self.first = min(config.start_level, db.depth) - 1
         self.parents = tuple(level.parent for level in levels)
@@ -408,26 +464,33 @@ class SearchTables:
 @dataclass(frozen=True, eq=False)
 class Considered:
     """The nodes considered at one level, as the search reads them: their ids (read-only ``(K,)``)
-    and columns in the stacked distances, their transition costs ``(K, K)``, and for the DP on
-    Python floats (``solve_dp_lists``) the costs flattened by rows and by columns (empty above
+    and columns in the stacked distances, their level's transition costs, and for the DP on Python
+    floats (``solve_dp_lists``) the costs among them flattened by rows and by columns (empty above
     ``SMALL_DP_NODES`` nodes, where only a window of one position, which reads no costs, is solved
     on Python floats)."""
 
     nodes: np.ndarray
     columns: np.ndarray
-    weights: np.ndarray
+    costs: TransitionCosts
     flat: list[float]
     transposed: list[float]
+
+    @cached_property
+    def weights(self) -> np.ndarray:
+        """The ``(K, K)`` transition costs among the nodes, taken when first read: a window of one
+        position reads none (a level's sparse costs are a binary search per pair, not an index)."""
+        return self.costs.among(self.nodes)
 
     @classmethod
     def of(cls, tables: SearchTables, level: int, nodes: tuple[int, ...]) -> Considered:
         ids = np.array(nodes, dtype=np.int64)
         ids.setflags(write=False)
-        weights = tables.weights[level][ids[:, None], ids]
+        costs = tables.weights[level]
         columns = ids + tables.offsets[level]
         if len(nodes) > tables.small:
-            return cls(ids, columns, weights, [], [])
-        return cls(ids, columns, weights, weights.ravel().tolist(), weights.T.ravel().tolist())
+            return cls(ids, columns, costs, [], [])
+        weights = costs.among(ids)
+        return cls(ids, columns, costs, weights.ravel().tolist(), weights.T.ravel().tolist())
 
 
 def _children(size: int, parents: np.ndarray) -> list[list[int]]:
@@ -452,7 +515,7 @@ def hierarchical_search(
     db: HierarchicalDatabase,
     window: np.ndarray,
     config: RecognitionConfig,
-    weights: Sequence[np.ndarray] | None = None,
+    weights: Sequence[TransitionCosts] | None = None,
     *,
     tables: SearchTables | None = None,
 ) -> list[SearchStep]:
@@ -523,18 +586,21 @@ def future_path(db: HierarchicalDatabase, level: int, node: int) -> np.ndarray:
     its largest outgoing count) or where no unvisited successor is left.
     """
     lv = db.levels[level]
+    counts = lv.transition_counts
     path = [node]
     visited = np.zeros(lv.size, dtype=bool)
     visited[node] = True
     while True:
-        outgoing = lv.transition_counts[node].copy()
-        outgoing[node] = 0
-        if lv.end_count[node] >= outgoing.max():
+        # The pairs seen from the node, by ascending successor: the first of the largest is the lowest.
+        row = slice(counts.indptr[node], counts.indptr[node + 1])
+        successors = counts.indices[row]
+        outgoing = np.where(successors == node, 0, counts.data[row])
+        if lv.end_count[node] >= outgoing.max(initial=0):
             break
-        outgoing[visited] = 0
-        if outgoing.max() == 0:
+        outgoing[visited[successors]] = 0
+        if outgoing.max(initial=0) == 0:
             break
-        node = int(np.argmax(outgoing))
+        node = int(successors[np.argmax(outgoing)])
         visited[node] = True
         path.append(node)
     return np.array(path, dtype=np.int64)

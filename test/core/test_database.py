@@ -8,10 +8,24 @@ from hypothesis import strategies as st
 from hdb_collab.core import DatabaseConfig, Demonstration, HierarchicalDatabase, Recogniser, RecognitionConfig
 from hdb_collab.core.database import NotFittedError, Scaler, _variability
 from hdb_collab.core.tracking import HDBTrackMethod
+from test.conftest import assert_same_levels
 
 
 def members(level, node):
     return np.flatnonzero(level.labels == node)
+
+
+def assert_stores_the_transitions_seen(level, pairs):
+    """The level's sparse graphs are the brute-force ``pairs`` counts ``(K, K)``: the counts hold the pairs
+    seen alone, the probabilities those and an absorbing node's 1 to itself; rows sum to 1."""
+    absorbing = pairs.sum(axis=1) == 0
+    allowed = (pairs > 0) | np.diag(absorbing)
+    np.testing.assert_array_equal(level.transition_counts.toarray(), pairs)
+    assert level.transition_counts.nnz == np.count_nonzero(pairs)
+    assert level.transitions.nnz == np.count_nonzero(allowed)
+    np.testing.assert_array_equal(level.transitions.toarray() > 0, allowed)
+    np.testing.assert_array_equal(np.diag(level.transitions.toarray())[absorbing], 1.0)
+    np.testing.assert_allclose(level.transitions.sum(axis=1), 1.0)
 
 
 def test_every_level_partitions_all_samples(database):
@@ -128,11 +142,10 @@ def test_the_tree_of_small_random_demonstrations_keeps_its_invariants(
                 if i + 1 < len(seq):
                     pairs[node, seq[i + 1]] += 1
         np.testing.assert_array_equal(level.passes, passes)
-        np.testing.assert_array_equal(level.transition_counts, pairs)
+        assert_stores_the_transitions_seen(level, pairs)
         assert level.transition_counts.sum() == n - len(demos)  # no pair across two demonstrations
         np.testing.assert_array_equal(level.start_count, starts)
         np.testing.assert_array_equal(level.end_count, ends)
-        np.testing.assert_allclose(level.transitions.sum(axis=1), 1.0)
         for node in range(k):
             idx = members(level, node)
             stops = idx.size < min_node_size or spread(z[idx]) < variability_threshold * root
@@ -210,28 +223,22 @@ def test_counts_passes_and_transitions_match_a_brute_force_count(database):
             assert level.passes[node] == passes[node]
             assert level.start_count[node] == starts[node]
             assert level.end_count[node] == ends[node]
-        np.testing.assert_array_equal(level.transition_counts, pairs)
-        np.testing.assert_allclose(level.transitions.sum(axis=1), 1.0)
+        assert_stores_the_transitions_seen(level, pairs)
         seen = pairs.sum(axis=1) > 0
-        np.testing.assert_allclose(level.transitions[seen], pairs[seen] / pairs[seen].sum(axis=1, keepdims=True))
+        transitions = level.transitions.toarray()
+        np.testing.assert_allclose(transitions[seen], pairs[seen] / pairs[seen].sum(axis=1, keepdims=True))
 
 
 def test_building_twice_gives_identical_models(demos):
     config = DatabaseConfig(min_node_size=10, max_levels=6, seed=3)
-    a = HierarchicalDatabase(config).fit(demos)
-    b = HierarchicalDatabase(config).fit(demos)
-    assert a.depth == b.depth
-    for la, lb in zip(a.levels, b.levels, strict=True):
-        for field, value in vars(la).items():
-            if isinstance(value, np.ndarray):
-                np.testing.assert_array_equal(value, getattr(lb, field), err_msg=field)
+    assert_same_levels(HierarchicalDatabase(config).fit(demos), HierarchicalDatabase(config).fit(demos))
 
 
 def test_max_levels_one_is_just_the_root(demos):
     db = HierarchicalDatabase(DatabaseConfig(max_levels=1)).fit(demos)
     assert db.depth == 1
     assert db.levels[0].size == 1
-    np.testing.assert_allclose(db.levels[0].transitions, [[1.0]])
+    np.testing.assert_allclose(db.levels[0].transitions.toarray(), [[1.0]])
 
 
 @pytest.mark.parametrize(

@@ -2,10 +2,10 @@
 and the optimised DMP fit and forcing term the same values up to rounding.
 
 ``reference_solve_dp`` and ``reference_search`` are the solver and the search as they were before
-the fast paths (per-level distances, ``np.ix_`` sub-matrices, a parent mask, argmin-indexed
-costs); they are kept here only to pin the fast code to them, bit for bit. ``solve_dp_arrays`` is
-the numpy DP the one on Python floats (``solve_dp_lists``) replaced for small levels; it still
-solves the large ones, and both are pinned to the reference and to each other.
+the fast paths (per-level distances, ``np.ix_`` sub-matrices of dense ``(K, K)`` transition costs,
+a parent mask, argmin-indexed costs); they are kept here only to pin the fast code to them, bit for
+bit. ``solve_dp_arrays`` is the numpy DP the one on Python floats (``solve_dp_lists``) replaced for
+small levels; it still solves the large ones, and both are pinned to the reference and to each other.
 """
 
 import numpy as np
@@ -60,7 +60,9 @@ def reference_solve_dp(distances, weights, cut_off):
 
 def reference_search(db, window, config):
     """Returns ``(level, considered, sequence, cost, kept)`` per level searched."""
-    weights = [transition_weights(level.log_transitions, config.transition_weight) for level in db.levels]
+    with np.errstate(divide="ignore"):
+        log_p = [np.log(level.transitions.toarray()) for level in db.levels]
+    weights = [transition_weights(log, config.transition_weight) for log in log_p]
     if config.solver == "dp":
         solver = reference_solve_dp
     else:

@@ -20,6 +20,7 @@ from hdb_collab.core import (
     model_file,
 )
 from hdb_collab.core.cancel import Cancelled, cancellable
+from test.conftest import assert_same_levels
 
 DATA = Path(__file__).parents[1] / "data"
 
@@ -71,10 +72,7 @@ def test_round_trip_is_exact(database, saved, demos):
         database.demo_names,
     )
     np.testing.assert_array_equal(loaded.scaler.mean, database.scaler.mean)
-    for a, b in zip(loaded.levels, database.levels, strict=True):
-        for field, value in vars(b).items():
-            if isinstance(value, np.ndarray):
-                np.testing.assert_array_equal(getattr(a, field), value, err_msg=field)
+    assert_same_levels(loaded, database)
     results = []
     for db in (database, loaded):
         rec = Recogniser(db, RecognitionConfig())

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from scipy.sparse import csr_array
 
 from hdb_collab.core import (
     DatabaseConfig,
@@ -17,7 +18,7 @@ from test.core.test_database import small_random_demos
 
 
 def is_end_node(level, node):
-    outgoing = level.transition_counts[node].copy()
+    outgoing = level.transition_counts.toarray()[node]
     outgoing[node] = 0
     return level.end_count[node] > 0 and level.end_count[node] >= outgoing.max()
 
@@ -29,8 +30,9 @@ def assert_follows_the_future_path_rule(level, node, path):
     the most probable non-self transitions to a node not on the path yet (which of equals is not said)."""
     path = [int(v) for v in path]
     assert path[0] == node, f"the path starts at node {path[0]}, not at {node}"
+    counts = level.transition_counts.toarray()
     for i, here in enumerate(path):
-        outgoing = {j: int(c) for j, c in enumerate(level.transition_counts[here]) if j != here}
+        outgoing = {j: int(c) for j, c in enumerate(counts[here]) if j != here}
         ends = level.end_count[here] >= max(outgoing.values(), default=0)
         ahead = {j: c for j, c in outgoing.items() if c > 0 and j not in path[: i + 1]}
         if ends or not ahead:
@@ -105,8 +107,9 @@ def test_future_path_follows_the_most_probable_non_self_transition(database):
     level = database.levels[level_index]
     start = int(np.argmax(level.start_count))
     path = future_path(database, level_index, start)
+    counts = level.transition_counts.toarray()
     for a, b in zip(path[:-1], path[1:], strict=True):
-        outgoing = level.transition_counts[a].copy()
+        outgoing = counts[a].copy()
         outgoing[a] = 0
         outgoing[path[: list(path).index(a) + 1]] = 0
         assert outgoing[b] == outgoing.max() > 0
@@ -140,7 +143,7 @@ def test_the_future_path_of_every_node_of_small_random_trees_follows_the_design_
 
 def database_of_counts(transition_counts, end_count):
     """A stand-in database of one level: the parts the future path reads, from made-up counts."""
-    counts = np.array(transition_counts)
+    counts = csr_array(np.array(transition_counts))
     return SimpleNamespace(
         levels=[SimpleNamespace(size=counts.shape[0], transition_counts=counts, end_count=np.array(end_count))]
     )

@@ -23,6 +23,7 @@ from pathlib import Path
 
 import rclpy
 from rclpy.duration import Duration
+from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
@@ -31,7 +32,7 @@ from rosgraph_msgs.msg import Clock
 from hdb_collab.bags import BagError, BagMessage, read_messages, read_topics, restamp
 from hdb_collab.core.stop_signals import stop_on_signals
 from hdb_collab.live.conversions import split_ns
-from hdb_collab.nodes.common import SIGNAL_CHECK, init, now_ns, tool_arguments
+from hdb_collab.nodes.common import SIGNAL_CHECK, init, now_ns, parameter_refusal, tool_arguments
 from hdb_collab.nodes.qos_convert import adapted_profile
 
 CLOCK_TOPIC = "/clock"
@@ -220,6 +221,9 @@ def main(args: list[str] | None = None) -> int:
                 node.drain()
         except BagError as error:
             rclpy.logging.get_logger("hdb_replay").fatal(str(error))
+            return 1
+        except ParameterException as error:  # -p use_sim_time:=[]: rclpy's "not initialized" traceback
+            rclpy.logging.get_logger("hdb_replay").fatal(parameter_refusal(error))
             return 1
         finally:
             if node is not None:

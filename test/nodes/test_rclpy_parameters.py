@@ -8,26 +8,30 @@ refusal of ``[]`` already covered it (the pre-set callback ``declare`` adds sees
 """
 
 from hdb_collab.live.processes import node_command
-from test.nodes.conftest import wait_for_log
+from test.nodes.conftest import BAGS, wait_for_log
 from test.reliability.driver import Driver
 
+BAG = BAGS / "GShape_JShape" / "demo_0"
 NODES = {"hdb_recogniser": "recogniser", "hdb_synthesiser": "synthesiser", "hdb_sim_robot": "sim_robot"}
 
 
-def test_an_empty_list_for_a_parameter_rclpy_declares_ends_the_node_at_start_with_one_fatal_line(group):
-    started = {
-        **{name: (module, "use_sim_time:=[]") for name, module in NODES.items()},
-        "type descriptions": ("recogniser", "start_type_description_service:=[]"),
+def test_an_empty_list_for_a_parameter_rclpy_declares_ends_the_node_at_start_with_one_fatal_line(group, tmp_path):
+    refusal = "use_sim_time takes a boolean (like False), not a list: got []"
+    sim_time = ("--ros-args", "-p", "use_sim_time:=[]")
+    started = {  # name: (command, the fatal line's end)
+        **{name: (node_command(module, *sim_time), refusal) for name, module in NODES.items()},
+        "type descriptions": (
+            node_command("recogniser", "--ros-args", "-p", "start_type_description_service:=[]"),
+            "start_type_description_service takes a boolean (like True), not a list: got []",
+        ),
+        "hdb_builder": (node_command("builder", *sim_time), "invalid parameter: " + refusal),
+        # the tools: hdb_replay made its node outside spin and gave rclpy's traceback
+        "hdb_replay": (node_command("replay", str(BAG), "--subscribers", "0", *sim_time), refusal),
+        "hdb_record": (node_command("record", str(tmp_path / "out"), "--topics", "/clock", *sim_time), refusal),
     }
-    for name, (module, value) in started.items():
-        group.start(name, node_command(module, "--ros-args", "-p", value))
-    expected = {
-        **dict.fromkeys(NODES, "use_sim_time takes a boolean (like False), not a list: got []"),
-        "type descriptions": "start_type_description_service takes a boolean (like True), not a list: got []",
-    }
-    group.start("hdb_builder", node_command("builder", "--ros-args", "-p", "use_sim_time:=[]"))
-    started["hdb_builder"] = ("builder", "use_sim_time:=[]")
-    expected["hdb_builder"] = "invalid parameter: " + expected["hdb_recogniser"]
+    for name, (command, _) in started.items():
+        group.start(name, command)
+    expected = {name: end for name, (_, end) in started.items()}
     for name in started:
         code = group.children[name].wait(120)
         log = group.log(name, 40)

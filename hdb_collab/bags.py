@@ -568,8 +568,14 @@ def check_mcap_crcs(bag: Path) -> None:
 
     rosbags reads without checking them, so a damaged chunk could otherwise pass as garbled messages.
     """
-    for mcap in sorted(bag.glob("*.mcap")):
+    for mcap in mcap_files(bag):
         _check_mcap(bag, mcap)
+
+
+def mcap_files(bag: Path) -> list[Path]:
+    """The MCAP files ``bag``'s metadata lists, which rosbags reads: by name, so also where the folder
+    may be entered but not listed (chmod 111), where a glob found none and the files went unchecked."""
+    return sorted(path for path in _listed_files(bag) if path.suffix == ".mcap")
 
 
 def _check_mcap(bag: Path, mcap: Path) -> None:
@@ -919,7 +925,7 @@ def read_demonstration_bags(
                 used.append(r)
             except DemonstrationError as error:
                 bad[str(r.source)] = f"bag {r.source}: {error}"
-    sources = {str(f): file_sha256(f) for r in used for f in sorted(Path(r.source).glob("*.mcap"))}
+    sources = {str(f): file_sha256(f) for r in used for f in mcap_files(Path(r.source))}
     trimmed = {str(r.source): r.trimmed for r in used if any(r.trimmed)}
     return DemonstrationSet(demos, sources, bad, frame, period, trimmed)
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from contextlib import contextmanager
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -27,6 +28,28 @@ def synthetic_demos(n_demos: int = 5, seed: int = 0, period: float = 0.01) -> li
         robot = np.stack([0.5 * np.cos(2.0 * smooth) + 0.1 * i, -1.2 * smooth**2], axis=1)
         demos.append(Demonstration.from_positions(f"demo{i}", human, robot, period, ("x", "y"), ("j1", "j2")))
     return demos
+
+
+def write_damaged_crc_bag(bag: Path, damaged: bool = True) -> Path:
+    """A bag folder ``bag`` of one ``data.mcap`` that stores chunk CRCs, as ros2 bag writes them (rosbags'
+    writer stores none), with one bit of its one message flipped if ``damaged``."""
+    from mcap.writer import CompressionType, Writer
+
+    bag.mkdir()
+    (bag / "metadata.yaml").write_text("rosbag2_bagfile_information:\n  relative_file_paths: [data.mcap]\n")
+    payload = bytes(range(64))
+    with open(bag / "data.mcap", "wb") as handle:
+        writer = Writer(handle, compression=CompressionType.NONE)
+        writer.start()
+        schema = writer.register_schema("std_msgs/msg/String", "ros2msg", b"string data")
+        channel = writer.register_channel("/chatter", "cdr", schema)
+        writer.add_message(channel, log_time=0, publish_time=0, data=b"\x00\x01\x00\x00" + payload)
+        writer.finish()
+    if damaged:
+        data = bytearray((bag / "data.mcap").read_bytes())
+        data[data.index(payload) + 10] ^= 0x01  # inside the message, in a chunk
+        (bag / "data.mcap").write_bytes(bytes(data))
+    return bag
 
 
 def assert_same_levels(a: HierarchicalDatabase, b: HierarchicalDatabase) -> None:

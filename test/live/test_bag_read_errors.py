@@ -10,7 +10,7 @@ import pytest
 
 from hdb_collab import bags
 from hdb_collab.bags import BagError
-from test.conftest import synthetic_demos
+from test.conftest import synthetic_demos, write_damaged_crc_bag
 
 START = 1_700_000_000 * 10**9
 # What the builder reads a bag with, what hdb_replay reads it with (topics, then messages), and the
@@ -181,3 +181,38 @@ def test_reading_a_bag_folder_the_system_refuses_to_look_into_says_so_also_as_ro
     monkeypatch.setattr(bags, "open", refusing_open, raising=False)
     said = refusals(bag)
     assert said == dict.fromkeys(said, f"bag {bag}: cannot read metadata.yaml: permission denied")
+
+
+@pytest.fixture
+def unlistable(monkeypatch):
+    """``unlistable(folder)``: ``folder`` may be entered but not listed (chmod 111), injected, as root
+    lists anyway."""
+
+    def make(folder: Path) -> None:
+        real_scandir, real_listdir = os.scandir, os.listdir
+
+        def refused(path):
+            if Path(path) == folder:
+                raise PermissionError(errno.EACCES, os.strerror(errno.EACCES), str(path))
+
+        monkeypatch.setattr(os, "scandir", lambda path=".": refused(path) or real_scandir(path))
+        monkeypatch.setattr(os, "listdir", lambda path=".": refused(path) or real_listdir(path))
+        assert list(folder.glob("*.mcap")) == []  # as the folder's mode makes it
+
+    return make
+
+
+def test_a_bag_folder_that_may_be_entered_but_not_listed_names_its_files_as_sources(bag, unlistable):
+    """rosbags reads the files ``metadata.yaml`` names; the model's source hashes took the files a glob
+    found, none, so a model built from such a bag named no source."""
+    unlistable(bag)
+    read = bags.read_demonstration_bags([bag])
+    assert read.bad == {} and list(read.sources) == [str(bag / "bag.mcap")]
+
+
+def test_a_bag_folder_that_may_be_entered_but_not_listed_has_its_crcs_checked(tmp_path, unlistable):
+    """The CRC check took the files a glob found, none there, so a damaged chunk went unchecked."""
+    bag = write_damaged_crc_bag(tmp_path / "bag")
+    unlistable(bag)
+    with pytest.raises(BagError, match="data.mcap is truncated or corrupt"):
+        bags.check_mcap_crcs(bag)

@@ -14,7 +14,7 @@ from hdb_collab import bags
 from hdb_collab.bags import BagError, BagWriter, Topic, make_qos
 from hdb_collab.core.model_file import file_sha256
 from hdb_collab.core.stop_signals import Interrupted, stop_on_signals
-from test.conftest import synthetic_demos
+from test.conftest import synthetic_demos, write_damaged_crc_bag
 
 START = 1_700_000_000 * 10**9
 
@@ -162,24 +162,9 @@ def test_restamping_moves_header_stamps_only(demo_bags):
 
 
 def test_mcap_crcs_are_checked_where_the_writer_stored_them(tmp_path):
-    from mcap.writer import CompressionType, Writer
-
-    bag = tmp_path / "bag"
-    bag.mkdir()
-    with open(bag / "data.mcap", "wb") as handle:
-        writer = Writer(handle, compression=CompressionType.NONE)  # with chunk CRCs, as ros2 bag writes them
-        writer.start()
-        schema = writer.register_schema("std_msgs/msg/String", "ros2msg", b"string data")
-        channel = writer.register_channel("/chatter", "cdr", schema)
-        for k in range(200):
-            writer.add_message(channel, log_time=k, publish_time=k, data=b"\x00\x01\x00\x00" + bytes(range(64)))
-        writer.finish()
-    bags.check_mcap_crcs(bag)
-    data = bytearray((bag / "data.mcap").read_bytes())
-    data[data.index(bytes(range(64))) + 10] ^= 0x01  # inside the first message, in a chunk
-    (bag / "data.mcap").write_bytes(bytes(data))
+    bags.check_mcap_crcs(write_damaged_crc_bag(tmp_path / "good", damaged=False))
     with pytest.raises(BagError, match="data.mcap is truncated or corrupt"):
-        bags.check_mcap_crcs(bag)
+        bags.check_mcap_crcs(write_damaged_crc_bag(tmp_path / "bag"))
 
 
 def write_offset_bag(path, demo, start: int, robot_from: int, robot_to: int, robot_period: int = 2_000_000):

@@ -239,9 +239,11 @@ class RecogniserNode(Node):
         # Who asked for the load under way: a parameter change (refused, it is set back, ``refuse_load``),
         # and whether it is of an announced model, not the model in use nor model_path's.
         self.loading_changed = self.loading_announced = False
-        # The newest announcement, when it was refused for the configuration: the next change of that tries
-        # it again (it was never loaded again, and with no model in use the node stayed without one).
-        self.refused_announcement: str | None = None
+        # The newest model refused for the configuration or the robot's joints, and whether it was
+        # announced: an announced one, or any with no model in use to set a change back to. The next
+        # change of the configuration or of robot_joint_names tries it again (it was never loaded again,
+        # and with no model in use the node stayed without one).
+        self.refused_load: tuple[str, bool] | None = None
         self._setting_back = False  # set_back's change of the parameters: it loads nothing
         self._superseded = threading.Event()  # the load under way's: a newer request stops it
         # The newest announcement the loader thread has not read yet: newest wins, so a burst of them
@@ -341,21 +343,24 @@ class RecogniserNode(Node):
     def reload(self, changed: set[str]) -> None:
         """Load what a change of ``changed`` asks for (the caller holds ``_load_lock``)."""
         if "model_path" in changed and self.model_path:
-            self.refused_announcement = None  # the model named is newer
+            self.refused_load = None  # the model named is newer
             self.request(self.model_path, changed=True)
         elif changed & RELOAD and (target := self.reload_target()) is not None:
-            self.refused_announcement = None  # refused again, it is kept again
+            self.refused_load = None  # refused again, it is kept again
             self.request(target[0], changed=True, announced=target[1])
+        elif "robot_joint_names" in changed and self.refused_load is not None:
+            (path, announced), self.refused_load = self.refused_load, None
+            self.request(path, announced=announced)  # not a change's load: refused again, nothing is set back
 
     def reload_target(self) -> tuple[str, bool] | None:
         """The model a new configuration goes to, and whether it is an announced one (not the model in use
-        nor model_path's): the newest announcement if it was refused for the configuration (the change may
+        nor model_path's): the newest model refused for the configuration (``refused_load``: the change may
         be what it needs), else the model the node is moving to, the one loading, else the one in use.
         Reloading the one in use dropped a model announced just before (latched: never sent again), and
         during the first load nothing reloaded it, so it ran with the configuration it was asked for. The
         caller holds ``_load_lock``."""
-        if self.refused_announcement is not None:
-            return self.refused_announcement, True
+        if self.refused_load is not None:
+            return self.refused_load
         if self.loading is not None:
             return self.loading_path, self.loading_announced
         return None if self.model_in_use is None else (self.model_in_use, False)
@@ -440,7 +445,7 @@ class RecogniserNode(Node):
         with self._announcement_lock:
             path, self._announcement = self._announcement, None
         with self._load_lock:
-            self.refused_announcement = None  # newest wins: an older one is no longer tried again
+            self.refused_load = None  # newest wins: an older one is no longer tried again
         try:
             with cancellable(self._stopping.is_set):
                 sha = model_sha256(path)
@@ -475,14 +480,15 @@ class RecogniserNode(Node):
         self.get_logger().error(f"model refused ({kept}): {reason}")
 
     def refuse_load(self, reason: str, for_configuration: bool = False) -> None:
-        """Refuse the model just loaded (the caller holds ``_load_lock``). An announced one refused for the
-        configuration is tried again at its next change (``refused_announcement``). A change's load leaves
+        """Refuse the model just loaded (the caller holds ``_load_lock``). One refused for the configuration
+        or the robot's joints (``for_configuration``), if announced or if no model is in use, is tried again
+        at the next change of either (``refused_load``). A change's load leaves
         no parameter naming what does not run: the change of an announced model goes to the model in use
         instead, any other (model_path's model, the model in use, a file of its path rewritten since) is
         set back."""
         self.refuse(reason)
-        if self.loading_announced and for_configuration:
-            self.refused_announcement = self.loading_path
+        if for_configuration and (self.loading_announced or self.model_in_use is None):
+            self.refused_load = self.loading_path, self.loading_announced
         if not self.loading_changed or self.model_in_use is None:
             return
         if self.loading_announced and self.loading_path != self.model_in_use:  # else a reload reads the file refused
@@ -535,7 +541,8 @@ class RecogniserNode(Node):
                 missing = sorted(set(model.joint_names) - set(robot))
                 self.refuse_load(
                     f"model {model.label} is built for joints {list(model.joint_names)}, the robot has {robot} "
-                    f"(no {missing})"
+                    f"(no {missing})",
+                    for_configuration=True,
                 )
                 return
             if self.live is None:
@@ -548,7 +555,7 @@ class RecogniserNode(Node):
             self.failures_in_a_row = 0  # the failures were the previous model's or configuration's
             self.sha, self.settings_in_use = sha, self.loading_settings
             self.parameters_in_use, self.model_in_use = self.loading_parameters, model.label
-            if self.refused_announcement is None:  # else its refusal stays on /diagnostics: it is newer
+            if self.refused_load is None:  # else its refusal stays on /diagnostics: it is newer
                 self.last_refusal = ""
             method, config = self.settings_in_use[:2]
         options = "".join(f", {o.strip()}" for o in self.method_options if o.strip())

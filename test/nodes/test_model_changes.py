@@ -193,3 +193,29 @@ def test_an_announced_model_refused_as_corrupt_is_loaded_when_announced_again_on
         announced.write_bytes(good)
         driver.announce(str(announced))
         wait_for_log(group, "hdb_recogniser", f"using model {re.escape(str(announced))} ")
+
+
+# --- a model refused for the robot's joints, tried again -------------------------------------------
+
+
+@pytest.mark.parametrize("announced", [False, True], ids=["model_path", "announced"])
+def test_a_model_refused_for_the_robots_joints_is_loaded_once_robot_joint_names_has_them(
+    models, group, domain, announced
+):
+    """The joints were checked at the load alone: naming the robot's joints right afterwards loaded
+    nothing, and the node stayed without a model."""
+    short, _ = models["short"]
+    given = [] if announced else ["-p", f"model_path:={short}"]
+    group.start(
+        "hdb_recogniser", node_command("recogniser", "--ros-args", *given, "-p", "robot_joint_names:=[j1, wrist]")
+    )
+    with Driver(domain) as driver:
+        if announced:
+            wait_for_log(group, "hdb_recogniser", "ready")
+            driver.wait_for_subscribers(driver.model_pub)
+            driver.announce(short)
+        waiting = r"model refused \(no model in use, waiting for an announcement\): .*"
+        wait_for_log(group, "hdb_recogniser", waiting + re.escape("the robot has ['j1', 'wrist'] (no ['j2'])"))
+        (result,) = driver.set_parameters("hdb_recogniser", {"robot_joint_names": ["j1", "j2", "wrist"]})
+        assert result.successful, result.reason
+        wait_for_log(group, "hdb_recogniser", f"using model {re.escape(short)} ")

@@ -234,6 +234,15 @@ class Driver:
     def wait_for_subscribers(self, publisher: object, count: int = 1, timeout: float = 30.0) -> None:
         self.wait_for(lambda: publisher.get_subscription_count() >= count, timeout, f"{count} subscriber(s)")
 
+    def wait_for_pipeline(self, timeout: float = 30.0) -> None:
+        """Every subscriber of a recogniser, synthesiser and sim robot pipeline (and this driver's) is in
+        the graph, as the demo waits before its first pose. Without it the 1 kHz load test failed once in
+        CI: the synthesiser received 8326 of the recogniser's 8336 paths (this driver all of them), the
+        recogniser answering 57 ms after the synthesiser was ready, likely before its path publisher had
+        matched the synthesiser's subscription (volatile: the paths before are lost)."""
+        for topic, count in (("/hdb/robot_path", 2), ("/joint_trajectory", 2), ("/joint_states", 3)):
+            self.wait_for(lambda t=topic, c=count: self.node.count_subscribers(t) >= c, timeout, f"{count} on {topic}")
+
     def count(self, topic: str) -> int:
         with self.lock:
             return len(self.received[topic])

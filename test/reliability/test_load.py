@@ -89,6 +89,7 @@ def test_1khz_poses_for_60_seconds(gshape, tmp_path, tally):
             wait_for_log(group, name, "ready")
         driver.wait_for_subscribers(driver.pose_pub)
         driver.wait_for(lambda: driver.node.count_publishers("/joint_trajectory") >= 1, what="the synthesiser")
+        driver.wait_for_pipeline()
         pids = {name: group.children[name].pid for name in NODES}
         cpu_before = {name: cpu_seconds(pid) for name, pid in pids.items()}
         # The left-out demonstration, looped, sampled at 1 kHz along its own timing.

@@ -25,11 +25,13 @@ test: $(VENV)/.installed
 	$(PY) -m pytest
 
 # Through hdb_collab.entry: a Ctrl-C while the demo imports (a second or two) is one line, not a traceback.
+# ARGS: the demo's own options (make demo ARGS='--method hdb_track').
+ARGS ?=
 demo: $(VENV)/.installed
-	$(PY) -m hdb_collab.entry hdb_collab.demo
+	$(PY) -m hdb_collab.entry hdb_collab.demo $(ARGS)
 
 demo-handover: $(VENV)/.installed
-	$(PY) -m hdb_collab.entry hdb_collab.demo_handover
+	$(PY) -m hdb_collab.entry hdb_collab.demo_handover $(ARGS)
 
 # Every benchmark: bench/results/{core,scale,live}.json and bench/results/scaling.png (not tests:
 # the figures depend on the machine and its load; nothing here fails because the machine is slow).

@@ -33,3 +33,18 @@ def test_another_python_is_refused_at_once(target, python_3_12, tmp_path):
     said = "hdb_collab needs Python 3.11 (the ROS 2 Jazzy wheels hold CPython 3.11 modules);"
     assert f"{said} {python_3_12} is Python 3.12.1" in done.stderr
     assert not venv.exists() and (ROOT / "constraints.txt").read_bytes() == pins
+
+
+@pytest.mark.parametrize("target, module", [("demo", "hdb_collab.demo"), ("demo-handover", "hdb_collab.demo_handover")])
+def test_the_demos_take_their_options_in_args(target, module):
+    """The README's ``make demo ARGS='--method hdb_track'``: the options reach the demo, through the
+    import guard (``python -m hdb_collab.demo`` run directly gave a traceback on a Ctrl-C while importing)."""
+    done = subprocess.run(
+        ["make", "-C", str(ROOT), "-n", target, "ARGS=--method hdb_track --option blend_tasks=1"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert done.returncode == 0, done.stderr
+    command = f".venv/bin/python -m hdb_collab.entry {module} --method hdb_track --option blend_tasks=1"
+    assert command in done.stdout.splitlines(), done.stdout

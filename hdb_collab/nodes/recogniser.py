@@ -348,9 +348,16 @@ class RecogniserNode(Node):
         elif changed & RELOAD and (target := self.reload_target()) is not None:
             self.refused_load = None  # refused again, it is kept again
             self.request(target[0], changed=True, announced=target[1])
-        elif "robot_joint_names" in changed and self.refused_load is not None:
-            (path, announced), self.refused_load = self.refused_load, None
-            self.request(path, announced=announced)  # not a change's load: refused again, nothing is set back
+        elif "robot_joint_names" in changed:
+            self.retry_refused()
+
+    def retry_refused(self) -> None:
+        """Load the model refused for the configuration or the robot's joints again (``refused_load``), if
+        any: the robot's joints have changed. Not a change's load: refused again, nothing is set back."""
+        with self._load_lock:
+            if self.refused_load is not None:
+                (path, announced), self.refused_load = self.refused_load, None
+                self.request(path, announced=announced)
 
     def reload_target(self) -> tuple[str, bool] | None:
         """The model a new configuration goes to, and whether it is an announced one (not the model in use
@@ -573,9 +580,12 @@ class RecogniserNode(Node):
     # --- input --------------------------------------------------------------------------------
 
     def on_joint_state(self, msg: JointState) -> None:
+        heard = len(self.joint_states.names)
         if take_joint_state(self, self.joint_states, msg) is not None:
             self.counts["joint_states_rejected"] += 1
             return
+        if len(self.joint_states.names) > heard and not any(self.get_parameter("robot_joint_names").value):
+            self.retry_refused()  # a joint first heard (a gripper publishing apart): the robot's joints grew
         live = self.live
         if live is not None and not set(live.model.joint_names) <= set(self.joint_states.names):
             self.get_logger().error(

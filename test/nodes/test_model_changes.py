@@ -219,3 +219,20 @@ def test_a_model_refused_for_the_robots_joints_is_loaded_once_robot_joint_names_
         (result,) = driver.set_parameters("hdb_recogniser", {"robot_joint_names": ["j1", "j2", "wrist"]})
         assert result.successful, result.reason
         wait_for_log(group, "hdb_recogniser", f"using model {re.escape(short)} ")
+
+
+def test_a_model_refused_for_the_joints_heard_is_loaded_once_joint_states_brings_them(models, group, domain):
+    """With robot_joint_names empty the robot's joints are those heard on joint_states so far: a model
+    refused for them was not tried again when a joint was first heard (a gripper publishing apart)."""
+    (short, _), (long, _) = models["short"], models["long"]
+    start(group, f"model_path:={long}")
+    with Driver(domain) as driver:
+        driver.keep_joints(["j1", "wrist"], [0.0, 0.0])  # until heard: one sent as the topics match is lost
+        wait_for_log(group, "hdb_recogniser", re.escape("joint_states names ['j1', 'wrist'], the model in use is"))
+        driver.wait_for_subscribers(driver.model_pub)
+        driver.announce(short)
+        keeping = rf"model refused \(keeping {re.escape(long)}\): .*"
+        wait_for_log(group, "hdb_recogniser", keeping + re.escape("the robot has ['j1', 'wrist'] (no ['j2'])"))
+        driver.keep_joints(["j2"], [0.0])
+        wait_for_log(group, "hdb_recogniser", f"using model {re.escape(short)} ")
+        driver.keep_joints(None)

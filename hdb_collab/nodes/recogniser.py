@@ -224,6 +224,7 @@ class RecogniserNode(Node):
         self.settings_in_use: tuple | None = None  # what the model in use was loaded with (``settings``)
         self.parameters_in_use: dict[str, object] | None = None  # and as parameters (``load_parameters``)
         self.joint_states = JointStates()  # each joint's newest value, from every publisher
+        self.joints_heard = 0  # how many joints it has: more tries a model refused for the joints again
         self.loader = ThreadPoolExecutor(max_workers=1, thread_name_prefix="model_loader")
         # Held to change or read what the node is moving to (a load, a swap); re-entered: announced and
         # apply_parameters look and request under it.
@@ -580,16 +581,18 @@ class RecogniserNode(Node):
     # --- input --------------------------------------------------------------------------------
 
     def on_joint_state(self, msg: JointState) -> None:
-        heard = len(self.joint_states.names)
         if take_joint_state(self, self.joint_states, msg) is not None:
             self.counts["joint_states_rejected"] += 1
             return
-        if len(self.joint_states.names) > heard and not any(self.get_parameter("robot_joint_names").value):
-            self.retry_refused()  # a joint first heard (a gripper publishing apart): the robot's joints grew
+        names = self.joint_states.names
+        if len(names) > self.joints_heard:  # a joint first heard (a gripper publishing apart)
+            self.joints_heard = len(names)
+            if not any(self.get_parameter("robot_joint_names").value):  # the robot's joints grew
+                self.retry_refused()
         live = self.live
-        if live is not None and not set(live.model.joint_names) <= set(self.joint_states.names):
+        if live is not None and not set(live.model.joint_names) <= set(names):
             self.get_logger().error(
-                f"joint_states names {self.joint_states.names}, the model in use is built for "
+                f"joint_states names {names}, the model in use is built for "
                 f"{list(live.model.joint_names)}: its paths cannot be executed by this robot; announce a model "
                 "built for its joints",
                 throttle_duration_sec=THROTTLE,

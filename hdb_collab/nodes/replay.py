@@ -219,10 +219,7 @@ def main(args: list[str] | None = None) -> int:
                     break
             if not requested.is_set():
                 node.drain()
-        except BagError as error:
-            rclpy.logging.get_logger("hdb_replay").fatal(str(error))
-            return 1
-        except ParameterException as error:  # -p use_sim_time:=[]: rclpy's "not initialized" traceback
+        except (BagError, ParameterException) as error:  # ParameterException: -p use_sim_time:=[]
             rclpy.logging.get_logger("hdb_replay").fatal(parameter_refusal(error))
             return 1
         finally:

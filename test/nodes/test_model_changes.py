@@ -205,13 +205,9 @@ def test_a_model_refused_for_the_robots_joints_is_loaded_once_robot_joint_names_
     """The joints were checked at the load alone: naming the robot's joints right afterwards loaded
     nothing, and the node stayed without a model."""
     short, _ = models["short"]
-    given = [] if announced else ["-p", f"model_path:={short}"]
-    group.start(
-        "hdb_recogniser", node_command("recogniser", "--ros-args", *given, "-p", "robot_joint_names:=[j1, wrist]")
-    )
+    start(group, *([] if announced else [f"model_path:={short}"]), "robot_joint_names:=[j1, wrist]")
     with Driver(domain) as driver:
         if announced:
-            wait_for_log(group, "hdb_recogniser", "ready")
             driver.wait_for_subscribers(driver.model_pub)
             driver.announce(short)
         waiting = r"model refused \(no model in use, waiting for an announcement\): .*"

@@ -2,6 +2,7 @@
 or read an MCAP file or ``metadata.yaml`` was "truncated or corrupt", or rosbags' words (a YAML
 error over eight lines, "Some database files are missing: [...]", "File ... seems to be empty.")."""
 
+import builtins
 import errno
 import os
 from pathlib import Path
@@ -32,6 +33,19 @@ def refusals(bag: Path, readers=READERS) -> dict[str, str]:
             read(bag)
         said[read.__name__] = str(raised.value)
     return said
+
+
+def refuse(monkeypatch, owner: object, name: str, matches, code: int = errno.EACCES) -> None:
+    """``owner.name`` (``os.stat``, our ``open``, ...) raising the system's ``code`` for the paths that
+    ``matches``, as it does for a user who may not (root reads anyway, so the refusal is injected)."""
+    real = getattr(owner, name, None) or getattr(builtins, name)
+
+    def refusing(path=".", *args, **kwargs):
+        if isinstance(path, str | os.PathLike) and matches(Path(path)):
+            raise OSError(code, os.strerror(code), str(path))  # PermissionError for EACCES
+        return real(path, *args, **kwargs)
+
+    monkeypatch.setattr(owner, name, refusing, raising=False)
 
 
 def folder_for_mcap(bag: Path) -> None:
@@ -129,14 +143,7 @@ def test_a_file_the_user_may_not_read_is_named_as_such(bag, unreadable, name):
 def test_a_file_the_system_refuses_to_read_is_named_with_its_reason_also_as_root(bag, monkeypatch, code):
     """The permission tests above skip as root, who reads anyway: the system's refusal injected at
     our opener (which the builder's reading and the CRC check go through) is said in its words."""
-    real_open = open
-
-    def refusing_open(path, *args, **kwargs):
-        if Path(path) == bag / "bag.mcap":
-            raise OSError(code, os.strerror(code), str(path))
-        return real_open(path, *args, **kwargs)
-
-    monkeypatch.setattr(bags, "open", refusing_open, raising=False)
+    refuse(monkeypatch, bags, "open", lambda path: path == bag / "bag.mcap", code)
     said = refusals(bag, (bags.read_demonstration, bags.check_mcap_crcs))
     assert said == dict.fromkeys(said, f"bag {bag}: cannot read bag.mcap: {os.strerror(code).lower()}")
 
@@ -159,26 +166,8 @@ def test_reading_a_bag_folder_the_user_may_not_look_into_says_so_in_one_line(bag
 def test_reading_a_bag_folder_the_system_refuses_to_look_into_says_so_also_as_root(bag, monkeypatch):
     """The test above skips as root, who reads anyway: a folder that may not be looked into, injected
     (whatever is in it refused, to look at or to open), is said as there."""
-    real_stat, real_open = os.stat, open
-
-    def inside(path) -> bool:
-        return isinstance(path, str | os.PathLike) and Path(path).parent == bag
-
-    def refused(path):
-        return PermissionError(errno.EACCES, os.strerror(errno.EACCES), str(path))
-
-    def refusing_stat(path, *args, **kwargs):
-        if inside(path):
-            raise refused(path)
-        return real_stat(path, *args, **kwargs)
-
-    def refusing_open(path, *args, **kwargs):
-        if inside(path):
-            raise refused(path)
-        return real_open(path, *args, **kwargs)
-
-    monkeypatch.setattr(os, "stat", refusing_stat)
-    monkeypatch.setattr(bags, "open", refusing_open, raising=False)
+    for owner, name in ((os, "stat"), (bags, "open")):
+        refuse(monkeypatch, owner, name, lambda path: path.parent == bag)
     said = refusals(bag)
     assert said == dict.fromkeys(said, f"bag {bag}: cannot read metadata.yaml: permission denied")
 
@@ -189,14 +178,8 @@ def unlistable(monkeypatch):
     lists anyway."""
 
     def make(folder: Path) -> None:
-        real_scandir, real_listdir = os.scandir, os.listdir
-
-        def refused(path):
-            if Path(path) == folder:
-                raise PermissionError(errno.EACCES, os.strerror(errno.EACCES), str(path))
-
-        monkeypatch.setattr(os, "scandir", lambda path=".": refused(path) or real_scandir(path))
-        monkeypatch.setattr(os, "listdir", lambda path=".": refused(path) or real_listdir(path))
+        for name in ("scandir", "listdir"):
+            refuse(monkeypatch, os, name, lambda path: path == folder)
         assert list(folder.glob("*.mcap")) == []  # as the folder's mode makes it
 
     return make

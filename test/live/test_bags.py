@@ -167,15 +167,20 @@ def test_mcap_crcs_are_checked_where_the_writer_stored_them(tmp_path):
         bags.check_mcap_crcs(write_damaged_crc_bag(tmp_path / "bag"))
 
 
+def _chunks(mcap: Path) -> list:
+    """The chunk records of the MCAP file ``mcap``, in file order."""
+    from mcap.stream_reader import StreamReader
+
+    with open(mcap, "rb") as handle:
+        return [r for r in StreamReader(handle, emit_chunks=True).records if type(r).__name__ == "Chunk"]
+
+
 def test_a_bit_flipped_in_a_chunk_of_a_bag_we_write_is_refused_not_read_as_other_values(tmp_path):
     """rosbags stores no chunk CRC: before the zstd frames carried their checksum, 187 of 400 random
     flips in this bag's chunk were read as other poses and joints, without a word."""
-    from mcap.stream_reader import StreamReader
-
     bag = bags.write_demonstration_bag(tmp_path / "bag", synthetic_demos(n_demos=1)[0], START)
     good = (bag / "bag.mcap").read_bytes()
-    with open(bag / "bag.mcap", "rb") as handle:
-        (chunk,) = [r for r in StreamReader(handle, emit_chunks=True).records if type(r).__name__ == "Chunk"]
+    (chunk,) = _chunks(bag / "bag.mcap")
     start = good.index(chunk.data)
     for at in range(start, start + len(chunk.data), len(chunk.data) // 50):  # 51 flips, over the whole chunk
         damaged = bytearray(good)
@@ -188,13 +193,10 @@ def test_a_bit_flipped_in_a_chunk_of_a_bag_we_write_is_refused_not_read_as_other
 def test_every_committed_bag_has_its_chunks_checksummed():
     """Written with checksummed zstd frames (rewritten so, the messages byte for byte the same), so a
     damaged chunk of the bundled bags is refused as in the test above."""
-    from mcap.stream_reader import StreamReader
-
     files = sorted(Path(__file__).parents[2].joinpath("bags").rglob("*.mcap"))
     assert len(files) == 86
     for mcap in files:
-        with open(mcap, "rb") as handle:
-            chunks = [r for r in StreamReader(handle, emit_chunks=True).records if type(r).__name__ == "Chunk"]
+        chunks = _chunks(mcap)
         assert chunks, mcap
         for chunk in chunks:
             # a zstd frame: magic, then the frame header descriptor, whose bit 2 is the content checksum flag

@@ -246,6 +246,10 @@ class RecogniserNode(Node):
         # and with no model in use the node stayed without one).
         self.refused_load: tuple[str, bool] | None = None
         self._setting_back = False  # set_back's change of the parameters: it loads nothing
+        # Set-backs asked for and not yet made, oldest first: the refusal's reason and the parameters of
+        # the load refused. The executor makes them (``set_back_now``), where parameters change.
+        self._set_backs: list[tuple[str, dict[str, object]]] = []
+        self._set_back_signal = self.create_guard_condition(self.set_back_now)
         self._superseded = threading.Event()  # the load under way's: a newer request stops it
         # The newest announcement the loader thread has not read yet: newest wins, so a burst of them
         # costs one hash (each queued its own, and a model announced after 2000 waited for all).
@@ -329,14 +333,18 @@ class RecogniserNode(Node):
 
     def apply_parameters(self, config: RecognitionConfig, changed: set[str]) -> None:
         """An accepted change: a new model_path is loaded, a new recognition configuration reloads the model
-        the node is moving to with it (``reload_target``); one setting back a refused change loads nothing."""
-        self.config = config
-        self.model_path = self.get_parameter("model_path").value
-        self.method = self.get_parameter("method").value
-        self.method_options = self.get_parameter("method_options").value
-        self.max_pose_gap = self.get_parameter("max_pose_gap").value
-        self.gate.max_cost = float(self.get_parameter("max_cost").value)
+        the node is moving to with it (``reload_target``); one setting back a refused change loads nothing.
+        A set-back asked for meanwhile (the worker refused a load since this change was checked) is made
+        first, here on the executor: this change then loads with the parameters as they will stay."""
         with self._load_lock:  # an announcement handled between the look and the request would be undone
+            if not self._setting_back and self.set_back_now():
+                config = self.config  # the set-back's apply checked it, with this change's values
+            self.config = config
+            self.model_path = self.get_parameter("model_path").value
+            self.method = self.get_parameter("method").value
+            self.method_options = self.get_parameter("method_options").value
+            self.max_pose_gap = self.get_parameter("max_pose_gap").value
+            self.gate.max_cost = float(self.get_parameter("max_cost").value)
             if not self._setting_back:  # set back: the model in use runs them already
                 self.reload(changed)
         self.get_logger().info(f"parameters {sorted(changed)} changed")
@@ -506,26 +514,45 @@ class RecogniserNode(Node):
             self.set_back(reason)
 
     def set_back(self, reason: str) -> None:
-        """Set the parameters back to the model in use's (``parameters_in_use``): a change whose model
-        refused it is refused as a whole, the model in use and its window kept, and neither ``ros2 param
-        get`` nor a later load (an announcement, a reload) takes the values refused (the caller holds
-        ``_load_lock``)."""
-        current = {name: self.get_parameter(name).value for name in self.parameters_in_use}
-        back = {name: value for name, value in self.parameters_in_use.items() if value != current[name]}
-        if not back:
-            return
-        said = ", ".join(f"{name} {value!r}" for name, value in back.items())
-        self._setting_back = True
-        try:
-            result = self.set_parameters_atomically([Parameter(name, value=value) for name, value in back.items()])
-        finally:
-            self._setting_back = False
-        if result.successful:
-            self.get_logger().warning(
-                f"parameter change set back to {said} (those of {self.model_in_use}, in use): {reason}"
-            )
-        else:
-            self.get_logger().error(f"parameter change not set back to {said}: {result.reason}")
+        """Ask the executor to set the parameters of the load just refused back to the model in use's
+        (``set_back_now``; the caller holds ``_load_lock``). Parameters change on the executor alone: set
+        here, on the worker thread that refused the load, they raced a change arriving through the
+        parameter service, and each was checked without the other's values."""
+        self._set_backs.append((reason, dict(self.loading_parameters)))
+        self._set_back_signal.trigger()
+
+    def set_back_now(self) -> bool:
+        """Set the parameters of each load refused back to the model in use's (``parameters_in_use``): a
+        change whose model refused it is refused as a whole, the model in use and its window kept, and
+        neither ``ros2 param get`` nor a later load (an announcement, a reload) takes the values refused.
+        A parameter changed again since the refusal keeps its newer value: that change's load decides.
+        Runs on the executor (the signal's callback, or a change's apply); True if anything was set."""
+        set_any = False
+        with self._load_lock:
+            while self._set_backs:
+                reason, refused = self._set_backs.pop(0)
+                current = {name: self.get_parameter(name).value for name in self.parameters_in_use}
+                back = {
+                    name: value
+                    for name, value in self.parameters_in_use.items()
+                    if current[name] == refused[name] and value != current[name]
+                }
+                if not back:
+                    continue
+                said = ", ".join(f"{name} {value!r}" for name, value in back.items())
+                self._setting_back = True
+                try:
+                    result = self.set_parameters_atomically([Parameter(n, value=v) for n, v in back.items()])
+                finally:
+                    self._setting_back = False
+                if result.successful:
+                    set_any = True
+                    self.get_logger().warning(
+                        f"parameter change set back to {said} (those of {self.model_in_use}, in use): {reason}"
+                    )
+                else:
+                    self.get_logger().error(f"parameter change not set back to {said}: {result.reason}")
+        return set_any
 
     def take_loaded(self) -> None:
         """Swap in a model the loader finished (the worker calls this between batches only), all under

@@ -8,18 +8,21 @@ from __future__ import annotations
 
 import re
 import threading
+from concurrent.futures import wait
 from pathlib import Path
 
 import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticStatus
 from rcl_interfaces.msg import ParameterEvent
-from rclpy.parameter import parameter_value_to_python
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.qos import qos_profile_parameter_events
 
 from hdb_collab.core import DatabaseConfig, Demonstration, HierarchicalDatabase
 from hdb_collab.live.processes import ProcessGroup, node_command
-from test.conftest import synthetic_demos
+from hdb_collab.nodes.recogniser import RecogniserNode
+from test.conftest import ros_context, synthetic_demos
 from test.nodes.conftest import log_count, wait_for_log
 from test.reliability.driver import Driver
 
@@ -232,3 +235,72 @@ def test_a_model_refused_for_the_joints_heard_is_loaded_once_joint_states_brings
         driver.keep_joints(["j2"], [0.0])
         wait_for_log(group, "hdb_recogniser", f"using model {re.escape(short)} ")
         driver.keep_joints(None)
+
+
+# --- a refused change set back on the executor -------------------------------------------------------
+
+
+@pytest.fixture
+def in_process(models, tmp_path):
+    """A recogniser in this process on the long model, its worker not started (loads are taken in by
+    ``take_in``, where the worker would), an executor to spin it, and a file that is no model."""
+    broken = tmp_path / "broken.hdb"
+    broken.write_bytes(b"not a model")
+    with ros_context() as context:
+        node = RecogniserNode(
+            start_worker=False, context=context, parameter_overrides=[Parameter("model_path", value=models["long"][0])]
+        )
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        try:
+            yield node, executor, str(broken)
+        finally:
+            executor.shutdown()
+            node.destroy_node()
+
+
+def take_in(node: RecogniserNode) -> None:
+    """The loader's work done and taken in, as the worker does between batches."""
+    while node.loading is not None:
+        wait([node.loading], timeout=30)
+        node.take_loaded()
+
+
+def test_a_refused_change_is_set_back_by_the_executor_not_by_the_thread_that_refused_its_model(in_process, models):
+    node, executor, broken = in_process
+    long = models["long"][0]
+    assert node.set_parameters([Parameter("model_path", value=broken)])[0].successful
+    take_in(node)  # refused: the worker asks for the set-back
+    assert node.last_refusal.startswith(f"model file {broken} is not an hdb_collab model"), node.last_refusal
+    assert node.get_parameter("model_path").value == broken  # the worker changed no parameter
+    executor.spin_once(timeout_sec=5)
+    assert node.get_parameter("model_path").value == long and node.model_path == long
+    assert node.model_in_use == long and node.loading is None
+
+
+def test_a_change_made_as_a_refused_one_is_set_back_keeps_its_value_and_loads_with_the_rest_set_back(
+    in_process, models
+):
+    """The worker refused the broken model while the executor was making a newer change (of the window):
+    the set-back, on the worker thread, put the window back with the model_path, and the node then loaded
+    the model in use with the newer window, which no parameter named (``ros2 param get`` said 4). Now the
+    set-back is made on the executor, before the newer change loads: the model_path goes back, the newer
+    window stays, and the node loads what the parameters say."""
+    node, executor, broken = in_process
+    long = models["long"][0]
+    assert node.set_parameters([Parameter("model_path", value=broken)])[0].successful
+
+    def worker_refuses_now(parameters):  # the newest post-set callback runs first: before the change's apply
+        take_in(node)
+
+    node.add_post_set_parameters_callback(worker_refuses_now)
+    assert node.set_parameters([Parameter("window", value=6)])[0].successful
+    node.remove_post_set_parameters_callback(worker_refuses_now)
+    assert node.get_parameter("model_path").value == long and node.get_parameter("window").value == 6
+    assert node.model_path == long and node.config.window == 6
+    assert node.loading_path == long and node.loading_parameters["window"] == 6  # the reload of the newer window
+    take_in(node)
+    assert node.model_in_use == long and node.settings_in_use[1].window == 6
+    assert node.parameters_in_use["model_path"] == long and node.parameters_in_use["window"] == 6
+    executor.spin_once(timeout_sec=0.5)  # the signal of the set-back already made: nothing more is set back
+    assert node.get_parameter("model_path").value == long and node.get_parameter("window").value == 6

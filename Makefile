@@ -10,7 +10,7 @@ CHECK_PYTHON = @$(PYTHON) -c 'import sys; sys.exit(sys.version_info[:2] != (3, 1
 	echo "hdb_collab needs Python 3.11 (the ROS 2 Jazzy wheels hold CPython 3.11 modules);" \
 		"$(PYTHON) is $$($(PYTHON) --version 2>&1): make PYTHON=/path/to/python3.11" >&2; exit 1; }
 
-.PHONY: test demo demo-handover bench bench-core bench-scale bench-live bench-reliability lint lock clean
+.PHONY: test demo demo-handover bench bench-core bench-scale bench-deep bench-live bench-reliability lint lock clean
 
 # One stamp for the whole environment: rebuilt when the pins or the build definition change.
 # constraints.txt pins every package installed, the dependencies' own dependencies too.
@@ -33,15 +33,18 @@ demo: $(VENV)/.installed
 demo-handover: $(VENV)/.installed
 	$(PY) -m hdb_collab.entry hdb_collab.demo_handover $(ARGS)
 
-# Every benchmark: bench/results/{core,scale,live}.json and bench/results/scaling.png (not tests:
-# the figures depend on the machine and its load; nothing here fails because the machine is slow).
-bench: bench-core bench-scale bench-live
+# Every benchmark: bench/results/{core,scale,deep_tree,live}.json and bench/results/scaling.png (not
+# tests: the figures depend on the machine and its load; nothing here fails because the machine is slow).
+bench: bench-core bench-scale bench-deep bench-live
 
 bench-core: $(VENV)/.installed
 	$(PY) bench/core.py
 
 bench-scale: $(VENV)/.installed
 	$(PY) bench/scale.py
+
+bench-deep: $(VENV)/.installed
+	$(PY) bench/deep_tree.py
 
 bench-live: $(VENV)/.installed
 	$(PY) bench/live.py

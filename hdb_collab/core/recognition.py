@@ -297,6 +297,101 @@ def solve_dp_arrays(distances: np.ndarray, weights: np.ndarray, cut_off: float) 
 _minimum = np.minimum.reduce
 
 
+# Considered nodes above which the DP runs on the transitions seen alone (``solve_dp_sparse``, O(n E)
+# arithmetic) instead of the dense (K, K) block (``solve_dp_arrays``, O(n K^2), and K^2 doubles, 280 MB
+# at 5914 nodes, several at once while it runs): the crossover of ``bench/deep_tree.py``, the two even
+# at 64 nodes on the host of 2026-12-25 (0.113 / 0.114 ms at window 4), the sparse 2.1 x faster at 128.
+SPARSE_DP_NODES = 64
+
+
+@dataclass(frozen=True, eq=False)
+class SparseCosts:
+    """Transition costs among ``size`` nodes as the transitions seen, grouped for either pass of the
+    DP: by source (``sources`` with their ``targets`` and ``costs``, a level's rows, runs starting at
+    ``source_starts``, of ``sources_leaving``), and by target then source (``forward_sources``,
+    ``forward_costs``, runs of ``target_runs`` entries starting at ``target_starts``, of
+    ``targets_reached``): the nodes some transition leaves, and reaches."""
+
+    size: int
+    sources: np.ndarray
+    targets: np.ndarray
+    costs: np.ndarray
+    source_starts: np.ndarray
+    sources_leaving: np.ndarray
+    forward_sources: np.ndarray
+    forward_costs: np.ndarray
+    target_starts: np.ndarray
+    target_runs: np.ndarray
+    targets_reached: np.ndarray
+
+    @classmethod
+    def of(cls, size: int, sources: np.ndarray, targets: np.ndarray, costs: np.ndarray) -> SparseCosts:
+        """From the transitions ``sources -> targets`` ``(E,)`` of ``costs``, ordered by source then target."""
+        by_target = np.lexsort((sources, targets))
+        reached = targets[by_target]
+        source_starts, target_starts = _run_starts(sources), _run_starts(reached)
+        return cls(
+            size,
+            sources,
+            targets,
+            costs,
+            source_starts,
+            sources[source_starts],
+            sources[by_target],
+            costs[by_target],
+            target_starts,
+            np.diff(np.append(target_starts, reached.shape[0])),
+            reached[target_starts],
+        )
+
+
+def _run_starts(keys: np.ndarray) -> np.ndarray:
+    """Where each run of equal values of ``keys`` (grouped) starts."""
+    if keys.size == 0:
+        return np.empty(0, dtype=np.intp)
+    return np.flatnonzero(np.concatenate([[True], keys[1:] != keys[:-1]]))
+
+
+def solve_dp_sparse(distances: np.ndarray, weights: SparseCosts, cut_off: float) -> LevelSolution | None:
+    """``solve_dp`` on the transitions seen alone: ``O(n E)`` arithmetic and memory in ``E``, not
+    ``K^2``. Every value is ``solve_dp_arrays``' on the dense costs (``inf`` where no transition was
+    seen), bit for bit: the same additions of the same operands and exact minima, ties to the lowest
+    source as argmin's."""
+    n, k = distances.shape
+    w = weights
+    alpha, beta = np.empty((n, k)), np.empty((n, k))
+    alpha[0], beta[-1] = distances[0], 0.0
+    back = np.zeros((n, k), dtype=np.intp)
+    reached = np.empty(k)
+    for i in range(1, n):
+        candidates = alpha[i - 1][w.forward_sources] + w.forward_costs
+        reached[:] = np.inf
+        if w.target_starts.size:
+            minima = np.minimum.reduceat(candidates, w.target_starts)
+            reached[w.targets_reached] = minima
+            first = np.where(candidates == np.repeat(minima, w.target_runs), w.forward_sources, k)
+            back[i, w.targets_reached] = np.minimum.reduceat(first, w.target_starts)
+        alpha[i] = reached + distances[i]
+    ahead = distances[-1]  # distances[i + 1] + beta[i + 1]
+    for i in range(n - 2, -1, -1):
+        beta[i] = np.inf
+        if w.source_starts.size:
+            beta[i, w.sources_leaving] = np.minimum.reduceat(ahead[w.targets] + w.costs, w.source_starts)
+        ahead = beta[i] + distances[i]
+    last = int(alpha[-1].argmin())
+    best = float(alpha[-1, last])
+    if not math.isfinite(best):
+        return None
+    sequence = [last]
+    rows = back.tolist()
+    for i in range(n - 1, 0, -1):
+        sequence.append(rows[i][sequence[-1]])
+    through = _minimum(alpha + beta, axis=0)
+    return LevelSolution(
+        sequence=np.array(sequence[::-1], dtype=np.int64), cost=best, kept=through <= _threshold(best, cut_off)
+    )
+
+
 def solve_exhaustive(
     distances: np.ndarray, weights: np.ndarray, cut_off: float, max_sequences: int = 4_000_000
 ) -> LevelSolution | None:
@@ -382,6 +477,19 @@ class TransitionCosts:
         n = nodes.shape[0]
         if n <= PAIRWISE_NODES:
             return self.costs[self.bounds.searchsorted(nodes[:, None] * self.size + nodes, side="right")]
+        found = np.full((n, n), np.inf)
+        sources, targets, costs = self._seen_among(nodes)
+        found[sources, targets] = costs
+        return found
+
+    def sparse_among(self, nodes: np.ndarray) -> SparseCosts:
+        """The transitions seen between ``nodes`` (ascending ids), by their positions in ``nodes``."""
+        return SparseCosts.of(nodes.shape[0], *self._seen_among(nodes))
+
+    def _seen_among(self, nodes: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Sources, targets (positions in ``nodes``) and costs of the transitions seen between
+        ``nodes``, by source then target: the nodes' rows, their successors among the nodes."""
+        n = nodes.shape[0]
         first = self.indptr[nodes]
         counts = self.indptr[nodes + 1] - first
         ends = np.cumsum(counts)
@@ -389,9 +497,7 @@ class TransitionCosts:
         successors = self.successors[entries]
         at = nodes.searchsorted(successors).clip(max=n - 1)
         into = nodes[at] == successors
-        found = np.full((n, n), np.inf)
-        found[np.repeat(np.arange(n), counts)[into], at[into]] = self.seen[entries[into]]
-        return found
+        return np.repeat(np.arange(n), counts)[into], at[into], self.seen[entries[into]]
 
 
 class SearchTables:
@@ -440,6 +546,7 @@ class SearchTables:
         else:
             self.solver = functools.partial(_exhaustive_solver, max_sequences=config.max_sequences)
         self.small = SMALL_DP_NODES if config.solver == "dp" else 0
+        self.sparse = config.solver == "dp"
         self.max_cached = max_cached
         self._considered: dict[tuple[int, tuple[int, ...]], Considered] = {}
 
@@ -480,6 +587,11 @@ class Considered:
         """The ``(K, K)`` transition costs among the nodes, taken when first read: a window of one
         position reads none (a level's sparse costs are a binary search per pair, not an index)."""
         return self.costs.among(self.nodes)
+
+    @cached_property
+    def sparse_weights(self) -> SparseCosts:
+        """The transitions seen among the nodes, for ``solve_dp_sparse`` (above ``SPARSE_DP_NODES``)."""
+        return self.costs.sparse_among(self.nodes)
 
     @classmethod
     def of(cls, tables: SearchTables, level: int, nodes: tuple[int, ...]) -> Considered:
@@ -527,7 +639,7 @@ def hierarchical_search(
     searched; the last is the recognised sequence. The search stops early, keeping the deepest
     answer, if a level allows no sequence among the kept nodes' children. A level of at most
     ``SMALL_DP_NODES`` considered nodes (any level, in a window of one position) is solved on Python
-    floats, the others on arrays.
+    floats, the others on arrays: the DP's above ``SPARSE_DP_NODES`` on the transitions seen alone.
     """
     if tables is None:
         tables = SearchTables(db, config, weights)
@@ -552,7 +664,10 @@ def hierarchical_search(
             if stacked is not None:
                 distances = stacked[:, considered.columns]
             try:
-                solution = solver(distances, considered.weights, cut_off)
+                if tables.sparse and len(nodes) > SPARSE_DP_NODES:
+                    solution = solve_dp_sparse(distances, considered.sparse_weights, cut_off)
+                else:
+                    solution = solver(distances, considered.weights, cut_off)
             except ValueError as error:  # an exhaustive search too large below the first level, on this window
                 raise ValueError(f"level {level + 1} of {db.depth}, {len(nodes)} nodes considered: {error}") from None
             found = None if solution is None else (solution.sequence.tolist(), solution.cost, solution.kept.tolist())

@@ -1,6 +1,8 @@
 """The transition graphs are sparse, ``O(N)`` a level in the model and in the search tables, not ``(K, K)``:
 a tree split down to single samples held ``K^2`` values a level (6 GB for 7000 samples, 20 levels)."""
 
+import tracemalloc
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -9,9 +11,13 @@ from hypothesis import strategies as st
 from hdb_collab.core import DatabaseConfig, HierarchicalDatabase, RecognitionConfig
 from hdb_collab.core.recognition import (
     PAIRWISE_NODES,
+    SPARSE_DP_NODES,
     SearchTables,
+    SparseCosts,
     TransitionCosts,
     hierarchical_search,
+    solve_dp_arrays,
+    solve_dp_sparse,
     transition_weights,
 )
 from test.conftest import synthetic_demos
@@ -121,3 +127,51 @@ def test_the_search_of_a_deep_tree_gives_the_reference_answers(deep, solver, sta
             assert_same_steps(hierarchical_search(deep, observed, config, tables=tables), reference)
             windows += 1
     assert windows > 10
+
+
+@settings(max_examples=200, deadline=None, derandomize=True, database=None)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    k=st.integers(1, 40),
+    n=st.integers(1, 6),
+    density=st.floats(0.0, 0.6),
+    ties=st.booleans(),
+)
+def test_the_dp_on_the_transitions_seen_is_the_dense_one_bit_for_bit(seed, k, n, density, ties):
+    """Sequence, cost and kept nodes: the same additions and exact minima, ties to the lowest source
+    (costs and distances drawn from a few values make ties common), unreachable nodes and none."""
+    rng = np.random.default_rng(seed)
+    dense = np.full((k, k), np.inf)
+    seen = rng.random((k, k)) < density
+    values = rng.choice([0.0, 0.5, 1.0], size=(k, k)) if ties else rng.random((k, k)) * 3
+    dense[seen] = values[seen]
+    distances = rng.choice([0.0, 1.0, 2.0], size=(n, k)) if ties else rng.random((n, k)) * 5
+    sources, targets = np.nonzero(seen)
+    expected = solve_dp_arrays(distances, dense, 1.0)
+    found = solve_dp_sparse(distances, SparseCosts.of(k, sources, targets, dense[seen]), 1.0)
+    if expected is None:
+        assert found is None
+        return
+    assert found.cost == expected.cost
+    np.testing.assert_array_equal(found.sequence, expected.sequence)
+    np.testing.assert_array_equal(found.kept, expected.kept)
+
+
+def test_a_flat_search_of_a_deep_tree_holds_no_dense_block_of_its_nodes(deep):
+    """Every node of the deepest level considered: the DP reads the transitions seen, and the search
+    allocates far less than one ``(K, K)`` array of doubles (the dense DP held five at once)."""
+    k = deep.levels[-1].size
+    assert k > 4 * SPARSE_DP_NODES
+    config = RecognitionConfig(window=4, start_level=deep.depth)
+    tables = SearchTables(deep, config)
+    demo = synthetic_demos(n_demos=3, seed=0)[2]
+    window = deep.scaler.transform(demo.human[100:104])
+    hierarchical_search(deep, window, config, tables=tables)  # the considered nodes' costs made once
+    tracemalloc.start()
+    try:
+        (step,) = hierarchical_search(deep, window, config, tables=tables)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert step.considered.shape == (k,)
+    assert peak < k * k * 8 / 4, (peak, k)

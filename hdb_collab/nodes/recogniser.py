@@ -240,11 +240,12 @@ class RecogniserNode(Node):
         # Who asked for the load under way: a parameter change (refused, it is set back, ``refuse_load``),
         # and whether it is of an announced model, not the model in use nor model_path's.
         self.loading_changed = self.loading_announced = False
-        # The newest model refused for the configuration or the robot's joints, and whether it was
-        # announced: an announced one, or any with no model in use to set a change back to. The next
-        # change of the configuration or of robot_joint_names tries it again (it was never loaded again,
-        # and with no model in use the node stayed without one).
-        self.refused_load: tuple[str, bool] | None = None
+        # The newest model refused for the configuration or the robot's joints, whether it was
+        # announced, and whether it was the joints: an announced one, or any with no model in use to set
+        # a change back to. The next change of the configuration tries it again, and of the robot's
+        # joints one refused for them (it was never loaded again, and with no model in use the node
+        # stayed without one).
+        self.refused_load: tuple[str, bool, bool] | None = None
         self._setting_back = False  # set_back's change of the parameters: it loads nothing
         # Set-backs asked for and not yet made, oldest first: the refusal's reason and the parameters of
         # the load refused. The executor makes them (``set_back_now``), where parameters change.
@@ -361,11 +362,12 @@ class RecogniserNode(Node):
             self.retry_refused()
 
     def retry_refused(self) -> None:
-        """Load the model refused for the configuration or the robot's joints again (``refused_load``), if
-        any: the robot's joints have changed. Not a change's load: refused again, nothing is set back."""
+        """Load the model refused for the robot's joints again (``refused_load``), if any: the robot's
+        joints have changed (one refused for the configuration waits for a change of it). Not a change's
+        load: refused again, nothing is set back."""
         with self._load_lock:
-            if self.refused_load is not None:
-                (path, announced), self.refused_load = self.refused_load, None
+            if self.refused_load is not None and self.refused_load[2]:
+                (path, announced, _), self.refused_load = self.refused_load, None
                 self.request(path, announced=announced)
 
     def reload_target(self) -> tuple[str, bool] | None:
@@ -376,7 +378,7 @@ class RecogniserNode(Node):
         during the first load nothing reloaded it, so it ran with the configuration it was asked for. The
         caller holds ``_load_lock``."""
         if self.refused_load is not None:
-            return self.refused_load
+            return self.refused_load[:2]
         if self.loading is not None:
             return self.loading_path, self.loading_announced
         return None if self.model_in_use is None else (self.model_in_use, False)
@@ -495,16 +497,17 @@ class RecogniserNode(Node):
         self.last_refusal = reason
         self.get_logger().error(f"model refused ({kept}): {reason}")
 
-    def refuse_load(self, reason: str, for_configuration: bool = False) -> None:
+    def refuse_load(self, reason: str, refused_for: str = "") -> None:
         """Refuse the model just loaded (the caller holds ``_load_lock``). One refused for the configuration
-        or the robot's joints (``for_configuration``), if announced or if no model is in use, is tried again
-        at the next change of either (``refused_load``). A change's load leaves
+        or the robot's joints (``refused_for``: "configuration" or "joints"), if announced or if no model
+        is in use, is tried again at the next change of the configuration, or of the joints when refused
+        for them (``refused_load``). A change's load leaves
         no parameter naming what does not run: the change of an announced model goes to the model in use
         instead, any other (model_path's model, the model in use, a file of its path rewritten since) is
         set back."""
         self.refuse(reason)
-        if for_configuration and (self.loading_announced or self.model_in_use is None):
-            self.refused_load = self.loading_path, self.loading_announced
+        if refused_for and (self.loading_announced or self.model_in_use is None):
+            self.refused_load = self.loading_path, self.loading_announced, refused_for == "joints"
         if not self.loading_changed or self.model_in_use is None:
             return
         if self.loading_announced and self.loading_path != self.model_in_use:  # else a reload reads the file refused
@@ -566,7 +569,7 @@ class RecogniserNode(Node):
             except Cancelled:
                 return  # stopped half-way (a read or a fit): nothing of it is used
             except SearchConfigError as error:  # named: the message says "the model"
-                self.refuse_load(f"{self.loading_path}: {error}", for_configuration=True)
+                self.refuse_load(f"{self.loading_path}: {error}", refused_for="configuration")
                 return
             except (ModelFileError, OSError, ValueError) as error:
                 self.refuse_load(str(error))
@@ -577,7 +580,7 @@ class RecogniserNode(Node):
                 self.refuse_load(
                     f"model {model.label} is built for joints {list(model.joint_names)}, the robot has {robot} "
                     f"(no {missing})",
-                    for_configuration=True,
+                    refused_for="joints",
                 )
                 return
             if self.live is None:

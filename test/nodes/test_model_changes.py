@@ -18,6 +18,8 @@ from rcl_interfaces.msg import ParameterEvent
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.qos import qos_profile_parameter_events
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
 
 from hdb_collab.core import DatabaseConfig, Demonstration, HierarchicalDatabase
 from hdb_collab.live.processes import ProcessGroup, node_command
@@ -304,3 +306,26 @@ def test_a_change_made_as_a_refused_one_is_set_back_keeps_its_value_and_loads_wi
     assert node.parameters_in_use["model_path"] == long and node.parameters_in_use["window"] == 6
     executor.spin_once(timeout_sec=0.5)  # the signal of the set-back already made: nothing more is set back
     assert node.get_parameter("model_path").value == long and node.get_parameter("window").value == 6
+
+
+def test_a_joint_first_heard_tries_again_a_model_refused_for_the_joints_not_one_refused_for_the_window(
+    in_process, models
+):
+    """Hearing a joint cannot make a window fit: the model refused for it was loaded again and refused
+    again, one more error line for nothing, at every joint first heard."""
+    node, _, _ = in_process
+    (short, shortest), (long, _) = models["short"], models["long"]
+    assert node.set_parameters([Parameter("window", value=shortest + 5)])[0].successful
+    take_in(node)  # the long model reloaded with the window, which fits it
+    node.on_model(String(data=short))
+    node.loader.submit(lambda: None).result(timeout=30)  # the announcement hashed and its load asked for
+    take_in(node)
+    assert node.model_in_use == long and node.refused_load == (short, True, False), node.refused_load
+    state = JointState(name=["j1", "j2", "gripper"], position=[0.0, 0.0, 0.0])
+    state.header.stamp = node.get_clock().now().to_msg()
+    node.on_joint_state(state)
+    assert node.joints_heard == 3 and node.loading is None  # nothing tried again
+    assert node.set_parameters([Parameter("window", value=shortest)])[0].successful  # the window now fits it
+    assert node.loading_path == short
+    take_in(node)
+    assert node.model_in_use == short

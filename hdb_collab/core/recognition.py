@@ -300,7 +300,7 @@ _minimum = np.minimum.reduce
 # Considered nodes above which the DP runs on the transitions seen alone (``solve_dp_sparse``, O(n E)
 # arithmetic) instead of the dense (K, K) block (``solve_dp_arrays``, O(n K^2), and K^2 doubles, 280 MB
 # at 5914 nodes, several at once while it runs): the crossover of ``bench/deep_tree.py``, the two even
-# at 64 nodes on the host of 2026-12-25 (0.113 / 0.114 ms at window 4), the sparse 2.1 x faster at 128.
+# at 64 nodes on the host of 2026-12-25 (0.065 / 0.063 ms at window 4), the sparse 2.6 x faster at 128.
 SPARSE_DP_NODES = 64
 
 

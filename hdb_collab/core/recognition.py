@@ -280,13 +280,19 @@ def solve_dp_arrays(distances: np.ndarray, weights: np.ndarray, cut_off: float) 
         minima = _minimum(candidates, axis=1)  # [alpha[i] - distances[i], beta[n - 1 - i]]
         current = minima + ahead[i]
         alpha[i], beta[n - 1 - i] = current[0], minima[1]
+    return _solution(alpha, beta, back, cut_off)
+
+
+def _solution(alpha: np.ndarray, beta: np.ndarray, back: np.ndarray, cut_off: float) -> LevelSolution | None:
+    """The array DPs' answer from their passes ``(n, K)``: the best sequence, backtracked along the
+    argmins ``back``, its cost, and the nodes of a sequence within ``cut_off`` of it."""
     last = int(alpha[-1].argmin())
     best = float(alpha[-1, last])
     if not math.isfinite(best):
         return None
     sequence = [last]
     rows = back.tolist()
-    for i in range(n - 1, 0, -1):
+    for i in range(alpha.shape[0] - 1, 0, -1):
         sequence.append(rows[i][sequence[-1]])
     through = _minimum(alpha + beta, axis=0)
     return LevelSolution(
@@ -378,18 +384,7 @@ def solve_dp_sparse(distances: np.ndarray, weights: SparseCosts, cut_off: float)
         if w.source_starts.size:
             beta[i, w.sources_leaving] = np.minimum.reduceat(ahead[w.targets] + w.costs, w.source_starts)
         ahead = beta[i] + distances[i]
-    last = int(alpha[-1].argmin())
-    best = float(alpha[-1, last])
-    if not math.isfinite(best):
-        return None
-    sequence = [last]
-    rows = back.tolist()
-    for i in range(n - 1, 0, -1):
-        sequence.append(rows[i][sequence[-1]])
-    through = _minimum(alpha + beta, axis=0)
-    return LevelSolution(
-        sequence=np.array(sequence[::-1], dtype=np.int64), cost=best, kept=through <= _threshold(best, cut_off)
-    )
+    return _solution(alpha, beta, back, cut_off)
 
 
 def solve_exhaustive(

@@ -520,7 +520,11 @@ class RecogniserNode(Node):
         """Ask the executor to set the parameters of the load just refused back to the model in use's
         (``set_back_now``; the caller holds ``_load_lock``). Parameters change on the executor alone: set
         here, on the worker thread that refused the load, they raced a change arriving through the
-        parameter service, and each was checked without the other's values."""
+        parameter service, and each was checked without the other's values. What the node loads with
+        goes back at once: a load asked for before the executor sets the parameters back (an announced
+        model) takes the settings of the model in use, not the refused ones."""
+        self.method, self.config, options, self.max_pose_gap = self.settings_in_use
+        self.method_options, self.model_path = list(options), self.parameters_in_use["model_path"]
         self._set_backs.append((reason, dict(self.loading_parameters)))
         self._set_back_signal.trigger()
 

@@ -275,6 +275,7 @@ def test_a_refused_change_is_set_back_by_the_executor_not_by_the_thread_that_ref
     take_in(node)  # refused: the worker asks for the set-back
     assert node.last_refusal.startswith(f"model file {broken} is not an hdb_collab model"), node.last_refusal
     assert node.get_parameter("model_path").value == broken  # the worker changed no parameter
+    assert node.model_path == long and node.settings() == node.settings_in_use  # but loads go back at once
     executor.spin_once(timeout_sec=5)
     assert node.get_parameter("model_path").value == long and node.model_path == long
     assert node.model_in_use == long and node.loading is None

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import re
 import threading
+import time
 from concurrent.futures import wait
 from pathlib import Path
 
@@ -261,6 +262,13 @@ def in_process(models, tmp_path):
             node.destroy_node()
 
 
+def spin_until(executor: SingleThreadedExecutor, done, seconds: float) -> None:
+    """Spin ``executor`` until ``done()`` or for ``seconds`` (other callbacks, a timer, may come first)."""
+    deadline = time.monotonic() + seconds
+    while not done() and time.monotonic() < deadline:
+        executor.spin_once(timeout_sec=0.05)
+
+
 def take_in(node: RecogniserNode) -> None:
     """The loader's work done and taken in, as the worker does between batches."""
     while node.loading is not None:
@@ -276,7 +284,7 @@ def test_a_refused_change_is_set_back_by_the_executor_not_by_the_thread_that_ref
     assert node.last_refusal.startswith(f"model file {broken} is not an hdb_collab model"), node.last_refusal
     assert node.get_parameter("model_path").value == broken  # the worker changed no parameter
     assert node.model_path == long and node.settings() == node.settings_in_use  # but loads go back at once
-    executor.spin_once(timeout_sec=5)
+    spin_until(executor, lambda: node.get_parameter("model_path").value == long, 10)
     assert node.get_parameter("model_path").value == long and node.model_path == long
     assert node.model_in_use == long and node.loading is None
 
@@ -305,7 +313,7 @@ def test_a_change_made_as_a_refused_one_is_set_back_keeps_its_value_and_loads_wi
     take_in(node)
     assert node.model_in_use == long and node.settings_in_use[1].window == 6
     assert node.parameters_in_use["model_path"] == long and node.parameters_in_use["window"] == 6
-    executor.spin_once(timeout_sec=0.5)  # the signal of the set-back already made: nothing more is set back
+    spin_until(executor, lambda: False, 0.5)  # the signal of the set-back already made: nothing more is set back
     assert node.get_parameter("model_path").value == long and node.get_parameter("window").value == 6
 
 

@@ -312,13 +312,12 @@ SPARSE_DP_NODES = 64
 
 @dataclass(frozen=True, eq=False)
 class SparseCosts:
-    """Transition costs among ``size`` nodes as the transitions seen, grouped for either pass of the
+    """Transition costs among a set of nodes as the transitions seen, grouped for either pass of the
     DP: by source (``sources`` with their ``targets`` and ``costs``, a level's rows, runs starting at
     ``source_starts``, of ``sources_leaving``), and by target then source (``forward_sources``,
     ``forward_costs``, runs of ``target_runs`` entries starting at ``target_starts``, of
     ``targets_reached``): the nodes some transition leaves, and reaches."""
 
-    size: int
     sources: np.ndarray
     targets: np.ndarray
     costs: np.ndarray
@@ -331,13 +330,12 @@ class SparseCosts:
     targets_reached: np.ndarray
 
     @classmethod
-    def of(cls, size: int, sources: np.ndarray, targets: np.ndarray, costs: np.ndarray) -> SparseCosts:
+    def of(cls, sources: np.ndarray, targets: np.ndarray, costs: np.ndarray) -> SparseCosts:
         """From the transitions ``sources -> targets`` ``(E,)`` of ``costs``, ordered by source then target."""
         by_target = np.lexsort((sources, targets))
         reached = targets[by_target]
         source_starts, target_starts = _run_starts(sources), _run_starts(reached)
         return cls(
-            size,
             sources,
             targets,
             costs,
@@ -479,7 +477,7 @@ class TransitionCosts:
 
     def sparse_among(self, nodes: np.ndarray) -> SparseCosts:
         """The transitions seen between ``nodes`` (ascending ids), by their positions in ``nodes``."""
-        return SparseCosts.of(nodes.shape[0], *self._seen_among(nodes))
+        return SparseCosts.of(*self._seen_among(nodes))
 
     def _seen_among(self, nodes: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Sources, targets (positions in ``nodes``) and costs of the transitions seen between
@@ -537,11 +535,10 @@ class SearchTables:
         # children[l][v]: the nodes of level l + 1 whose parent is v.
         self.children = tuple(_children(levels[i].size, self.parents[i + 1]) for i in range(db.depth - 1))
         if config.solver == "dp":
-            self.solver: Callable[[np.ndarray, np.ndarray, float], LevelSolution | None] = solve_dp
+            self.solver: Callable[[np.ndarray, Considered, float], LevelSolution | None] = _dp_solver
         else:
             self.solver = functools.partial(_exhaustive_solver, max_sequences=config.max_sequences)
         self.small = SMALL_DP_NODES if config.solver == "dp" else 0
-        self.sparse = config.solver == "dp"
         self.max_cached = max_cached
         self._considered: dict[tuple[int, tuple[int, ...]], Considered] = {}
 
@@ -608,8 +605,17 @@ def _children(size: int, parents: np.ndarray) -> list[list[int]]:
     return children
 
 
-def _exhaustive_solver(d: np.ndarray, w: np.ndarray, c: float, max_sequences: int) -> LevelSolution | None:
-    return solve_exhaustive(d, w, c, max_sequences)
+def _dp_solver(distances: np.ndarray, considered: Considered, cut_off: float) -> LevelSolution | None:
+    """The DP on the considered nodes' dense costs, or above ``SPARSE_DP_NODES`` on the transitions seen."""
+    if considered.nodes.shape[0] > SPARSE_DP_NODES:
+        return solve_dp_sparse(distances, considered.sparse_weights, cut_off)
+    return solve_dp(distances, considered.weights, cut_off)
+
+
+def _exhaustive_solver(
+    distances: np.ndarray, considered: Considered, cut_off: float, max_sequences: int
+) -> LevelSolution | None:
+    return solve_exhaustive(distances, considered.weights, cut_off, max_sequences)
 
 
 def _distances(window: np.ndarray, means: np.ndarray) -> np.ndarray:
@@ -659,10 +665,7 @@ def hierarchical_search(
             if stacked is not None:
                 distances = stacked[:, considered.columns]
             try:
-                if tables.sparse and len(nodes) > SPARSE_DP_NODES:
-                    solution = solve_dp_sparse(distances, considered.sparse_weights, cut_off)
-                else:
-                    solution = solver(distances, considered.weights, cut_off)
+                solution = solver(distances, considered, cut_off)
             except ValueError as error:  # an exhaustive search too large below the first level, on this window
                 raise ValueError(f"level {level + 1} of {db.depth}, {len(nodes)} nodes considered: {error}") from None
             found = None if solution is None else (solution.sequence.tolist(), solution.cost, solution.kept.tolist())

@@ -148,7 +148,7 @@ def test_the_dp_on_the_transitions_seen_is_the_dense_one_bit_for_bit(seed, k, n,
     distances = rng.choice([0.0, 1.0, 2.0], size=(n, k)) if ties else rng.random((n, k)) * 5
     sources, targets = np.nonzero(seen)
     expected = solve_dp_arrays(distances, dense, 1.0)
-    found = solve_dp_sparse(distances, SparseCosts.of(k, sources, targets, dense[seen]), 1.0)
+    found = solve_dp_sparse(distances, SparseCosts.of(sources, targets, dense[seen]), 1.0)
     if expected is None:
         assert found is None
         return

@@ -27,6 +27,7 @@ import threading
 import time
 from collections.abc import Sequence
 from concurrent.futures import Future, ThreadPoolExecutor, wait
+from typing import NamedTuple
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
@@ -171,6 +172,14 @@ def check_parameters(values: dict[str, object]) -> RecognitionConfig:
     return config
 
 
+class RefusedLoad(NamedTuple):
+    """A model refused for the configuration or the robot's joints, to be tried again (``refused_load``)."""
+
+    path: str
+    announced: bool  # announced on hdb/model, not the model in use nor model_path's
+    for_joints: bool  # refused for the robot's joints: a change of them tries it again too
+
+
 class RecogniserNode(Node):
     def __init__(self, start_worker: bool = True, **node_options: object) -> None:
         super().__init__("hdb_recogniser", **node_options)
@@ -240,12 +249,11 @@ class RecogniserNode(Node):
         # Who asked for the load under way: a parameter change (refused, it is set back, ``refuse_load``),
         # and whether it is of an announced model, not the model in use nor model_path's.
         self.loading_changed = self.loading_announced = False
-        # The newest model refused for the configuration or the robot's joints, whether it was
-        # announced, and whether it was the joints: an announced one, or any with no model in use to set
-        # a change back to. The next change of the configuration tries it again, and of the robot's
-        # joints one refused for them (it was never loaded again, and with no model in use the node
-        # stayed without one).
-        self.refused_load: tuple[str, bool, bool] | None = None
+        # The newest model refused for the configuration or the robot's joints: an announced one, or any
+        # with no model in use to set a change back to. The next change of the configuration tries it
+        # again, and of the robot's joints one refused for them (it was never loaded again, and with no
+        # model in use the node stayed without one).
+        self.refused_load: RefusedLoad | None = None
         self._setting_back = False  # set_back's change of the parameters: it loads nothing
         # Set-backs asked for and not yet made, oldest first: the refusal's reason and the parameters of
         # the load refused. The executor makes them (``set_back_now``), where parameters change.
@@ -366,9 +374,9 @@ class RecogniserNode(Node):
         joints have changed (one refused for the configuration waits for a change of it). Not a change's
         load: refused again, nothing is set back."""
         with self._load_lock:
-            if self.refused_load is not None and self.refused_load[2]:
-                (path, announced, _), self.refused_load = self.refused_load, None
-                self.request(path, announced=announced)
+            if self.refused_load is not None and self.refused_load.for_joints:
+                refused, self.refused_load = self.refused_load, None
+                self.request(refused.path, announced=refused.announced)
 
     def reload_target(self) -> tuple[str, bool] | None:
         """The model a new configuration goes to, and whether it is an announced one (not the model in use
@@ -378,7 +386,7 @@ class RecogniserNode(Node):
         during the first load nothing reloaded it, so it ran with the configuration it was asked for. The
         caller holds ``_load_lock``."""
         if self.refused_load is not None:
-            return self.refused_load[:2]
+            return self.refused_load.path, self.refused_load.announced
         if self.loading is not None:
             return self.loading_path, self.loading_announced
         return None if self.model_in_use is None else (self.model_in_use, False)
@@ -507,7 +515,7 @@ class RecogniserNode(Node):
         set back."""
         self.refuse(reason)
         if refused_for and (self.loading_announced or self.model_in_use is None):
-            self.refused_load = self.loading_path, self.loading_announced, refused_for == "joints"
+            self.refused_load = RefusedLoad(self.loading_path, self.loading_announced, refused_for == "joints")
         if not self.loading_changed or self.model_in_use is None:
             return
         if self.loading_announced and self.loading_path != self.model_in_use:  # else a reload reads the file refused

@@ -9,7 +9,6 @@ from __future__ import annotations
 import re
 import threading
 import time
-from concurrent.futures import wait
 from pathlib import Path
 
 import numpy as np
@@ -20,13 +19,13 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.qos import qos_profile_parameter_events
 from sensor_msgs.msg import JointState
-from std_msgs.msg import String
 
 from hdb_collab.core import DatabaseConfig, Demonstration, HierarchicalDatabase
 from hdb_collab.live.processes import ProcessGroup, node_command
 from hdb_collab.nodes.recogniser import RecogniserNode
 from test.conftest import ros_context, synthetic_demos
 from test.nodes.conftest import log_count, wait_for_log
+from test.nodes.test_model_announcements import announce, settle
 from test.reliability.driver import Driver
 
 
@@ -246,7 +245,7 @@ def test_a_model_refused_for_the_joints_heard_is_loaded_once_joint_states_brings
 @pytest.fixture
 def in_process(models, tmp_path):
     """A recogniser in this process on the long model, its worker not started (loads are taken in by
-    ``take_in``, where the worker would), an executor to spin it, and a file that is no model."""
+    ``settle``, where the worker would), an executor to spin it, and a file that is no model."""
     broken = tmp_path / "broken.hdb"
     broken.write_bytes(b"not a model")
     with ros_context() as context:
@@ -269,18 +268,11 @@ def spin_until(executor: SingleThreadedExecutor, done, seconds: float) -> None:
         executor.spin_once(timeout_sec=0.05)
 
 
-def take_in(node: RecogniserNode) -> None:
-    """The loader's work done and taken in, as the worker does between batches."""
-    while node.loading is not None:
-        wait([node.loading], timeout=30)
-        node.take_loaded()
-
-
 def test_a_refused_change_is_set_back_by_the_executor_not_by_the_thread_that_refused_its_model(in_process, models):
     node, executor, broken = in_process
     long = models["long"][0]
     assert node.set_parameters([Parameter("model_path", value=broken)])[0].successful
-    take_in(node)  # refused: the worker asks for the set-back
+    settle(node)  # refused: the worker asks for the set-back
     assert node.last_refusal.startswith(f"model file {broken} is not an hdb_collab model"), node.last_refusal
     assert node.get_parameter("model_path").value == broken  # the worker changed no parameter
     assert node.model_path == long and node.settings() == node.settings_in_use  # but loads go back at once
@@ -302,7 +294,7 @@ def test_a_change_made_as_a_refused_one_is_set_back_keeps_its_value_and_loads_wi
     assert node.set_parameters([Parameter("model_path", value=broken)])[0].successful
 
     def worker_refuses_now(parameters):  # the newest post-set callback runs first: before the change's apply
-        take_in(node)
+        settle(node)
 
     node.add_post_set_parameters_callback(worker_refuses_now)
     assert node.set_parameters([Parameter("window", value=6)])[0].successful
@@ -310,7 +302,7 @@ def test_a_change_made_as_a_refused_one_is_set_back_keeps_its_value_and_loads_wi
     assert node.get_parameter("model_path").value == long and node.get_parameter("window").value == 6
     assert node.model_path == long and node.config.window == 6
     assert node.loading_path == long and node.loading_parameters["window"] == 6  # the reload of the newer window
-    take_in(node)
+    settle(node)
     assert node.model_in_use == long and node.settings_in_use[1].window == 6
     assert node.parameters_in_use["model_path"] == long and node.parameters_in_use["window"] == 6
     spin_until(executor, lambda: False, 0.5)  # the signal of the set-back already made: nothing more is set back
@@ -325,10 +317,9 @@ def test_a_joint_first_heard_tries_again_a_model_refused_for_the_joints_not_one_
     node, _, _ = in_process
     (short, shortest), (long, _) = models["short"], models["long"]
     assert node.set_parameters([Parameter("window", value=shortest + 5)])[0].successful
-    take_in(node)  # the long model reloaded with the window, which fits it
-    node.on_model(String(data=short))
-    node.loader.submit(lambda: None).result(timeout=30)  # the announcement hashed and its load asked for
-    take_in(node)
+    settle(node)  # the long model reloaded with the window, which fits it
+    announce(node, short)
+    settle(node)
     assert node.model_in_use == long and node.refused_load == (short, True, False), node.refused_load
     state = JointState(name=["j1", "j2", "gripper"], position=[0.0, 0.0, 0.0])
     state.header.stamp = node.get_clock().now().to_msg()
@@ -336,5 +327,5 @@ def test_a_joint_first_heard_tries_again_a_model_refused_for_the_joints_not_one_
     assert node.joints_heard == 3 and node.loading is None  # nothing tried again
     assert node.set_parameters([Parameter("window", value=shortest)])[0].successful  # the window now fits it
     assert node.loading_path == short
-    take_in(node)
+    settle(node)
     assert node.model_in_use == short
